@@ -1,0 +1,104 @@
+"""The one driver interface used by both sides of a fieldbus.
+
+`Bus` is the controller (daemon) side: it reads the latest sensor values and writes
+commands. `DeviceBus` is the far side (drive, valve controller, emulator): it reads the
+latest commands and writes sensor values. Drivers never do control: they move named
+physical values (SI units, as named in the profile's `signals`/commands) and count what
+went wrong.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+
+@dataclass(slots=True)
+class Sample:
+    """One received value and the monotonic time (s) it arrived."""
+
+    value: float
+    stamp: float
+
+    def age(self, now: float) -> float:
+        return now - self.stamp
+
+
+@dataclass(slots=True)
+class Health:
+    """Counters every driver keeps. Monotonic: they never go down while open."""
+
+    frames_in: int = 0
+    frames_out: int = 0
+    decode_errors: int = 0
+    unknown_ids: int = 0
+    out_of_range: int = 0
+    error_frames: int = 0
+    timeouts: int = 0
+    lost_cycles: int = 0
+    wkc_errors: int = 0
+    stale_replies: int = 0
+    send_errors: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "extra"}
+        d.update(self.extra)
+        return d
+
+    @property
+    def errors(self) -> int:
+        """Everything that counts toward a burst of bus errors."""
+        return (self.decode_errors + self.error_frames + self.timeouts + self.lost_cycles
+                + self.wkc_errors + self.send_errors)
+
+
+class Bus(ABC):
+    """Controller side of a bus."""
+
+    health: Health
+
+    @abstractmethod
+    def read(self, now: float) -> dict[str, Sample]:
+        """Drain what arrived without blocking; return the latest value of every signal seen."""
+
+    @abstractmethod
+    def write(self, commands: dict[str, float], now: float) -> None:
+        """Send one cycle's commands (already limited by the caller)."""
+
+    def close(self) -> None:  # noqa: B027 - optional
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class DeviceBus(ABC):
+    """Device side of a bus (a drive, a valve controller, the emulator)."""
+
+    health: Health
+
+    @abstractmethod
+    def read_commands(self, now: float) -> dict[str, Sample]:
+        """Drain what arrived without blocking; latest value of every command seen."""
+
+    @abstractmethod
+    def write_sensors(self, values: dict[str, float], now: float) -> None:
+        """Send the current sensor values."""
+
+    def close(self) -> None:  # noqa: B027 - optional
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def finite(x: float) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x)

@@ -1,0 +1,1 @@
+"""One module per `grc-hil` subcommand (see grc_hil/cli.py)."""

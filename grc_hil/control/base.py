@@ -1,0 +1,36 @@
+"""Controller interface: pure math, no I/O, no clocks.
+
+A controller is built from a `ControlSpec` (the model-free part of a profile: states,
+limits, gains, rate) and nothing else. Each `update` takes the measured state vector x
+(controller units, see the profile's `states`) and the reference sample
+(x_d, dx_d/dt, d²x_d/dt²) and returns the real inputs, each confined to its limits.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ..profile import ControlSpec
+
+
+class Controller(ABC):
+    name: str = ""
+
+    def __init__(self, spec: "ControlSpec", tuning: dict | None = None):
+        self.spec = spec
+        self.dt = 1.0 / spec.rate_hz
+
+    @abstractmethod
+    def update(self, x: list[float], ref: tuple[float, float, float]) -> list[float]:
+        """One control step: states x[0..n-1], reference (x_d, ẋ_d, ẍ_d) → real inputs
+        (one per `spec.commands`, in that order), each within its [u_min, u_max]."""
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Forget all internal state (integrators, adaptive gains, filters)."""
+
+    def diagnostics(self) -> dict:
+        """Internal signals for telemetry (e.g. z, chi_hat, u before clipping)."""
+        return {}
