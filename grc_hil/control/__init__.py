@@ -1,0 +1,25 @@
+"""Controllers: one module per kind, each exposing CONTROLLER, picked by name.
+
+`make_controller` is the only way the rest of the code builds a controller, and it takes
+a ControlSpec: the model-free part of a profile, with no route to the plant section.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from .base import Controller
+
+CONTROLLER_NAMES = ("grc", "pid", "mfac", "bsmc")
+
+
+def make_controller(name: str, spec, tuning: dict | None = None) -> Controller:
+    from ..profile import ControlSpec  # local: profile imports control.reference
+
+    if not isinstance(spec, ControlSpec):
+        raise TypeError("a controller is built from a ControlSpec only "
+                        f"(got {type(spec).__name__}); it never sees plant parameters")
+    if name not in CONTROLLER_NAMES:
+        raise ValueError(f"unknown controller {name!r}; expected one of {list(CONTROLLER_NAMES)}")
+    mod = importlib.import_module(f"{__name__}.{name}")
+    return mod.CONTROLLER(spec, dict(tuning or {}))

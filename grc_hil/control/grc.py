@@ -1,0 +1,115 @@
+"""Model-free Generic Robust Control (GRC), eqs. 20–22 of the paper.
+
+Subsystem j = 1..n (n = 3 or 4) has state x_j; control v = 0..n-1 drives subsystem v+1:
+
+    z_1 = x_1 − x_d                     z_2 = x_2 − ẋ_d − Sat_0(u_0)          (eq. 20)
+    z_j = x_j − x_jd  for j ≥ 3, with x_jd = Sat_{j−2}(u_{j−2}) (a chained state)
+                                   or a constant (the PMSM's i_d, x_4d = 0)
+    u_1 = −½(k_1 + ε_1 χ̂_1) z_2 − z_1,   u_v = −½(k_v + ε_v χ̂_v) z_{v+1} otherwise (eq. 21)
+    dχ̂_v/dt = −γ_v δ_v χ̂_v + ½ ε_v γ_v z_{v+1}²                          (eq. 22)
+
+Every u_v, virtual or real, is confined to [u_min, u_max] by Sat (eq. 19). The adaptive
+law is integrated exactly over each sample period with z held (zero-order hold), so it
+is stable for any rate. The controller is built from a ControlSpec only: it sees
+measurements, references, limits and gains, never plant parameters.
+
+Plain floats, not numpy: for four scalars per step the interpreter is faster than
+array dispatch (see `grc-hil bench`).
+"""
+
+from __future__ import annotations
+
+import math
+
+from .base import Controller
+from .saturation import sat
+
+
+def chi_hat_step(chi_hat: float, z: float, eps: float, gamma: float, delta: float,
+                 dt: float) -> float:
+    """Exact solution of eq. 22 over dt for z held constant.
+
+    dχ̂/dt = −a χ̂ + b with a = γδ, b = ½εγz²  ⇒  χ̂(t+dt) = χ̂ e^{−a dt} + (b/a)(1 − e^{−a dt}).
+    """
+    a = gamma * delta
+    b = 0.5 * eps * gamma * z * z
+    if a == 0.0:
+        return chi_hat + b * dt
+    decay = math.exp(-a * dt)
+    return chi_hat * decay + (b / a) * (1.0 - decay)
+
+
+class GRC(Controller):
+    name = "grc"
+
+    def __init__(self, spec, tuning=None):
+        super().__init__(spec, tuning)
+        n = spec.n
+        laws = spec.controls
+        self._n = n
+        self._half_k = [0.5 * c.k for c in laws]
+        self._half_eps = [0.5 * c.eps for c in laws]
+        self._lo = [c.u_min for c in laws]
+        self._hi = [c.u_max for c in laws]
+        # exact-discretisation coefficients of eq. 22 (see chi_hat_step)
+        self._decay = []
+        self._gain = []
+        for c in laws:
+            a = c.gamma * c.delta
+            if a > 0.0:
+                d = math.exp(-a * self.dt)
+                self._decay.append(d)
+                self._gain.append(0.5 * c.eps * c.gamma * (1.0 - d) / a)
+            else:
+                self._decay.append(1.0)
+                self._gain.append(0.5 * c.eps * c.gamma * self.dt)
+        # x_jd for j ≥ 3: index of the control whose Sat is the desired value, or a constant
+        self._desired = [s.desired for s in spec.states]
+        self._real = spec.real_inputs
+        self.chi_hat = [c.chi_hat0 for c in laws]
+        self.z = [0.0] * n
+        self.u = [0.0] * n
+        self.u_sat = [0.0] * n
+
+    def reset(self):
+        self.chi_hat = [c.chi_hat0 for c in self.spec.controls]
+        self.z = [0.0] * self._n
+        self.u = [0.0] * self._n
+        self.u_sat = [0.0] * self._n
+
+    def update(self, x, ref):
+        hk, he, lo, hi, chi = self._half_k, self._half_eps, self._lo, self._hi, self.chi_hat
+        z, u, us = self.z, self.u, self.u_sat
+        # subsystem 1 → virtual u_0
+        z1 = x[0] - ref[0]
+        z[0] = z1
+        u0 = -(hk[0] + he[0] * chi[0]) * z1
+        u[0] = u0
+        us[0] = u0s = sat(u0, lo[0], hi[0])
+        # subsystem 2 → u_1
+        z2 = x[1] - ref[1] - u0s
+        z[1] = z2
+        u1 = -(hk[1] + he[1] * chi[1]) * z2 - z1
+        u[1] = u1
+        us[1] = sat(u1, lo[1], hi[1])
+        # subsystems 3, 4
+        desired = self._desired
+        for j in range(2, self._n):
+            d = desired[j]
+            xjd = us[d] if type(d) is int else d
+            zj = x[j] - xjd
+            z[j] = zj
+            uj = -(hk[j] + he[j] * chi[j]) * zj
+            u[j] = uj
+            us[j] = sat(uj, lo[j], hi[j])
+        # eq. 22, after use: χ̂ of this step shaped the command, the new one shapes the next
+        decay, gain = self._decay, self._gain
+        for v in range(self._n):
+            zv = z[v]
+            chi[v] = chi[v] * decay[v] + gain[v] * zv * zv
+        return [us[v] for v in self._real]
+
+    def diagnostics(self):
+        return {"z": list(self.z), "chi_hat": list(self.chi_hat), "u": list(self.u),
+                "u_sat": list(self.u_sat)}
+CONTROLLER = GRC
