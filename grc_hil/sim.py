@@ -206,3 +206,6 @@ def run(profile, controller: str = "grc", duration: float | None = None, seed: i
                      state_names=tuple(s.name for s in spec.states),
                      state_units=tuple(s.unit for s in spec.states),
                      command_names=spec.commands, command_limits=spec.command_limits)
+
+#: the bus `grc-hil sim` uses unless told otherwise
+DEFAULT_BUS = "inproc"
