@@ -44,13 +44,14 @@ def explain(profile, plant) -> list[str]:
 
 def run(args):
     from ..errors import ConfigError
-    from ..plants import build_plant
 
     results = []
     for path in args.profile:
         profile = load_profile(path)
         plant = None
         if profile.plant:
+            from ..plants import build_plant
+
             plant = build_plant(dict(profile.plant), profile.source, seed=0)
             missing = [s for s in profile.control.signals_used if s not in plant.outputs]
             if missing:
