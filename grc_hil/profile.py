@@ -336,7 +336,17 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
                    bus=raw.get("bus"), plant=MappingProxyType(plant), text=text)
 
 
-PROFILE_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "profiles")
+def data_dir(name: str) -> str:
+    """`profiles` or `drivers`: the checkout's folder, else the installed copy."""
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), name)
+    if os.path.isdir(here):
+        return here
+    import sys
+
+    return os.path.join(sys.prefix, "share", "grc-hil", name)
+
+
+PROFILE_DIR = data_dir("profiles")
 
 
 def resolve(path_or_name: str) -> str:
