@@ -1,0 +1,19 @@
+# Device kinds and the driver files that describe them on each bus.
+# `grc_hil.bus.open_bus(spec, kind)` looks the kind (or one of its aliases) up here:
+#   CAN buses use `dbc`, ecat-udp and pysoem use `image`.
+electric_drive:
+  aliases: [pmsm, universal_motor, eda, electric]
+  dbc: electric_drive.dbc
+  dbc_fd: electric_drive_fd.dbc
+  image: cia402_drive.yaml
+hydraulic_valve:
+  aliases: [hydraulic, hda, hydraulic_cylinder, hydraulic_motor]
+  dbc: hydraulic_valve.dbc
+  image: cia402_valve.yaml
+pneumatic_valve:
+  aliases: [pneumatic, pda, pneumatic_cylinder]
+  dbc: pneumatic_valve.dbc
+  image: cia402_pneumatic_valve.yaml
+joystick:
+  aliases: [j1939_joystick]
+  dbc: j1939_joystick.dbc
