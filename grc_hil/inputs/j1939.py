@@ -184,15 +184,20 @@ class J1939JoystickSource(JoystickSource):
         filt = [{"can_id": can_id(PGN_BJM1, source_address or 0, 0), "can_mask": mask,
                  "extended": True}]
         if self._own:
+            kw = parse_bus_spec(bus)
+            # Only kernel filters (SocketCAN) are safe here: python-can's software filter
+            # makes recv(timeout=0) return None after one rejected frame, which would
+            # leave frames queued. _handle() checks PGN and address in any case.
+            if kw["interface"] == "socketcan":
+                kw["can_filters"] = filt
             try:
-                self.bus = can.Bus(**parse_bus_spec(bus), can_filters=filt)
+                self.bus = can.Bus(**kw)
             except ConfigError:
                 raise
             except Exception as exc:  # python-can raises OSError, CanError, ValueError...
                 raise InputError(f"cannot open CAN bus {bus!r}: {exc}") from None
         else:
-            self.bus = bus
-            bus.set_filters(filt)
+            self.bus = bus  # shared with others: its filters are left alone
         self._state: JoystickState | None = None
 
     def poll(self, now: float) -> JoystickState | None:
