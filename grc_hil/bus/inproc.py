@@ -48,3 +48,18 @@ class InprocDevice(DeviceBus):
 def pair() -> tuple[InprocBus, InprocDevice]:
     link = _Link()
     return InprocBus(link), InprocDevice(link)
+
+
+# Named links let two sides opened separately (`open_bus("inproc:name=axis0", ...)` once
+# per side) find each other inside one process, as two ends of one virtual CAN channel do.
+_LINKS: dict[str, _Link] = {}
+
+
+def link(name: str = "default") -> _Link:
+    """The shared link of that name, created on first use."""
+    return _LINKS.setdefault(name, _Link())
+
+
+def release(name: str) -> None:
+    """Forget a named link (the next `link(name)` starts empty)."""
+    _LINKS.pop(name, None)

@@ -1,0 +1,556 @@
+"""EtherCAT frames in UDP (port 34980 = 0x88A4): a master and an emulated CiA 402 slave.
+
+Wire format (ETG.1000.4), all little-endian, carried as the UDP payload:
+
+* frame header, 2 bytes: length of the datagrams (11 bits), reserved (1 bit), type (4 bits,
+  1 = EtherCAT commands);
+* datagrams, each: cmd (1), idx (1), address (4; the 32-bit logical address for LRD/LWR/LRW),
+  len (2: 11 bits length, 3 reserved, C circulating, M more datagrams follow), irq (2),
+  data (len bytes), working counter (2).
+
+One LRW (cmd 12) datagram per cycle covers the slave's process image (``drivers/*.yaml``,
+see :mod:`grc_hil.bus.image`): the master writes the outputs, the slave takes them and puts
+its inputs into the same datagram, adding 1 to the working counter for the inputs it wrote
+and 2 for the outputs it read (3 for one slave that does both). ``idx`` carries the cycle
+counter mod 256: a reply with another idx is stale and discarded.
+
+:class:`EcatUdpBus` is the master (controller side): ``write()`` sends the cycle's LRW,
+``read()`` waits up to ``timeout_ms`` for its reply. :class:`EcatUdpSlave` is the emulated
+slave (device side): a UDP server on 127.0.0.1 that answers each LRW, runs the CiA 402 state
+machine and a fieldbus watchdog. It can be polled in the caller's thread (``serve_once``,
+``serve_pending``; lockstep simulation) or serve from its own thread (``start``).
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass
+
+from ..errors import InputError
+from . import cia402
+from .base import Bus, DeviceBus, Health, Sample
+from .image import ProcessImage
+
+PORT = 0x88A4            # 34980
+FRAME_TYPE_PDU = 1
+MAX_DATAGRAMS_LEN = 1498  # Ethernet payload 1500 minus the 2-byte frame header
+
+CMD = {"NOP": 0, "APRD": 1, "APWR": 2, "APRW": 3, "FPRD": 4, "FPWR": 5, "FPRW": 6, "BRD": 7,
+       "BWR": 8, "BRW": 9, "LRD": 10, "LWR": 11, "LRW": 12, "ARMW": 13, "FRMW": 14}
+LRW = CMD["LRW"]
+
+_DG_HDR = struct.Struct("<BBIHH")
+_U16 = struct.Struct("<H")
+
+
+class FrameError(ValueError):
+    """A frame that is not a well-formed EtherCAT command frame. ``reason`` names the kind."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+@dataclass(slots=True)
+class Datagram:
+    cmd: int
+    idx: int
+    address: int
+    data: bytes
+    irq: int = 0
+    wkc: int = 0
+    circulating: bool = False
+
+
+def encode_frame(datagrams: list[Datagram]) -> bytes:
+    """EtherCAT frame (header + datagrams) as sent in the UDP payload."""
+    parts = []
+    n = len(datagrams)
+    for i, d in enumerate(datagrams):
+        ln = len(d.data)
+        if ln > 0x7FF:
+            raise ValueError("datagram data longer than 2047 bytes")
+        lenf = ln | (0x4000 if d.circulating else 0) | (0x8000 if i < n - 1 else 0)
+        parts.append(_DG_HDR.pack(d.cmd, d.idx & 0xFF, d.address & 0xFFFFFFFF, lenf, d.irq))
+        parts.append(d.data)
+        parts.append(_U16.pack(d.wkc & 0xFFFF))
+    body = b"".join(parts)
+    if len(body) > MAX_DATAGRAMS_LEN:
+        raise ValueError(f"frame of {len(body)} bytes exceeds {MAX_DATAGRAMS_LEN}")
+    return _U16.pack(len(body) | (FRAME_TYPE_PDU << 12)) + body
+
+
+def decode_frame(buf: bytes) -> list[Datagram]:
+    """Parse one frame; raise :class:`FrameError` for anything malformed (never else)."""
+    n = len(buf)
+    if n < 2:
+        raise FrameError("truncated", f"{n} bytes, shorter than the frame header")
+    if n - 2 > MAX_DATAGRAMS_LEN:
+        raise FrameError("oversized", f"{n} bytes, longer than one EtherCAT frame")
+    hdr = buf[0] | (buf[1] << 8)
+    length, ftype = hdr & 0x7FF, hdr >> 12
+    if ftype != FRAME_TYPE_PDU:
+        raise FrameError("wrong_type", f"frame type {ftype}, expected 1 (EtherCAT commands)")
+    if length > n - 2:
+        raise FrameError("truncated", f"header says {length} bytes, {n - 2} present")
+    if length < n - 2:
+        raise FrameError("length", f"{n - 2 - length} bytes after the frame's {length}")
+    pos, end = 2, 2 + length
+    out = []
+    while True:
+        if pos + 12 > end:
+            raise FrameError("truncated", "datagram header cut short")
+        cmd, idx, adr, lenf, irq = _DG_HDR.unpack_from(buf, pos)
+        dlen = lenf & 0x7FF
+        if pos + 12 + dlen > end:
+            raise FrameError("truncated", f"datagram of {dlen} data bytes cut short")
+        data = bytes(buf[pos + 10:pos + 10 + dlen])
+        (wkc,) = _U16.unpack_from(buf, pos + 10 + dlen)
+        out.append(Datagram(cmd, idx, adr, data, irq, wkc, bool(lenf & 0x4000)))
+        pos += 12 + dlen
+        if not lenf & 0x8000:
+            break
+    if pos != end:
+        raise FrameError("length", f"{end - pos} bytes after the last datagram")
+    return out
+
+
+def _count_frame_error(h: Health, exc: FrameError) -> None:
+    h.decode_errors += 1
+    key = f"frame_{exc.reason}"
+    h.extra[key] = h.extra.get(key, 0) + 1
+
+
+def _resolve_ipv4(host: str) -> str:
+    try:
+        return socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)[0][4][0]
+    except (socket.gaierror, IndexError, UnicodeError) as exc:
+        raise InputError(f"ecat-udp: cannot resolve host {host!r}: {exc}") from None
+
+
+class EcatUdpBus(Bus):
+    """EtherCAT master over UDP (controller side).
+
+    ``write(commands, now)`` sends one LRW with the controlword the CiA 402 sequencer picks
+    and the commands (safe values unless the drive reports Operation enabled); ``read(now)``
+    waits up to ``timeout_ms`` for the reply with the same idx, checks the working counter
+    and takes the inputs. A missing reply is a lost cycle; replies with another idx are
+    stale. ``service`` (optional) is called while waiting, so a slave polled in the same
+    thread can answer (lockstep simulation). Drive state: ``health.extra['drive_state']``,
+    ``['statusword']``, ``['error_code']``, ``['enabled']``.
+    """
+
+    def __init__(self, image: ProcessImage, host: str = "127.0.0.1", port: int = PORT, *,
+                 timeout_ms: float = 5.0, bind: str | None = None, auto_enable: bool = True,
+                 expected_wkc: int | None = None, logical_address: int | None = None,
+                 service=None):
+        self.image = image
+        self.health = Health()
+        self.health.extra.update(drive_state="unknown", statusword=None, error_code=0,
+                                 enabled=False, refused_commands=0, not_available=0,
+                                 foreign_frames=0)
+        self.peer = (_resolve_ipv4(host), int(port))
+        self.timeout = float(timeout_ms) / 1000.0
+        self.expected_wkc = image.expected_wkc if expected_wkc is None else int(expected_wkc)
+        self.la = image.logical_address if logical_address is None else int(logical_address)
+        self.service = service
+        self.seq = cia402.MasterSequencer(auto_enable=auto_enable)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind((bind if bind is not None else
+                             ("127.0.0.1" if self.peer[0].startswith("127.") else ""), 0))
+        except OSError as exc:
+            self._sock.close()
+            raise InputError(f"ecat-udp: cannot bind the master socket: {exc.strerror}") from None
+        self._sock.setblocking(False)
+        self._cycle = 0
+        self._pending: int | None = None
+        self._last_commands: dict[str, float] = {}
+        self._samples: dict[str, Sample] = {}
+        self._cw_i = image.out_index("controlword")
+        self._mode_i = image.out_index("modes_of_operation")
+        self._sw_i = image.in_index("statusword")
+        self._err_i = image.in_index("error_code")
+        self._outs = [(image.outputs.index(e), e) for e in image.out_signals]
+        self._ins = [(image.inputs.index(e), e) for e in image.in_signals]
+        self._raw_out = [e.to_raw(e.safe) if e.signal else 0 for e in image.outputs]
+        if self._mode_i is not None:
+            self._raw_out[self._mode_i] = image.mode
+        self._hdr = _U16.pack((10 + image.size + 2) | (FRAME_TYPE_PDU << 12))
+        self._in_pad = bytes(image.in_size)
+
+    # -- cycle -------------------------------------------------------------------------
+    def _frame(self, idx: int, outputs: bytes) -> bytes:
+        return b"".join((self._hdr, _DG_HDR.pack(LRW, idx, self.la, self.image.size, 0),
+                         outputs, self._in_pad, b"\x00\x00"))
+
+    def write(self, commands: dict[str, float], now: float) -> None:
+        h = self.health
+        if self._pending is not None:
+            h.lost_cycles += 1           # the previous cycle's reply was never read
+            self._pending = None
+        self._last_commands = commands
+        raw = self._raw_out
+        if self._cw_i is not None:
+            raw[self._cw_i] = self.seq.controlword()
+        enabled = self.seq.state == cia402.OPERATION_ENABLED
+        for i, e in self._outs:
+            v = commands.get(e.name)
+            if v is None or not enabled:
+                raw[i] = e.to_raw(e.safe)
+                continue
+            v = float(v)
+            if not math.isfinite(v) or not e.in_range(v):
+                h.extra["refused_commands"] += 1   # never encoded: the safe value goes instead
+                raw[i] = e.to_raw(e.safe)
+                continue
+            raw[i] = e.to_raw(v)
+        idx = self._cycle & 0xFF
+        self._cycle += 1
+        try:
+            self._sock.sendto(self._frame(idx, self.image.pack_outputs(raw)), self.peer)
+        except OSError:
+            h.send_errors += 1
+            return
+        h.frames_out += 1
+        self._pending = idx
+
+    def read(self, now: float) -> dict[str, Sample]:
+        if self._pending is None:
+            # nothing in flight (first cycle, or after a send error): exchange once now
+            self.write(self._last_commands, now)
+        deadline = time.perf_counter() + self.timeout
+        sock = self._sock
+        while self._pending is not None:
+            if self.service is not None:
+                self.service()
+            try:
+                buf, addr = sock.recvfrom(65535)
+            except BlockingIOError:
+                remaining = deadline - time.perf_counter()
+                if remaining <= 0:
+                    self.health.lost_cycles += 1
+                    self._pending = None
+                    break
+                select.select([sock], [], [], min(remaining, 0.001) if self.service else remaining)
+                continue
+            except OSError:
+                # ICMP port unreachable surfaces here on Linux: no slave listening
+                self.health.send_errors += 1
+                continue
+            self._handle(buf, addr, now)
+        return dict(self._samples)
+
+    def _handle(self, buf: bytes, addr, now: float) -> None:
+        h = self.health
+        h.frames_in += 1
+        if addr != self.peer:
+            h.extra["foreign_frames"] += 1
+            return
+        try:
+            dgs = decode_frame(buf)
+        except FrameError as exc:
+            _count_frame_error(h, exc)
+            return
+        dg = None
+        for d in dgs:
+            if d.cmd == LRW and d.address == self.la and len(d.data) == self.image.size:
+                dg = d
+                break
+        if dg is None:
+            h.decode_errors += 1
+            h.extra["frame_unexpected"] = h.extra.get("frame_unexpected", 0) + 1
+            return
+        if dg.idx != self._pending:
+            h.stale_replies += 1
+            return
+        self._pending = None
+        if dg.wkc != self.expected_wkc:
+            h.wkc_errors += 1             # the slave did not process it: inputs not valid
+            return
+        raw = self.image.unpack_inputs(dg.data, self.image.out_size)
+        x = h.extra
+        if self._sw_i is not None:
+            sw = raw[self._sw_i]
+            st = self.seq.update(sw)
+            x["statusword"] = sw
+            x["drive_state"] = st
+            x["enabled"] = st == cia402.OPERATION_ENABLED
+        if self._err_i is not None:
+            x["error_code"] = raw[self._err_i]
+        samples = self._samples
+        for i, e in self._ins:
+            r = raw[i]
+            if r == e.na_raw:
+                x["not_available"] += 1
+                continue
+            v = e.to_value(r)
+            if not math.isfinite(v) or not e.in_range(v):
+                h.out_of_range += 1
+                continue
+            samples[e.name] = Sample(v, now)
+
+    # -- drive state -------------------------------------------------------------------
+    @property
+    def drive_state(self) -> str:
+        return self.seq.state
+
+    def fault_reset(self) -> None:
+        """Ask for a fault reset (rising edge of controlword bit 7) on the next cycles."""
+        self.seq.request_fault_reset()
+
+    def enable(self, timeout_s: float = 1.0, service=None, clock=time.monotonic) -> None:
+        """Sequence the controlword until the drive reports Operation enabled.
+
+        Resets a fault on the way. Raises InputError naming the state reached when the drive
+        does not get there within ``timeout_s``.
+        """
+        old = self.service
+        if service is not None:
+            self.service = service
+        self.seq.enable()
+        t0 = clock()
+        resets = 0
+        try:
+            while True:
+                now = clock()
+                self.write({}, now)
+                self.read(now)
+                st = self.seq.state
+                if st == cia402.OPERATION_ENABLED:
+                    return
+                if st == cia402.FAULT and resets < 3 and self.seq._reset_phase == 0:
+                    resets += 1
+                    self.seq.request_fault_reset()
+                if clock() - t0 > timeout_s:
+                    break
+                if self.service is None:
+                    time.sleep(0.001)
+        finally:
+            self.service = old
+        ec = self.health.extra.get("error_code") or 0
+        raise InputError(f"ecat-udp {self.peer[0]}:{self.peer[1]}: the drive did not reach "
+                         f"Operation enabled within {timeout_s:g} s (state {self.seq.state}, "
+                         f"error code {ec:#06x}, {self.health.lost_cycles} lost cycles)")
+
+    def close(self) -> None:
+        try:
+            self._sock.close()
+        except OSError:
+            pass
+
+
+class EcatUdpSlave(DeviceBus):
+    """Emulated EtherCAT slave with the CiA 402 state machine and a fieldbus watchdog.
+
+    Commands reach the plant only in Operation enabled with the image's mode of operation;
+    otherwise :meth:`read_commands` returns the safe values. Commands outside the image's
+    [min, max] are clamped and counted; non-finite ones are not taken. The watchdog arms at
+    the first valid frame: no valid frame for ``watchdog_ms`` (measured on the ``now`` given
+    to :meth:`read_commands`, or the monotonic clock in thread mode) puts the drive into
+    Fault (error code 0x8130) with safe outputs until a fault reset.
+    """
+
+    def __init__(self, image: ProcessImage, host: str = "127.0.0.1", port: int = PORT, *,
+                 watchdog_ms: float = 100.0, logical_address: int | None = None):
+        self.image = image
+        self.health = Health()
+        self.health.extra.update(drive_state=cia402.NOT_READY, watchdog_trips=0,
+                                 unaddressed=0, mode_mismatch=0, sensor_not_available=0)
+        self.la = image.logical_address if logical_address is None else int(logical_address)
+        self.watchdog = float(watchdog_ms) / 1000.0
+        self.sm = cia402.DriveStateMachine()
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind((_resolve_ipv4(host), int(port)))
+        except OSError as exc:
+            self._sock.close()
+            raise InputError(f"ecat-udp: cannot listen on {host}:{port}: {exc.strerror}") from None
+        self._sock.setblocking(False)
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._sw_i = image.in_index("statusword")
+        self._err_i = image.in_index("error_code")
+        self._md_i = image.in_index("modes_of_operation_display")
+        self._cw_i = image.out_index("controlword")
+        self._mode_i = image.out_index("modes_of_operation")
+        self._outs = [(image.outputs.index(e), e) for e in image.out_signals]
+        self._ins = [(image.inputs.index(e), e) for e in image.in_signals]
+        self._raw_in = [e.na_raw if e.signal and e.na_raw is not None else 0 for e in image.inputs]
+        self._received: dict[str, float] = {}
+        self._mode = None
+        self._valid = 0
+        self._wd_count = 0
+        self._wd_since: float | None = None
+        self._stamp_count = -1
+        self._stamp = 0.0
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self._sock.getsockname()
+
+    # -- frames ------------------------------------------------------------------------
+    def _handle(self, buf: bytes, addr) -> None:
+        h = self.health
+        h.frames_in += 1
+        try:
+            dgs = decode_frame(buf)
+        except FrameError as exc:
+            _count_frame_error(h, exc)
+            return                          # a real slave drops a broken frame
+        img = self.image
+        for d in dgs:
+            if not (d.cmd == LRW and d.address == self.la and len(d.data) == img.size):
+                h.extra["unaddressed"] += 1  # passes through untouched, WKC unchanged
+                continue
+            with self._lock:
+                self._take_outputs(img.unpack_outputs(d.data))
+                raw = self._raw_in
+                if self._sw_i is not None:
+                    raw[self._sw_i] = self.sm.statusword()
+                if self._err_i is not None:
+                    raw[self._err_i] = self.sm.error_code
+                if self._md_i is not None:
+                    raw[self._md_i] = self._mode if self._mode is not None else 0
+                d.data = d.data[:img.out_size] + img.pack_inputs(raw)
+                self._valid += 1
+            d.wkc = (d.wkc + 3) & 0xFFFF     # +1 inputs written, +2 outputs read
+        try:
+            self._sock.sendto(encode_frame(dgs), addr)
+            h.frames_out += 1
+        except (OSError, ValueError):
+            h.send_errors += 1
+
+    def _take_outputs(self, raw) -> None:
+        h = self.health
+        if self._mode_i is not None:
+            self._mode = raw[self._mode_i]
+        if self._cw_i is not None:
+            self.sm.process(raw[self._cw_i])
+        h.extra["drive_state"] = self.sm.state
+        for i, e in self._outs:
+            v = e.to_value(raw[i])
+            if not math.isfinite(v):
+                h.out_of_range += 1
+                continue
+            if not e.in_range(v):
+                h.out_of_range += 1          # never applied as is: clamped to the image range
+                v = min(max(v, e.lo), e.hi)
+            self._received[e.name] = v
+
+    def serve_once(self, timeout: float = 0.0) -> bool:
+        """Wait up to ``timeout`` s for one frame and answer it. True if one was handled."""
+        try:
+            buf, addr = self._sock.recvfrom(65535)
+        except BlockingIOError:
+            if timeout <= 0:
+                return False
+            r, _, _ = select.select([self._sock], [], [], timeout)
+            if not r:
+                return False
+            try:
+                buf, addr = self._sock.recvfrom(65535)
+            except (BlockingIOError, OSError):
+                return False
+        except OSError:
+            return False
+        self._handle(buf, addr)
+        return True
+
+    def serve_pending(self, limit: int = 64) -> int:
+        """Answer every frame already queued (non-blocking, at most ``limit``)."""
+        n = 0
+        while n < limit and self.serve_once(0.0):
+            n += 1
+        return n
+
+    def check_watchdog(self, now: float) -> None:
+        with self._lock:
+            if self._valid != self._wd_count:
+                self._wd_count = self._valid
+                self._wd_since = now
+            elif self._wd_since is not None and now - self._wd_since > self.watchdog:
+                self._wd_since = None       # re-armed by the next valid frame
+                if self.sm.state not in (cia402.FAULT, cia402.FAULT_REACTION):
+                    self.sm.fault(cia402.ERR_FIELDBUS)
+                    self.health.timeouts += 1
+                    self.health.extra["watchdog_trips"] += 1
+            if self.sm.state == cia402.FAULT_REACTION:
+                self.sm.step()
+            self.health.extra["drive_state"] = self.sm.state
+
+    def inject_fault(self, code: int = cia402.ERR_GENERIC) -> None:
+        with self._lock:
+            self.sm.fault(code)
+
+    # -- DeviceBus ---------------------------------------------------------------------
+    def read_commands(self, now: float) -> dict[str, Sample]:
+        if self._thread is None:
+            self.serve_pending()
+            self.check_watchdog(now)
+        with self._lock:
+            if self._valid != self._stamp_count:
+                self._stamp_count = self._valid
+                self._stamp = now
+            active = self.sm.enabled and (self._mode_i is None or self._mode == self.image.mode)
+            if self.sm.enabled and not active:
+                self.health.extra["mode_mismatch"] += 1
+            out = {}
+            for _, e in self._outs:
+                if active and e.name in self._received:
+                    out[e.name] = Sample(self._received[e.name], self._stamp)
+                else:
+                    out[e.name] = Sample(e.safe, now)   # safe outputs are always current
+            return out
+
+    def write_sensors(self, values: dict[str, float], now: float) -> None:
+        with self._lock:
+            raw = self._raw_in
+            for i, e in self._ins:
+                v = values.get(e.name)
+                if v is not None:
+                    v = float(v)
+                    if e.period and math.isfinite(v):
+                        v = e.lo + math.fmod(v - e.lo, e.period)
+                        if v < e.lo:
+                            v += e.period
+                    if math.isfinite(v) and e.in_range(v):
+                        raw[i] = e.to_raw(v)
+                        continue
+                    self.health.extra["sensor_not_available"] += 1
+                raw[i] = e.na_raw if e.na_raw is not None else math.nan
+
+    # -- thread mode -------------------------------------------------------------------
+    def start(self) -> None:
+        """Serve frames and run the watchdog from a daemon thread (separate-process emulator)."""
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self.serve_forever, name="ecat-udp-slave",
+                                        daemon=True)
+        self._thread.start()
+
+    def serve_forever(self) -> None:
+        while not self._stop.is_set():
+            self.serve_once(0.01)
+            self.check_watchdog(time.monotonic())
+
+    def stop(self) -> None:
+        t = self._thread
+        if t is not None:
+            self._stop.set()
+            t.join(timeout=2.0)
+            self._thread = None
+
+    def close(self) -> None:
+        self.stop()
+        try:
+            self._sock.close()
+        except OSError:
+            pass

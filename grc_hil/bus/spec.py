@@ -1,0 +1,238 @@
+"""Bus specs: which driver, on which interface, with which device description.
+
+A spec is a string ``KIND[:KEY=VALUE,KEY=VALUE...]`` (command line) or the equivalent
+mapping (``bus:`` section of a profile or config)::
+
+    virtual:channel=grc0                      python-can virtual bus (in-process)
+    socketcan:channel=vcan0,fd=true           any python-can interface by name ...
+    pcan:channel=PCAN_USBBUS1,bitrate=500000  ... with its keyword arguments
+    can:interface=kvaser,channel=0            the same, interface as a key
+    ecat-udp:host=127.0.0.1,port=34980,timeout_ms=5
+    pysoem:ifname=eth0
+    inproc:name=axis0                         the in-process seam (no frames)
+
+    bus: {kind: can, interface: virtual, channel: grc0, dbc: drivers/electric_drive.dbc}
+
+Values are ``true``/``false``, integers (``0x`` hex too), floats or strings. Keys every CAN
+spec understands besides python-can's own: ``dbc``, ``id_offset``, ``node``, ``max_frames``,
+``send_timeout``, ``brs``. ecat-udp: ``host``, ``port``, ``bind``, ``timeout_ms``,
+``image``, ``logical_address``, ``expected_wkc``, ``watchdog_ms``, ``auto_enable``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import yaml
+
+from ..errors import ConfigError
+
+CAN_KINDS_EXTRA = ("can",)
+OTHER_KINDS = ("inproc", "ecat-udp", "pysoem")
+
+
+def drivers_dir() -> str:
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                        "drivers")
+    if os.path.isdir(here):
+        return here
+    import sys
+
+    return os.path.join(sys.prefix, "share", "grc-hil", "drivers")
+
+
+def _can_interfaces() -> frozenset[str]:
+    try:
+        import can.interfaces
+
+        return frozenset(can.interfaces.VALID_INTERFACES)
+    except Exception:  # pragma: no cover - python-can is a dependency
+        return frozenset({"virtual", "socketcan", "pcan", "kvaser"})
+
+
+@dataclass
+class BusSpec:
+    """A parsed spec: ``kind`` is can, ecat-udp, pysoem or inproc."""
+
+    kind: str
+    options: dict = field(default_factory=dict)
+    text: str = ""
+
+    @property
+    def source(self) -> str:
+        return f"bus spec {self.text!r}" if self.text else "bus spec"
+
+
+def _value(text: str):
+    t = text.strip()
+    low = t.lower()
+    if low in ("true", "yes", "on"):
+        return True
+    if low in ("false", "no", "off"):
+        return False
+    try:
+        return int(t, 0)
+    except ValueError:
+        pass
+    try:
+        return float(t)
+    except ValueError:
+        return t
+
+
+def parse_spec(spec, source: str | None = None) -> BusSpec:
+    """Parse a spec string or mapping into a :class:`BusSpec` (ConfigError when bad)."""
+    if isinstance(spec, BusSpec):
+        return spec
+    if isinstance(spec, str):
+        text = spec.strip()
+        src = source or f"bus spec {text!r}"
+        if not text:
+            raise ConfigError(src, "", "empty bus spec")
+        kind, _, rest = text.partition(":")
+        kind = kind.strip().lower()
+        opts: dict = {}
+        if rest.strip():
+            for item in rest.split(","):
+                if not item.strip():
+                    raise ConfigError(src, "", "empty item (two commas in a row?)")
+                key, eq, val = item.partition("=")
+                key = key.strip()
+                if not eq or not key:
+                    raise ConfigError(src, key or item, f"expected KEY=VALUE, got {item.strip()!r}")
+                if key in opts:
+                    raise ConfigError(src, key, "given twice")
+                opts[key] = _value(val)
+        return _normalise(kind, opts, text, src)
+    if isinstance(spec, dict):
+        src = source or "bus spec"
+        opts = dict(spec)
+        kind = opts.pop("kind", None)
+        if kind is None:
+            if "interface" in opts:
+                kind = "can"
+            else:
+                raise ConfigError(src, "kind", "missing: can, ecat-udp, pysoem or inproc")
+        if not isinstance(kind, str):
+            raise ConfigError(src, "kind", f"must be a string, got {kind!r}")
+        for k in opts:
+            if not isinstance(k, str):
+                raise ConfigError(src, str(k), "keys must be strings")
+        return _normalise(kind.lower(), opts, "", src)
+    raise ConfigError(source or "bus spec", "", f"expected a string or a mapping, got {type(spec).__name__}")
+
+
+def _normalise(kind: str, opts: dict, text: str, src: str) -> BusSpec:
+    ifaces = _can_interfaces()
+    if kind in ("ecat", "ecat_udp", "ethercat-udp"):
+        kind = "ecat-udp"
+    if kind == "soem":
+        kind = "pysoem"
+    if kind in OTHER_KINDS:
+        pass
+    elif kind == "can":
+        iface = opts.get("interface")
+        if not isinstance(iface, str) or not iface:
+            raise ConfigError(src, "interface", "a can bus needs interface=NAME (virtual, socketcan, "
+                                                "pcan, kvaser, ...)")
+        if iface not in ifaces:
+            raise ConfigError(src, "interface", f"unknown python-can interface {iface!r}; "
+                                                f"known: {', '.join(sorted(ifaces))}")
+    elif kind in ifaces:
+        if "interface" in opts and opts["interface"] != kind:
+            raise ConfigError(src, "interface", f"conflicts with the kind {kind!r}")
+        opts["interface"] = kind
+        kind = "can"
+    else:
+        raise ConfigError(src, "kind", f"unknown bus kind {kind!r}; expected inproc, ecat-udp, "
+                                       f"pysoem, can or a python-can interface "
+                                       f"({', '.join(sorted(ifaces))})")
+    if kind == "can" and opts.get("interface") == "udp_multicast":
+        raise ConfigError(src, "interface", "udp_multicast is not supported (it leaves the host); "
+                                            "use virtual for in-process buses")
+    spec = BusSpec(kind, opts, text)
+    _check_types(spec, src)
+    return spec
+
+
+_INT_KEYS = {"id_offset", "max_frames", "port", "timeout_ms", "watchdog_ms", "logical_address",
+             "expected_wkc", "bitrate", "data_bitrate"}
+_FLOAT_KEYS = {"send_timeout", "enable_timeout_s"}
+_BOOL_KEYS = {"fd", "brs", "auto_enable", "receive_own_messages"}
+
+
+def _check_types(spec: BusSpec, src: str) -> None:
+    for k, v in spec.options.items():
+        if k in _INT_KEYS and (isinstance(v, bool) or not isinstance(v, int)):
+            raise ConfigError(src, k, f"must be an integer, got {v!r}")
+        if k in _FLOAT_KEYS and (isinstance(v, bool) or not isinstance(v, (int, float))):
+            raise ConfigError(src, k, f"must be a number, got {v!r}")
+        if k in _BOOL_KEYS and not isinstance(v, bool):
+            raise ConfigError(src, k, f"must be true or false, got {v!r}")
+    o = spec.options
+    for k in ("port",):
+        if k in o and not 0 <= o[k] <= 65535:
+            raise ConfigError(src, k, f"must be 0..65535, got {o[k]}")
+    for k in ("timeout_ms", "watchdog_ms", "max_frames"):
+        if k in o and o[k] <= 0:
+            raise ConfigError(src, k, f"must be > 0, got {o[k]}")
+    if "id_offset" in o and o["id_offset"] < 0:
+        raise ConfigError(src, "id_offset", f"must be >= 0, got {o['id_offset']}")
+
+
+# -- device descriptions --------------------------------------------------------------
+
+def load_devices() -> dict:
+    path = os.path.join(drivers_dir(), "devices.yaml")
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = yaml.safe_load(f) or {}
+    except OSError as exc:
+        raise ConfigError(path, "", f"cannot read: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(path, "", f"not valid YAML: {exc}") from None
+    return data
+
+
+def device_files(kind_or_map, spec: BusSpec, src: str) -> dict:
+    """{'dbc': path, 'image': path} for a device kind, a file path or a mapping."""
+    out: dict = {}
+    if isinstance(kind_or_map, dict):
+        out.update({k: v for k, v in kind_or_map.items() if k in ("dbc", "dbc_fd", "image")})
+    elif isinstance(kind_or_map, str) and kind_or_map.endswith(".dbc"):
+        out["dbc"] = kind_or_map
+    elif isinstance(kind_or_map, str) and kind_or_map.endswith((".yaml", ".yml")):
+        out["image"] = kind_or_map
+    elif isinstance(kind_or_map, str):
+        devices = load_devices()
+        entry = devices.get(kind_or_map)
+        if entry is None:
+            for name, e in devices.items():
+                if kind_or_map in (e or {}).get("aliases", ()):
+                    entry = e
+                    break
+        if entry is None:
+            raise ConfigError(src, "device", f"unknown device kind {kind_or_map!r}; known: "
+                                             f"{', '.join(sorted(devices))} (or give dbc=/image=)")
+        out.update({k: v for k, v in entry.items() if k in ("dbc", "dbc_fd", "image")})
+    elif kind_or_map is not None:
+        raise ConfigError(src, "device", f"expected a device kind or a file, got {kind_or_map!r}")
+    if spec.options.get("fd") and "dbc_fd" in out:
+        out["dbc"] = out["dbc_fd"]
+    for k in ("dbc", "image"):
+        if k in spec.options:
+            out[k] = spec.options[k]
+    for k in ("dbc", "image"):
+        if k in out:
+            out[k] = _resolve(str(out[k]), src, k)
+    return out
+
+
+def _resolve(path: str, src: str, key: str) -> str:
+    if os.path.isabs(path) or os.path.exists(path):
+        return path
+    cand = os.path.join(drivers_dir(), os.path.basename(path) if path.startswith("drivers/") else path)
+    if os.path.exists(cand):
+        return cand
+    raise ConfigError(src, key, f"file not found: {path} (also looked in {drivers_dir()})")
