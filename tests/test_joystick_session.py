@@ -303,3 +303,28 @@ def test_feed_adapter_shapes_and_deadmans():
     feed.sample = FeedSample(1.0, t + 0.003, enable=False)
     ref.sample(t + 0.003)
     assert ref.deadman == "enable_released"
+
+
+# -- sim --joystick FILE: the profile's shaping, fed by the file -------------------------------
+
+
+def _profile(section):
+    from types import SimpleNamespace
+    return SimpleNamespace(source="wheel.yaml", reference_section=section)
+
+
+def test_session_reference_uses_profile_shaping_and_limits():
+    from grc_hil.inputs import session_reference
+
+    prof = _profile({"kind": "velocity", "points": [[0, 0]],
+                     "joystick": {"axis": 1, "invert": True, "enable_button": 0, "expo": 0.3},
+                     "limits": {"velocity": [-2.0, 2.0], "a_max": 8.0}})
+    ref = session_reference(EXP2, prof)
+    assert ref.duration == pytest.approx(62.0)
+    assert (ref.params.v_max, ref.params.a_max, ref.params.axis, ref.params.invert) == (2.0, 8.0, 1, True)
+    with pytest.raises(ConfigError) as ei:
+        session_reference(EXP2, _profile({"kind": "velocity", "joystick": {"axis": 1}}))
+    assert ei.value.source == "wheel.yaml" and ei.value.path == "reference.joystick.v_max"
+    with pytest.raises(ConfigError) as ei:
+        session_reference(DATA / "nope.jsonl", prof)
+    assert "not found" in ei.value.message

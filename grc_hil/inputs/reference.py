@@ -20,6 +20,12 @@ class JoystickReference:
         self.params = params
         self.shaper = Shaper(params, x0)
 
+    @property
+    def duration(self) -> float:
+        """Length of a replayed session (0 for live sources, which have no end)."""
+        session = getattr(self.source, "session", None)
+        return session.duration if session is not None else 0.0
+
     def start(self, t: float, x0: float = 0.0) -> None:
         """Begin at time t from position x0 (the measured position: no initial step)."""
         self.shaper.reset(x0, t)
@@ -67,3 +73,54 @@ def build_joystick_reference(cfg: dict | JoystickConfig, source: str = "config",
     src = make_source(jc.source, feed_factory=feed_factory, base_dir=base_dir, origin=source,
                       keypath=f"{keypath}.source")
     return JoystickReference(src, jc.params, x0)
+
+
+_PROFILE_COMMON = {"error_state", "limits", "remote"}
+
+
+def session_reference(path, profile, *, x0: float = 0.0, **overrides) -> JoystickReference:
+    """`grc-hil sim PROFILE --joystick FILE`: the profile's joystick shaping fed by a file.
+
+    The shaping comes from the profile's `reference:` section: either the section itself
+    (`kind: joystick`) or its `joystick:` sub-mapping (a trajectory profile that can also
+    be driven by a joystick). Its `source` is replaced by the file. v_max / a_max default
+    to `reference.limits` (`v_max`/`velocity`, `a_max`/`acceleration`: a number or
+    [lo, hi]) when the joystick mapping does not give them."""
+    import os
+
+    from ..errors import ConfigError
+
+    section = dict(getattr(profile, "reference_section", None) or {})
+    src_name = getattr(profile, "source", "profile")
+    if section.get("kind") == "joystick":
+        jcfg = {k: v for k, v in section.items() if k not in _PROFILE_COMMON}
+        keypath = "reference"
+    else:
+        jcfg = section.get("joystick")
+        keypath = "reference.joystick"
+        if jcfg is None:
+            jcfg = {}
+        if not isinstance(jcfg, dict):
+            raise ConfigError(src_name, keypath, "expected a mapping of joystick shaping settings")
+        jcfg = dict(jcfg)
+    jcfg.update(overrides)
+    jcfg.pop("source", None)
+    limits = section.get("limits") or {}
+    v_max = a_max = None
+    if isinstance(limits, dict):
+        v_max = _limit(limits, ("v_max", "velocity"))
+        a_max = _limit(limits, ("a_max", "acceleration"))
+    # the --joystick path is relative to the working directory, like any argument
+    return build_joystick_reference(jcfg, src_name, keypath, v_max=v_max, a_max=a_max,
+                                    source_override={"kind": "file", "path": os.fspath(path)},
+                                    x0=x0)
+
+
+def _limit(limits: dict, names) -> float | None:
+    for n in names:
+        v = limits.get(n)
+        if isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(q, (int, float)) for q in v):
+            return float(min(abs(v[0]), abs(v[1])))
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            return float(abs(v))
+    return None
