@@ -243,6 +243,10 @@ def _record_jsonl(kind: str, dev: str, args) -> dict:
     finally:
         source.close()
     if n_axes is None:
+        try:
+            os.remove(args.out)  # no header was written: leave no file that cannot be loaded
+        except OSError:
+            pass
         raise InputError(f"{dev}: no input received; nothing recorded in {args.out}")
     return {"out": args.out, "format": "jsonl", "snapshots": n, "duration_s": time.monotonic() - t0,
             "input": source.health.as_dict()}
