@@ -71,17 +71,15 @@ class Stat:
         """Quantile q (0..1) of every value since start, from the histogram (≤ 1 % error)."""
         if self.count == 0:
             return math.nan
-        rank = q * self.count
-        acc = 0
-        for b, c in enumerate(self._hist):
-            acc += c
-            if acc >= rank and c:
-                if b == 0:
-                    return min(self.max, _HIST_MIN)
-                # geometric centre of the bin, confined to the observed range
-                centre = _HIST_MIN * _HIST_RATIO ** (b - 0.5)
-                return min(max(centre, self.min), self.max)
-        return self.max
+        cum = np.cumsum(self._hist)
+        b = int(np.searchsorted(cum, q * self.count, side="left"))
+        if b >= _HIST_BINS:
+            return self.max
+        if b == 0:
+            return min(self.max, _HIST_MIN)
+        # geometric centre of the bin, confined to the observed range
+        centre = _HIST_MIN * _HIST_RATIO ** (b - 0.5)
+        return min(max(centre, self.min), self.max)
 
     def summary(self) -> dict:
         """min/mean/p50/p99/max over the window and since start (seconds)."""

@@ -1,0 +1,353 @@
+"""Cyclic executive: deadlines, overrun policies, limits, publish, timing statistics.
+
+The fakes defined here (FakeBus, FakeController, make_axis) are shared by the other
+loop/safety/rt test files.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from grc_hil.bus.base import Health, Sample
+from grc_hil.bus.inproc import pair
+from grc_hil.errors import ConfigError
+from grc_hil.loop import (AxisPorts, FakeClock, ListSink, Loop, LoopConfig, ThreadedSink,
+                          limit)
+from grc_hil.safety import AxisState, SafetyConfig
+from grc_hil.timing import Stat
+
+
+# ---------------------------------------------------------------------------------------
+# fakes
+class FakeBus:
+    """Controller-side bus: every read returns each value in `values` stamped `now` (fresh),
+    except signals in `stale` (stamped `stale_at`) and `missing` (absent)."""
+
+    def __init__(self, values=None):
+        self.values = dict(values or {"position": 0.0, "velocity": 0.0})
+        self.stale: set[str] = set()
+        self.stale_at = -1e9
+        self.missing: set[str] = set()
+        self.health = Health()
+        self.writes: list[tuple[float, dict]] = []
+        self.read_raises: Exception | None = None
+        self.write_raises: Exception | None = None
+        self.closed = False
+
+    def read(self, now):
+        if self.read_raises is not None:
+            raise self.read_raises
+        self.health.frames_in += 1
+        return {k: Sample(v, self.stale_at if k in self.stale else now)
+                for k, v in self.values.items() if k not in self.missing}
+
+    def write(self, commands, now):
+        if self.write_raises is not None:
+            raise self.write_raises
+        self.health.frames_out += 1
+        self.writes.append((now, dict(commands)))
+
+    def close(self):
+        self.closed = True
+
+
+class FakeController:
+    """u = gain·(x_d − x1) + integral; records calls and resets. `cost` advances a fake clock
+    per update (work), `output` overrides the returned value."""
+
+    def __init__(self, gain=2.0, clock=None, cost=0.0, n=1):
+        self.gain = gain
+        self.clock = clock
+        self.cost = cost
+        self.n = n
+        self.integral = 0.0
+        self.resets = 0
+        self.calls: list[tuple[list, tuple]] = []
+        self.output = None
+        self.raises = None
+        self.cost_at: dict[int, float] = {}
+
+    def update(self, x, ref):
+        if self.clock is not None:
+            self.clock.advance(self.cost_at.get(len(self.calls), self.cost))
+        self.calls.append((list(x), tuple(ref)))
+        if self.raises is not None:
+            raise self.raises
+        if self.output is not None:
+            return list(self.output)
+        self.integral += 0.1
+        return [self.gain * (ref[0] - x[0]) + self.integral] * self.n
+
+    def reset(self):
+        self.resets += 1
+        self.integral = 0.0
+
+    def diagnostics(self):
+        return {"integral": self.integral}
+
+
+def make_axis(name="a", bus=None, controller=None, *, limits=(-10.0, 10.0), safe=0.5,
+              max_age=0.05, group=None, autostart=True, safety=None, ref=None):
+    bus = bus if bus is not None else FakeBus()
+    controller = controller if controller is not None else FakeController()
+    return AxisPorts(
+        name=name, bus=bus,
+        state=lambda s: [s["position"].value, s["velocity"].value],
+        controller=controller,
+        reference=ref or (lambda t: (1.0, 0.0, 0.0)),
+        commands=["voltage"], u_min=[limits[0]], u_max=[limits[1]],
+        safe={"voltage": safe}, max_age={"position": max_age, "velocity": max_age},
+        group=group, autostart=autostart, safety=safety or SafetyConfig())
+
+
+def make_loop(axes, rate=1000.0, clock=None, sinks=(), **cfg):
+    clock = clock or FakeClock()
+    cfg.setdefault("spin_s", 50e-6)
+    return Loop(axes, LoopConfig(rate_hz=rate, **cfg), clock=clock, sinks=list(sinks)), clock
+
+
+# ---------------------------------------------------------------------------------------
+# deadlines
+def test_deadlines_are_absolute_over_hours_with_jitter():
+    """12 h at 2 Hz with random late wake-ups of up to half a period: the cycle count is
+    exact and cycle k is scheduled at start + k·period (no accumulated drift; a loop
+    scheduling `now + period` would lose about a fifth of its cycles here)."""
+    rng = random.Random(1)
+    clock = FakeClock(start=5000.0, jitter=lambda: rng.uniform(0.0, 0.25))
+    deadlines = []
+
+    class Rec:
+        def offer(self, r):
+            if r["kind"] == "cycle":
+                deadlines.append((r["k"], r["stamp"] - r["wake_latency"], r["wake_latency"]))
+            return True
+
+        def close(self):
+            pass
+
+    loop, _ = make_loop([make_axis(max_age=1.0)], rate=2.0, clock=clock, sinks=[Rec()],
+                        spin_s=0.0, status_interval_s=600.0)
+    hours = 12
+    loop.run(duration_s=hours * 3600.0)
+    n = hours * 3600 * 2
+    assert loop.timing.cycles == n
+    assert loop.timing.missed == 0 and loop.timing.overruns == 0
+    assert [k for k, _, _ in deadlines] == list(range(n))
+    start = loop._start
+    assert max(abs(d - (start + k * 0.5)) for k, d, _ in deadlines) < 1e-9
+    assert min(lat for _, _, lat in deadlines) >= 0.0
+    # the last cycle starts within one period of its nominal time, not hours late
+    assert clock.now() - (start + (n - 1) * 0.5) < 0.5
+
+
+def test_wake_is_exactly_on_deadline_when_jitter_within_spin_window():
+    rng = random.Random(2)
+    clock = FakeClock(start=0.0, jitter=lambda: rng.uniform(0.0, 40e-6))
+    sink = ListSink()
+    loop, _ = make_loop([make_axis()], rate=1000.0, clock=clock, sinks=[sink], spin_s=50e-6)
+    loop.run(max_cycles=20000)
+    cyc = sink.of("cycle")
+    assert len(cyc) == 20000
+    start = loop._start
+    assert all(r["stamp"] == start + r["k"] * 1e-3 for r in cyc)
+    assert all(r["wake_latency"] == 0.0 for r in cyc)
+    assert all(r["t"] == r["k"] * 1e-3 for r in cyc)
+
+
+def _overrun_loop(policy, **kw):
+    clock = FakeClock(start=0.0)
+    ctl = FakeController(clock=clock)
+    loop, _ = make_loop([make_axis(controller=ctl)], rate=1000.0, clock=clock, spin_s=0.0,
+                        overrun=policy, **kw)
+    # axis is RUNNING from cycle 1 (INIT→READY at 0, READY→RUNNING at 1); the 10th update
+    # takes 5.5 periods
+    ctl.cost_at[10] = 5.5e-3
+    loop.run(duration_s=0.1)
+    return loop
+
+
+def test_overrun_skip_counts_missed_deadlines():
+    loop = _overrun_loop("skip")
+    t = loop.timing
+    assert (t.overruns, t.missed, t.cycles, t.late) == (1, 5, 95, 0)
+
+
+def test_overrun_catch_up_runs_late_cycles_at_once():
+    loop = _overrun_loop("catch_up")
+    t = loop.timing
+    # cycles 12..15 run back to back at 16.5 ms: four of them end after their next deadline
+    assert (t.overruns, t.missed, t.cycles) == (5, 0, 100)
+    assert t.late == 4
+
+
+def test_overrun_catch_up_bounded_by_catch_up_max():
+    loop = _overrun_loop("catch_up", catch_up_max=2)
+    t = loop.timing
+    assert t.missed == 3 and t.cycles == 97
+
+
+def test_overrun_log_is_rate_limited(caplog):
+    clock = FakeClock(start=0.0)
+    ctl = FakeController(clock=clock, cost=1.5e-3)    # every cycle overruns
+    loop, _ = make_loop([make_axis(controller=ctl)], rate=1000.0, clock=clock, spin_s=0.0)
+    with caplog.at_level("WARNING", logger="grc_hil.loop"):
+        loop.run(duration_s=5.0)
+    msgs = [r.getMessage() for r in caplog.records if "overrun" in r.getMessage()]
+    assert loop.timing.overruns > 1000
+    assert 3 <= len(msgs) <= 6       # about one per second of (fake) time
+    assert "suppressed" in msgs[1]
+
+
+# ---------------------------------------------------------------------------------------
+# limits, safe command, records
+def test_limit_clips_and_replaces_nonfinite():
+    out, nclip, nbad = limit([20.0, -20.0, math.nan, math.inf, 1.0],
+                             [-10] * 5, [10] * 5, [0.5, 0.5, 0.25, 0.75, 0.5])
+    assert out == [10.0, -10.0, 0.25, 0.75, 1.0]
+    assert (nclip, nbad) == (2, 2)
+
+
+def test_commands_clipped_before_write_regardless_of_controller():
+    bus = FakeBus()
+    ctl = FakeController()
+    ctl.output = [1e6]
+    loop, _ = make_loop([make_axis(bus=bus, controller=ctl, limits=(-12.0, 12.0))])
+    loop.run(max_cycles=50)
+    vals = [c["voltage"] for _, c in bus.writes]
+    assert max(vals) == 12.0 and all(-12.0 <= v <= 12.0 for v in vals)
+    # before RUNNING and after stop: the safe command
+    assert vals[0] == 0.5 and vals[-1] == 0.5
+
+
+def test_state_sequence_and_controller_reset_on_running():
+    sink = ListSink()
+    ctl = FakeController()
+    loop, _ = make_loop([make_axis(controller=ctl)], sinks=[sink])
+    loop.run(max_cycles=10)
+    states = [r["axes"]["a"]["state"] for r in sink.of("cycle")]
+    assert states[:3] == ["READY", "RUNNING", "RUNNING"]
+    assert ctl.resets == 1
+    # reference time starts at 0 on entry to RUNNING
+    t_ctrl = [r["axes"]["a"]["t_ctrl"] for r in sink.of("cycle")]
+    assert t_ctrl[0] is None and t_ctrl[1] == 0.0 and t_ctrl[2] == pytest.approx(1e-3)
+    assert sink.closed
+    assert loop.axis_state("a") is AxisState.STOPPING
+    ev = [(e["axis"], e["code"]) for e in sink.of("event")]
+    assert ev[:2] == [("a", "ready"), ("a", "running")] and ev[-1] == ("a", "stopping")
+
+
+def test_record_contents():
+    sink = ListSink()
+    loop, _ = make_loop([make_axis()], sinks=[sink])
+    loop.run(max_cycles=5)
+    r = sink.of("cycle")[-1]
+    assert r["schema"] == "grc.loop.cycle/1"
+    a = r["axes"]["a"]
+    assert a["x"] == [0.0, 0.0] and a["ref"] == [1.0, 0.0, 0.0]
+    assert set(a["u"]) == {"voltage"} and a["sensors"] == {"position": 0.0, "velocity": 0.0}
+    assert "integral" in a["diagnostics"]
+    assert set(r["timing"]) == {"read", "update", "write"}
+    timing = sink.of("timing")
+    assert timing and "total" in timing[-1]["summary"]
+
+
+def test_sink_drops_counted_and_never_block():
+    full = ListSink(capacity=3)
+    loop, _ = make_loop([make_axis()], sinks=[full])
+    loop.run(max_cycles=100)
+    assert len(full.records) == 3
+    assert loop.sink_drops == full.dropped > 90
+
+
+def test_threaded_sink_flushes_everything_accepted_on_close():
+    got = []
+    s = ThreadedSink(got.append, capacity=100000, poll_s=0.5)
+    loop, _ = make_loop([make_axis()], sinks=[s])
+    loop.run(max_cycles=2000)
+    # close() ran in the loop's shutdown: every accepted record was consumed, in order
+    cyc = [r["k"] for r in got if r["kind"] == "cycle"]
+    assert cyc == list(range(2000))
+    assert s.dropped == 0 and loop.sink_drops == 0
+
+
+def test_threaded_sink_refuses_when_full():
+    import threading
+    gate = threading.Event()
+    s = ThreadedSink(lambda r: gate.wait(), capacity=5, poll_s=0.001)
+    acc = sum(s.offer({"kind": "x"}) for _ in range(100))
+    assert acc <= 6 and s.dropped == 100 - acc
+    gate.set()
+    s.close()
+
+
+def test_inproc_bus_closed_loop():
+    bus, dev = pair()
+    clock = FakeClock(start=0.0)
+    ctl = FakeController(gain=1.0)
+    axis = AxisPorts(name="m", bus=bus, state=lambda s: [s["position"].value],
+                     controller=ctl, reference=lambda t: (0.3, 0.0, 0.0),
+                     commands=["voltage"], u_min=[-5], u_max=[5], safe={"voltage": 0.0},
+                     max_age={"position": 0.01})
+    pos = [0.0]
+
+    def device(next_deadline):
+        # first-order plant on the device side, between cycles
+        cmd = dev.read_commands(clock.now()).get("voltage")
+        if cmd is not None:
+            pos[0] += 0.05 * cmd.value
+        dev.write_sensors({"position": pos[0]}, clock.now())
+
+    loop = Loop([axis], LoopConfig(rate_hz=1000, spin_s=0.0), clock=clock, idle_hooks=[device])
+    loop.run(max_cycles=3)
+    assert loop.axis_state("m") is AxisState.STOPPING
+    loop2 = Loop([AxisPorts(**{**axis.__dict__})], LoopConfig(rate_hz=1000, spin_s=0.0),
+                 clock=clock, idle_hooks=[device])
+    sink = ListSink()
+    loop2.sinks.append(sink)
+    loop2.run(max_cycles=200)
+    xs = [r["axes"]["m"]["x"] for r in sink.of("cycle") if r["axes"]["m"]["x"]]
+    assert xs and xs[-1][0] > 0.1     # the plant moved toward the reference
+    assert dev.read_commands(clock.now())["voltage"].value == 0.0   # safe command last
+
+
+def test_axis_ports_validation_errors_name_the_key():
+    with pytest.raises(ConfigError, match=r"safe\.voltage.*not within"):
+        make_axis(safe=99.0)
+    with pytest.raises(ConfigError, match=r"limits\.voltage"):
+        make_axis(limits=(5.0, -5.0))
+    with pytest.raises(ConfigError, match=r"max_age"):
+        make_axis(max_age=0.0)
+    with pytest.raises(ConfigError, match="overrun"):
+        LoopConfig(overrun="later")
+    with pytest.raises(ConfigError, match="spin_s"):
+        LoopConfig(rate_hz=1000, spin_s=0.01)
+
+
+# ---------------------------------------------------------------------------------------
+# statistics
+def test_stat_window_and_since_start():
+    st = Stat(window=100)
+    for i in range(1, 1001):
+        st.add(i * 1e-6)
+    s = st.summary()
+    assert s["window"]["n"] == 100
+    assert s["window"]["min"] == pytest.approx(901e-6)
+    assert s["window"]["max"] == pytest.approx(1000e-6)
+    assert s["since_start"]["n"] == 1000
+    assert s["since_start"]["min"] == pytest.approx(1e-6)
+    assert s["since_start"]["mean"] == pytest.approx(500.5e-6)
+    assert s["since_start"]["p99"] == pytest.approx(990e-6, rel=0.015)
+    assert s["since_start"]["p50"] == pytest.approx(500e-6, rel=0.015)
+
+
+def test_loop_timing_summary_counts_every_cycle():
+    loop, _ = make_loop([make_axis(), make_axis("b")], stats_window=64)
+    loop.run(max_cycles=500)
+    s = loop.timing.summary()
+    for stage in ("read", "update", "write", "publish", "total", "wake"):
+        assert s[stage]["since_start"]["n"] == 500
+        assert s[stage]["window"]["n"] == 64
+    assert "running 2 axes at 1000 Hz" in loop.status_line() or "stopping" in loop.status_line()
