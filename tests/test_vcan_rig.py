@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.machinery
 import importlib.util
+import json
 import os
 import queue
 import re
@@ -186,6 +187,20 @@ def test_guest_environment_keeps_the_callers_python_and_quotes_safely(tmp_path):
     out = subprocess.run(["sh", "-c", '. "$0"; printf %s "$TRICKY"; printf "|%s" "$PYTHONPATH"',
                           str(script)], capture_output=True, text=True, env={}, check=True)
     assert out.stdout == environ["TRICKY"] + "|" + environ["PYTHONPATH"]
+
+
+def test_guest_python_prefers_explicit_then_virtualenv(tmp_path):
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    (venv / "bin" / "python").write_text("")
+    running = "/opt/py/bin/python3"
+    assert rig.guest_python_bin(None, {}, running) == "/opt/py/bin"
+    assert rig.guest_python_bin(None, {"VIRTUAL_ENV": str(venv)}, running) == str(venv / "bin")
+    assert rig.guest_python_bin(None, {"VIRTUAL_ENV": str(tmp_path / "gone")}, running) == "/opt/py/bin"
+    assert rig.guest_python_bin(sys.executable, {"VIRTUAL_ENV": str(venv)}, running) == \
+        os.path.dirname(os.path.abspath(sys.executable))
+    with pytest.raises(rig.RigError):
+        rig.guest_python_bin(str(tmp_path / "nope"), {}, running)
 
 
 def test_guest_init_loads_modules_in_order_and_records_exit_code(tmp_path):
@@ -468,3 +483,15 @@ def test_guest_has_loopback_tcp_and_the_callers_python():
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == sys.prefix
+
+
+@pytest.mark.vcan
+def test_roundtrip_benchmark_runs(vcan0):
+    """tools/vcan_rig/roundtrip.py: every probe gets its echo (counts, not times)."""
+    out = subprocess.run([sys.executable, str(REPO / "tools" / "vcan_rig" / "roundtrip.py"),
+                          "--channel", vcan0, "--count", "40", "--warmup", "5"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    assert res["count"] == 40 and res["lost"] == 0
+    assert 0 < res["rtt_us"]["p50"] <= res["rtt_us"]["p99"] <= res["rtt_us"]["max"]
