@@ -124,12 +124,13 @@ class Dashboard:
 
 
 def run_top(config: Any, node: str = "*", once: bool = False, wait: float = 3.0, interval: float = 0.5,
-            out=sys.stdout) -> int:
+            out=None) -> int:
     """Subscribe and draw; with `once`, print one snapshot after `wait` seconds (or first full data)."""
     import zenoh
 
     from .telemetry import load_zenoh_config, query_status
 
+    out = out or sys.stdout
     dash = Dashboard()
     session = zenoh.open(load_zenoh_config(config))
     try:
