@@ -1,0 +1,70 @@
+"""The far side of the bus: plant + device-side bus driver + the device's own watchdog.
+
+`Emulator.cycle(now)` is one device cycle: take the latest commands (or the safe ones
+when no fresh command arrived within the watchdog time, as a real drive does), advance
+the plant by one period, publish the sensors. `grc-hil sim` calls it in lockstep;
+`grc-hil emulate` paces it in real time on absolute deadlines.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+
+@dataclass
+class EmulatorStats:
+    cycles: int = 0
+    watchdog_trips: int = 0
+    in_watchdog: bool = False
+    late_cycles: int = 0
+
+
+class Emulator:
+    def __init__(self, plant, device, safe: dict[str, float], period: float,
+                 watchdog_s: float = 0.05):
+        self.plant, self.device, self.safe = plant, device, dict(safe)
+        self.period, self.watchdog_s = period, watchdog_s
+        self.stats = EmulatorStats()
+        self.applied = dict(safe)
+
+    def cycle(self, now: float) -> None:
+        cmds = self.device.read_commands(now)
+        fresh = {n: s.value for n, s in cmds.items() if now - s.stamp <= self.watchdog_s}
+        if all(n in fresh for n in self.safe):
+            self.applied = {n: fresh[n] for n in self.safe}
+            self.stats.in_watchdog = False
+        else:
+            if not self.stats.in_watchdog and self.stats.cycles > 0:
+                self.stats.watchdog_trips += 1
+            self.stats.in_watchdog = True
+            self.applied = dict(self.safe)
+        self.plant.step(self.applied, self.period)
+        self.device.write_sensors(self.plant.measure(), now)
+        self.stats.cycles += 1
+
+    def serve(self, duration: float | None = None, report=None, report_every: float = 1.0,
+              clock=time.monotonic, stop=None) -> None:
+        """Run in real time on absolute deadlines until `duration` or `stop()`."""
+        start = clock()
+        self.device.write_sensors(self.plant.measure(), start)
+        k = 0
+        next_report = start + report_every
+        while True:
+            k += 1
+            deadline = start + k * self.period
+            now = clock()
+            if now < deadline:
+                time.sleep(deadline - now)
+            else:
+                late = int((now - deadline) / self.period)
+                if late:
+                    self.stats.late_cycles += late
+                    k += late
+            now = clock()
+            self.cycle(now)
+            if report and now >= next_report:
+                report(self, now - start)
+                next_report += report_every
+            if (duration is not None and now - start >= duration) or (stop and stop()):
+                return
