@@ -137,12 +137,12 @@ class AxisSafety:
                 v = extra.get(key)
                 if v:
                     return Fault("device_fault", f"device reports {key}={v!r}", now)
-        if self._win_sum > cfg.error_burst:
-            return Fault("bus_errors", f"{self._win_sum} bus errors within the last "
-                         f"{cfg.error_window} cycles (limit {cfg.error_burst})", now)
         if self._lost_run >= cfg.lost_streak:
             return Fault("lost_cycles", f"lost cycles reported in {self._lost_run} consecutive "
                          f"cycles (limit {cfg.lost_streak})", now)
+        if self._win_sum > cfg.error_burst:
+            return Fault("bus_errors", f"{self._win_sum} bus errors within the last "
+                         f"{cfg.error_window} cycles (limit {cfg.error_burst})", now)
         return None
 
     def check_samples(self, samples, now: float) -> Fault | None:

@@ -35,12 +35,16 @@ class FakeBus:
         self.writes: list[tuple[float, dict]] = []
         self.read_raises: Exception | None = None
         self.write_raises: Exception | None = None
+        self.errors_per_read = 0
+        self.lost_per_read = 0
         self.closed = False
 
     def read(self, now):
         if self.read_raises is not None:
             raise self.read_raises
         self.health.frames_in += 1
+        self.health.decode_errors += self.errors_per_read
+        self.health.lost_cycles += self.lost_per_read
         return {k: Sample(v, self.stale_at if k in self.stale else now)
                 for k, v in self.values.items() if k not in self.missing}
 
