@@ -133,7 +133,124 @@ def _resolve_ipv4(host: str) -> str:
         raise InputError(f"ecat-udp: cannot resolve host {host!r}: {exc}") from None
 
 
-class EcatUdpBus(Bus):
+class MasterCodec:
+    """Master-side process image handling shared by the UDP and the pysoem masters."""
+
+    def __init__(self, image: ProcessImage, health: Health, seq: cia402.MasterSequencer):
+        self.image, self.health, self.seq = image, health, seq
+        self.samples: dict[str, Sample] = {}
+        self._cw_i = image.out_index("controlword")
+        self._mode_i = image.out_index("modes_of_operation")
+        self._sw_i = image.in_index("statusword")
+        self._err_i = image.in_index("error_code")
+        self._outs = [(image.outputs.index(e), e) for e in image.out_signals]
+        self._ins = [(image.inputs.index(e), e) for e in image.in_signals]
+        self._raw_out = [e.to_raw(e.safe) if e.signal else 0 for e in image.outputs]
+        if self._mode_i is not None:
+            self._raw_out[self._mode_i] = image.mode
+
+    def outputs(self, commands: dict[str, float]) -> bytes:
+        """Output image: the sequencer's controlword; commands only in Operation enabled."""
+        h = self.health
+        raw = self._raw_out
+        if self._cw_i is not None:
+            raw[self._cw_i] = self.seq.controlword()
+        enabled = self.seq.state == cia402.OPERATION_ENABLED
+        for i, e in self._outs:
+            v = commands.get(e.name)
+            if v is None or not enabled:
+                raw[i] = e.to_raw(e.safe)
+                continue
+            v = float(v)
+            if not math.isfinite(v) or not e.in_range(v):
+                h.extra["refused_commands"] += 1   # never encoded: the safe value goes instead
+                raw[i] = e.to_raw(e.safe)
+                continue
+            raw[i] = e.to_raw(v)
+        return self.image.pack_outputs(raw)
+
+    def inputs(self, data, offset: int, now: float) -> None:
+        """Take a valid input image: drive state into health.extra, values into samples."""
+        h = self.health
+        raw = self.image.unpack_inputs(data, offset)
+        x = h.extra
+        if self._sw_i is not None:
+            sw = raw[self._sw_i]
+            st = self.seq.update(sw)
+            x["statusword"] = sw
+            x["drive_state"] = st
+            x["enabled"] = st == cia402.OPERATION_ENABLED
+        if self._err_i is not None:
+            x["error_code"] = raw[self._err_i]
+        samples = self.samples
+        for i, e in self._ins:
+            r = raw[i]
+            if r == e.na_raw:
+                x["not_available"] += 1
+                continue
+            v = e.to_value(r)
+            if not math.isfinite(v) or not e.in_range(v):
+                h.out_of_range += 1
+                continue
+            samples[e.name] = Sample(v, now)
+
+
+def master_extra() -> dict:
+    return dict(drive_state="unknown", statusword=None, error_code=0, enabled=False,
+                refused_commands=0, not_available=0, foreign_frames=0)
+
+
+class Cia402Master:
+    """Drive-state helpers of a master with ``seq``, ``health``, ``service``, write/read."""
+
+    seq: cia402.MasterSequencer
+    service = None
+
+    @property
+    def drive_state(self) -> str:
+        return self.seq.state
+
+    def fault_reset(self) -> None:
+        """Ask for a fault reset (rising edge of controlword bit 7) on the next cycles."""
+        self.seq.request_fault_reset()
+
+    def enable(self, timeout_s: float = 1.0, service=None, clock=time.monotonic) -> None:
+        """Sequence the controlword until the drive reports Operation enabled.
+
+        Resets a fault on the way. Raises InputError naming the state reached when the drive
+        does not get there within ``timeout_s``.
+        """
+        old = self.service
+        if service is not None:
+            self.service = service
+        self.seq.enable()
+        t0 = clock()
+        resets = 0
+        try:
+            while True:
+                now = clock()
+                self.write({}, now)
+                self.read(now)
+                st = self.seq.state
+                if st == cia402.OPERATION_ENABLED:
+                    return
+                if st == cia402.FAULT and resets < 3 and self.seq._reset_phase == 0:
+                    resets += 1
+                    self.seq.request_fault_reset()
+                if clock() - t0 > timeout_s:
+                    break
+                if self.service is None:
+                    time.sleep(0.001)
+        finally:
+            self.service = old
+        ec = self.health.extra.get("error_code") or 0
+        raise InputError(f"{self.describe()}: the drive did not reach "
+                         f"Operation enabled within {timeout_s:g} s (state {self.seq.state}, "
+                         f"error code {ec:#06x}, {self.health.lost_cycles} lost cycles)")
+
+
+
+class EcatUdpBus(Cia402Master, Bus):
     """EtherCAT master over UDP (controller side).
 
     ``write(commands, now)`` sends one LRW with the controlword the CiA 402 sequencer picks
@@ -151,9 +268,7 @@ class EcatUdpBus(Bus):
                  service=None):
         self.image = image
         self.health = Health()
-        self.health.extra.update(drive_state="unknown", statusword=None, error_code=0,
-                                 enabled=False, refused_commands=0, not_available=0,
-                                 foreign_frames=0)
+        self.health.extra.update(master_extra())
         self.peer = (_resolve_ipv4(host), int(port))
         self.timeout = float(timeout_ms) / 1000.0
         self.expected_wkc = image.expected_wkc if expected_wkc is None else int(expected_wkc)
@@ -171,16 +286,8 @@ class EcatUdpBus(Bus):
         self._cycle = 0
         self._pending: int | None = None
         self._last_commands: dict[str, float] = {}
-        self._samples: dict[str, Sample] = {}
-        self._cw_i = image.out_index("controlword")
-        self._mode_i = image.out_index("modes_of_operation")
-        self._sw_i = image.in_index("statusword")
-        self._err_i = image.in_index("error_code")
-        self._outs = [(image.outputs.index(e), e) for e in image.out_signals]
-        self._ins = [(image.inputs.index(e), e) for e in image.in_signals]
-        self._raw_out = [e.to_raw(e.safe) if e.signal else 0 for e in image.outputs]
-        if self._mode_i is not None:
-            self._raw_out[self._mode_i] = image.mode
+        self._codec = MasterCodec(image, self.health, self.seq)
+        self._samples = self._codec.samples
         self._hdr = _U16.pack((10 + image.size + 2) | (FRAME_TYPE_PDU << 12))
         self._in_pad = bytes(image.in_size)
 
@@ -195,25 +302,11 @@ class EcatUdpBus(Bus):
             h.lost_cycles += 1           # the previous cycle's reply was never read
             self._pending = None
         self._last_commands = commands
-        raw = self._raw_out
-        if self._cw_i is not None:
-            raw[self._cw_i] = self.seq.controlword()
-        enabled = self.seq.state == cia402.OPERATION_ENABLED
-        for i, e in self._outs:
-            v = commands.get(e.name)
-            if v is None or not enabled:
-                raw[i] = e.to_raw(e.safe)
-                continue
-            v = float(v)
-            if not math.isfinite(v) or not e.in_range(v):
-                h.extra["refused_commands"] += 1   # never encoded: the safe value goes instead
-                raw[i] = e.to_raw(e.safe)
-                continue
-            raw[i] = e.to_raw(v)
+        raw = self._codec.outputs(commands)
         idx = self._cycle & 0xFF
         self._cycle += 1
         try:
-            self._sock.sendto(self._frame(idx, self.image.pack_outputs(raw)), self.peer)
+            self._sock.sendto(self._frame(idx, raw), self.peer)
         except OSError:
             h.send_errors += 1
             return
@@ -273,70 +366,11 @@ class EcatUdpBus(Bus):
         if dg.wkc != self.expected_wkc:
             h.wkc_errors += 1             # the slave did not process it: inputs not valid
             return
-        raw = self.image.unpack_inputs(dg.data, self.image.out_size)
-        x = h.extra
-        if self._sw_i is not None:
-            sw = raw[self._sw_i]
-            st = self.seq.update(sw)
-            x["statusword"] = sw
-            x["drive_state"] = st
-            x["enabled"] = st == cia402.OPERATION_ENABLED
-        if self._err_i is not None:
-            x["error_code"] = raw[self._err_i]
-        samples = self._samples
-        for i, e in self._ins:
-            r = raw[i]
-            if r == e.na_raw:
-                x["not_available"] += 1
-                continue
-            v = e.to_value(r)
-            if not math.isfinite(v) or not e.in_range(v):
-                h.out_of_range += 1
-                continue
-            samples[e.name] = Sample(v, now)
+        self._codec.inputs(dg.data, self.image.out_size, now)
+        return
 
-    # -- drive state -------------------------------------------------------------------
-    @property
-    def drive_state(self) -> str:
-        return self.seq.state
-
-    def fault_reset(self) -> None:
-        """Ask for a fault reset (rising edge of controlword bit 7) on the next cycles."""
-        self.seq.request_fault_reset()
-
-    def enable(self, timeout_s: float = 1.0, service=None, clock=time.monotonic) -> None:
-        """Sequence the controlword until the drive reports Operation enabled.
-
-        Resets a fault on the way. Raises InputError naming the state reached when the drive
-        does not get there within ``timeout_s``.
-        """
-        old = self.service
-        if service is not None:
-            self.service = service
-        self.seq.enable()
-        t0 = clock()
-        resets = 0
-        try:
-            while True:
-                now = clock()
-                self.write({}, now)
-                self.read(now)
-                st = self.seq.state
-                if st == cia402.OPERATION_ENABLED:
-                    return
-                if st == cia402.FAULT and resets < 3 and self.seq._reset_phase == 0:
-                    resets += 1
-                    self.seq.request_fault_reset()
-                if clock() - t0 > timeout_s:
-                    break
-                if self.service is None:
-                    time.sleep(0.001)
-        finally:
-            self.service = old
-        ec = self.health.extra.get("error_code") or 0
-        raise InputError(f"ecat-udp {self.peer[0]}:{self.peer[1]}: the drive did not reach "
-                         f"Operation enabled within {timeout_s:g} s (state {self.seq.state}, "
-                         f"error code {ec:#06x}, {self.health.lost_cycles} lost cycles)")
+    def describe(self) -> str:
+        return f"ecat-udp {self.peer[0]}:{self.peer[1]}"
 
     def close(self) -> None:
         try:
