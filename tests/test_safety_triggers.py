@@ -140,7 +140,7 @@ def test_trigger_faults_within_one_cycle_and_reset_when_healthy(trigger):
     assert st[70] == "READY" and st[71:] == ["RUNNING"] * (len(st) - 71)
     assert d.loop.axis_fault("a") is None
     # the controller is reset on every entry to RUNNING
-    assert d.loop.supervisor.axes[0].entered_running == (3 if trigger in ACTION_SIDE else 2)
+    assert d.loop.supervisor.axes[0].entered_running == (3 if trigger in ("controller_error", "nonfinite_command") else 2)
     assert ctl.resets == d.loop.supervisor.axes[0].entered_running
 
 
