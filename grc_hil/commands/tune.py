@@ -1,0 +1,76 @@
+"""grc-hil tune PROFILE --controller pid|mfac|bsmc: the stated tuning search of a baseline."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+from ..errors import ConfigError, InputError
+from ..profile import load_profile
+
+NAME = "tune"
+HELP = ("tune a baseline controller (PID, MFAC, BSMC) by the documented seeded search on a "
+        "trajectory other than the reported one; prints a controllers: YAML block")
+
+
+def add_arguments(p):
+    p.add_argument("profile", help="profile file or shipped profile name")
+    p.add_argument("--controller", required=True, choices=("pid", "mfac", "bsmc"),
+                   help="the baseline to tune (GRC keeps the paper's gains)")
+    p.add_argument("--budget", type=int, default=60,
+                   help="number of simulations the search may run (default 60)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the search and of the sensor noise (default 0)")
+    p.add_argument("--write", action="store_true",
+                   help="also write the block to tools/tuned/<profile>_<controller>.yaml, "
+                        "which `grc-hil reproduce` reads when the profile has no such section")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def run(args):
+    from .. import tune
+    from ..control.baseline import TuningError
+    from ..reproduce import tuned_path
+
+    if args.budget < 1:
+        raise InputError(f"--budget must be ≥ 1, got {args.budget}")
+    profile = load_profile(args.profile)
+    stem = os.path.splitext(os.path.basename(profile.source))[0]
+    command = (f"grc-hil tune {stem} --controller {args.controller} --budget {args.budget} "
+               f"--seed {args.seed}")
+
+    def log(i, cost, tuning):
+        if not args.json:
+            sys.stderr.write(f"\r{i}/{args.budget} evaluations, last cost {cost:.4g}   ")
+            sys.stderr.flush()
+
+    try:
+        res = tune.search(profile, args.controller, budget=args.budget, seed=args.seed, log=log)
+    except TuningError as exc:
+        raise exc.with_source(profile.source) from None
+    finally:
+        if not args.json:
+            sys.stderr.write("\n")
+    text = tune.result_yaml(res, command)
+    written = None
+    if args.write:
+        written = tuned_path(stem, args.controller)
+        os.makedirs(os.path.dirname(written), exist_ok=True)
+        try:
+            with open(written, "w", encoding="utf-8") as f:
+                f.write(text)
+        except OSError as exc:
+            raise ConfigError(written, "", f"cannot write: {exc.strerror}") from None
+    if args.json:
+        print(json.dumps({"profile": profile.name, "controller": args.controller,
+                          "tuning": res.tuning, "cost": res.cost, "start_cost": res.start_cost,
+                          "evaluations": res.evaluations, "seed": res.seed,
+                          "reference": res.reference, "duration_s": res.duration,
+                          "metrics": {k: v for k, v in res.metrics.items()},
+                          "command": command, "written": written}))
+    else:
+        print(text, end="")
+        if written:
+            print(f"# written to {written}")
+    return 0
