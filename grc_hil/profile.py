@@ -349,6 +349,24 @@ def data_dir(name: str) -> str:
 PROFILE_DIR = data_dir("profiles")
 
 
+class Loader(yaml.SafeLoader):
+    """Safe YAML with YAML 1.2 floats: `2.0e4` and `1e-3` are numbers, not strings."""
+
+
+Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    __import__("re").compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", __import__("re").X),
+    list("-+0123456789."))
+
+
+def load_yaml(text: str):
+    return yaml.load(text, Loader=Loader)  # noqa: S506 - SafeLoader subclass
+
+
 def resolve(path_or_name: str) -> str:
     """A profile path, or the name of a shipped profile (`pmsm_linear_eda`)."""
     if os.path.exists(path_or_name):
@@ -367,7 +385,7 @@ def load_profile(path_or_name: str) -> Profile:
     except OSError as exc:
         raise ConfigError(path, "", f"cannot read: {exc.strerror}") from None
     try:
-        raw = yaml.safe_load(text)
+        raw = load_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else ""

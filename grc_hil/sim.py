@@ -142,7 +142,7 @@ def run(profile, controller: str = "grc", duration: float | None = None, seed: i
     U = np.zeros((cycles, nr)); UR = np.zeros((cycles, nr)); CH = np.zeros((cycles, n))
     desired_src = [s.desired for s in spec.states]
     safe = spec.safe_command
-    prog = _Progress(cycles, progress and duration > 5.0)
+    prog = _Progress(cycles, progress and duration > 5.0 and sys.stderr.isatty())
     wall0 = time.perf_counter()
     try:
         dev.write_sensors(plant.measure(), 0.0)

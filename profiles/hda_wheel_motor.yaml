@@ -1,0 +1,64 @@
+# Experiment 2 of the paper: a valve-controlled hydraulic motor (Danfoss OMSS class)
+# driving one wheel (0.85 m radius, 17.7 gear ratio) of a 5.5 t mobile robot, with spool
+# dynamics (Table 1, HDA with valve dynamics), GRC at 1 kHz with the paper's gains
+# (k = 3, ε = 1, γ = 0.001, δ = 0.01), and a joystick-like velocity reference.
+#
+# Scaling. States are taken at the ground: x1 = travel, x2 = ground speed, both in cm
+# (scale r/N·100 = 0.85/17.7·100 from the motor encoder). With ½k = 1.5 per layer, P_l in
+# MPa gives the speed layer ≈ 28 1/s, the spool in units of 50 µm gives the pressure
+# layer ≈ 700 1/s, and the spool loop itself a discrete pole at 0.3 (stable at 1 kHz).
+name: hda_wheel_motor
+description: Valve-controlled hydraulic motor driving a wheel of a 5.5 t robot (Experiment 2)
+kind: hda_motor_valve
+motion: rotary
+rate_hz: 1000
+signals:
+  position: {unit: rad, max_age_ms: 5}       # motor shaft encoder
+  velocity: {unit: rad/s, max_age_ms: 5}
+  p_a: {unit: Pa, max_age_ms: 5}
+  p_b: {unit: Pa, max_age_ms: 5}
+  spool: {unit: m, max_age_ms: 5}            # spool LVDT
+states:
+  x1: {name: s_ground, unit: cm, signal: position, scale: 4.80226}      # 100·0.85/17.7
+  x2: {name: v_ground, unit: cm/s, signal: velocity, scale: 4.80226}
+  x3: {name: P_l, unit: MPa, signal: {difference: [p_a, p_b]}, scale: 1.0e-6}
+  x4: {name: W_x_v, unit: 50 µm spool, signal: spool, scale: 2.0e4}
+controls:
+  u0: {unit: cm/s, u_min: -50.0, u_max: 50.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01}
+  u1: {unit: MPa, u_min: -18.0, u_max: 18.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01}
+  u2: {unit: 50 µm spool, u_min: -10.0, u_max: 10.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01}
+  u3: {unit: V, u_min: -10.0, u_max: 10.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01,
+       command: valve, safe: 0.0}
+reference:
+  # A joystick-like ground-speed program (cm/s): pushes, holds, a reversal through zero,
+  # a fast stop, creeping and a second reversal; ramps are lever movements (0.3–2 s).
+  # `grc-hil sim hda_wheel_motor --joystick tests/data/joystick/exp2_session.jsonl`
+  # replays a recorded human session instead.
+  kind: velocity
+  error_state: x2
+  limits: {v_max: 150.0, a_max: 100.0}
+  points:
+    - [0.0, 0.0]
+    - [1.0, 0.0]
+    - [1.5, 50.0]
+    - [8.0, 50.0]
+    - [10.0, 120.0]
+    - [18.0, 120.0]
+    - [19.0, 60.0]
+    - [24.0, 60.0]
+    - [26.0, -60.0]
+    - [33.0, -60.0]
+    - [33.4, 0.0]
+    - [36.0, 0.0]
+    - [36.3, 30.0]
+    - [42.0, 30.0]
+    - [44.0, 100.0]
+    - [50.0, 100.0]
+    - [51.5, -40.0]
+    - [57.0, -40.0]
+    - [58.0, 10.0]
+    - [62.0, 10.0]
+    - [63.0, 0.0]
+    - [65.0, 0.0]
+plant:                       # emulator only: the controller never reads this section
+  preset: hda_wheel_motor    # grc_hil/plants/presets/hda_wheel_motor.yaml, sources inside
