@@ -118,10 +118,12 @@ class DriveStateMachine:
     def process(self, cw: int) -> None:
         rising_reset = bool(cw & CW_FAULT_RESET) and not (self._last_cw & CW_FAULT_RESET)
         self._last_cw = cw
+        before = self.state
         self.step()
         s = self.state
         if s == FAULT:
-            if rising_reset:
+            # an edge seen while the fault reaction was still running does not count
+            if rising_reset and before == FAULT:
                 self.error_code = ERR_NONE
                 self._go(SWITCH_ON_DISABLED)          # transition 15
             return
