@@ -84,12 +84,9 @@ class SimResult:
 def open_seam(profile, bus_spec: str | None):
     """Controller-side bus, device-side bus and an optional `service()` the lockstep loop
     calls after each write (for buses whose device side must be polled)."""
-    if bus_spec in (None, "inproc"):
-        from .bus.inproc import pair
-        bus, dev = pair()
-        return bus, dev, None
-    from .bus import open_lockstep_pair  # real drivers
-    return open_lockstep_pair(profile, bus_spec)
+    from .bus import open_lockstep_pair
+
+    return open_lockstep_pair(profile, bus_spec or "inproc")
 
 
 class _Progress:
@@ -208,4 +205,4 @@ def run(profile, controller: str = "grc", duration: float | None = None, seed: i
                      command_names=spec.commands, command_limits=spec.command_limits)
 
 #: the bus `grc-hil sim` uses unless told otherwise
-DEFAULT_BUS = "inproc"
+DEFAULT_BUS = "virtual"
