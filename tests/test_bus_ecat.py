@@ -383,10 +383,10 @@ def test_tshark_decodes_the_frames_of_a_real_exchange(tmp_path):
     rows = [ln.split(";") for ln in out.stdout.strip().splitlines()]
     assert len(rows) == len(frames) >= 6          # shutdown, switch on, enable operation
     for i, (ftype, flen, cmd, idx, lad, dlen, cnt) in enumerate(rows):
-        assert ftype == "1" and int(flen, 0) == 10 + img.size + 2
-        assert cmd == "12" and int(lad, 0) == img.logical_address and int(dlen, 0) == img.size
+        assert int(ftype, 0) == 1 and int(flen, 0) == 10 + img.size + 2
+        assert int(cmd, 0) == 12 and int(lad, 0) == img.logical_address and int(dlen, 0) == img.size
         assert int(idx, 0) == decode_frame(frames[i])[0].idx
-        assert int(cnt) == (0 if i % 2 == 0 else 3)           # request 0, reply 3
+        assert int(cnt, 0) == (0 if i % 2 == 0 else 3)           # request 0, reply 3
 
 
 class _Wrap:
