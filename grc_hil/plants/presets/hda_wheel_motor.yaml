@@ -1,6 +1,6 @@
 # Valve-controlled hydraulic motor driving a wheel of the 5.5 t robot: Experiment 2 (eqs. 11-14).
 # Sources: PLANT_PARAMETERS.md "Hydraulic motor with spool dynamics" (the public set:
-# V 1.35e-4 m³, β_e 2.8e8 Pa, P_s 20 MPa, P_r 0.5 MPa, C_t 7e-12; typical W, τ_v, x_v max,
+# V 1.35e-4 m³, β_e 2.8e+8 Pa, P_s 20 MPa, P_r 0.5 MPa, C_t 7e-12; typical W, τ_v, x_v max,
 # C_d) and "The two experiments": wheel radius 0.85 m, gear ratio 17.7, 5.5 t vehicle,
 # Danfoss OMSS-class motor.
 # Displacement: the public set's D_m 2e-4 m³/rad (1.26 L/rev) would need 500 L/min at
@@ -20,9 +20,9 @@ plant:
   params:
     D: 1.273e-5             # m³/rad, 80 cm³/rev orbital motor (OMS class, see above)
     V: 1.35e-4              # m³, public set (motor side + hose)
-    beta_e: 2.8e8           # Pa, public set (effective, with hoses)
-    P_s: 20.0e6             # Pa, public set
-    P_r: 0.5e6              # Pa, public set
+    beta_e: 2.8e+8           # Pa, public set (effective, with hoses)
+    P_s: 20.0e+6             # Pa, public set
+    P_r: 0.5e+6              # Pa, public set
     C_d: 0.61               # -, PLANT_PARAMETERS.md
     rho: 860.0              # kg/m³, mineral oil (850-870)
     W: 0.025                # m, π·8 mm spool, within 0.02-0.03 (PLANT_PARAMETERS.md)
@@ -40,7 +40,7 @@ plant:
     vehicle_mass: 5500.0    # kg, Experiment 2
     driven_wheels: 4        # assumption: 4 driven wheels share the mass
     rolling_coeff: 0.03     # -, assumed firm off-road ground
-    p_relief: 22.0e6        # Pa, 1.1·P_s
+    p_relief: 22.0e+6        # Pa, 1.1·P_s
   load:
     - {kind: step, t: 10.0, value: 32.4}          # N·m at the motor: a 5 % grade from t = 10 s
     - {kind: sine, amplitude: 5.0, freq_hz: 0.3}  # N·m, terrain unevenness
@@ -49,7 +49,7 @@ plant:
     position: {noise_std: 0.0, quantum: 6.136e-3}    # rad, 1024-count motor encoder
     velocity: {noise_std: 0.05, quantum: 0.0}        # rad/s at the motor
     wheel_velocity: {noise_std: 3.0e-3, quantum: 0.0}
-    p_a: {noise_std: 5.0e4, quantum: 1.0e4}          # Pa
-    p_b: {noise_std: 5.0e4, quantum: 1.0e4}
-    p_s: {noise_std: 5.0e4, quantum: 1.0e4}
+    p_a: {noise_std: 5.0e+4, quantum: 1.0e+4}          # Pa
+    p_b: {noise_std: 5.0e+4, quantum: 1.0e+4}
+    p_s: {noise_std: 5.0e+4, quantum: 1.0e+4}
     spool: {noise_std: 1.0e-6, quantum: 0.0}         # m, LVDT

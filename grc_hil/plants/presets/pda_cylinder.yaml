@@ -1,9 +1,9 @@
 # Pneumatic cylinder with a proportional 5/3 valve, no valve dynamics (eqs. 15-16).
 # Source: PLANT_PARAMETERS.md "Pneumatic cylinder": R 287, T 293 K, k 1.4, P_s 6-7 bar abs,
-# p_atm 1.013e5, critical ratio 0.528, C_d 0.8, bore 25-40 mm, stroke 0.1-0.5 m, dead volume
+# p_atm 1.013e+5, critical ratio 0.528, C_d 0.8, bore 25-40 mm, stroke 0.1-0.5 m, dead volume
 # 1e-6..5e-5 m³, payload 1-10 kg, viscous 20-100 N·s/m, Coulomb 10-40 N.
 # Valve: 0..10 V centred at 5 V (MPYE type); area_max 1e-5 m² gives a choked flow of
-# 0.8·1e-5·2.36e-3·7e5 = 0.013 kg/s ≈ 660 NL/min, the size of an MPYE-5-1/8 HF.
+# 0.8·1e-5·2.36e-3·7e+5 = 0.013 kg/s ≈ 660 NL/min, the size of an MPYE-5-1/8 HF.
 # Sanity: A1 = 8.04e-4 m², A2 = 6.91e-4 m²; push capacity (P_s − p_atm) A1 = 481 N,
 # pull (P_s − p_atm) A2 = 414 N, against the 20 N load and 20 N Coulomb friction.
 # Pneumatic natural frequency √(k (A1² P1/V1 + A2² P2/V2)/m) ≈ 63 rad/s (10 Hz) at
@@ -17,7 +17,7 @@ plant:
     stroke: 0.2             # m, within 0.1-0.5 m
     V_d1: 1.0e-5            # m³, ports + tube, within 1e-6..5e-5
     V_d2: 1.0e-5            # m³
-    P_s: 7.0e5              # Pa absolute, 6-7 bar abs
+    P_s: 7.0e+5              # Pa absolute, 6-7 bar abs
     p_atm: 101325.0         # Pa
     kappa: 1.4              # -, adiabatic (K_p of eq. 15)
     R: 287.0                # J/(kg·K)

@@ -14,7 +14,7 @@ plant:
     stroke: 0.2
     V_d1: 1.0e-5
     V_d2: 1.0e-5
-    P_s: 7.0e5
+    P_s: 7.0e+5
     p_atm: 101325.0
     kappa: 1.4
     R: 287.0

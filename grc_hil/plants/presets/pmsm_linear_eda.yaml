@@ -4,7 +4,7 @@
 # Force capacity: r = lead/(2π N) = 0.01/(2π·5) = 3.183e-4 m/rad; 73 kN needs
 # τ = F r / η = 73000·3.183e-4/0.9 = 25.8 N·m = 87 A of i_q (k_t = 1.5·3·0.066 = 0.297 N·m/A);
 # the nominal 240 A gives 71 N·m → 202 kN, the 400 A limit 336 kN. Reflected rotor inertia
-# J_m/r² = 3.83e5 kg dominates the 7.4 t load mass: at 240 A the spare force accelerates
+# J_m/r² = 3.83e+5 kg dominates the 7.4 t load mass: at 240 A the spare force accelerates
 # ≈ 0.33 m/s². Top speed at 4000 rpm = 419 rad/s → 0.133 m/s. Electrical time constants
 # L_d/R = 21 ms, L_q/R = 67 ms; electromechanical mode √(k_t n_p ψ/(L_q J_m)) ≈ 35 rad/s.
 plant:
@@ -21,12 +21,12 @@ plant:
     dL_q: -6.0e-5           # H, ΔL_q: −5 % q-axis saturation at load current
     dpsi: -0.002            # Wb, Δφ_m: −3 % warm magnets
     J_m: 0.03883            # kg·m², rotor (gym-electric-motor)
-    b_m: 1.0e-3             # N·m·s/rad, assumed bearings (reflects to 9.9e3 N·s/m)
+    b_m: 1.0e-3             # N·m·s/rad, assumed bearings (reflects to 9.9e+3 N·s/m)
     transmission: ball_screw
     gear_ratio: 5.0         # PLANT_PARAMETERS.md ball-screw sizing: 5:1 gear
     lead: 0.01              # m/rev, PLANT_PARAMETERS.md ball-screw sizing
     efficiency: 0.9         # PLANT_PARAMETERS.md ball-screw sizing
-    J_load: 7440.0          # kg, assumed lifted mass whose weight is the 73 kN load (73e3/9.81)
+    J_load: 7440.0          # kg, assumed lifted mass whose weight is the 73 kN load (73e+3/9.81)
     b_load: 2000.0          # N·s/m, assumed guide and seal damping
     k_eq: 0.0               # N/m, rigid mounting (eq. 6 spring term off)
     f_eq: 1.0               # -, load enters as is (eq. 6)
