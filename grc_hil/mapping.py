@@ -37,14 +37,16 @@ class StateMap:
     def states(self, values: dict[str, float]) -> list[float]:
         """values: signal name → latest value (floats). Missing signals raise KeyError."""
         out = []
+        dq = None  # i_d and i_q share one transform
         for kind, src, scale, offset in self._plan:
             if kind == "direct":
                 raw = values[src[0]]
             elif kind == "difference":
                 raw = values[src[0]] - values[src[1]]
             else:
-                i_d, i_q = park(values[src[0]], values[src[1]], values[src[2]])
-                raw = i_d if kind == "park_d" else i_q
+                if dq is None or dq[0] != src:
+                    dq = (src, park(values[src[0]], values[src[1]], values[src[2]]))
+                raw = dq[1][0] if kind == "park_d" else dq[1][1]
             out.append(scale * (raw - offset))
         return out
 

@@ -134,11 +134,11 @@ def run(profile, controller: str = "grc", duration: float | None = None, seed: i
     ctrl = make_controller(controller, spec, tuning)
     smap = StateMap(spec)
     cbus, dev, service = open_seam(profile, bus)
-    n, nr = spec.n, len(spec.real_inputs)
-    X = np.zeros((cycles, n)); R = np.zeros((cycles, 3)); D = np.zeros((cycles, n))
-    U = np.zeros((cycles, nr)); UR = np.zeros((cycles, nr)); CH = np.zeros((cycles, n))
-    desired_src = [s.desired for s in spec.states]
+    X, R, U, UR, US, CH = [], [], [], [], [], []
+    commands = spec.commands
     safe = spec.safe_command
+    # GRC exposes its internals as attributes; other controllers through diagnostics()
+    direct = hasattr(ctrl, "u_sat") and hasattr(ctrl, "chi_hat")
     prog = _Progress(cycles, progress and duration > 5.0 and sys.stderr.isatty())
     wall0 = time.perf_counter()
     try:
@@ -168,25 +168,16 @@ def run(profile, controller: str = "grc", duration: float | None = None, seed: i
             dev.write_sensors(plant.measure(), t + dt)
             if service:
                 service()
-            X[k] = x; R[k] = r
-            diag = ctrl.diagnostics()
-            us = diag.get("u_sat")
-            for j, d in enumerate(desired_src):
-                if j == 0:
-                    D[k, 0] = r[0]
-                elif j == 1:
-                    D[k, 1] = r[1]
-                elif type(d) is int:
-                    D[k, j] = us[d] if us is not None else math.nan
-                else:
-                    D[k, j] = d
-            U[k] = [cmd[c] for c in spec.commands]
-            UR[k] = u
-            ch = diag.get("chi_hat")
-            if ch is not None:
-                CH[k] = ch
+            X.append(x); R.append(r); UR.append(u)
+            U.append([cmd[c] for c in commands])
+            if direct:
+                US.append(list(ctrl.u_sat)); CH.append(list(ctrl.chi_hat))
+                diag = None
+            else:
+                diag = ctrl.diagnostics()
+                US.append(diag.get("u_sat")); CH.append(diag.get("chi_hat"))
             for sink in sinks:
-                sink(k, t, x, r, u, cmd, diag)
+                sink(k, t, x, r, u, cmd, diag if diag is not None else ctrl.diagnostics())
             if (k & 1023) == 0:
                 prog(k)
     finally:
@@ -195,6 +186,15 @@ def run(profile, controller: str = "grc", duration: float | None = None, seed: i
         health = getattr(cbus, "health", None)
         cbus.close(); dev.close()
     st = spec.states[spec.error_state]
+    X, R = np.array(X, dtype=float).reshape(-1, spec.n), np.array(R, dtype=float).reshape(-1, 3)
+    D = np.empty_like(X)
+    D[:, 0], D[:, 1] = R[:, 0], R[:, 1]
+    for j in range(2, spec.n):
+        d = spec.states[j].desired
+        D[:, j] = [row[d] if row is not None else math.nan for row in US] if type(d) is int else d
+    CH = np.array([c if c is not None else [0.0] * spec.n for c in CH], dtype=float).reshape(-1, spec.n)
+    U = np.array(U, dtype=float).reshape(len(X), -1)
+    UR = np.array(UR, dtype=float).reshape(len(X), -1)
     return SimResult(profile=profile.name, controller=controller, duration_s=cycles * dt,
                      cycles=cycles, dt=dt, t=np.arange(cycles) * dt, x=X, ref=R, desired=D,
                      u=U, u_raw=UR, chi_hat=CH, truth=plant.truth(), wall_s=wall,
