@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .control import make_controller
+from .errors import ConfigError
 from .control.baseline import TuningError
 from .profile import PROFILE_DIR, load_profile
 
@@ -35,7 +36,7 @@ TUNED_DIR = os.path.join(REPO_DIR, "tools", "tuned")
 
 #: uncertain physical parameters perturbed by ±20 % in the robustness runs, per model
 PERTURBED = {
-    "pmsm": ("R_s", "L_d", "L_q", "psi", "J_m", "b_m", "J_load", "b_load", "F_c", "efficiency"),
+    "pmsm": ("R_s", "L_d", "L_q", "psi", "J_m", "b_m", "J_load", "b_load", "F_c"),
     "hydraulic_motor": ("D", "V", "beta_e", "C_d", "K_v", "tau_v", "C_t", "J", "b", "tau_c",
                         "vehicle_mass", "rolling_coeff"),
     "universal_motor": ("R_a", "L_a", "J", "b", "k_t", "psi"),
@@ -126,8 +127,9 @@ def phase_metrics(res, window_s: float = 1.0) -> dict:
 
     A cycle is *changing* while the error state's reference moves (ramp or step); the
     *transient* window is changing cycles plus `window_s` after; the rest is *plateau*
-    (held reference). settling_s: mean time from the end of each change until |e| first
-    falls within 5 % of the reference's excursion (capped by the next change)."""
+    (held reference). settling_s: mean over the changes of the time from the end of a
+    change until |e| enters a band of 5 % of that change's size and stays there for 0.2 s
+    (the time to the next change when it never does)."""
     j = res.error_state
     dt = res.dt
     r = res.desired[:, j]
@@ -150,14 +152,30 @@ def phase_metrics(res, window_s: float = 1.0) -> dict:
         elif k - last <= w:
             trans[k] = True
     plateau = ~trans
-    excursion = float(np.max(np.abs(r - (r[0] if j == 0 else 0.0)))) or 1.0
-    band = 0.05 * excursion
     settles = []
-    ends = [k for k in range(1, n) if moving[k - 1] and not moving[k]]
-    for k0 in ends:
-        nxt = next((k for k in range(k0, n) if moving[k]), n)
-        inside = np.nonzero(np.abs(e[k0:nxt]) <= band)[0]
-        settles.append((inside[0] if inside.size else nxt - k0) * dt)
+    hold = int(round(0.2 / dt))
+    k = 0
+    while k < n:  # each run of moving cycles is one change of the reference
+        if not moving[k]:
+            k += 1
+            continue
+        k_start = k
+        while k < n and moving[k]:
+            k += 1
+        if k >= n:
+            break
+        nxt = next((i for i in range(k, n) if moving[i]), n)
+        band = 0.05 * abs(r[k] - r[max(k_start - 1, 0)])
+        if band <= 0:
+            continue
+        ok = np.abs(e[k:nxt]) <= band
+        # settled: from here on |e| stays within the band for 0.2 s (or to the next change)
+        t_set = None
+        for i in range(len(ok)):
+            if ok[i] and ok[i:i + hold].all():
+                t_set = i
+                break
+        settles.append((t_set if t_set is not None else nxt - k) * dt)
 
     def rms(a):
         return float(np.sqrt(np.mean(a * a))) if a.size else math.nan
@@ -191,9 +209,12 @@ def _task(args):
     from . import sim
 
     path, controller, duration, seed, scale, tuning, traces = args
-    profile = load_profile(path)
-    res = sim.run(profile, controller, duration=duration, seed=seed, plant_scale=scale,
-                  tuning=tuning)
+    try:
+        profile = load_profile(path)
+        res = sim.run(profile, controller, duration=duration, seed=seed, plant_scale=scale,
+                      tuning=tuning)
+    except ConfigError as exc:  # travels back as data: exceptions with 3 args do not pickle
+        return {"error": (exc.source, exc.path, exc.message)}
     m = res.metrics()
     m.update(phase_metrics(res))
     out = {"metrics": m, "wall_s": res.wall_s}
@@ -245,6 +266,9 @@ def run_all(quick: bool = False, seeds: int | None = None, jobs: int = 1,
                 index.append((ex.key, c, s))
     t0 = time.perf_counter()
     outs = _pool_map(tasks, jobs)
+    for out in outs:
+        if "error" in out:
+            raise ConfigError(*out["error"])
     wall = time.perf_counter() - t0
     for ex_key, (ex, profile, duration, tunings) in plans.items():
         err_unit = profile.control.states[profile.control.error_state].unit
@@ -280,7 +304,7 @@ def run_all(quick: bool = False, seeds: int | None = None, jobs: int = 1,
 # --- the claims --------------------------------------------------------------------------------
 
 def _to_mm(value: float, unit: str) -> float | None:
-    f = {"m": 1e3, "mm": 1.0, "um": 1e-3, "µm": 1e-3}.get(unit.strip())
+    f = {"m": 1e3, "cm": 10.0, "mm": 1.0, "um": 1e-3, "µm": 1e-3}.get(unit.strip())
     return None if f is None else value * f
 
 
@@ -325,8 +349,8 @@ def check_claims(results: dict) -> list[dict]:
         st = {c: m[c]["settling_s"] for c in m}
         claims.append(_claim(
             "exp2", "PID, GRC and MFAC have fast transients",
-            "each of PID, GRC and MFAC settles (|e| within 5 % of the peak speed) sooner on "
-            "average after the reference stops changing than BSMC",
+            "each of PID, GRC and MFAC settles sooner on average than BSMC after the reference "
+            "stops changing (|e| within 5 % of the change for 0.2 s)",
             all(st[c] < st["bsmc"] for c in ("pid", "grc", "mfac")), {"settling_s": st}))
         pl = {c: m[c]["plateau_rms"] for c in m}
         claims.append(_claim(
@@ -413,9 +437,9 @@ def results_markdown(results: dict, command: str) -> str:
             L.append(f"| {c.upper()} | " + " | ".join(_fmt(v["metrics"][k]) for k, _ in _COLS) + " |")
         L += ["", "Units: effort = RMS command / command span; command rate = RMS d(command)/dt / "
               "span (1/s, lower is smoother); saturated = fraction of cycles at a limit.", ""]
-        extra = ["plateau_rms", "transient_rms", "settling_s"] + (
-            ["motion_roughness"] if ex == "exp1" else ["plateau_rms_first_third",
-                                                       "plateau_rms_last_third"])
+        extra = (["transient_rms", "motion_roughness"] if ex == "exp1" else
+                 ["plateau_rms", "transient_rms", "settling_s", "plateau_rms_first_third",
+                  "plateau_rms_last_third"])
         L.append("| controller | " + " | ".join(f"{k} [{METRIC_UNITS[k].format(e=e)}]" for k in extra) + " |")
         L.append("|---" * (len(extra) + 1) + "|")
         for c, v in b["controllers"].items():
@@ -465,7 +489,7 @@ def write_figures(results: dict, out_dir: str) -> list[str]:
                 first = False
             axes[0].plot(tr["t"], tr["x"], color=colors.get(c), lw=0.9, label=c.upper())
             axes[1].plot(tr["t"], tr["e"], color=colors.get(c), lw=0.8, label=c.upper())
-            axes[2].plot(tr["t"], tr["u"], color=colors.get(c), lw=0.6, label=c.upper())
+            axes[2].plot(tr["t"], tr["u"], color=colors.get(c), lw=0.6, alpha=0.7, label=c.upper())
         axes[0].set_ylabel(f"{tr['state']} [{tr['unit']}]")
         axes[1].set_ylabel(f"error [{tr['unit']}]")
         axes[2].set_ylabel(f"{tr['commands'][0]}")
@@ -487,7 +511,8 @@ def write_figures(results: dict, out_dir: str) -> list[str]:
         names = list(b["robustness"])
         data = [[r["rms_error"] for r in b["robustness"][c]["runs"]] or [math.nan] for c in names]
         nominal = [b["controllers"][c]["metrics"]["rms_error"] for c in names]
-        ax.boxplot(data, labels=[c.upper() for c in names])
+        ax.boxplot(data)
+        ax.set_xticks(range(1, len(names) + 1), [c.upper() for c in names])
         ax.plot(range(1, len(names) + 1), nominal, "k*", label="nominal")
         ax.set_yscale("log")
         ax.set_ylabel(f"RMS error [{b['error_unit']}]")
@@ -504,7 +529,7 @@ def write_figures(results: dict, out_dir: str) -> list[str]:
 
 def _jsonable(o):
     if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items() if not k.startswith("_traces")}
+        return {str(k): _jsonable(v) for k, v in o.items() if str(k) != "_traces"}
     if isinstance(o, (list, tuple)):
         return [_jsonable(v) for v in o]
     if isinstance(o, float) and not math.isfinite(o):
