@@ -256,6 +256,38 @@ class AxisPorts:
                 raise ConfigError(src, f"signals.{s}.max_age", f"must be > 0 s, got {a!r}")
 
 
+def axis_from_profile(profile, bus, *, name: str | None = None, controller: str = "grc",
+                      tuning: dict | None = None, reference=None, group: str | None = None,
+                      autostart: bool = True, safety: SafetyConfig | None = None,
+                      diagnostics: bool = True) -> AxisPorts:
+    """AxisPorts from a loaded profile (grc_hil.profile.Profile) and an open controller-side
+    bus: the profile's state mapping, controller, reference, limits, safe command and
+    per-signal max ages. `reference` overrides the profile's (an object with
+    `sample(t)` or a callable t → (x_d, ẋ_d, ẍ_d))."""
+    from .control import make_controller
+    from .mapping import StateMap
+
+    spec = profile.control
+    smap = StateMap(spec)
+    states = smap.states
+    ctl = make_controller(controller, spec, tuning if tuning is not None
+                          else dict(profile.tuning.get(controller, {})))
+    ref = reference if reference is not None else profile.reference
+    ref_fn = ref.sample if hasattr(ref, "sample") else ref
+    max_age = {}
+    for sig in spec.signals_used:
+        if sig not in profile.signals:
+            raise ConfigError(profile.source, f"signals.{sig}", "used by a state but not declared")
+        max_age[sig] = profile.signals[sig].max_age_s
+    return AxisPorts(
+        name=name or profile.name, bus=bus,
+        state=lambda samples: states({k: v.value for k, v in samples.items()}),
+        controller=ctl, reference=ref_fn, commands=spec.commands,
+        u_min=[lo for lo, _ in spec.command_limits], u_max=[hi for _, hi in spec.command_limits],
+        safe=spec.safe_command, max_age=max_age, group=group, autostart=autostart,
+        safety=safety or SafetyConfig(), diagnostics=diagnostics, source=profile.source)
+
+
 def limit(u: Sequence[float], u_min: Sequence[float], u_max: Sequence[float],
           safe: Sequence[float]) -> tuple[list[float], int, int]:
     """Confine u to [u_min, u_max] (the hard clip of eq. 19); a non-finite element becomes the
@@ -605,16 +637,17 @@ class Loop:
         w = self.timing.wake.summary()["window"]
         cyc = self.timing.total.summary()["window"]
         faults = sum(a.safety.faults for a in self._axes)
+        axes = "axis" if n == 1 else "axes"
         if c["STOPPING"]:
-            head = f"stopping {n} axes"
+            head = f"stopping {n} {axes}"
         elif c["INIT"] == n:
             waits = [f"{a.p.name}: {a.safety.waiting.text}" for a in self._axes
                      if a.safety.waiting]
             head = "waiting for sensors" + (f" ({'; '.join(waits)})" if waits else "")
         else:
             parts = [f"{v} {k.lower()}" for k, v in c.items() if v and k != "RUNNING"]
-            head = (f"running {c['RUNNING']}/{n} axes" if c["RUNNING"] != n
-                    else f"running {n} ax{'is' if n == 1 else 'es'}")
+            head = (f"running {c['RUNNING']}/{n} {axes}" if c["RUNNING"] != n
+                    else f"running {n} {axes}")
             if parts:
                 head += f" ({', '.join(parts)})"
         fmt = lambda v: "-" if not math.isfinite(v) else f"{v * 1e6:.0f}"  # noqa: E731
