@@ -176,3 +176,30 @@ def test_ecat_master_never_takes_an_input_outside_the_image(name, replies, input
                 assert math.isfinite(s.value) and e.lo - abs(e.scale) <= s.value <= e.hi + abs(e.scale)
     finally:
         bus.close(); fake.close()
+
+
+def _messages():
+    from grc_hil.bus.can import _FastCodec
+    out = []
+    for name in DBCS:
+        for m in load_dbc(os.path.join(drivers_dir(), name)).messages:
+            assert _FastCodec.eligible(m), m.name
+            out.append((m, _FastCodec(m)))
+    return out
+
+
+MESSAGES = _messages()
+
+
+@SETTINGS
+@given(i=st.integers(0, len(MESSAGES) - 1), data=st.data())
+def test_fast_codec_matches_cantools(i, data):
+    m, fc = MESSAGES[i]
+    raw = data.draw(st.binary(min_size=m.length, max_size=m.length))
+    ref = m.decode(raw, decode_choices=False, scaling=True)
+    got = fc.decode(raw)
+    assert got.keys() == ref.keys()
+    for k in ref:
+        assert got[k] == pytest.approx(ref[k], rel=1e-12, abs=1e-12)
+    # and back: encoding what was decoded gives the same bits cantools gives
+    assert fc.encode(got) == m.encode(ref, scaling=True, strict=False)

@@ -75,9 +75,58 @@ class _Sig:
         self.period = period
 
 
+class _FastCodec:
+    """The DBC's little-endian integer signals as shifts and masks on one Python int.
+
+    Same results as cantools (checked by the fuzz tests) at a fraction of the cost; other
+    messages (big-endian, float or multiplexed signals) go through cantools.
+    """
+
+    __slots__ = ("length", "names", "fields")
+
+    def __init__(self, m):
+        self.length = m.length
+        self.names = tuple(s.name for s in m.signals)
+        f = []
+        for s in m.signals:
+            mask = (1 << s.length) - 1
+            sign = (1 << (s.length - 1)) if s.is_signed else 0
+            rmin, rmax = (-sign, sign - 1) if s.is_signed else (0, mask)
+            f.append((s.name, s.start, mask, sign, float(s.scale), float(s.offset), rmin, rmax))
+        self.fields = tuple(f)
+
+    @staticmethod
+    def eligible(m) -> bool:
+        return (not m.is_multiplexed() and all(
+            s.byte_order == "little_endian" and not s.is_float and s.start + s.length <= 8 * m.length
+            for s in m.signals))
+
+    def decode(self, data) -> dict:
+        raw = int.from_bytes(data, "little")
+        out = {}
+        for name, start, mask, sign, scale, offset, _, _ in self.fields:
+            r = (raw >> start) & mask
+            if sign and r & sign:
+                r -= sign << 1
+            out[name] = r * scale + offset
+        return out
+
+    def encode(self, values: dict) -> bytes:
+        acc = 0
+        for name, start, mask, _, scale, offset, rmin, rmax in self.fields:
+            r = round((values[name] - offset) / scale)
+            if r < rmin:
+                r = rmin
+            elif r > rmax:
+                r = rmax
+            acc |= (r & mask) << start
+        return acc.to_bytes(self.length, "little")
+
+
 class _Msg:
     __slots__ = ("m", "name", "length", "wire_id", "extended", "fd", "sigs", "values",
-                 "counters", "counter", "last_counter", "heartbeat")
+                 "counters", "counter", "last_counter", "heartbeat", "decode", "encode",
+                 "names", "vfast", "cname", "cmod")
 
     def __init__(self, m, offset: int, fd: bool):
         self.m = m
@@ -91,8 +140,19 @@ class _Msg:
         self.counters = [s for s in self.sigs if s.counter]
         self.counter = 0
         self.last_counter = None
+        self.names = tuple(s.name for s in self.values)
+        # (name, min - tol, max + tol, sig): the in-range test of the hot path
+        self.vfast = tuple((s.name, s.lo - s.tol, s.hi + s.tol, s) for s in self.values)
+        c = self.counters[0] if self.counters else None
+        self.cname, self.cmod = (c.name, c.modulo) if c else (None, 1)
         hb = m.dbc.attributes.get("GrcHeartbeat") if m.dbc is not None else None
         self.heartbeat = bool(hb and hb.value)
+        if _FastCodec.eligible(m):
+            fc = _FastCodec(m)
+            self.decode, self.encode = fc.decode, fc.encode
+        else:
+            self.decode = lambda data, _m=m: _m.decode(bytes(data), decode_choices=False)
+            self.encode = lambda values, _m=m: _m.encode(values, scaling=True, strict=False)
 
 
 def load_dbc(path: str):
@@ -160,6 +220,7 @@ class _CanEndpoint:
 
     def _drain(self, now: float) -> dict[str, Sample]:
         h = self.health
+        x = h.extra
         recv = self._bus.recv
         rx = self._rx
         samples = self._samples
@@ -176,7 +237,7 @@ class _CanEndpoint:
                 h.error_frames += 1
                 continue
             if msg.is_remote_frame:
-                h.extra["remote_frames"] += 1
+                x["remote_frames"] += 1
                 continue
             mm = rx.get((msg.arbitration_id, msg.is_extended_id))
             if mm is None:
@@ -187,32 +248,34 @@ class _CanEndpoint:
                 h.decode_errors += 1
                 continue
             try:
-                decoded = mm.m.decode(bytes(data), decode_choices=False)
+                decoded = mm.decode(data)
             except Exception:  # cantools: DecodeError, ValueError, struct errors
                 h.decode_errors += 1
                 continue
-            if mm.counters:
-                c = int(decoded[mm.counters[0].name])
+            if mm.cname is not None:
+                c = int(decoded[mm.cname])
                 last = mm.last_counter
                 mm.last_counter = c
                 if last is not None:
-                    step = (c - last) % mm.counters[0].modulo
+                    step = (c - last) % mm.cmod
                     if step == 0:
                         # a frozen sender repeats its frame: its values are not fresh
-                        h.extra["counter_repeats"] += 1
+                        x["counter_repeats"] += 1
                         continue
                     if step != 1:
-                        h.extra["counter_skips"] += 1
-            for sig in mm.values:
-                v = decoded[sig.name]
-                if sig.na is not None and abs(v - sig.na) <= sig.tol:
-                    h.extra["not_available"] += 1
-                    continue
-                v = self._accept(sig, float(v))
-                if v is not None:
-                    samples[sig.name] = Sample(v, now)
+                        x["counter_skips"] += 1
+            for name, lo, hi, sig in mm.vfast:
+                v = decoded[name]
+                if lo <= v <= hi:
+                    samples[name] = Sample(v, now)
+                elif sig.na is not None and abs(v - sig.na) <= sig.tol:
+                    x["not_available"] += 1
+                else:
+                    v = self._accept(sig, float(v))
+                    if v is not None:
+                        samples[name] = Sample(v, now)
         else:
-            h.extra["drain_limit_hits"] += 1
+            x["drain_limit_hits"] += 1
         return dict(samples)
 
     # -- send ------------------------------------------------------------------------
@@ -227,37 +290,44 @@ class _CanEndpoint:
 
     def _send(self, values: dict[str, float], now: float) -> None:
         h = self.health
+        send = self._bus.send
         for mm in self._tx:
-            if not mm.heartbeat and not any(s.name in values for s in mm.values):
-                continue
+            if not mm.heartbeat:
+                for n in mm.names:
+                    if n in values:
+                        break
+                else:
+                    continue
             data = {}
-            ok = True
-            for sig in mm.values:
-                v = self._encode_value(sig, values.get(sig.name))
+            for name, lo, hi, sig in mm.vfast:
+                v = values.get(name)
+                if v is not None and lo <= v <= hi:      # the common case; NaN fails here
+                    data[name] = v
+                    continue
+                v = self._encode_value(sig, v)
                 if v is None:
-                    ok = False
                     break
-                data[sig.name] = v
-            if not ok:
-                h.extra["refused_commands"] += 1
+                data[name] = v
+            else:
+                if mm.cname is not None:
+                    data[mm.cname] = mm.counter % mm.cmod
+                try:
+                    payload = mm.encode(data)
+                except Exception:
+                    h.extra["refused_commands"] += 1
+                    continue
+                mm.counter += 1
+                frame = can.Message(arbitration_id=mm.wire_id, is_extended_id=mm.extended,
+                                    data=payload, is_fd=mm.fd, bitrate_switch=mm.fd and self._brs,
+                                    check=False)
+                try:
+                    send(frame, timeout=self._send_timeout)
+                    h.frames_out += 1
+                except (can.CanError, OSError, ValueError):
+                    # bus off, TX queue full, interface gone: counted, never raised to the loop
+                    h.send_errors += 1
                 continue
-            for sig in mm.counters:
-                data[sig.name] = mm.counter % sig.modulo
-            try:
-                payload = mm.m.encode(data, scaling=True, strict=False)
-            except Exception:
-                h.extra["refused_commands"] += 1
-                continue
-            mm.counter += 1
-            frame = can.Message(arbitration_id=mm.wire_id, is_extended_id=mm.extended,
-                                data=payload, is_fd=mm.fd, bitrate_switch=mm.fd and self._brs,
-                                check=False)
-            try:
-                self._bus.send(frame, timeout=self._send_timeout)
-                h.frames_out += 1
-            except (can.CanError, OSError, ValueError):
-                # bus off, TX queue full, interface gone: counted, never raised to the loop
-                h.send_errors += 1
+            h.extra["refused_commands"] += 1
 
     def close(self) -> None:
         if self._own_bus and self._bus is not None:
