@@ -68,7 +68,6 @@ def bench_codec(cycles: int) -> tuple[dict, dict, int]:
     a, b = _Pipe(), _Pipe()
     a.peer, b.peer = b, a
     bus, dev = CanBus(a, db), CanDevice(b, db)
-    a.shutdown = b.shutdown = lambda: None
     clock = time.perf_counter_ns
     out = []
     for k in range(cycles + 200):
@@ -80,6 +79,7 @@ def bench_codec(cycles: int) -> tuple[dict, dict, int]:
         if k >= 200:
             out.append(clock() - t0)
     nframes = bus.health.frames_out // (cycles + 200) + dev.health.frames_out // (cycles + 200)
+    bus.close(); dev.close()
     # cantools alone on the same frames
     msgs = [db.get_message_by_name(n) for n in ("CMD_DQ", "DRIVE_POSITION", "DRIVE_VELOCITY",
                                                   "DRIVE_PHASE_CURRENTS", "DRIVE_DQ_CURRENTS",
