@@ -395,3 +395,64 @@ class _Wrap:
 
     def __getattr__(self, k):
         return getattr(self._s, k)
+
+
+def test_thread_mode_watchdog_faults_when_the_master_goes_quiet():
+    dev = open_bus("ecat-udp:port=0,watchdog_ms=50", "electric_drive", "device")   # serve=thread
+    bus = open_bus(f"ecat-udp:port={dev.address[1]},timeout_ms=500", "electric_drive")
+    try:
+        bus.enable(timeout_s=10.0)
+        assert dev.sm.state == cia402.OPERATION_ENABLED
+        import time
+        t_end = time.monotonic() + 10.0
+        while dev.sm.state != cia402.FAULT and time.monotonic() < t_end:
+            time.sleep(0.02)                               # no frames: the watchdog must trip
+        assert dev.sm.state == cia402.FAULT and dev.health.extra["watchdog_trips"] == 1
+        assert all(s.value == 0.0 for s in dev.read_commands(time.monotonic()).values())
+        bus.write({"u_q": 5.0}, 0.0); bus.read(0.0)
+        assert bus.health.extra["drive_state"] == cia402.FAULT
+        bus.enable(timeout_s=10.0)                         # fault reset, then back up
+        assert dev.sm.state == cia402.OPERATION_ENABLED
+    finally:
+        bus.close(); dev.close()
+
+
+_EMULATOR = r"""
+import sys, time
+from grc_hil.bus import open_bus
+dev = open_bus("ecat-udp:port=0,watchdog_ms=2000", "hydraulic_valve", "device")
+print(dev.address[1], flush=True)
+t_end = time.monotonic() + 20
+while time.monotonic() < t_end:
+    now = time.monotonic()
+    c = dev.read_commands(now).get("valve")
+    dev.write_sensors({"position": 0.01, "p_a": 2.0e6, "spool": (c.value if c else 0.0) * 1e-4}, now)
+    print("cycle", flush=True)
+    if sys.stdin.readline() == "":  # the test closed stdin: stop
+        break
+dev.close()
+"""
+
+
+def test_slave_in_a_separate_process():
+    import subprocess
+    import sys
+    p = subprocess.Popen([sys.executable, "-c", _EMULATOR], stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, text=True)
+    try:
+        port = int(p.stdout.readline())
+        assert p.stdout.readline() == "cycle\n"
+        bus = open_bus(f"ecat-udp:port={port},timeout_ms=1000", "hydraulic_valve")
+        bus.enable(timeout_s=20.0)
+        for _ in range(20):
+            bus.write({"valve": 4.0}, 0.0)
+            got = bus.read(0.0)
+            p.stdin.write("\n"); p.stdin.flush()             # one emulator cycle ...
+            assert p.stdout.readline() == "cycle\n"          # ... done
+        assert got["p_a"].value == 2.0e6 and got["position"].value == pytest.approx(0.01)
+        assert got["spool"].value == pytest.approx(4.0e-4, abs=1e-9)
+        assert bus.health.wkc_errors == 0 and bus.health.decode_errors == 0
+        bus.close()
+    finally:
+        p.stdin.close()
+        p.wait(timeout=30)

@@ -21,7 +21,7 @@ __all__ = ["Bus", "DeviceBus", "Health", "Sample", "BusSpec", "parse_spec", "ope
 
 _SIDES = ("controller", "device")
 _ECAT_MASTER_KEYS = {"host", "port", "bind", "timeout_ms", "image", "logical_address",
-                     "expected_wkc", "auto_enable", "watchdog_ms", "enable_timeout_s"}
+                     "expected_wkc", "auto_enable", "watchdog_ms", "enable_timeout_s", "serve"}
 _INPROC_KEYS = {"name"}
 _SOEM_KEYS = {"ifname", "image", "timeout_ms", "expected_wkc", "slave", "auto_enable"}
 
@@ -70,8 +70,14 @@ def open_bus(spec, device_kind_or_map=None, side: str = "controller", *, source:
                               bind=o.get("bind"), auto_enable=o.get("auto_enable", True),
                               expected_wkc=o.get("expected_wkc"),
                               logical_address=o.get("logical_address"))
-        return EcatUdpSlave(image, host, port, watchdog_ms=o.get("watchdog_ms", 100),
-                            logical_address=o.get("logical_address"))
+        serve = o.get("serve", "thread")
+        if serve not in ("thread", "poll"):
+            raise ConfigError(src, "serve", f"must be thread or poll, got {serve!r}")
+        slave = EcatUdpSlave(image, host, port, watchdog_ms=o.get("watchdog_ms", 100),
+                             logical_address=o.get("logical_address"))
+        if serve == "thread":
+            slave.start()   # answers each frame at once, whatever the caller's pacing
+        return slave
     if spec.kind == "pysoem":
         _check_keys(spec, _SOEM_KEYS, src)
         if side == "device":
@@ -118,10 +124,12 @@ def open_lockstep_pair(profile, bus_spec, device_kind_or_map=None):
     if spec.kind == "ecat-udp":
         o.setdefault("host", "127.0.0.1")
         o.setdefault("port", 0)
+        o["serve"] = "poll"                 # the lockstep loop polls the slave itself
         dev = open_bus(BusSpec("ecat-udp", o, spec.text), kind, "device")
         o["port"] = dev.address[1]
         try:
-            bus = open_bus(BusSpec("ecat-udp", o, spec.text), kind, "controller")
+            bus = open_bus(BusSpec("ecat-udp", {k: v for k, v in o.items() if k != "serve"},
+                                   spec.text), kind, "controller")
             bus.service = dev.serve_pending
             bus.enable(timeout_s=float(o.get("enable_timeout_s", 2.0)))
         except BaseException:

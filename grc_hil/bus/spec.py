@@ -16,7 +16,9 @@ mapping (``bus:`` section of a profile or config)::
 Values are ``true``/``false``, integers (``0x`` hex too), floats or strings. Keys every CAN
 spec understands besides python-can's own: ``dbc``, ``id_offset``, ``node``, ``max_frames``,
 ``send_timeout``, ``brs``. ecat-udp: ``host``, ``port``, ``bind``, ``timeout_ms``,
-``image``, ``logical_address``, ``expected_wkc``, ``watchdog_ms``, ``auto_enable``.
+``image``, ``logical_address``, ``expected_wkc``, ``watchdog_ms``, ``auto_enable``,
+``serve`` (device side: ``thread``, the default, answers frames from its own thread;
+``poll`` leaves it to the caller's ``read_commands``/``serve_pending``).
 """
 
 from __future__ import annotations
