@@ -66,10 +66,10 @@ class Experiment:
 
 EXPERIMENTS = (
     Experiment("exp1", "pmsm_linear_eda", ("grc", "pid"),
-               "Experiment 1: linear PMSM EDA, 73 kN load, quintic reference", 3.0),
+               "Experiment 1: linear PMSM EDA, 73 kN load, quintic reference", None),
     Experiment("exp2", "hda_wheel_motor", ("grc", "pid", "mfac", "bsmc"),
                "Experiment 2: valve-controlled hydraulic motor driving a wheel, joystick velocity",
-               12.0),
+               20.0),
 )
 
 

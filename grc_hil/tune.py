@@ -206,12 +206,34 @@ def space_for(controller: str, spec, y_ref: float) -> Space:
     raise ValueError(f"no tuning search for controller {controller!r}; tunable: {list(TUNABLE)}")
 
 
-def encode_start(space: Space, tuning: dict, spec, y_ref) -> list[float] | None:
-    """The unit-cube point of a given tuning, where it can be expressed (else None)."""
+def _params(controller, spec):
+    import importlib
+
+    from .control.baseline import params_for
+    return params_for(spec, importlib.import_module(f".control.{controller}", __package__).PARAMS)
+
+
+def _last_scale(spec, y):
+    m, _, _ = _scales(spec, y)
+    if m - 1 < spec.error_state:
+        return y
+    lim = spec.controls[m - 1]
+    return max(abs(lim.u_min), abs(lim.u_max), 1e-12)
+
+
+def encode_start(space: Space, tuning: dict, spec, y_ref, controller) -> list[float] | None:
+    """The unit-cube point of a given tuning (controller defaults filling the missing
+    keys), where it can be expressed (else None: the search starts from the centre)."""
     try:
         z = []
-        t = dict(tuning)
+        t = {k: p.default for k, p in _params(controller, spec).items()}
+        t.update(tuning)
         m, span, y = _scales(spec, y_ref)
+        last = _last_scale(spec, y)
+        if "phi" in t:
+            t["phi_rel"] = t["phi"] / last
+        if "eta" in t:
+            t["eta_rel"] = t["eta"] / last
         if "lam" in t and "phi0" in t:
             t["lam_rel"] = t["lam"] / t["phi0"] ** 2
         if "mu" in t:
@@ -310,7 +332,7 @@ def search(profile, controller: str, budget: int = 60, seed: int = 0, log=None) 
     # 1. the starting tuning, as given (profile's or the controller defaults)
     start_cost, start_m = cost_of(start)
     best_t, best_c, best_m = start, start_cost, start_m
-    z0 = encode_start(space, start, spec, y_ref)
+    z0 = encode_start(space, start, spec, y_ref, controller)
     best_z = z0 if z0 is not None else [0.5] * len(space.dims)
     # 2. random points
     n_rand = budget // 2
