@@ -83,7 +83,6 @@ def main() -> int:
     if a.subscriber:
         return subscriber(a.subscriber, a.timeout)
 
-    import zenoh
     from mcap.reader import make_reader
 
     from grc_hil.handoff import Fanout
@@ -149,11 +148,9 @@ def main() -> int:
         log.close()
         tel._join(timeout=None)  # publish everything queued, then tell the subscriber
         published = tel.published
-        s2 = zenoh.open(zenoh.Config.from_json5(zenoh_config_text("peer", listen=[], connect=[ep])))
-        time.sleep(0.5)
-        s2.put("bench/done", json.dumps({"published": published}))
+        # on the publisher's own session: the subscriber is connected to it directly
+        tel._session.put("bench/done", json.dumps({"published": published}))
         line = sub.stdout.readline()
-        s2.close()
         got = json.loads(line) if line else {"received": -1}
         tel.close()
         per_topic: Counter = Counter()
