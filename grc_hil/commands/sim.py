@@ -59,8 +59,13 @@ def run(args):
     sinks = []
     logger = None
     if args.mcap:
-        from ..mcaplog import sim_logger
-        logger = sim_logger(args.mcap, profile, args.controller)
+        from ..mcaplog import McapLogger
+        from ..records import SimRecorder
+
+        log = McapLogger(args.mcap, node="sim", profile_text=profile.text,
+                         profile_name=profile.name + ".yaml",
+                         metadata={"controller": args.controller, "seed": str(args.seed)})
+        logger = SimRecorder([log], profile)
         sinks.append(logger)
     try:
         res = sim.run(profile, controller=args.controller, duration=args.duration,
