@@ -21,8 +21,8 @@ realtime:
 
 axes:
   - name: x
-    profile: /etc/grc-hil/profiles/eda_universal.yaml
-    bus: can:virtual:rig1     # bus spec, see `grc-hil run --help`
+    profile: /etc/grc-hil/profiles/universal_motor_eda.yaml
+    bus: "socketcan:channel=can0"     # bus spec, see `grc-hil run --help`
     group: gantry             # a fault in one axis of a group faults the whole group
     autostart: true           # READY -> RUNNING by itself; false: wait for a start request
     safety:
@@ -30,20 +30,17 @@ axes:
       error_window: 100       # ... arrive within 100 cycles
       lost_streak: 3          # FAULT when lost cycles are reported in 3 consecutive cycles
   - name: y
-    profile: /etc/grc-hil/profiles/eda_universal.yaml
-    bus: can:virtual:rig1
+    profile: /etc/grc-hil/profiles/universal_motor_eda.yaml
+    bus: "socketcan:channel=can0,id_offset=0x40"   # second drive on the same bus
     group: gantry
   - name: boom
     profile: /etc/grc-hil/profiles/hda_cylinder.yaml
-    bus: ecat:udp:127.0.0.1:34980
+    bus: "ecat-udp:host=127.0.0.1,port=34980"
 
 telemetry:
-  zenoh:
-    mode: peer
-    connect: []
-    listen: [tcp/127.0.0.1:7447]
-    scouting_multicast: false
+  zenoh:                      # a Zenoh config (JSON5 file, or the same as a mapping)
+    config: /etc/grc-hil/zenoh.json5   # e.g. tools/zenoh/loopback-peer.json5 or client.json5
 
 logging:
-  mcap_dir: /var/log/grc-hil  # one MCAP file per run (the only writable path under the unit)
+  mcap: /var/log/grc-hil      # a directory: one MCAP file per run (the only writable path under the unit)
   rotate_mb: 512
