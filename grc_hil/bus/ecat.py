@@ -288,6 +288,7 @@ class EcatUdpBus(Cia402Master, Bus):
         self._last_commands: dict[str, float] = {}
         self._codec = MasterCodec(image, self.health, self.seq)
         self._samples = self._codec.samples
+        self.signals_in, self.signals_out = image.sensors, image.commands
         self._hdr = _U16.pack((10 + image.size + 2) | (FRAME_TYPE_PDU << 12))
         self._in_pad = bytes(image.in_size)
 
@@ -399,6 +400,7 @@ class EcatUdpSlave(DeviceBus):
         self.la = image.logical_address if logical_address is None else int(logical_address)
         self.watchdog = float(watchdog_ms) / 1000.0
         self.sm = cia402.DriveStateMachine()
+        self.signals_in, self.signals_out = image.commands, image.sensors
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self._sock.bind((_resolve_ipv4(host), int(port)))
