@@ -56,7 +56,7 @@ class AxisState(str, enum.Enum):
         return self.value
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class Fault:
     """Why an axis is not healthy: a short code for machines and a text for people."""
 

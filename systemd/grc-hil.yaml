@@ -1,5 +1,6 @@
 # /etc/grc-hil/grc-hil.yaml — configuration of the grc-hil loop daemon (`grc-hil run`).
-# Every key below is explained; values are examples for an emulated test rig.
+# Values are an example: a two-axis gantry on a CAN bus and a hydraulic wheel motor behind an
+# EtherCAT-in-UDP slave (or the emulator: systemd/grc-hil-emulator.service).
 node: rig1                    # Zenoh keys grc/<node>/..., MCAP file names
 
 loop:
@@ -21,8 +22,8 @@ realtime:
 
 axes:
   - name: x
-    profile: /etc/grc-hil/profiles/universal_motor_eda.yaml
-    bus: "socketcan:channel=can0"     # bus spec, see `grc-hil run --help`
+    profile: pmsm_linear_eda  # a shipped profile name or a path, e.g. /etc/grc-hil/profiles/x.yaml
+    bus: socketcan:channel=can0
     group: gantry             # a fault in one axis of a group faults the whole group
     autostart: true           # READY -> RUNNING by itself; false: wait for a start request
     safety:
@@ -30,17 +31,19 @@ axes:
       error_window: 100       # ... arrive within 100 cycles
       lost_streak: 3          # FAULT when lost cycles are reported in 3 consecutive cycles
   - name: y
-    profile: /etc/grc-hil/profiles/universal_motor_eda.yaml
-    bus: "socketcan:channel=can0,id_offset=0x40"   # second drive on the same bus
+    profile: pmsm_linear_eda
+    bus: socketcan:channel=can0,id_offset=0x10
     group: gantry
-  - name: boom
-    profile: /etc/grc-hil/profiles/hda_cylinder.yaml
-    bus: "ecat-udp:host=127.0.0.1,port=34980"
+  - name: wheel
+    profile: hda_wheel_motor
+    bus: ecat-udp:host=127.0.0.1,port=34980
 
 telemetry:
-  zenoh:                      # a Zenoh config (JSON5 file, or the same as a mapping)
-    config: /etc/grc-hil/zenoh.json5   # e.g. tools/zenoh/loopback-peer.json5 or client.json5
+  zenoh:
+    mode: peer
+    listen: [tcp/127.0.0.1:7447]
+    connect: []
 
 logging:
-  mcap: /var/log/grc-hil      # a directory: one MCAP file per run (the only writable path under the unit)
+  mcap: /var/log/grc-hil      # a directory: one MCAP file per run (writable under the unit)
   rotate_mb: 512

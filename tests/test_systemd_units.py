@@ -85,6 +85,14 @@ def test_service_contract():
     assert " emulate ${GRC_HIL_PROFILE} --bus ${GRC_HIL_BUS}" in e["ExecStart"]
 
 
+def test_example_config_loads_with_the_daemon_loader():
+    from grc_hil.config import load_config
+
+    cfg = load_config(str(UNITS / "grc-hil.yaml"))
+    assert cfg.node == "rig1" and [a.name for a in cfg.axes] == ["x", "y", "wheel"]
+    assert {a.group for a in cfg.axes} == {"gantry", None}
+
+
 def test_example_config_fits_the_loop_settings():
     cfg = yaml.safe_load((UNITS / "grc-hil.yaml").read_text())
     LoopConfig(**cfg["loop"])

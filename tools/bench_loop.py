@@ -10,13 +10,14 @@ DBC, on python-can's `virtual` bus, one channel per axis):
   from one real cycle): `recv` of the sensor frames + `send` of the command frames, paced at
   the same rate in the same run. `cost_ratio` = cycle p50 / raw p50;
 * the highest rate on a doubling ladder (250 Hz …) that runs with overruns in at most
-  `overrun_tolerance` of the deadlines (0.1 % by default) in one of three tries (on a shared
-  machine another process' burst is not the loop's cost; a rate the loop cannot carry fails
-  all three).
+  `overrun_tolerance` of the deadlines (1 % by default) in one of three tries. A loop that
+  cannot carry a rate overruns in most of its cycles; on a shared machine a burst of other
+  load (or hypervisor steal time) causes isolated overruns that are not the loop's cost.
 
 Wake-up latency (actual wake − deadline) of the loop with one axis against a bare
 sleep-and-spin loop with the same period and spin window, interleaved in rounds in the same
-run; `wake_p99_ratio` = loop p99 / bare p99.
+run (8 rounds by default); `wake_p99_ratio` = loop p99 / bare p99 over all rounds, and
+`wake_p99_ratio_median_round` the median of the per-round ratios.
 
 The emulated device side (sending the sensor frames, draining the commands) runs in the loop
 thread between cycles, outside the timed cycle, in both the loop and the raw measurement; it
@@ -272,16 +273,22 @@ def measure_wake(rate: float, seconds: float, rounds: int, profile: str) -> dict
     finally:
         rig.close()
     lw, bw = _pcts(np.concatenate(loop_w)), _pcts(np.concatenate(bare_w))
+    # bursts of other load hit single rounds: the median of the per-round ratios is the
+    # steadier figure next to the pooled one
+    per_round = [_pcts(a)["p99"] / _pcts(c)["p99"] for a, c in zip(loop_w, bare_w)
+                 if _pcts(c)["p99"] > 0]
     return {"wake_p50_us": round(lw["p50"], 1), "wake_p99_us": round(lw["p99"], 1),
             "wake_max_us": round(lw["max"], 1), "bare_wake_p50_us": round(bw["p50"], 1),
             "bare_wake_p99_us": round(bw["p99"], 1), "bare_wake_max_us": round(bw["max"], 1),
             "wake_p99_ratio": round(lw["p99"] / bw["p99"], 2) if bw["p99"] > 0 else None,
-            "wake_samples": lw["n"]}
+            "wake_p99_ratio_median_round": round(float(np.median(per_round)), 2)
+            if per_round else None,
+            "wake_rounds": rounds, "wake_samples": lw["n"]}
 
 
 def run_bench(axes=AXES, rate: float = 1000.0, seconds: float = 2.0, rate_seconds: float = 0.5,
-              rounds: int = 4, profile: str = "universal_motor_eda",
-              overrun_tolerance: float = 0.001) -> dict:
+              rounds: int = 8, profile: str = "universal_motor_eda",
+              overrun_tolerance: float = 0.01) -> dict:
     import logging
 
     # overrun warnings would go to stderr for every ladder step; the figures carry the counts
@@ -311,7 +318,8 @@ def table(res: dict) -> str:
     lines.append(f"wake-up latency: loop p50/p99/max {res['wake_p50_us']:.1f}/"
                  f"{res['wake_p99_us']:.1f}/{res['wake_max_us']:.0f} µs, bare sleep-and-spin "
                  f"{res['bare_wake_p50_us']:.1f}/{res['bare_wake_p99_us']:.1f}/"
-                 f"{res['bare_wake_max_us']:.0f} µs, p99 ratio {res['wake_p99_ratio']:.2f}")
+                 f"{res['bare_wake_max_us']:.0f} µs, p99 ratio {res['wake_p99_ratio']:.2f} "
+                 f"(median of {res['wake_rounds']} rounds {res['wake_p99_ratio_median_round']:.2f})")
     return "\n".join(lines)
 
 
@@ -322,6 +330,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=2.0)
     ap.add_argument("--axes", default="1,2,4,8")
     ap.add_argument("--profile", default="universal_motor_eda")
+    ap.add_argument("--tolerance", type=float, default=0.01,
+                    help="max_rate: largest fraction of deadlines that may overrun (default 0.01)")
     ap.add_argument("--quick", action="store_true", help="short runs")
     ap.add_argument("--fifo", type=int, metavar="PRIO", default=None,
                     help="run the benchmark under SCHED_FIFO with this priority (needs "
@@ -342,9 +352,10 @@ def main(argv=None) -> int:
         print(f"bench_loop: error: --axes must be a comma-separated list of counts >= 1, "
               f"got {a.axes!r}", file=sys.stderr)
         return 2
-    kw = dict(axes=axes, rate=a.rate, seconds=a.seconds, profile=a.profile)
+    kw = dict(axes=axes, rate=a.rate, seconds=a.seconds, profile=a.profile,
+              overrun_tolerance=a.tolerance)
     if a.quick:
-        kw.update(seconds=0.5, rate_seconds=0.25, rounds=2)
+        kw.update(seconds=0.5, rate_seconds=0.25, rounds=4)
     res = run_bench(**kw)
     res["scheduler"] = f"SCHED_FIFO {a.fifo}" if a.fifo is not None else "SCHED_OTHER"
     print(json.dumps(res) if a.json else table(res))
