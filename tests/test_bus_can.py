@@ -258,3 +258,12 @@ def test_joystick_dbc_if_shipped():
         pytest.skip("drivers/j1939_joystick.dbc not shipped")
     db = load_dbc(path)
     assert any((m.frame_id >> 8) & 0x3FFFF == 0xFDD6 for m in db.messages)
+    bus, dev, raw = _pair("joystick")                     # its node is spelt "Controller"
+    try:
+        name = next(n for n in dev.signals_out if "X_Axis_Position" in n)
+        sig = next(sg for m in db.messages for sg in m.signals if sg.name == name)
+        v = (sig.minimum + sig.maximum) / 2
+        dev.write_sensors({name: v}, 0.0)
+        assert bus.read(0.0)[name].value == pytest.approx(v, abs=sig.scale)
+    finally:
+        bus.close(); dev.close(); raw.shutdown()

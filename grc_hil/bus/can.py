@@ -183,10 +183,11 @@ class _CanEndpoint:
         self._fd = fd
         self._max_frames = int(max_frames)
         self._send_timeout = send_timeout
-        nodes = {n.name for n in db.nodes}
-        if node not in nodes:
+        nodes = {n.name.lower(): n.name for n in db.nodes}
+        if node.lower() not in nodes:
             raise ConfigError(source, "node", f"controller node {node!r} is not a node of the "
-                                              f"DBC (nodes: {sorted(nodes)})")
+                                              f"DBC (nodes: {sorted(nodes.values())})")
+        node = nodes[node.lower()]              # DBC node names are matched case-insensitively
         commands, sensors = [], []
         for m in db.messages:
             (commands if node in m.senders else sensors).append(m)
@@ -354,8 +355,9 @@ class CanDevice(_CanEndpoint, DeviceBus):
     """Device side (drive, valve controller, emulator): reads commands, writes sensors.
 
     A command outside its DBC range is clamped to that range and counted (the device never
-    applies it); a non-finite one is not taken. A sensor value it cannot carry (missing,
-    non-finite or outside the range) goes out as the not-available code and is counted.
+    applies it); a non-finite one is not taken. A sensor value it cannot carry (non-finite or
+    outside the range) goes out as the not-available code and is counted; a signal not given
+    goes out as that code too, or, where the DBC has none, as its start value (else 0).
     """
 
     role = "device"
@@ -387,7 +389,8 @@ class CanDevice(_CanEndpoint, DeviceBus):
             return sig.na
         if sig.initial is not None:
             return float(sig.initial)
-        return None
+        # no code for "missing" in this DBC (e.g. a 2-bit J1939 status): the DBC default 0
+        return min(max(0.0, sig.lo), sig.hi)
 
     def read_commands(self, now: float) -> dict[str, Sample]:
         return self._drain(now)
