@@ -645,11 +645,12 @@ class Loop:
                      if a.safety.waiting]
             head = "waiting for sensors" + (f" ({'; '.join(waits)})" if waits else "")
         else:
-            parts = [f"{v} {k.lower()}" for k, v in c.items() if v and k != "RUNNING"]
-            head = (f"running {c['RUNNING']}/{n} {axes}" if c["RUNNING"] != n
-                    else f"running {n} {axes}")
-            if parts:
-                head += f" ({', '.join(parts)})"
+            if c["RUNNING"] == n:
+                head = f"running {n} {axes}"
+            else:
+                parts = [f"{v} {k.lower() if k != 'FAULT' else 'faulted'}"
+                         for k, v in c.items() if v]
+                head = f"{n} {axes}: {', '.join(parts)}"
         fmt = lambda v: "-" if not math.isfinite(v) else f"{v * 1e6:.0f}"  # noqa: E731
         line = (f"{head} at {self.config.rate_hz:g} Hz, p99 wake {fmt(w['p99'])} µs, "
                 f"p99 cycle {fmt(cyc['p99'])} µs, {self.timing.overruns} overruns, "

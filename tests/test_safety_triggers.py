@@ -234,7 +234,11 @@ def test_multi_axis_isolation():
     buses = [FakeBus() for _ in range(3)]
     d = Driver([make_axis(n, bus=b) for n, b in zip("abc", buses)])
     d.hooks[10] = lambda: buses[1].stale.add("position")
+    seen = {}
+    d.hooks[30] = lambda: seen.__setitem__("status", d.loop.status_line())
     d.run(50)
+    assert seen["status"].startswith("3 axes: 2 running, 1 faulted at 1000 Hz, p99 wake ")
+    assert seen["status"].endswith("1 faults [FAULT b: stale]")
     assert d.states("b")[10:] == ["FAULT"] * 40
     assert d.states("a")[10:] == ["RUNNING"] * 40
     assert d.states("c")[10:] == ["RUNNING"] * 40
