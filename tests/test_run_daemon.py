@@ -1,0 +1,140 @@
+"""`grc-hil run` against `grc-hil emulate` as two processes, and config validation."""
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from grc_hil.cli import main
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def free_udp_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def slow_profile(tmp_path, rate):
+    """The wheel profile at a rate a loaded 2-core machine (or the vcan rig) sustains, with
+    sensor max ages of several periods."""
+    raw = yaml.safe_load(open(os.path.join(ROOT, "profiles", "hda_wheel_motor.yaml")))
+    raw["rate_hz"] = rate
+    for s in raw["signals"].values():
+        s["max_age_ms"] = 20 * 1000.0 / rate
+    path = tmp_path / "wheel.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return str(path)
+
+
+def mcap_states(path, axis):
+    from mcap.reader import make_reader
+
+    out = []
+    with open(path, "rb") as f:
+        for _schema, channel, msg in make_reader(f).iter_messages(topics=[f"/grc/{axis}/state"]):
+            out.append(json.loads(msg.data))
+    return out
+
+
+def closed_loop(tmp_path, emu_bus, run_bus, rate=200, seconds=4.0):
+    prof = slow_profile(tmp_path, rate)
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(yaml.safe_dump({"node": "t", "loop": {"rate_hz": rate, "spin_s": 0.0},
+                                   "axes": [{"name": "wheel", "profile": prof, "bus": run_bus}]}))
+    log = tmp_path / "run.mcap"
+    cmd = [sys.executable, "-m", "grc_hil.cli"]
+    emu = subprocess.Popen(cmd + ["emulate", prof, "--bus", emu_bus, "--duration", str(seconds + 8)],
+                           cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        # the emulator announces itself once its bus is open
+        assert emu.stdout.readline().startswith("emulating"), "emulator did not start"
+        run = subprocess.run(cmd + ["run", str(cfg), "--duration", str(seconds), "--mcap", str(log),
+                                    "--json"], cwd=ROOT, capture_output=True, text=True,
+                             timeout=seconds + 60)
+    finally:
+        emu.terminate()
+        emu.wait(timeout=10)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(run.stdout)
+    states = mcap_states(log, "wheel")
+    return summary, states
+
+
+def check_tracking(summary, states, rate, seconds):
+    running = [s for s in states if s["mode"] == "RUNNING"]
+    # the loop closed for at least a second's worth of cycles (a loaded machine skips
+    # deadlines; the count, not the timing, is the point)
+    assert len(running) >= rate, (len(running), len(states))
+    assert summary["faults"]["wheel"] == 0
+    tail = running[len(running) // 2:]
+    ev = [s["e"][1] for s in tail if s["e"][1] is not None]
+    rms = math.sqrt(sum(e * e for e in ev) / len(ev))
+    # ground-speed error (cm/s) within 8 cm/s RMS, the reference reaching 50 cm/s
+    assert rms < 8.0, rms
+
+
+def test_daemon_and_emulator_close_the_loop_over_ecat_udp(tmp_path):
+    port = free_udp_port()
+    bus = f"ecat-udp:host=127.0.0.1,port={port}"
+    summary, states = closed_loop(tmp_path, bus, bus + ",timeout_ms=20")
+    check_tracking(summary, states, 200, 4.0)
+
+
+@pytest.mark.vcan
+def test_daemon_and_emulator_close_the_loop_over_vcan0(tmp_path):
+    """Two processes over a real SocketCAN vcan0 at 100 Hz, traffic recorded by candump
+    and decoded with the shipped DBC."""
+    import cantools
+
+    dump = tmp_path / "candump.log"
+    cd = subprocess.Popen(["candump", "-L", "vcan0"], stdout=open(dump, "w"))
+    try:
+        summary, states = closed_loop(tmp_path, "socketcan:channel=vcan0",
+                                      "socketcan:channel=vcan0", rate=100, seconds=5.0)
+    finally:
+        cd.terminate()
+        cd.wait(timeout=5)
+    check_tracking(summary, states, 100, 5.0)
+    db = cantools.database.load_file(os.path.join(ROOT, "drivers", "hydraulic_valve.dbc"))
+    names = set()
+    for line in dump.read_text().splitlines():
+        frame = line.split()[2]
+        can_id, data = frame.split("#")
+        msg = db.get_message_by_frame_id(int(can_id, 16))
+        names.update(msg.decode(bytes.fromhex(data)).keys())
+    assert {"valve", "position", "velocity", "p_a", "p_b", "spool"} <= names, names
+
+
+BAD = [
+    ({"axes": []}, "node", "missing required key"),
+    ({"node": "a b", "axes": []}, "node", "plain name"),
+    ({"node": "n", "axes": []}, "axes", "non-empty list"),
+    ({"node": "n", "axes": [{"name": "a", "bus": "virtual"}]}, "axes[0].profile", "missing"),
+    ({"node": "n", "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual",
+                             "controller": "lqr"}]}, "axes[0].controller", "unknown controller"),
+    ({"node": "n", "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual"}],
+      "colour": 1}, "colour", "unknown key"),
+    ({"node": "n", "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual",
+                             "safety": {"lost_streak": 0}}]}, "axes[0].safety.lost_streak", "positive"),
+    ({"node": "n", "loop": {"rate_hz": -1},
+      "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual"}]}, "rate_hz", "> 0"),
+    ({"node": "n", "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "nonsense:x=1"}]},
+     "kind", "unknown bus kind"),
+]
+
+
+@pytest.mark.parametrize("raw,path,msg", BAD, ids=[b[1] for b in BAD])
+def test_bad_config_one_clear_line(tmp_path, capsys, raw, path, msg):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(yaml.safe_dump(raw))
+    assert main(["run", str(cfg), "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert path in err and msg in err, err
