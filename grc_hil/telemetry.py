@@ -222,12 +222,27 @@ def _finite(obj: Any) -> Any:
 _dumps = json.JSONEncoder(allow_nan=True, default=_default, separators=(",", ":")).encode
 
 
-def dumps(obj: Any) -> bytes:
-    """Compact JSON; NaN/inf become null (the fast path skips the scan when there are none)."""
+def _dumps_std(obj: Any) -> bytes:
     s = _dumps(obj)
-    if "NaN" in s or "Infinity" in s:
+    if "NaN" in s or "Infinity" in s:  # the scan is cheap; re-encode only when needed
         s = _dumps(_finite(obj))
     return s.encode("utf-8")
+
+
+try:  # orjson is ~10x faster and writes NaN/inf as null itself
+    import orjson as _orjson
+
+    _OPTS = _orjson.OPT_SERIALIZE_NUMPY | _orjson.OPT_NON_STR_KEYS
+
+    def dumps(obj: Any) -> bytes:
+        """Compact UTF-8 JSON; NaN/inf become null; numpy arrays and scalars become numbers."""
+        try:
+            return _orjson.dumps(obj, default=_default, option=_OPTS)
+        except TypeError:  # e.g. integers beyond 64 bit
+            return _dumps_std(obj)
+
+except ImportError:  # pragma: no cover - depends on the environment
+    dumps = _dumps_std
 
 
 def to_payload(record: Mapping[str, Any], node: str) -> dict:
