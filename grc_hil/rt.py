@@ -23,12 +23,15 @@ import errno as _errno
 import gc
 import os
 import resource
+import sys
 from dataclasses import dataclass, field
 
 from .errors import ConfigError, InputError
 
 MCL_CURRENT = 1   # Linux values on x86, arm, riscv
 MCL_FUTURE = 2
+PR_SET_TIMERSLACK = 29
+PR_GET_TIMERSLACK = 30
 
 _POLICIES = {"other": "SCHED_OTHER", "fifo": "SCHED_FIFO", "rr": "SCHED_RR"}
 GC_MODES = ("auto", "freeze", "idle")
@@ -46,6 +49,10 @@ class RTConfig:
     mlockall: bool = False
     gc: str = "auto"                  # auto | freeze | idle
     gc_min_slack_s: float | None = None  # idle GC only when this much time is left (default ½ period)
+    switch_interval_s: float | None = None  # sys.setswitchinterval: how long another thread
+                                            # (a sink) may keep the GIL from the woken loop
+    timer_slack_ns: int | None = None  # prctl(PR_SET_TIMERSLACK): sleep overshoot the kernel
+                                       # may add to coalesce wake-ups (SCHED_OTHER default 50 µs)
     required: bool = False            # a setting that cannot be applied is fatal
 
     @classmethod
@@ -54,7 +61,8 @@ class RTConfig:
         d = {} if d is None else d
         if not isinstance(d, dict):
             raise ConfigError(source, keypath, f"must be a mapping, got {type(d).__name__}")
-        known = {"policy", "priority", "cpus", "mlockall", "gc", "gc_min_slack_s", "required"}
+        known = {"policy", "priority", "cpus", "mlockall", "gc", "gc_min_slack_s",
+                 "switch_interval_s", "timer_slack_ns", "required"}
         for k in d:
             if k not in known:
                 raise ConfigError(source, f"{keypath}.{k}",
@@ -97,6 +105,17 @@ class RTConfig:
             raise ConfigError(source, f"{keypath}.gc_min_slack_s",
                               f"must be a number >= 0, got {s!r}")
         cfg.gc_min_slack_s = s
+        si = d.get("switch_interval_s")
+        if si is not None and (not isinstance(si, (int, float)) or isinstance(si, bool)
+                               or not 1e-6 <= si <= 0.1):
+            raise ConfigError(source, f"{keypath}.switch_interval_s",
+                              f"must be a number of seconds in 1e-6..0.1, got {si!r}")
+        cfg.switch_interval_s = si
+        ts = d.get("timer_slack_ns")
+        if ts is not None and (not isinstance(ts, int) or isinstance(ts, bool) or ts < 1):
+            raise ConfigError(source, f"{keypath}.timer_slack_ns",
+                              f"must be an integer >= 1, got {ts!r}")
+        cfg.timer_slack_ns = ts
         return cfg
 
 
@@ -185,6 +204,27 @@ def apply(cfg: RTConfig, *, osmod=os, libc=None, pid: int = 0) -> RTReport:
             rep.applied["mlockall"] = True
     else:
         rep.lines.append("mlockall: not asked (pages may be swapped or faulted in during a cycle)")
+
+    # GIL hand-over to the loop thread after its sleep
+    if cfg.switch_interval_s is not None:
+        sys.setswitchinterval(cfg.switch_interval_s)
+        rep.applied["switch_interval_s"] = sys.getswitchinterval()
+        rep.lines.append(f"gil: asked switch interval {cfg.switch_interval_s * 1e6:.0f} µs, in "
+                         f"effect {sys.getswitchinterval() * 1e6:.0f} µs")
+    else:
+        rep.lines.append(f"gil: switch interval {sys.getswitchinterval() * 1e6:.0f} µs (default)")
+
+    # timer slack
+    if cfg.timer_slack_ns is not None:
+        lib = libc if libc is not None else _libc()
+        rc = lib.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(cfg.timer_slack_ns), 0, 0, 0)
+        if rc != 0:
+            e = ctypes.get_errno() if libc is None else getattr(lib, "errno", 0)
+            fail(f"timer slack: asked {cfg.timer_slack_ns} ns: {_errno.errorcode.get(e, e)}")
+        else:
+            got = lib.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+            rep.applied["timer_slack_ns"] = got
+            rep.lines.append(f"timer slack: asked {cfg.timer_slack_ns} ns, in effect {got} ns")
 
     rep.lines.append({"auto": "gc: auto (collections may run inside a cycle)",
                       "freeze": "gc: freeze after start-up",

@@ -18,6 +18,8 @@ realtime:
   # cpus: [3]                 # pin the loop to an isolated core
   mlockall: true              # lock all memory: no page faults inside a cycle
   gc: idle                    # auto | freeze | idle (collect only in idle time after a cycle)
+  switch_interval_s: 0.0002   # a telemetry/log thread keeps the GIL from the loop <= 200 µs
+  timer_slack_ns: 1000        # sleeps end within 1 µs of the asked time (SCHED_OTHER: 50 µs)
   required: false             # true: refuse to start when a setting cannot be applied
 
 axes:

@@ -31,6 +31,8 @@ def test_from_dict_validates_with_key_paths():
            ({"cpus": ["0"]}, "realtime.cpus"),
            ({"mlockall": "yes"}, "realtime.mlockall"),
            ({"gc": "never"}, "realtime.gc"),
+           ({"switch_interval_s": 1.0}, "realtime.switch_interval_s"),
+           ({"timer_slack_ns": 0}, "realtime.timer_slack_ns"),
            ({"fifo": True}, "realtime.fifo")]
     for d, key in bad:
         with pytest.raises(ConfigError) as ei:
@@ -106,6 +108,18 @@ def test_affinity_applied_for_real():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == f"affinity: asked CPUs {cpus[0]}, in effect {cpus[0]}"
+
+
+def test_switch_interval_and_timer_slack_applied_for_real():
+    code = textwrap.dedent("""
+        from grc_hil.rt import RTConfig, apply
+        rep = apply(RTConfig.from_dict({"switch_interval_s": 0.0002, "timer_slack_ns": 1000}))
+        print("\\n".join(rep.lines))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "gil: asked switch interval 200 µs, in effect 200 µs" in out.stdout
+    assert "timer slack: asked 1000 ns, in effect 1000 ns" in out.stdout
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root to drop to an unprivileged user")
