@@ -129,6 +129,23 @@ def test_lockstep_enables_and_values_round_trip(lockstep):
     assert h.frames_in == h.frames_out
 
 
+def test_lockstep_reply_carries_the_sensors_written_after_the_step(lockstep):
+    # the order `grc-hil sim` uses; the reply waits for write_sensors, as CAN frames sent
+    # after the step do, so the bus adds no cycle of delay over the in-process seam
+    bus, dev, service = lockstep
+    dev.write_sensors({"position": 0.0}, 0.0)
+    service()
+    for k in range(1, 30):
+        got = bus.read(k)
+        assert got["position"].value == pytest.approx((k - 1) * 1e-3, abs=1e-7)
+        bus.write({"u_d": 0.0, "u_q": float(k)}, k)
+        service()
+        u = dev.read_commands(k)["u_q"].value
+        dev.write_sensors({"position": u * 1e-3}, k)        # "plant": position follows u_q
+        service()
+    assert bus.health.lost_cycles == 0 and bus.health.stale_replies == 0
+
+
 def test_commands_are_safe_until_operation_enabled():
     img = _image()
     dev = EcatUdpSlave(img, port=0)

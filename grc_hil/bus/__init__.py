@@ -130,8 +130,13 @@ def open_lockstep_pair(profile, bus_spec, device_kind_or_map=None):
         try:
             bus = open_bus(BusSpec("ecat-udp", {k: v for k, v in o.items() if k != "serve"},
                                    spec.text), kind, "controller")
-            bus.service = dev.serve_pending
+            bus.service = dev.serve_and_flush
             bus.enable(timeout_s=float(o.get("enable_timeout_s", 2.0)))
+            # from now on each reply waits for the sensors written after the step; one
+            # exchange is put in flight so the first read gets the initial sensor values
+            dev.defer = True
+            bus.write({}, 0.0)
+            dev.serve_pending()
         except BaseException:
             dev.close()
             raise

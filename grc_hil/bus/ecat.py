@@ -392,8 +392,14 @@ class EcatUdpSlave(DeviceBus):
     """
 
     def __init__(self, image: ProcessImage, host: str = "127.0.0.1", port: int = PORT, *,
-                 watchdog_ms: float = 100.0, logical_address: int | None = None):
+                 watchdog_ms: float = 100.0, logical_address: int | None = None,
+                 defer: bool = False):
         self.image = image
+        #: poll mode only: hold each reply until the next write_sensors() fills in fresh
+        #: inputs (lockstep simulation: the reply carries the values measured after the
+        #: commands were applied, as CAN frames sent after the step do)
+        self.defer = defer
+        self._held = None
         self.health = Health()
         self.health.extra.update(drive_state=cia402.NOT_READY, watchdog_trips=0,
                                  unaddressed=0, mode_mismatch=0, sensor_not_available=0)
@@ -441,27 +447,45 @@ class EcatUdpSlave(DeviceBus):
             _count_frame_error(h, exc)
             return                          # a real slave drops a broken frame
         img = self.image
+        mine = []
         for d in dgs:
             if not (d.cmd == LRW and d.address == self.la and len(d.data) == img.size):
                 h.extra["unaddressed"] += 1  # passes through untouched, WKC unchanged
                 continue
             with self._lock:
                 self._take_outputs(img.unpack_outputs(d.data))
-                raw = self._raw_in
-                if self._sw_i is not None:
-                    raw[self._sw_i] = self.sm.statusword()
-                if self._err_i is not None:
-                    raw[self._err_i] = self.sm.error_code
-                if self._md_i is not None:
-                    raw[self._md_i] = self._mode if self._mode is not None else 0
-                d.data = d.data[:img.out_size] + img.pack_inputs(raw)
                 self._valid += 1
             d.wkc = (d.wkc + 3) & 0xFFFF     # +1 inputs written, +2 outputs read
+            mine.append(d)
+        if self.defer and mine:
+            self._flush()                   # at most one frame waits for its inputs
+            self._held = (dgs, mine, addr)
+            return
+        self._reply(dgs, mine, addr)
+
+    def _reply(self, dgs, mine, addr) -> None:
+        img = self.image
+        with self._lock:
+            raw = self._raw_in
+            if self._sw_i is not None:
+                raw[self._sw_i] = self.sm.statusword()
+            if self._err_i is not None:
+                raw[self._err_i] = self.sm.error_code
+            if self._md_i is not None:
+                raw[self._md_i] = self._mode if self._mode is not None else 0
+            inputs = img.pack_inputs(raw)
+        for d in mine:
+            d.data = d.data[:img.out_size] + inputs
         try:
             self._sock.sendto(encode_frame(dgs), addr)
-            h.frames_out += 1
+            self.health.frames_out += 1
         except (OSError, ValueError):
-            h.send_errors += 1
+            self.health.send_errors += 1
+
+    def _flush(self) -> None:
+        held, self._held = self._held, None
+        if held is not None:
+            self._reply(*held)
 
     def _take_outputs(self, raw) -> None:
         h = self.health
@@ -499,12 +523,19 @@ class EcatUdpSlave(DeviceBus):
         self._handle(buf, addr)
         return True
 
-    def serve_pending(self, limit: int = 64) -> int:
-        """Answer every frame already queued (non-blocking, at most ``limit``)."""
+    def serve_pending(self, limit: int = 64, flush: bool = False) -> int:
+        """Answer every frame already queued (non-blocking, at most ``limit``). With
+        ``flush`` a reply held for fresh inputs (``defer``) goes out now with the current ones."""
         n = 0
         while n < limit and self.serve_once(0.0):
             n += 1
+        if flush:
+            self._flush()
         return n
+
+    def serve_and_flush(self) -> int:
+        """The master's wait hook in lockstep: never leaves the master without a reply."""
+        return self.serve_pending(flush=True)
 
     def check_watchdog(self, now: float) -> None:
         with self._lock:
@@ -561,12 +592,15 @@ class EcatUdpSlave(DeviceBus):
                         continue
                     self.health.extra["sensor_not_available"] += 1
                 raw[i] = e.na_raw if e.na_raw is not None else math.nan
+        if self._held is not None:
+            self._flush()
 
     # -- thread mode -------------------------------------------------------------------
     def start(self) -> None:
         """Serve frames and run the watchdog from a daemon thread (separate-process emulator)."""
         if self._thread is not None:
             return
+        self.defer = False                  # a thread answers at once
         self._stop.clear()
         self._thread = threading.Thread(target=self.serve_forever, name="ecat-udp-slave",
                                         daemon=True)
@@ -586,6 +620,7 @@ class EcatUdpSlave(DeviceBus):
 
     def close(self) -> None:
         self.stop()
+        self._held = None
         try:
             self._sock.close()
         except OSError:
