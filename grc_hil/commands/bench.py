@@ -1,0 +1,45 @@
+"""grc-hil bench: core (GRC update, emulator speed) and loop benchmarks, as ratios measured
+in one run. Nothing is asserted: these machines are shared and noisy."""
+
+from __future__ import annotations
+
+import json
+import os
+import runpy
+
+NAME = "bench"
+HELP = "measure GRC update cost, emulator speed and the loop's cost and wake-up latency"
+
+_TOOLS = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                      "tools")
+
+
+def add_arguments(p):
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quick", action="store_true", help="shorter runs")
+    p.add_argument("--only", choices=["core", "loop"], help="run one part")
+
+
+def run(args):
+    from ..bench import core, core_table
+
+    out = {}
+    if args.only in (None, "core"):
+        out["core"] = core(seconds=1.0 if args.quick else 2.0)
+    if args.only in (None, "loop"):
+        path = os.path.join(_TOOLS, "bench_loop.py")
+        if os.path.exists(path):
+            mod = runpy.run_path(path)
+            res = mod["run_bench"](seconds=1.0 if args.quick else 2.0)
+            out.update(res)
+            out["loop_table"] = mod["table"](res)
+    if args.json:
+        out.pop("loop_table", None)
+        print(json.dumps(out, default=float))
+    else:
+        if "core" in out:
+            print(core_table(out["core"]))
+        if "loop_table" in out:
+            print()
+            print(out["loop_table"])
+    return 0
