@@ -126,7 +126,7 @@ class _FastCodec:
 class _Msg:
     __slots__ = ("m", "name", "length", "wire_id", "extended", "fd", "sigs", "values",
                  "counters", "counter", "last_counter", "heartbeat", "decode", "encode",
-                 "names", "vfast", "cname", "cmod")
+                 "names", "vfast", "cname", "cmod", "frame")
 
     def __init__(self, m, offset: int, fd: bool):
         self.m = m
@@ -145,6 +145,7 @@ class _Msg:
         self.vfast = tuple((s.name, s.lo - s.tol, s.hi + s.tol, s) for s in self.values)
         c = self.counters[0] if self.counters else None
         self.cname, self.cmod = (c.name, c.modulo) if c else (None, 1)
+        self.frame = None
         hb = m.dbc.attributes.get("GrcHeartbeat") if m.dbc is not None else None
         self.heartbeat = bool(hb and hb.value)
         if _FastCodec.eligible(m):
@@ -318,9 +319,15 @@ class _CanEndpoint:
                     h.extra["refused_commands"] += 1
                     continue
                 mm.counter += 1
-                frame = can.Message(arbitration_id=mm.wire_id, is_extended_id=mm.extended,
-                                    data=payload, is_fd=mm.fd, bitrate_switch=mm.fd and self._brs,
-                                    check=False)
+                # one Message per DBC message, refilled: interfaces copy or serialise on send
+                frame = mm.frame
+                if frame is None:
+                    frame = mm.frame = can.Message(
+                        arbitration_id=mm.wire_id, is_extended_id=mm.extended, data=payload,
+                        is_fd=mm.fd, bitrate_switch=mm.fd and self._brs, check=False)
+                else:
+                    frame.data = bytearray(payload)
+                    frame.dlc = len(payload)
                 try:
                     send(frame, timeout=self._send_timeout)
                     h.frames_out += 1
