@@ -41,7 +41,7 @@ from .errors import ConfigError
 from .rt import GCControl
 from .safety import AxisSafety, AxisState, Fault, SafetyConfig, Supervisor
 from .sdnotify import Notifier
-from .timing import LoopTiming
+from .timing import STAGES, LoopTiming
 
 log = logging.getLogger("grc_hil.loop")
 
@@ -453,6 +453,8 @@ class Loop:
         self._wd_every = None if wd is None else wd / 2.0
         self._wd_last = -math.inf
         self._status_last = -math.inf
+        self._status_phase: int | None = None
+        self._status_parts: dict = {}
         self._now_event = 0.0
         self.exit_code = 0
 
@@ -630,12 +632,13 @@ class Loop:
                 "axes": axes}
 
     # -- reporting ------------------------------------------------------------------------------
-    def status_line(self) -> str:
-        """One line for `systemctl status` (sd_notify STATUS=)."""
+    def status_line(self, wake_p99: float | None = None, cycle_p99: float | None = None) -> str:
+        """One line for `systemctl status` (sd_notify STATUS=); p99s in s over the window
+        (computed here when not given)."""
         n = len(self._axes)
         c = self.supervisor.counts()
-        w = self.timing.wake.summary()["window"]
-        cyc = self.timing.total.summary()["window"]
+        w_p99 = self.timing.wake.window_summary()["p99"] if wake_p99 is None else wake_p99
+        c_p99 = self.timing.total.window_summary()["p99"] if cycle_p99 is None else cycle_p99
         faults = sum(a.safety.faults for a in self._axes)
         axes = "axis" if n == 1 else "axes"
         if c["STOPPING"]:
@@ -652,8 +655,8 @@ class Loop:
                          for k, v in c.items() if v]
                 head = f"{n} {axes}: {', '.join(parts)}"
         fmt = lambda v: "-" if not math.isfinite(v) else f"{v * 1e6:.0f}"  # noqa: E731
-        line = (f"{head} at {self.config.rate_hz:g} Hz, p99 wake {fmt(w['p99'])} µs, "
-                f"p99 cycle {fmt(cyc['p99'])} µs, {self.timing.overruns} overruns, "
+        line = (f"{head} at {self.config.rate_hz:g} Hz, p99 wake {fmt(w_p99)} µs, "
+                f"p99 cycle {fmt(c_p99)} µs, {self.timing.overruns} overruns, "
                 f"{self.timing.missed} missed, {faults} faults")
         faulted = [f"{a.p.name}: {a.safety.fault.code}" for a in self._axes if a.safety.fault]
         if faulted:
@@ -681,16 +684,31 @@ class Loop:
             self._wd_last = now
             if self.notifier.watchdog():
                 self.watchdog_pings += 1
-        if now - self._status_last >= self.config.status_interval_s:
+        # status and timing record: one stage's statistics per cycle (≈50 µs each), so the
+        # summary never takes a whole cycle's slack at once
+        if self._status_phase is None and now - self._status_last >= self.config.status_interval_s:
             self._status_last = now
-            line = self.status_line()
-            self.notifier.status(line)
-            if self.sinks:
-                self._offer({"schema": TIMING_SCHEMA, "kind": "timing", "node": self.config.node,
-                             "stamp": now, "rate_hz": self.config.rate_hz, "status": line,
-                             "summary": self.timing.summary(),
-                             "states": {a.p.name: a.safety.state.value for a in self._axes},
-                             "sink_drops": self.sink_drops})
+            self._status_phase = 0
+            self._status_parts = {"unit": "us"}
+        if self._status_phase is not None:
+            if self.sinks or STAGES[self._status_phase] in ("wake", "total"):
+                name = STAGES[self._status_phase]
+                self._status_parts[name] = self.timing.stage_summary(name)
+            self._status_phase += 1
+            if self._status_phase == len(STAGES):
+                self._status_phase = None
+                parts = self._status_parts
+                line = self.status_line(parts["wake"]["window"]["p99"] * 1e-6,
+                                        parts["total"]["window"]["p99"] * 1e-6)
+                self.notifier.status(line)
+                if self.sinks:
+                    parts.update(self.timing.counters())
+                    self._offer({"schema": TIMING_SCHEMA, "kind": "timing",
+                                 "node": self.config.node, "stamp": now,
+                                 "rate_hz": self.config.rate_hz, "status": line,
+                                 "summary": parts,
+                                 "states": {a.p.name: a.safety.state.value for a in self._axes},
+                                 "sink_drops": self.sink_drops})
         for h in self.idle_hooks:
             h(next_deadline)
         if self.gc.mode == "idle":

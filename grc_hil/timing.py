@@ -40,7 +40,7 @@ class Stat:
         self.min = math.inf
         self.max = -math.inf
         self._sum = 0.0
-        self._hist = [0] * _HIST_BINS
+        self._hist = np.zeros(_HIST_BINS, dtype=np.int64)
 
     def add(self, v: float) -> None:
         i = self._i
@@ -67,34 +67,48 @@ class Stat:
             return self._ring[: self._filled].copy()
         return np.concatenate((self._ring[self._i:], self._ring[: self._i]))
 
+    def _quantiles_since_start(self, qs) -> list[float]:
+        cum = np.cumsum(self._hist)
+        out = []
+        for q in qs:
+            b = int(np.searchsorted(cum, q * self.count, side="left"))
+            if b >= _HIST_BINS:
+                out.append(self.max)
+            elif b == 0:
+                out.append(min(self.max, _HIST_MIN))
+            else:
+                # geometric centre of the bin, confined to the observed range
+                centre = _HIST_MIN * _HIST_RATIO ** (b - 0.5)
+                out.append(min(max(centre, self.min), self.max))
+        return out
+
     def quantile_since_start(self, q: float) -> float:
         """Quantile q (0..1) of every value since start, from the histogram (≤ 1 % error)."""
         if self.count == 0:
             return math.nan
-        cum = np.cumsum(self._hist)
-        b = int(np.searchsorted(cum, q * self.count, side="left"))
-        if b >= _HIST_BINS:
-            return self.max
-        if b == 0:
-            return min(self.max, _HIST_MIN)
-        # geometric centre of the bin, confined to the observed range
-        centre = _HIST_MIN * _HIST_RATIO ** (b - 0.5)
-        return min(max(centre, self.min), self.max)
+        return self._quantiles_since_start((q,))[0]
+
+    def window_summary(self) -> dict:
+        """min/mean/p50/p99/max of the last N values (one partition, no sort, no copy of
+        the ring's order: none of these depends on it)."""
+        n = self._filled
+        if n == 0:
+            return {"n": 0, "min": math.nan, "mean": math.nan, "p50": math.nan,
+                    "p99": math.nan, "max": math.nan}
+        w = self._ring[:n]
+        # nearest-rank percentiles
+        k50, k99 = (n - 1) // 2, min(n - 1, math.ceil(0.99 * n) - 1)
+        part = np.partition(w, (k50, k99))
+        return {"n": n, "min": float(w.min()), "mean": float(w.mean()),
+                "p50": float(part[k50]), "p99": float(part[k99]), "max": float(w.max())}
 
     def summary(self) -> dict:
         """min/mean/p50/p99/max over the window and since start (seconds)."""
-        w = self.window_values()
-        if len(w):
-            win = {"n": int(len(w)), "min": float(w.min()), "mean": float(w.mean()),
-                   "p50": float(np.percentile(w, 50)), "p99": float(np.percentile(w, 99)),
-                   "max": float(w.max())}
-        else:
-            win = {"n": 0, "min": math.nan, "mean": math.nan, "p50": math.nan,
-                   "p99": math.nan, "max": math.nan}
+        win = self.window_summary()
         if self.count:
+            p50, p99 = self._quantiles_since_start((0.50, 0.99))
             tot = {"n": self.count, "min": self.min, "mean": self._sum / self.count,
-                   "p50": self.quantile_since_start(0.50),
-                   "p99": self.quantile_since_start(0.99), "max": self.max}
+                   "p50": p50, "p99": p99, "max": self.max}
         else:
             tot = {"n": 0, "min": math.nan, "mean": math.nan, "p50": math.nan,
                    "p99": math.nan, "max": math.nan}
@@ -123,14 +137,21 @@ class LoopTiming:
     def stats(self) -> dict[str, Stat]:
         return {s: getattr(self, s) for s in STAGES}
 
+    def stage_summary(self, name: str, scale: float = 1e6) -> dict:
+        """{window: {...}, since_start: {...}} of one stage, in µs (scale=1e6)."""
+        s = getattr(self, name).summary()
+        return {view: {k: (v * scale if k != "n" else v) for k, v in d.items()}
+                for view, d in s.items()}
+
+    def counters(self) -> dict:
+        return {"cycles": self.cycles, "overruns": self.overruns, "missed": self.missed,
+                "late": self.late, "gc_collections": self.gc_collections,
+                "gc_deferred": self.gc_deferred}
+
     def summary(self, scale: float = 1e6) -> dict:
         """All statistics in µs (scale=1e6) with the counters."""
         out = {"unit": "us" if scale == 1e6 else f"s*{scale:g}"}
-        for name, st in self.stats().items():
-            s = st.summary()
-            out[name] = {view: {k: (v * scale if k != "n" else v) for k, v in d.items()}
-                         for view, d in s.items()}
-        out.update(cycles=self.cycles, overruns=self.overruns, missed=self.missed,
-                   late=self.late, gc_collections=self.gc_collections,
-                   gc_deferred=self.gc_deferred)
+        for name in STAGES:
+            out[name] = self.stage_summary(name, scale)
+        out.update(self.counters())
         return out
