@@ -367,6 +367,10 @@ def search(profile, controller: str, budget: int = 60, seed: int = 0, log=None) 
                     break
         if not improved:
             step /= 2.0
+    if best_t is start:  # nothing beat the start: state its values explicitly
+        best_t = {k: _clean(p.default) for k, p in _params(controller, spec).items()
+                  if k not in start}
+        best_t.update(start)
     return TuneResult(controller, profile.name, best_t, best_c, start_cost, len(history), seed,
                       budget, ref_desc, duration, y_ref, best_m, history)
 
