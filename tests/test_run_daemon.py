@@ -89,7 +89,7 @@ def test_daemon_and_emulator_close_the_loop_over_ecat_udp(tmp_path):
 
 @pytest.mark.vcan
 def test_daemon_and_emulator_close_the_loop_over_vcan0(tmp_path):
-    """Two processes over a real SocketCAN vcan0 at 100 Hz, traffic recorded by candump
+    """Two processes over a real SocketCAN vcan0 at 200 Hz, traffic recorded by candump
     and decoded with the shipped DBC."""
     import cantools
 
@@ -97,14 +97,14 @@ def test_daemon_and_emulator_close_the_loop_over_vcan0(tmp_path):
     cd = subprocess.Popen(["candump", "-L", "vcan0"], stdout=open(dump, "w"))
     try:
         summary, states = closed_loop(tmp_path, "socketcan:channel=vcan0",
-                                      "socketcan:channel=vcan0", rate=100, seconds=5.0)
+                                      "socketcan:channel=vcan0", rate=200, seconds=5.0)
     finally:
         cd.terminate()
         cd.wait(timeout=5)
     # the rig's guest has one CPU for both processes and candump: a scheduling stall longer
     # than the sensors' max age is a real (latched) fault there; tracking is judged while
     # RUNNING
-    check_tracking(summary, states, 100, 5.0, max_faults=1)
+    check_tracking(summary, states, 200, 5.0, max_faults=1)
     db = cantools.database.load_file(os.path.join(ROOT, "drivers", "hydraulic_valve.dbc"))
     names = set()
     for line in dump.read_text().splitlines():
