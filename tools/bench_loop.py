@@ -16,7 +16,7 @@ DBC, on python-can's `virtual` bus, one channel per axis):
 
 Wake-up latency (actual wake − deadline) of the loop with one axis against a bare
 sleep-and-spin loop with the same period and spin window, interleaved in rounds in the same
-run (8 rounds by default); `wake_p99_ratio` = loop p99 / bare p99 over all rounds, and
+run (20 rounds by default); `wake_p99_ratio` = loop p99 / bare p99 over all rounds, and
 `wake_p99_ratio_median_round` the median of the per-round ratios.
 
 The emulated device side (sending the sensor frames, draining the commands) runs in the loop
@@ -287,7 +287,7 @@ def measure_wake(rate: float, seconds: float, rounds: int, profile: str) -> dict
 
 
 def run_bench(axes=AXES, rate: float = 1000.0, seconds: float = 2.0, rate_seconds: float = 0.5,
-              rounds: int = 8, profile: str = "universal_motor_eda",
+              rounds: int = 20, profile: str = "universal_motor_eda",
               overrun_tolerance: float = 0.01) -> dict:
     import logging
 
