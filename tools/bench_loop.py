@@ -16,8 +16,8 @@ DBC, on python-can's `virtual` bus, one channel per axis):
 
 Wake-up latency (actual wake − deadline) of the loop with one axis against a bare
 sleep-and-spin loop with the same period and spin window, interleaved in rounds in the same
-run (20 rounds by default); `wake_p99_ratio` = loop p99 / bare p99 over all rounds, and
-`wake_p99_ratio_median_round` the median of the per-round ratios.
+run (20 rounds by default); `wake_p99_ratio` = loop p99 / bare p99 over all rounds. The
+cycle and raw I/O figures are interleaved the same way (8 rounds).
 
 The emulated device side (sending the sensor frames, draining the commands) runs in the loop
 thread between cycles, outside the timed cycle, in both the loop and the raw measurement; it
@@ -45,9 +45,11 @@ AXES = (1, 2, 4, 8)
 def _pcts(values, scale=1e6) -> dict:
     a = np.asarray(values, dtype=float)
     if not len(a):
-        return {"p50": math.nan, "p99": math.nan, "max": math.nan, "n": 0}
-    return {"p50": float(np.percentile(a, 50)) * scale, "p99": float(np.percentile(a, 99)) * scale,
-            "max": float(a.max()) * scale, "n": int(len(a))}
+        return {"p50": math.nan, "p90": math.nan, "p99": math.nan, "max": math.nan, "n": 0,
+                "late_50us": math.nan}
+    return {"p50": float(np.percentile(a, 50)) * scale, "p90": float(np.percentile(a, 90)) * scale,
+            "p99": float(np.percentile(a, 99)) * scale, "max": float(a.max()) * scale,
+            "n": int(len(a)), "late_50us": float(np.mean(a > 50e-6))}
 
 
 class _Rig:
@@ -172,29 +174,21 @@ def _run_loop(rig: _Rig, rate: float, seconds: float, gc_mode: str = "idle"):
     return loop
 
 
-def measure_axes(n: int, rate: float, seconds: float, profile: str) -> dict:
-    """Cycle cost of the loop with n axes vs raw python-can I/O of the same frames."""
+def measure_axes(n: int, rate: float, seconds: float, profile: str, rounds: int = 8) -> dict:
+    """Cycle cost of the loop with n axes vs raw python-can I/O of the same frames, measured
+    in alternating rounds so both see the same machine."""
     import can
 
     rig = _Rig(n, profile)
+    pairs = []
     try:
         sensor_frames, command_frames = rig.sniff()
-        _run_loop(rig, rate, min(0.3, seconds))           # warm-up (imports, caches)
-        loop = _run_loop(rig, rate, seconds)
-        total = loop.timing.total.window_values()
-        states = set(loop.summary()["states"].values())
-        cyc = _pcts(total)
-        overruns = loop.timing.overruns
-    finally:
-        rig.close()
+        # raw python-can: the same frames per axis, each axis on its own channel
+        for i in range(n):
+            ch = f"bench-raw-{os.getpid()}-{i}-{time.monotonic_ns()}"
+            pairs.append((can.Bus(interface="virtual", channel=ch),
+                          can.Bus(interface="virtual", channel=ch)))
 
-    # raw python-can: the same frames per axis, each axis on its own channel
-    pairs = []
-    for i in range(n):
-        ch = f"bench-raw-{os.getpid()}-{i}-{time.monotonic_ns()}"
-        pairs.append((can.Bus(interface="virtual", channel=ch),
-                      can.Bus(interface="virtual", channel=ch)))
-    try:
         def device():
             for ctl, dev in pairs:
                 while dev.recv(timeout=0) is not None:
@@ -209,14 +203,23 @@ def measure_axes(n: int, rate: float, seconds: float, profile: str) -> dict:
                 for m in command_frames:
                     ctl.send(m)
 
+        _run_loop(rig, rate, min(0.3, seconds))           # warm-up (imports, caches)
         device()
         _paced(rate, min(0.3, seconds), _spin(rate), io, device)
-        _, raw_cost = _paced(rate, seconds, _spin(rate), io, device)
+        totals, raws, overruns, states = [], [], 0, set()
+        for _ in range(rounds):
+            loop = _run_loop(rig, rate, seconds / rounds)
+            totals.append(loop.timing.total.window_values())
+            overruns += loop.timing.overruns
+            states |= set(loop.summary()["states"].values())
+            device()
+            raws.append(_paced(rate, seconds / rounds, _spin(rate), io, device)[1])
     finally:
-        for a, b in pairs:
-            a.shutdown()
-            b.shutdown()
-    raw = _pcts(raw_cost)
+        rig.close()
+        for x, y in pairs:
+            x.shutdown()
+            y.shutdown()
+    cyc, raw = _pcts(np.concatenate(totals)), _pcts(np.concatenate(raws))
     return {"n": n, "cycle_p50_us": round(cyc["p50"], 1), "cycle_p99_us": round(cyc["p99"], 1),
             "cycle_max_us": round(cyc["max"], 1), "raw_io_p50_us": round(raw["p50"], 1),
             "raw_io_p99_us": round(raw["p99"], 1),
@@ -273,16 +276,13 @@ def measure_wake(rate: float, seconds: float, rounds: int, profile: str) -> dict
     finally:
         rig.close()
     lw, bw = _pcts(np.concatenate(loop_w)), _pcts(np.concatenate(bare_w))
-    # bursts of other load hit single rounds: the median of the per-round ratios is the
-    # steadier figure next to the pooled one
-    per_round = [_pcts(a)["p99"] / _pcts(c)["p99"] for a, c in zip(loop_w, bare_w)
-                 if _pcts(c)["p99"] > 0]
-    return {"wake_p50_us": round(lw["p50"], 1), "wake_p99_us": round(lw["p99"], 1),
+    return {"wake_p50_us": round(lw["p50"], 1), "wake_p90_us": round(lw["p90"], 1),
+            "wake_p99_us": round(lw["p99"], 1), "bare_wake_p90_us": round(bw["p90"], 1),
+            "wake_late_fraction": round(lw["late_50us"], 4),
+            "bare_wake_late_fraction": round(bw["late_50us"], 4),
             "wake_max_us": round(lw["max"], 1), "bare_wake_p50_us": round(bw["p50"], 1),
             "bare_wake_p99_us": round(bw["p99"], 1), "bare_wake_max_us": round(bw["max"], 1),
             "wake_p99_ratio": round(lw["p99"] / bw["p99"], 2) if bw["p99"] > 0 else None,
-            "wake_p99_ratio_median_round": round(float(np.median(per_round)), 2)
-            if per_round else None,
             "wake_rounds": rounds, "wake_samples": lw["n"]}
 
 
@@ -298,7 +298,7 @@ def run_bench(axes=AXES, rate: float = 1000.0, seconds: float = 2.0, rate_second
            "spin_us": _spin(rate) * 1e6, "load_avg_1min": os.getloadavg()[0],
            "python": sys.version.split()[0], "axes": []}
     for n in axes:
-        row = measure_axes(n, rate, seconds, profile)
+        row = measure_axes(n, rate, seconds, profile, rounds=max(1, rounds // 2))
         row["max_rate_hz"], row["rate_ladder"] = max_rate(n, profile, rate_seconds,
                                                           overrun_tolerance)
         out["axes"].append(row)
@@ -318,8 +318,9 @@ def table(res: dict) -> str:
     lines.append(f"wake-up latency: loop p50/p99/max {res['wake_p50_us']:.1f}/"
                  f"{res['wake_p99_us']:.1f}/{res['wake_max_us']:.0f} µs, bare sleep-and-spin "
                  f"{res['bare_wake_p50_us']:.1f}/{res['bare_wake_p99_us']:.1f}/"
-                 f"{res['bare_wake_max_us']:.0f} µs, p99 ratio {res['wake_p99_ratio']:.2f} "
-                 f"(median of {res['wake_rounds']} rounds {res['wake_p99_ratio_median_round']:.2f})")
+                 f"{res['bare_wake_max_us']:.0f} µs, p99 ratio {res['wake_p99_ratio']:.2f}; "
+                 f"woken > 50 µs late: loop {res['wake_late_fraction'] * 100:.1f} %, bare "
+                 f"{res['bare_wake_late_fraction'] * 100:.1f} %")
     return "\n".join(lines)
 
 
