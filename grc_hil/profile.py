@@ -319,7 +319,10 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
     # baseline tunings: one mapping per controller name, checked by the controller itself
     tuning = raw.get("controllers", {}) or {}
     v.mapping(tuning, "controllers", optional=tuple(tuning) if isinstance(tuning, dict) else ())
+    known = ("pid", "mfac", "bsmc", "tuning_reference")  # GRC's gains are in `controls`
     for cname, t in tuning.items():
+        if cname not in known:
+            v.err(f"controllers.{cname}", f"unknown controller; expected one of {list(known)}")
         if not isinstance(t, dict):
             v.err(f"controllers.{cname}", "expected a mapping of tuning values")
 

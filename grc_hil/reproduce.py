@@ -5,8 +5,8 @@ Experiment 1: profiles/pmsm_linear_eda.yaml (linear PMSM EDA, 73 kN load, quinti
 reference): GRC vs PID. Experiment 2: profiles/hda_wheel_motor.yaml (valve-controlled
 hydraulic motor driving a wheel, joystick-like velocity program ≥ 60 s): GRC vs PID vs
 MFAC vs BSMC. GRC runs with the profile's (paper) gains. A baseline's tuning is the
-profile's `controllers.<name>` section when present, else tools/tuned/<profile>_<name>.yaml
-(written by `grc-hil tune --write`), else its defaults; results say which.
+profile's `controllers.<name>` section (found by `grc-hil tune`) when present, else its
+defaults; results say which.
 
 Nominal runs use sensor-noise seed 0 and are exactly what `grc-hil sim PROFILE
 --controller NAME --seed 0 --duration D` computes (same `sim.run`). Robustness runs
@@ -32,7 +32,6 @@ from .control.baseline import TuningError
 from .profile import PROFILE_DIR, load_profile
 
 REPO_DIR = os.path.dirname(PROFILE_DIR)
-TUNED_DIR = os.path.join(REPO_DIR, "tools", "tuned")
 
 #: uncertain physical parameters perturbed by ±20 % in the robustness runs, per model
 PERTURBED = {
@@ -75,27 +74,13 @@ EXPERIMENTS = (
 
 # --- tuning sources -------------------------------------------------------------------------
 
-def tuned_path(profile_name: str, controller: str) -> str:
-    return os.path.join(TUNED_DIR, f"{profile_name}_{controller}.yaml")
-
-
 def tuning_for(profile, controller: str) -> tuple[dict, str]:
     """(tuning, where it came from) for a controller on a profile."""
-    import yaml
-
     if controller == "grc":
         return {}, "paper gains (profile controls section)"
     given = profile.tuning.get(controller)
     if given:
         return dict(given), f"profile controllers.{controller}"
-    stem = os.path.splitext(os.path.basename(profile.source))[0]
-    path = tuned_path(stem, controller)
-    if os.path.exists(path):
-        with open(path, encoding="utf-8") as f:
-            data = yaml.safe_load(f) or {}
-        t = (data.get("controllers") or {}).get(controller)
-        if isinstance(t, dict):
-            return dict(t), os.path.relpath(path, REPO_DIR)
     return {}, "controller defaults (untuned)"
 
 

@@ -131,7 +131,7 @@ def run(profile, controller: str = "grc", duration: float | None = None, seed: i
                           f"the plant model {plant.model!r} does not produce {missing}")
     if tuning is None:
         tuning = dict(profile.tuning.get(controller, {}))
-    ctrl = make_controller(controller, spec, tuning)
+    ctrl = make_controller(controller, spec, tuning, source=profile.source)
     smap = StateMap(spec)
     cbus, dev, service = open_seam(profile, bus)
     X, R, U, UR, US, CH = [], [], [], [], [], []

@@ -77,6 +77,10 @@ CASES = [
      "controls.u2.command", "missing"),
     ("bad reference kind", lambda r: r["reference"].__setitem__("kind", "spline"),
      "reference.kind", "unknown reference kind"),
+    ("unknown baseline", lambda r: r.__setitem__("controllers", {"lqr": {"q": 1}}),
+     "controllers.lqr", "unknown controller"),
+    ("bad baseline tuning", lambda r: r.__setitem__("controllers", {"pid": {"kp": 1}}),
+     "controllers.pid.kp", "unknown key"),
     ("non-finite", lambda r: r["controls"]["u0"].__setitem__("k", float("inf")), "controls.u0.k",
      "finite"),
 ]

@@ -88,9 +88,6 @@ def test_nominal_metrics_match_the_sim_command(quick, capsys):
     _, view = quick
     run = view["exp1"]["_run"]
     for c in ("grc", "pid"):
-        if c == "pid" and not view["exp1"][c]["tuning_source"].startswith(("profile", "controller")):
-            # tuned values from tools/tuned/ reach `sim` only once pasted into the profile
-            continue
         capsys.readouterr()
         rc = main(["sim", os.path.join(rp.REPO_DIR, run["profile"]), "--controller", c,
                    "--duration", str(run["duration_s"]), "--seed", "0", "--bus", "inproc",

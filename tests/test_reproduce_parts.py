@@ -157,21 +157,22 @@ def test_search_is_reproducible_and_honours_tuning_reference(tmp_path):
         tune.search(p, "grc", budget=2)
 
 
-def test_tune_command_prints_and_writes_a_pasteable_block(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(rp, "TUNED_DIR", str(tmp_path / "tuned"))
+def test_tune_command_prints_a_pasteable_block(tmp_path, capsys):
     path = _profile_copy(tmp_path, "pmsm_linear_eda", {"tuning_reference": {
         "kind": "quintic", "q0": 0.0, "q1": 3.0, "duration": 1.0}})
-    rc = main(["tune", path, "--controller", "pid", "--budget", "3", "--seed", "2", "--write"])
+    rc = main(["tune", path, "--controller", "pid", "--budget", "3", "--seed", "2"])
     assert rc == 0
     out = capsys.readouterr().out
-    block = yaml.safe_load(out.split("# written to")[0])
+    block = yaml.safe_load(out)
     assert set(block["controllers"]) == {"pid"} and block["controllers"]["pid"]["k"] > 0
-    written = tmp_path / "tuned" / "pmsm_linear_eda_pid.yaml"
-    assert yaml.safe_load(written.read_text()) == block
-    assert "grc-hil tune pmsm_linear_eda --controller pid --budget 3 --seed 2" in written.read_text()
-    # reproduce picks the written file when the profile has no controllers.pid
-    t, where = rp.tuning_for(load_profile(path), "pid")
-    assert t == block["controllers"]["pid"] and where.endswith("pmsm_linear_eda_pid.yaml")
+    assert "grc-hil tune pmsm_linear_eda --controller pid --budget 3 --seed 2" in out
+    # pasted into the profile, it is what reproduce and sim use
+    raw = yaml.safe_load(open(path))
+    raw.setdefault("controllers", {}).update(block["controllers"])
+    pasted = tmp_path / "pasted.yaml"
+    pasted.write_text(yaml.safe_dump(raw))
+    t, where = rp.tuning_for(load_profile(str(pasted)), "pid")
+    assert t == block["controllers"]["pid"] and where == "profile controllers.pid"
     rc = main(["tune", path, "--controller", "pid", "--budget", "2", "--json"])
     lines = capsys.readouterr().out.strip().splitlines()
     assert rc == 0 and len(lines) == 1 and json.loads(lines[0])["evaluations"] == 2

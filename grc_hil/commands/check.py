@@ -62,6 +62,11 @@ def run(args):
                 raise ConfigError(profile.source, "controls",
                                   f"plant model {plant.model!r} takes no command {absent}; "
                                   f"its inputs are {list(plant.inputs)}")
+        from ..control import make_controller
+
+        for cname, tuning in profile.tuning.items():
+            if cname != "tuning_reference":  # baselines validate their own tuning
+                make_controller(cname, profile.control, dict(tuning), source=profile.source)
         results.append((profile, plant))
     if args.json:
         print(json.dumps({"ok": True, "profiles": [

@@ -22,16 +22,12 @@ def add_arguments(p):
                    help="number of simulations the search may run (default 60)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the search and of the sensor noise (default 0)")
-    p.add_argument("--write", action="store_true",
-                   help="also write the block to tools/tuned/<profile>_<controller>.yaml, "
-                        "which `grc-hil reproduce` reads when the profile has no such section")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def run(args):
     from .. import tune
     from ..control.baseline import TuningError
-    from ..reproduce import tuned_path
 
     if args.budget < 1:
         raise InputError(f"--budget must be ≥ 1, got {args.budget}")
@@ -53,24 +49,13 @@ def run(args):
         if not args.json:
             sys.stderr.write("\n")
     text = tune.result_yaml(res, command)
-    written = None
-    if args.write:
-        written = tuned_path(stem, args.controller)
-        os.makedirs(os.path.dirname(written), exist_ok=True)
-        try:
-            with open(written, "w", encoding="utf-8") as f:
-                f.write(text)
-        except OSError as exc:
-            raise ConfigError(written, "", f"cannot write: {exc.strerror}") from None
     if args.json:
         print(json.dumps({"profile": profile.name, "controller": args.controller,
                           "tuning": res.tuning, "cost": res.cost, "start_cost": res.start_cost,
                           "evaluations": res.evaluations, "seed": res.seed,
                           "reference": res.reference, "duration_s": res.duration,
                           "metrics": {k: v for k, v in res.metrics.items()},
-                          "command": command, "written": written}))
+                          "command": command}))
     else:
         print(text, end="")
-        if written:
-            print(f"# written to {written}")
     return 0

@@ -13,7 +13,9 @@ from .base import Controller
 CONTROLLER_NAMES = ("grc", "pid", "mfac", "bsmc")
 
 
-def make_controller(name: str, spec, tuning: dict | None = None) -> Controller:
+def make_controller(name: str, spec, tuning: dict | None = None,
+                    source: str | None = None) -> Controller:
+    """`source` (the profile file) is named in tuning errors."""
     from ..profile import ControlSpec  # local: profile imports control.reference
 
     if not isinstance(spec, ControlSpec):
@@ -22,4 +24,10 @@ def make_controller(name: str, spec, tuning: dict | None = None) -> Controller:
     if name not in CONTROLLER_NAMES:
         raise ValueError(f"unknown controller {name!r}; expected one of {list(CONTROLLER_NAMES)}")
     mod = importlib.import_module(f"{__name__}.{name}")
-    return mod.CONTROLLER(spec, dict(tuning or {}))
+    try:
+        return mod.CONTROLLER(spec, dict(tuning or {}))
+    except ValueError as exc:
+        with_source = getattr(exc, "with_source", None)
+        if with_source and source:
+            raise with_source(source) from None
+        raise
