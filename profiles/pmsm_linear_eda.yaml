@@ -7,6 +7,11 @@
 # the state units set the layer bandwidths: x in cm gives the position layer
 # ½k = 17.5 1/s; the current state in units of 33.3 A (scale 0.03) gives the velocity
 # layer ≈ 130 1/s and the q-current layer ≈ 440 1/s, under the 1 kHz sampling limit.
+# The d axis has no outer layer to serve and must hold i_d = 0 against the n_p·ω·L_q·i_q
+# coupling with a proportional law, so it gets the stiffest scale the sampling allows:
+# i_d in units of 10 A gives ½k·s/L_d ≈ 1460 1/s (1.46 per sample; the discrete loop
+# stays stable down to L_d ≈ 0.73 × nominal). At 50 A units, 3 of 8 plants perturbed by
+# ±20 % lost tracking (RMS 3.5–4.8 cm; `grc-hil reproduce`); at 10 A units none does.
 name: pmsm_linear_eda
 description: PMSM linear EDA via ball screw, 73 kN load (Experiment 1)
 kind: pmsm_linear
@@ -22,7 +27,7 @@ states:                      # x_j = scale · (signal − offset)
   x1: {name: x_L, unit: cm, signal: position, scale: 100.0}
   x2: {name: xdot_L, unit: cm/s, signal: velocity, scale: 100.0}
   x3: {name: i_q, unit: 33.3 A, signal: {park: q, a: i_a, b: i_b, angle: theta_e}, scale: 0.03}
-  x4: {name: i_d, unit: 50 A, signal: {park: d, a: i_a, b: i_b, angle: theta_e}, scale: 0.02}
+  x4: {name: i_d, unit: 10 A, signal: {park: d, a: i_a, b: i_b, angle: theta_e}, scale: 0.1}
 controls:                    # u_v limits in the unit shown; real inputs in volts
   u0: {unit: cm/s, u_min: -8.0, u_max: 8.0, k: 35, eps: 1, gamma: 0.001, delta: 0.01}
   u1: {unit: 33.3 A, u_min: -12.0, u_max: 12.0, k: 35, eps: 1, gamma: 0.001, delta: 0.01}
