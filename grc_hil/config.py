@@ -7,8 +7,11 @@ standard as profiles: one line naming the file, the key path and what is wrong.
     realtime: {policy: other|fifo|rr, priority, cpus, mlockall, gc: auto|freeze|idle, required}
     axes:
       - {name, profile, bus, controller: grc, group, autostart, safety: {error_burst,
-         error_window, lost_streak}}
-    telemetry: {zenoh: {config: FILE} | {mode, listen, connect}}   # optional
+         error_window, lost_streak},
+         reference: {kind: joystick, source: {...}, axis, invert, dead_band, expo, v_max,
+                     a_max, deadman_ms, enable_button, rearm_at_neutral}}   # optional
+    telemetry: {zenoh: {config: FILE} | {mode, listen, connect},          # optional
+                foxglove: {enabled, host, port}}                          # optional
     logging: {mcap: FILE or DIR, rotate_mb, rotate_s, fsync: chunk|interval|none}  # optional
 """
 
@@ -31,6 +34,9 @@ class AxisConfig:
     group: str | None = None
     autostart: bool = True
     safety: dict = field(default_factory=dict)
+    reference: object = None          # JoystickConfig from axes[i].reference, or None
+    remote: object = None             # RemoteReferenceConfig of the profile (enabled), or None
+    keypath: str = ""                 # axes[i], for messages
 
 
 @dataclass
@@ -46,7 +52,9 @@ class DaemonConfig:
 
 
 _TOP = {"node", "loop", "realtime", "axes", "telemetry", "logging"}
-_AXIS = {"name", "profile", "bus", "controller", "group", "autostart", "safety"}
+_AXIS = {"name", "profile", "bus", "controller", "group", "autostart", "safety", "reference"}
+_TELEMETRY = {"zenoh", "foxglove"}
+_FOXGLOVE = {"enabled", "host", "port"}
 _SAFETY = {"error_burst", "error_window", "lost_streak"}
 _LOGGING = {"mcap", "rotate_mb", "rotate_s", "fsync", "chunk_kb"}
 
@@ -113,11 +121,27 @@ def load_config(path: str) -> DaemonConfig:
         grp = a.get("group")
         if grp is not None and not isinstance(grp, str):
             raise ConfigError(path, f"{p}.group", f"expected a name, got {grp!r}")
-        axes.append(AxisConfig(a["name"], prof, a["bus"], ctrl, grp, auto, safety))
+        axes.append(AxisConfig(a["name"], prof, a["bus"], ctrl, grp, auto, safety, keypath=p))
+        axes[-1].reference, axes[-1].remote = _axis_reference(a.get("reference"), prof, path, p)
     for key in ("loop", "realtime", "telemetry", "logging"):
         v = raw.get(key)
         if v is not None and not isinstance(v, dict):
             raise ConfigError(path, key, "expected a mapping")
+    tel = raw.get("telemetry") or {}
+    for k in tel:
+        if k not in _TELEMETRY:
+            raise ConfigError(path, f"telemetry.{k}", f"unknown key; expected one of {sorted(_TELEMETRY)}")
+    _check_foxglove(tel.get("foxglove"), path)
+    if tel.get("zenoh") is None:
+        for ax in axes:
+            if ax.reference is not None and ax.reference.source["kind"] == "zenoh":
+                raise ConfigError(path, f"{ax.keypath}.reference.source",
+                                  "a zenoh reference source needs telemetry.zenoh (the session "
+                                  "that subscribes to grc/<node>/<axis>/reference)")
+            if ax.remote is not None:
+                raise ConfigError(path, f"{ax.keypath}.profile",
+                                  f"profile {ax.profile.name!r} enables reference.remote, which "
+                                  "needs telemetry.zenoh in this config")
     logging_ = raw.get("logging")
     if logging_:
         for k in logging_:
@@ -125,3 +149,60 @@ def load_config(path: str) -> DaemonConfig:
                 raise ConfigError(path, f"logging.{k}", f"unknown key; expected one of {sorted(_LOGGING)}")
     return DaemonConfig(path, text, node, dict(raw.get("loop") or {}), dict(raw.get("realtime") or {}),
                         axes, raw.get("telemetry"), logging_)
+
+
+def _axis_reference(ref, prof, path: str, p: str):
+    """(JoystickConfig or None, RemoteReferenceConfig or None) of one axis.
+
+    `axes[i].reference` (a joystick) replaces the profile's reference, its remote input
+    included; otherwise the profile's `reference.remote`, when enabled, drives the axis."""
+    from .inputs.config import parse_joystick_config
+    from .inputs.reference import _limit
+    from .telemetry import RemoteReferenceConfig
+
+    section = dict(prof.reference_section or {})
+    if ref is not None:
+        if not isinstance(ref, dict):
+            raise ConfigError(path, f"{p}.reference", "expected a mapping, e.g. {kind: joystick, "
+                                                      "source: {kind: js, device: /dev/input/js0}}")
+        if ref.get("kind") != "joystick":
+            raise ConfigError(path, f"{p}.reference.kind",
+                              f"expected 'joystick' (trajectories belong in the profile), got {ref.get('kind')!r}")
+        if section.get("error_state", "x1") != "x2":
+            raise ConfigError(path, f"{p}.reference", f"a joystick gives a velocity reference, but profile "
+                                                      f"{prof.name!r} tracks error_state x1 (position)")
+        limits = section.get("limits") if isinstance(section.get("limits"), dict) else {}
+        jc = parse_joystick_config(ref, path, f"{p}.reference",
+                                   v_max=_limit(limits, ("v_max", "velocity")),
+                                   a_max=_limit(limits, ("a_max", "acceleration")))
+        if jc.source["kind"] == "zenoh":
+            for k in set(jc.source) - {"kind", "max_msgs_per_s"}:
+                raise ConfigError(path, f"{p}.reference.source.{k}",
+                                  "unknown key for a zenoh source (known: kind, max_msgs_per_s; the "
+                                  "deadman is reference.deadman_ms)")
+            RemoteReferenceConfig.from_dict(
+                {"enabled": True, "min": -1.0, "max": 1.0,
+                 **({"max_msgs_per_s": jc.source["max_msgs_per_s"]} if "max_msgs_per_s" in jc.source else {})},
+                path, f"{p}.reference.source")
+        jc.extra["base_dir"] = os.path.dirname(os.path.abspath(path))
+        return jc, None
+    remote = RemoteReferenceConfig.from_dict(section.get("remote"), prof.source, "reference.remote")
+    return None, (remote if remote.enabled else None)
+
+
+def _check_foxglove(fg, path: str) -> None:
+    if fg is None:
+        return
+    if not isinstance(fg, dict):
+        raise ConfigError(path, "telemetry.foxglove", "expected a mapping {enabled, host, port}")
+    for k in fg:
+        if k not in _FOXGLOVE:
+            raise ConfigError(path, f"telemetry.foxglove.{k}", f"unknown key; expected one of {sorted(_FOXGLOVE)}")
+    if not isinstance(fg.get("enabled", False), bool):
+        raise ConfigError(path, "telemetry.foxglove.enabled", f"expected true or false, got {fg['enabled']!r}")
+    host = fg.get("host", "127.0.0.1")
+    if not isinstance(host, str) or not host:
+        raise ConfigError(path, "telemetry.foxglove.host", f"expected an address, got {host!r}")
+    port = fg.get("port", 8765)
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise ConfigError(path, "telemetry.foxglove.port", f"expected a TCP port 0..65535 (0: any free), got {port!r}")

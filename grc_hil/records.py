@@ -54,17 +54,33 @@ def command_record(meta: AxisMeta, axis, t, cycle, commands, wall=None):
 class LoopRecordAdapter:
     """A loop Sink that turns each loop record into telemetry records for `sinks`."""
 
-    def __init__(self, sinks, metas: dict[str, AxisMeta], node: str):
+    def __init__(self, sinks, metas: dict[str, AxisMeta], node: str, external=None):
         self.sinks, self.metas, self.node = list(sinks), metas, node
         self.t0 = None
         self.drops = 0
+        # events of other threads (e.g. the MCAP writer's `on_event`): a deque they append
+        # to; the loop thread forwards them, so every sink keeps a single producer
+        self.external = external
+        self.forwarded = 0
 
     def _emit(self, rec):
         for s in self.sinks:
             if not s.offer(rec):
                 self.drops += 1
 
+    def _forward_external(self):
+        ext = self.external
+        while ext:
+            ev = dict(ext.popleft())
+            t = ev.get("t")
+            if self.t0 is not None and isinstance(t, (int, float)) and t >= self.t0:
+                ev["t"] = t - self.t0  # monotonic → seconds since the loop started
+            self.forwarded += 1
+            self._emit(ev)
+
     def offer(self, rec: dict) -> bool:
+        if self.external:
+            self._forward_external()
         kind = rec.get("kind")
         if kind == "cycle":
             if self.t0 is None:
@@ -95,6 +111,8 @@ class LoopRecordAdapter:
         return True
 
     def close(self):
+        if self.external:
+            self._forward_external()
         for s in self.sinks:
             try:
                 s.close()

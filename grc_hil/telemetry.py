@@ -538,6 +538,20 @@ class RemoteReference:
         self._out = target if abs(d) <= step else self._out + math.copysign(step, d)
         return self._out
 
+    def latest(self) -> tuple[float, float] | None:
+        """(value, receive time on `clock`) of the newest accepted message, or None: the raw
+        validated, clamped input, before slew limit and deadman (for a consumer with its own
+        shaping, e.g. the joystick feed)."""
+        return self._latest
+
+    def restart(self, value: float | None = None) -> None:
+        """Start the output again from `value` (clamped to [min, max]; default: `safe`), e.g.
+        the measured position when the axis enters RUNNING, so the output makes no step."""
+        c = self.config
+        v = c.safe if value is None or not math.isfinite(value) else min(max(float(value), c.min), c.max)
+        self._out = v
+        self._t_out = None
+
     @property
     def active(self) -> bool:
         """True while fresh messages drive the reference (False: the deadman holds it at safe)."""

@@ -29,8 +29,92 @@ def _mcap_path(target: str, node: str) -> str:
     return os.path.join(target, f"{node}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
 
 
+SWITCH_INTERVAL_S = 0.0005  # default sys.setswitchinterval in `run` (realtime.switch_interval_s)
+
+
+def _axis_reference(cfg, a, references, log):
+    """The reference object of one axis (or None: the profile's trajectory) and its tap."""
+    from ..inputs.axisref import LiveJoystickReference, RemoteAxisReference, RemoteFeed, StateTap
+    from ..telemetry import RemoteReference, RemoteReferenceConfig
+
+    tap = StateTap(None)
+    if a.reference is not None:
+        jc = a.reference
+        feed = None
+        factory = None
+        if jc.source["kind"] == "zenoh":
+            rc = RemoteReferenceConfig(enabled=True, min=-1.0, max=1.0, deadman_ms=jc.params.deadman_s * 1e3,
+                                       max_msgs_per_s=float(jc.source.get("max_msgs_per_s", 1000.0)))
+            remote = RemoteReference(rc)
+            references[a.name] = remote
+            feed = RemoteFeed(remote)
+            factory = lambda keys, feed=feed: feed  # noqa: E731
+        from ..inputs.reference import build_joystick_reference
+
+        js = build_joystick_reference(jc, cfg.source, f"{a.keypath}.reference", feed_factory=factory,
+                                      base_dir=jc.extra.get("base_dir"))
+        log.info("axis %s: joystick reference from %s (v_max %g, a_max %g, deadman %g ms)", a.name,
+                 jc.source["kind"], jc.params.v_max, jc.params.a_max, jc.params.deadman_s * 1e3)
+        return LiveJoystickReference(js, tap, feed), tap
+    if a.remote is not None:
+        remote = RemoteReference(a.remote)
+        references[a.name] = remote
+        es = a.profile.reference_section.get("error_state", "x1")
+        log.info("axis %s: remote reference on grc/%s/%s/reference (%s in [%g, %g], deadman %g ms)",
+                 a.name, cfg.node, a.name, "velocity" if es == "x2" else "position",
+                 a.remote.min, a.remote.max, a.remote.deadman_ms)
+        return RemoteAxisReference(remote, es, tap), tap
+    return None, None
+
+
+def _zenoh_config(z, cfg):
+    from ..telemetry import zenoh_config_text
+
+    if isinstance(z, dict) and "config" in z:
+        z = z["config"]
+    if isinstance(z, str):
+        return z if os.path.isabs(z) else os.path.join(os.path.dirname(os.path.abspath(cfg.source)), z)
+    if isinstance(z, dict) and set(z) <= {"mode", "listen", "connect"}:
+        # the short form: loopback-friendly, no scouting, explicit endpoints
+        return zenoh_config_text(z.get("mode", "peer"), z.get("listen"), z.get("connect"))
+    return z
+
+
+def _status(cfg, loop, adapter, refs, sinks):
+    states = {a.name: str(loop.axis_state(a.name).value) for a in cfg.axes}
+    kinds = sorted(set(states.values()))
+    overall = kinds[0] if len(kinds) == 1 else ", ".join(
+        f"{sum(1 for v in states.values() if v == k)} {k}" for k in kinds)
+    faults = []
+    for a in cfg.axes:
+        f = loop.axis_fault(a.name)
+        if f is not None:
+            faults.append({"axis": a.name, **f.as_dict()})
+    counters = {"sink_drops": loop.sink_drops, "adapter_drops": adapter.drops if adapter else 0,
+                "events_forwarded": adapter.forwarded if adapter else 0}
+    for s in sinks:
+        c = getattr(s, "counters", None)
+        if isinstance(c, dict):
+            counters[getattr(s, "sink_name", type(s).__name__)] = c
+    return {"node": cfg.node, "state": overall,
+            "profile": {a.name: a.profile.name for a in cfg.axes},
+            "faults": faults, "counters": counters,
+            "axes": {a.name: {"profile": a.profile.name, "state": states[a.name],
+                              "fault": (vars(f) if (f := loop.axis_fault(a.name)) else None),
+                              "reference": refs.get(a.name)}
+                     for a in cfg.axes},
+            "summary": loop.summary()}
+
+
 def build(cfg, mcap_override=None):
-    """Loop, sinks and report lines from a DaemonConfig (tests call this too)."""
+    """Loop and realtime settings from a DaemonConfig (tests call this too).
+
+    Every axis gets its bus, its reference (the profile's trajectory; a joystick from
+    `axes[i].reference`; or the remote reference topic when the profile enables it) and the
+    sinks: MCAP, Zenoh, Foxglove live view, all fed the same records through one
+    LoopRecordAdapter. `loop.closers` holds what `run` closes after the loop (inputs)."""
+    import collections
+
     from ..bus import open_bus
     from ..loop import Loop, LoopConfig, axis_from_profile
     from ..records import AxisMeta, LoopRecordAdapter
@@ -38,58 +122,106 @@ def build(cfg, mcap_override=None):
     from ..safety import SafetyConfig
     from ..sdnotify import Notifier
 
+    log = logging.getLogger("grc_hil.run")
     rt = RTConfig.from_dict(cfg.realtime, cfg.source)
+    if rt.switch_interval_s is None:
+        rt.switch_interval_s = SWITCH_INTERVAL_S
     try:
         lcfg = LoopConfig(**cfg.loop, node=cfg.node)
     except TypeError as exc:
         raise ConfigError(cfg.source, "loop", f"unknown key ({exc})") from None
-    buses, ports, metas = [], [], {}
+    buses, ports, metas, closers, references, refobjs = [], [], {}, [], {}, {}
+    sinks = []
     try:
         for i, a in enumerate(cfg.axes):
             bus = open_bus(a.bus, a.profile.control.kind, "controller",
                            source=f"{cfg.source}: axes[{i}].bus")
             buses.append(bus)
-            ports.append(axis_from_profile(a.profile, bus, name=a.name, controller=a.controller,
-                                           group=a.group, autostart=a.autostart,
-                                           safety=SafetyConfig(**a.safety)))
+            ref, tap = _axis_reference(cfg, a, references, log)
+            if ref is not None:
+                closers.append(ref.close)
+                refobjs[a.name] = ref
+            port = axis_from_profile(a.profile, bus, name=a.name, controller=a.controller,
+                                     group=a.group, autostart=a.autostart,
+                                     safety=SafetyConfig(**a.safety), reference=ref)
+            if tap is not None:
+                tap._state, port.state = port.state, tap  # the reference sees the measured x
+            ports.append(port)
             metas[a.name] = AxisMeta(a.profile)
+        external = collections.deque(maxlen=1000)
+        target = mcap_override or (cfg.logging or {}).get("mcap")
+        if target:
+            from ..mcaplog import McapLogger
+
+            def on_event(ev):
+                # MCAP writer thread: log it, and let the loop thread forward it to every sink
+                log.warning("logging: %s (%s)", ev.get("message"), ev.get("code"))
+                external.append(ev)
+
+            lg = cfg.logging or {}
+            rot = lg.get("rotate_mb")
+            sinks.append(McapLogger(_mcap_path(target, cfg.node), node=cfg.node,
+                                    config_text=cfg.text, config_name=os.path.basename(cfg.source),
+                                    profile_text="\n---\n".join(a.profile.text for a in cfg.axes),
+                                    rotate_bytes=int(rot * 1e6) if rot else None,
+                                    rotate_seconds=lg.get("rotate_s"), fsync=lg.get("fsync", "chunk"),
+                                    on_event=on_event))
+        tel = cfg.telemetry or {}
+        zen = None
+        if tel.get("zenoh") is not None:
+            from ..telemetry import ZenohTelemetry
+
+            zen = ZenohTelemetry(cfg.node, _zenoh_config(tel["zenoh"], cfg), references=references).start()
+            sinks.append(zen)
+        fg = tel.get("foxglove") or {}
+        if fg.get("enabled", False):
+            from ..foxglove_ws import FoxgloveLive
+
+            live = FoxgloveLive(cfg.node, host=fg.get("host", "127.0.0.1"), port=fg.get("port", 8765),
+                                axes=[a.name for a in cfg.axes])
+            log.info("foxglove live view on ws://%s:%d", fg.get("host", "127.0.0.1"), live.port)
+            sinks.append(live)
     except BaseException:
+        for s in sinks:
+            try:
+                s.close()
+            except Exception:  # noqa: BLE001 - release what was opened, report the cause
+                pass
+        for c in closers:
+            try:
+                c()
+            except Exception:  # noqa: BLE001
+                pass
         for b in buses:
             b.close()
         raise
-    sinks = []
-    target = mcap_override or (cfg.logging or {}).get("mcap")
-    if target:
-        from ..mcaplog import McapLogger
-
-        lg = cfg.logging or {}
-        rot = lg.get("rotate_mb")
-        sinks.append(McapLogger(_mcap_path(target, cfg.node), node=cfg.node,
-                                config_text=cfg.text, config_name=os.path.basename(cfg.source),
-                                profile_text="\n---\n".join(a.profile.text for a in cfg.axes),
-                                rotate_bytes=int(rot * 1e6) if rot else None,
-                                rotate_seconds=lg.get("rotate_s"), fsync=lg.get("fsync", "chunk")))
-    zen = None
-    if cfg.telemetry and cfg.telemetry.get("zenoh") is not None:
-        from ..telemetry import ZenohTelemetry
-
-        z = cfg.telemetry["zenoh"]
-        zconf = z.get("config") if isinstance(z, dict) and "config" in z else z
-        if isinstance(zconf, str) and not os.path.isabs(zconf):
-            zconf = os.path.join(os.path.dirname(os.path.abspath(cfg.source)), zconf)
-        zen = ZenohTelemetry(cfg.node, zconf).start()
-        sinks.append(zen)
-    adapter = LoopRecordAdapter(sinks, metas, cfg.node)
-    loop = Loop(ports, lcfg, sinks=[adapter] if sinks else [], notifier=Notifier(),
+    adapter = LoopRecordAdapter(sinks, metas, cfg.node, external=external) if sinks else None
+    loop = Loop(ports, lcfg, sinks=[adapter] if adapter else [], notifier=Notifier(),
                 gc=GCControl(rt.gc), close_buses=True)
+    loop.closers = closers
+    loop.references = references
     if zen is not None:
-        def status():
-            return {"node": cfg.node, "axes": {
-                a.name: {"profile": a.profile.name, "state": str(loop.axis_state(a.name).value),
-                         "fault": (vars(f) if (f := loop.axis_fault(a.name)) else None)}
-                for a in cfg.axes}, "summary": loop.summary()}
-        zen.set_status_provider(status)
+        def ref_status():
+            out = {}
+            for name, r in refobjs.items():
+                d = {"kind": "joystick" if hasattr(r, "joystick") else "remote", "starts": r.starts}
+                if hasattr(r, "joystick"):
+                    d.update(r.diagnostics())
+                out[name] = d
+            return out
+
+        zen.set_status_provider(lambda: {**_status(cfg, loop, adapter, {}, sinks),
+                                         "references": ref_status()})
     return loop, rt
+
+
+def close_inputs(loop) -> None:
+    """Close the reference inputs `build` opened (joystick devices, CAN buses)."""
+    for c in getattr(loop, "closers", ()):
+        try:
+            c()
+        except Exception as exc:  # noqa: BLE001 - closing is best effort at shutdown
+            logging.getLogger("grc_hil.run").warning("closing a reference input failed: %s", exc)
 
 
 def run(args):
@@ -107,7 +239,10 @@ def run(args):
     for line in report.lines:
         print(f"grc-hil run: realtime: {line}", file=sys.stderr)
     install_signal_handlers(loop)
-    code = loop.run(duration_s=args.duration)
+    try:
+        code = loop.run(duration_s=args.duration)
+    finally:
+        close_inputs(loop)
     summary = loop.summary()
     if args.json:
         print(json.dumps(summary, default=str))
