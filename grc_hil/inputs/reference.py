@@ -83,7 +83,9 @@ def session_reference(path, profile, *, x0: float = 0.0, **overrides) -> Joystic
 
     The shaping comes from the profile's `reference:` section: either the section itself
     (`kind: joystick`) or its `joystick:` sub-mapping (a trajectory profile that can also
-    be driven by a joystick). Its `source` is replaced by the file. v_max / a_max default
+    be driven by a joystick). Its `source` is replaced by the file; axis, invert, enable
+    button, dead band and expo the profile leaves open come from the session header's
+    `mapping` when it has one. v_max / a_max default
     to `reference.limits` (`v_max`/`velocity`, `a_max`/`acceleration`: a number or
     [lo, hi]) when the joystick mapping does not give them."""
     import os
@@ -103,6 +105,13 @@ def session_reference(path, profile, *, x0: float = 0.0, **overrides) -> Joystic
         if not isinstance(jcfg, dict):
             raise ConfigError(src_name, keypath, "expected a mapping of joystick shaping settings")
         jcfg = dict(jcfg)
+    if keypath == "reference.joystick":
+        # the recording's own wiring (header "mapping") where the profile says nothing
+        from .session import load_session
+
+        mapping = load_session(path).header.get("mapping") or {}
+        for k, v in mapping.items():
+            jcfg.setdefault(k, v)
     jcfg.update(overrides)
     jcfg.pop("source", None)
     limits = section.get("limits") or {}

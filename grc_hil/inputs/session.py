@@ -4,7 +4,9 @@ Two formats, told apart by content:
 
 * JSON lines (`.jsonl`), schema `grc_hil.joystick_session/1`. Line 1 is a header
   `{"schema": "grc_hil.joystick_session/1", "axes": N, "buttons": M, "rate_hz": R?,
-  "device": "...", "note": "..."}` (rate_hz, device, note optional). Every further line
+  "device": "...", "note": "...", "mapping": {axis, invert, enable_button, dead_band, expo}}`
+  (rate_hz, device, note, mapping optional; mapping: the wiring `sim --joystick` uses when the
+  profile has no joystick shaping). Every further line
   is a full snapshot `{"t": s, "axes": [N numbers in -1..1], "buttons": [M of 0/1]}` with
   t in seconds from the start, non-decreasing; optional `"status": "ok" | "error" |
   "not_available"` (one for all axes, or a list with one per axis) and `"lost": true`
@@ -34,7 +36,10 @@ from .jsdev import (AXIS_FULL_SCALE, JS_EVENT, JS_EVENT_AXIS, JS_EVENT_BUTTON, J
                     MAX_AXES, RECORD)
 
 SCHEMA = "grc_hil.joystick_session/1"
-_HEADER_KEYS = {"schema", "axes", "buttons", "rate_hz", "device", "note", "recorded", "seed"}
+_HEADER_KEYS = {"schema", "axes", "buttons", "rate_hz", "device", "note", "recorded", "seed", "mapping"}
+# "mapping": how the recorded device is wired to a velocity reference, used by
+# `sim --joystick` when the profile gives no joystick shaping of its own
+_MAPPING_KEYS = {"axis", "invert", "enable_button", "dead_band", "expo"}
 _EVENT_KEYS = {"t", "axes", "buttons", "status", "lost"}
 
 
@@ -108,6 +113,10 @@ def _load_jsonl(p: str, data: bytes) -> Session:
             unknown = set(obj) - _HEADER_KEYS
             if unknown:
                 raise ConfigError(p, where, f"unknown header key(s): {', '.join(sorted(unknown))}")
+            mp = obj.get("mapping")
+            if mp is not None and (not isinstance(mp, dict) or set(mp) - _MAPPING_KEYS):
+                raise ConfigError(p, f"{where}.mapping", f"expected a mapping with keys from "
+                                                         f"{', '.join(sorted(_MAPPING_KEYS))}, got {mp!r}")
             n_axes = _count(p, where, obj, "axes", MAX_AXES)
             n_buttons = _count(p, where, obj, "buttons", 256)
             if "rate_hz" in obj and not (_is_num(obj["rate_hz"]) and obj["rate_hz"] > 0):
