@@ -1,0 +1,295 @@
+"""Watching `grc-hil run` on the emulator: `grc-hil top` over Zenoh, the Foxglove live view,
+the MCAP file afterwards (`grc-hil report`), recovery after SIGKILL (`grc-hil recover`),
+the remote reference topic of a profile that enables it (garbage, NaN, huge values and
+floods ignored end to end), and logger trouble forwarded as events."""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import time
+
+import pytest
+
+from test_run_joystick_daemon import (CLI, ROOT, bus_of, free_port, mcap_messages, procs,  # noqa: F401
+                                      start_daemon, start_emulator, summary_of, wheel_profile,
+                                      write_config)
+
+
+def zenoh_session(port):
+    import zenoh
+
+    from grc_hil.telemetry import zenoh_config_text
+
+    return zenoh.open(zenoh.Config.from_json5(zenoh_config_text("peer", [], [f"tcp/127.0.0.1:{port}"])))
+
+
+def zen_telemetry(port):
+    return {"zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{port}"], "connect": []}}
+
+
+# -- a minimal Foxglove WebSocket client -----------------------------------------------------------
+def ws_connect(port):
+    s = socket.create_connection(("127.0.0.1", port), timeout=10)
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+               f"Sec-WebSocket-Protocol: foxglove.websocket.v1, foxglove.sdk.v1\r\n\r\n").encode())
+    head = b""
+    while b"\r\n\r\n" not in head:
+        c = s.recv(1)
+        assert c, "closed during the handshake"
+        head += c
+    assert b" 101 " in head.split(b"\r\n")[0], head
+    return s
+
+
+def _exact(s, n):
+    buf = b""
+    while len(buf) < n:
+        c = s.recv(n - len(buf))
+        assert c, "connection closed"
+        buf += c
+    return buf
+
+
+def ws_frames(s):
+    while True:
+        b0, b1 = _exact(s, 2)
+        n = b1 & 0x7F
+        if n == 126:
+            n = struct.unpack(">H", _exact(s, 2))[0]
+        elif n == 127:
+            n = struct.unpack(">Q", _exact(s, 8))[0]
+        yield b0 & 0x0F, _exact(s, n)
+
+
+def ws_send_text(s, text):
+    data = text.encode()
+    mask = os.urandom(4)
+    n = len(data)
+    head = bytes([0x81]) + (bytes([0x80 | n]) if n < 126 else bytes([0x80 | 126]) + struct.pack(">H", n))
+    s.sendall(head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(data)))
+
+
+def foxglove_first_state(port, topic="/grc/wheel/state", max_frames=5000):
+    """Connect, check the advertised channels, subscribe to `topic`, return (advertised
+    topics, the first message's JSON payload)."""
+    s = ws_connect(port)
+    try:
+        advertised = {}
+        sub_sent = False
+        for n, (opcode, data) in enumerate(ws_frames(s)):
+            assert n < max_frames, "no message on the subscribed channel"
+            if opcode == 1:
+                msg = json.loads(data)
+                if msg["op"] == "advertise":
+                    for ch in msg["channels"]:
+                        advertised[ch["topic"]] = ch
+                if topic in advertised and not sub_sent:
+                    ws_send_text(s, json.dumps({"op": "subscribe", "subscriptions": [
+                        {"id": 7, "channelId": advertised[topic]["id"]}]}))
+                    sub_sent = True
+            elif opcode == 2 and data[0] == 0x01:  # MessageData: op, subscription id, log time, payload
+                sub_id = struct.unpack("<I", data[1:5])[0]
+                assert sub_id == 7
+                return set(advertised), json.loads(data[13:])
+    finally:
+        s.close()
+
+
+# -- daemon watched live: top, Foxglove; then report ---------------------------------------------------
+def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs):  # noqa: F811
+    pytest.importorskip("foxglove")
+    prof = wheel_profile(tmp_path)
+    port = free_port(socket.SOCK_DGRAM)
+    zport = free_port()
+    tel = {**zen_telemetry(zport), "foxglove": {"enabled": True, "host": "127.0.0.1", "port": 0}}
+    cfg = write_config(tmp_path, prof, bus_of(port), telemetry=tel)
+    start_emulator(procs, prof, port)
+    log = tmp_path / "run.mcap"
+    d = start_daemon(procs, cfg, log)
+    line = d.wait_for("foxglove live view on ws://")
+    fport = int(re.search(r"ws://127\.0\.0\.1:(\d+)", line).group(1))
+    d.wait_for("ready")
+    # top: one snapshot over Zenoh on loopback
+    top = subprocess.run(CLI + ["top", "--once", "--connect", f"tcp/127.0.0.1:{zport}", "--wait", "20"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=90)
+    assert top.returncode == 0, top.stderr
+    out = top.stdout
+    assert "== node t RUNNING" in out, out                        # the status queryable's state
+    assert "axis wheel  mode RUNNING" in out, out
+    for text in ("v_ground", "chi_hat", "cmd valve", "loop  cycle", "wake"):
+        assert text in out, (text, out)
+    assert re.search(r"cmd valve .*\[\s*-10,\s*10\]", out), out   # command against its limits
+    # the status queryable, directly
+    s = zenoh_session(zport)
+    try:
+        from grc_hil.telemetry import query_status
+
+        st = {}
+        for _ in range(20):
+            st = query_status(s, "t", timeout=3.0)
+            if st:
+                break
+        body = st["t"]
+        assert body["state"] == "RUNNING" and body["profile"] == {"wheel": "hda_wheel_motor"}
+        assert body["faults"] == [] and "mcap" in body["counters"] and "zenoh" in body["counters"]
+    finally:
+        s.close()
+    # Foxglove: channels advertised, a state message arrives
+    topics, msg = foxglove_first_state(fport)
+    assert {"/grc/wheel/state", "/grc/wheel/command", "/grc/loop", "/grc/events"} <= topics
+    assert msg["schema"] == "grc_hil.state/1" and msg["axis"] == "wheel" and len(msg["x"]) == 4
+    d.stop()
+    summary = summary_of(d)
+    assert summary["states"]["wheel"] == "STOPPING"
+    # the MCAP file afterwards
+    rep = subprocess.run(CLI + ["report", str(log), "--out", str(tmp_path / "rep"), "--json"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert rep.returncode == 0, rep.stderr
+    json.loads(rep.stdout)
+    pngs = [f for f in os.listdir(tmp_path / "rep") if f.endswith(".png")]
+    assert pngs and os.path.exists(tmp_path / "rep" / "summary.md"), os.listdir(tmp_path / "rep")
+    states = mcap_messages(log, "/grc/wheel/state")
+    assert sum(1 for s in states if s["mode"] == "RUNNING") >= 20
+
+
+# -- recovered from a killed daemon ------------------------------------------------------------------
+def test_mcap_of_a_sigkilled_daemon_is_recovered(tmp_path, procs):  # noqa: F811
+    from mcap.reader import make_reader
+
+    prof = wheel_profile(tmp_path)
+    port = free_port(socket.SOCK_DGRAM)
+    cfg = write_config(tmp_path, prof, bus_of(port), logging={"fsync": "chunk"})
+    start_emulator(procs, prof, port)
+    log = tmp_path / "killed.mcap"
+    d = start_daemon(procs, cfg, log)
+    d.wait_for("ready")
+    # let several chunks complete: the file grows past a few 256 kB chunks
+    for _ in range(600):
+        if log.exists() and log.stat().st_size > 600_000:
+            break
+        time.sleep(0.05)
+    assert log.stat().st_size > 600_000
+    d.stop(signal.SIGKILL)
+    assert d.p.returncode == -signal.SIGKILL
+    with pytest.raises(Exception):  # no footer, no summary: not a complete MCAP file
+        with open(log, "rb") as f:
+            list(make_reader(f).iter_messages())
+    out = tmp_path / "fixed.mcap"
+    rec = subprocess.run(CLI + ["recover", str(log), "-o", str(out), "--json"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert rec.returncode == 0, rec.stderr
+    json.loads(rec.stdout)
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        n = sum(1 for _ in reader.iter_messages(topics=["/grc/wheel/state"]))
+    assert summary is not None and n >= 200, n
+    cycles = [m["cycle"] for m in mcap_messages(out, "/grc/wheel/state")]
+    assert cycles == sorted(cycles)
+
+
+# -- remote reference of a profile that enables it ------------------------------------------------------
+REMOTE = {"enabled": True, "min": -60.0, "max": 60.0, "max_rate": 50.0, "deadman_ms": 200,
+          "max_msgs_per_s": 200}
+
+
+def test_remote_reference_drives_the_wheel_and_garbage_never_moves_it(tmp_path, procs):  # noqa: F811
+    from grc_hil.telemetry import query_status
+
+    prof = wheel_profile(tmp_path, remote=REMOTE)
+    port = free_port(socket.SOCK_DGRAM)
+    zport = free_port()
+    cfg = write_config(tmp_path, prof, bus_of(port), telemetry=zen_telemetry(zport))
+    start_emulator(procs, prof, port)
+    log = tmp_path / "run.mcap"
+    d = start_daemon(procs, cfg, log)
+    d.wait_for("remote reference on grc/t/wheel/reference")
+    d.wait_for("ready")
+    s = zenoh_session(zport)
+    try:
+        pub = s.declare_publisher("grc/t/wheel/reference")
+        time.sleep(0.5)
+        junk = [b"nan", b"NaN", b"Infinity", b'{"value": NaN}', b"\xff\xfe", b'"40"', b"true",
+                b'{"value": true}', b'{"schema": "other/1", "value": 40}', b"[40]", b"1e300",
+                b"-5000", b"4" * 300]
+        for _ in range(20):
+            for j in junk:
+                pub.put(j)
+            time.sleep(0.05)
+        time.sleep(1.0)
+        # a flood of valid values: the excess over max_msgs_per_s is counted and dropped
+        for _ in range(1500):
+            pub.put(b"40")
+        for _ in range(150):
+            pub.put(json.dumps({"schema": "grc_hil.reference/1", "value": 40.0}))
+            time.sleep(0.02)
+        body = {}
+        for _ in range(20):
+            body = query_status(s, "t", timeout=3.0).get("t", {})
+            if body:
+                break
+        counters = body["telemetry"]["references"]["wheel"]
+        pub.undeclare()
+        time.sleep(3.5)  # silence: the deadman ramps the reference to the safe value 0
+    finally:
+        s.close()
+    d.stop()
+    summary_of(d)
+    assert counters["garbage"] > 0 and counters["nonfinite"] > 0 and counters["huge"] > 0, counters
+    assert counters["flood"] > 0 and counters["accepted"] > 0, counters
+    states = [st for st in mcap_messages(log, "/grc/wheel/state") if st["mode"] == "RUNNING"]
+    vref = [st["x_d"][1] for st in states]
+    first = next(i for i, v in enumerate(vref) if v != 0.0)
+    # nothing before the valid values moved the reference (garbage phase ≥ 1 s of cycles)
+    assert first >= 200, first
+    assert max(vref) == pytest.approx(40.0, abs=1e-9) and min(vref) >= 0.0
+    for a, b in zip(states, states[1:]):  # slew-limited at max_rate, both ways
+        # the limit runs on the monotonic clock: allow for the cycles' wake-up jitter
+        dt = max((b["cycle"] - a["cycle"]) / 200, b["wall"] - a["wall"]) + 0.01
+        assert abs(b["x_d"][1] - a["x_d"][1]) <= 50.0 * dt
+    plateau = [st for st in states if st["x_d"][1] == 40.0]
+    assert len(plateau) >= 100
+    late = plateau[len(plateau) // 2:]
+    assert abs(sum(st["x"][1] for st in late) / len(late) - 40.0) < 6.0
+    assert vref[-1] == 0.0 and sum(1 for v in vref[vref.index(40.0):] if v == 0.0) >= 100
+
+
+# -- logger trouble becomes an event -------------------------------------------------------------------
+def test_an_unwritable_mcap_log_is_an_event_not_a_crash(tmp_path, procs):  # noqa: F811
+    zport = free_port()
+    prof = wheel_profile(tmp_path)
+    cfg = write_config(tmp_path, prof, "virtual", telemetry=zen_telemetry(zport))
+    blocker = tmp_path / "not_a_dir"
+    blocker.write_text("x")
+    d = start_daemon(procs, cfg, blocker / "run.mcap")
+    d.wait_for("logging:")
+    s = zenoh_session(zport)
+    events = []
+    try:
+        from grc_hil.telemetry import query_status
+
+        sub = s.declare_subscriber("grc/t/events", lambda smp: events.append(json.loads(smp.payload.to_bytes())))
+        body = {}
+        for _ in range(20):
+            body = query_status(s, "t", timeout=3.0).get("t", {})
+            if body.get("counters", {}).get("events_forwarded"):
+                break
+            time.sleep(0.2)
+        sub.undeclare()
+    finally:
+        s.close()
+    assert d.p.poll() is None  # the loop keeps running without its log
+    d.stop()
+    assert d.p.returncode == 0, "".join(d.lines)
+    assert body["counters"]["events_forwarded"] >= 1, body
+    assert body["counters"]["mcap"]["dropped"] >= 0
+    assert any("mcap.open_failed" in ln for ln in d.lines), "".join(d.lines)
