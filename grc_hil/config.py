@@ -4,7 +4,9 @@ standard as profiles: one line naming the file, the key path and what is wrong.
     node: rig1
     loop: {rate_hz, spin_s, overrun: skip|catch_up, catch_up_max, stats_window,
            status_interval_s}
-    realtime: {policy: other|fifo|rr, priority, cpus, mlockall, gc: auto|freeze|idle, required}
+    realtime: {policy: other|fifo|rr, priority, cpus, mlockall, gc: auto|freeze|idle,
+               switch_interval_s (default in `run`: 0.0005, sys.setswitchinterval), timer_slack_ns,
+               required}
     axes:
       - {name, profile, bus, controller: grc, group, autostart, safety: {error_burst,
          error_window, lost_streak},
@@ -13,6 +15,11 @@ standard as profiles: one line naming the file, the key path and what is wrong.
     telemetry: {zenoh: {config: FILE} | {mode, listen, connect},          # optional
                 foxglove: {enabled, host, port}}                          # optional
     logging: {mcap: FILE or DIR, rotate_mb, rotate_s, fsync: chunk|interval|none}  # optional
+
+`axes[i].reference` (a joystick, grc_hil.inputs.config) replaces the profile's reference;
+without it, a profile whose `reference.remote.enabled` is true is driven from
+`grc/<node>/<axis>/reference` (grc_hil.telemetry.RemoteReference); both need
+`telemetry.zenoh` when they use Zenoh. systemd/grc-hil.yaml documents every key.
 """
 
 from __future__ import annotations

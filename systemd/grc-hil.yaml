@@ -18,7 +18,8 @@ realtime:
   # cpus: [3]                 # pin the loop to an isolated core
   mlockall: true              # lock all memory: no page faults inside a cycle
   gc: idle                    # auto | freeze | idle (collect only in idle time after a cycle)
-  switch_interval_s: 0.0002   # a telemetry/log thread keeps the GIL from the loop <= 200 µs
+  switch_interval_s: 0.0002   # sys.setswitchinterval: a telemetry/log thread keeps the GIL from
+                              # the loop <= 200 µs (when left out, `grc-hil run` uses 0.0005)
   timer_slack_ns: 1000        # sleeps end within 1 µs of the asked time (SCHED_OTHER: 50 µs)
   required: false             # true: refuse to start when a setting cannot be applied
 
@@ -39,13 +40,49 @@ axes:
   - name: wheel
     profile: hda_wheel_motor
     bus: ecat-udp:host=127.0.0.1,port=34980
+    # Optional: a joystick drives the ground speed instead of the profile's velocity program.
+    # Only for profiles with a velocity reference (reference.error_state x2). Without this
+    # key, a profile whose `reference.remote.enabled` is true takes its reference from
+    # grc/<node>/<axis>/reference (clamped to remote.min..max, slewed at remote.max_rate,
+    # back to remote.safe after remote.deadman_ms without a valid message; needs
+    # telemetry.zenoh); otherwise the profile's trajectory runs.
+    reference:
+      kind: joystick
+      source: {kind: js, device: /dev/input/js0}     # Linux joystick API (8-byte js_event)
+      # source: {kind: evdev, device: /dev/input/event5}              # python-evdev (extra)
+      # source: {kind: j1939, bus: "socketcan:channel=can1", source_address: 0x13}
+      #                                                # J1939 BJM1 (PGN 0xFDD6), any python-can bus;
+      #                                                # dbc: FILE overrides drivers/j1939_joystick.dbc
+      # source: {kind: zenoh, max_msgs_per_s: 1000}  # grc/<node>/<axis>/reference: a number in
+      #                                                # [-1, 1] or {"value": v}; needs telemetry.zenoh
+      # source: {kind: file, path: session.jsonl}    # replay a recorded session (relative to this file)
+      axis: 1                   # stick axis (js/evdev/file index; j1939: x or y; zenoh: 0)
+      invert: true              # forward on the stick = positive speed
+      dead_band: 0.05           # fraction of stroke around neutral that commands nothing
+      expo: 0.3                 # 0..1: finer control near neutral, same full-scale speed
+      # v_max: 150.0            # speed at full stroke (default: the profile's reference.limits.v_max)
+      # a_max: 100.0            # acceleration bound (default: reference.limits.a_max)
+      deadman_ms: 200           # no fresh input this long (or error/not-available codes, or
+                                # the enable button released) -> reference ramps to zero
+      enable_button: 0          # button that must be held; "none" for no enable button
+      rearm_at_neutral: true    # after a deadman, move again only once the stick was at neutral
 
 telemetry:
-  zenoh:
-    mode: peer
+  zenoh:                      # or {config: /etc/grc-hil/zenoh.json5} (tools/zenoh/*.json5)
+    mode: peer                # peer | client | router; multicast scouting and gossip are off
     listen: [tcp/127.0.0.1:7447]
-    connect: []
+    connect: []               # e.g. [tcp/10.0.0.1:7447] to reach a router
+    # `grc-hil top --connect tcp/127.0.0.1:7447` watches it; grc/<node>/status answers queries
+  foxglove:                   # live view, optional extra: pip install 'grc-hil[foxglove]'
+    enabled: false            # true: a Foxglove WebSocket server with the MCAP channels
+    host: 127.0.0.1           # keep it on loopback; reach it through an SSH tunnel
+    port: 8765                # 0: any free port (the log line names it)
 
 logging:
   mcap: /var/log/grc-hil      # a directory: one MCAP file per run (writable under the unit)
-  rotate_mb: 512
+  rotate_mb: 512             # start a new segment after this many MB ...
+  # rotate_s: 3600            # ... or after this many seconds
+  fsync: chunk                # chunk: fsync every completed chunk (a SIGKILL loses at most the
+                              # chunk in flight; `grc-hil recover FILE`) | interval | none
+  # A full disk or an unwritable directory degrades logging (event mcap.*, counters in the
+  # status reply), never the loop.
