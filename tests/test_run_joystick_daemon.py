@@ -400,3 +400,40 @@ def test_joystick_on_a_position_profile_is_refused(tmp_path, capsys):
     assert main(["run", str(cfg), "--duration", "0.1"]) == 2
     err = capsys.readouterr().err
     assert "axes[0].reference" in err and "velocity" in err, err
+
+
+# -- J1939 over a real SocketCAN vcan0, the joystick a separate process -----------------------------
+SENDER = r"""
+import sys, time, can
+from grc_hil.inputs.j1939 import Bjm1Codec, can_id
+codec = Bjm1Codec()
+bus = can.Bus(interface="socketcan", channel="vcan0")
+def send(x, n):
+    for _ in range(n):
+        bus.send(can.Message(arbitration_id=can_id(source_address=0x13), data=codec.encode(x, 0.0),
+                             is_extended_id=True))
+        time.sleep(0.02)
+send(0.0, 50)
+send(float(sys.argv[1]), 175)
+bus.shutdown()
+"""
+
+
+@pytest.mark.vcan
+def test_wheel_follows_a_j1939_joystick_process_on_vcan0(tmp_path, procs):
+    prof = wheel_profile(tmp_path)
+    port = free_port(socket.SOCK_DGRAM)
+    cfg = write_config(tmp_path, prof, bus_of(port), reference={
+        "kind": "joystick", "source": {"kind": "j1939", "bus": "socketcan:channel=vcan0",
+                                       "source_address": 0x13},
+        "axis": "x", "dead_band": DEAD_BAND, "deadman_ms": 200})
+    start_emulator(procs, prof, port)
+    log = tmp_path / "run.mcap"
+    d = start_daemon(procs, cfg, log)
+    d.wait_for("ready")
+    sender = subprocess.run([sys.executable, "-c", SENDER, str(STICK)], cwd=ROOT, timeout=120)
+    assert sender.returncode == 0
+    time.sleep(3.5)  # the joystick process is gone: stale BJM1 → deadman
+    d.stop()
+    summary_of(d)
+    check_followed_and_deadman(mcap_messages(log, "/grc/wheel/state"))
