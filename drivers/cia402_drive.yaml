@@ -24,7 +24,7 @@ inputs:
   - {object: 0x6041, name: statusword, type: u16}
   - {object: 0x6061, name: modes_of_operation_display, type: i8}
   - {object: 0x603F, name: error_code, type: u16}
-  - {object: 0x6064, signal: position, type: i32, scale: 1.0e-7, unit: m}     # 1 increment = 0.1 um (or 0.1 urad)
+  - {object: 0x6064, signal: position, type: i32, scale: 1.0e-7, unit: m, multiturn: true}   # 0.1 um (or urad) per increment; wraps like an encoder count, the master unwraps
   - {object: 0x606C, signal: velocity, type: i32, scale: 1.0e-6, unit: m/s}   # 1 increment = 1 um/s
   - {object: 0x6077, signal: torque, type: i16, scale: 0.1, unit: N.m}        # per mille of rated torque 100 N.m
   - {object: 0x2010, signal: i_a, type: i32, scale: 1.0e-4, unit: A}

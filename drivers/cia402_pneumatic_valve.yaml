@@ -14,7 +14,7 @@ inputs:
   - {object: 0x6041, name: statusword, type: u16}
   - {object: 0x6061, name: modes_of_operation_display, type: i8}
   - {object: 0x603F, name: error_code, type: u16}
-  - {object: 0x6064, signal: position, type: i32, scale: 1.0e-7, unit: m}
+  - {object: 0x6064, signal: position, type: i32, scale: 1.0e-7, unit: m, multiturn: true}   # wraps like an encoder count; the master unwraps
   - {object: 0x606C, signal: velocity, type: i32, scale: 1.0e-6, unit: m/s}
   - {object: 0x2120, signal: acceleration, type: i32, scale: 1.0e-5, unit: m/s2}
   - {object: 0x2110, signal: p_a, type: i32, scale: 1.0, unit: Pa}

@@ -243,13 +243,14 @@ def test_send_errors_never_raise_out_of_write():
 
 def test_device_puts_not_available_for_values_it_cannot_carry(drive):
     bus, dev, _ = drive
-    dev.write_sensors({"position": 0.5}, 0.0)
+    # velocity: a bounded signal (position is multi-turn and wraps instead)
+    dev.write_sensors({"velocity": 0.5}, 0.0)
     bus.read(0.0)
-    dev.write_sensors({"position": 1e9}, 1.0)
-    dev.write_sensors({"position": math.nan}, 2.0)
+    dev.write_sensors({"velocity": 1e9}, 1.0)
+    dev.write_sensors({"velocity": math.nan}, 2.0)
     got = bus.read(2.0)
     assert dev.health.extra["sensor_not_available"] == 2
-    assert got["position"].value == pytest.approx(0.5) and got["position"].stamp == 0.0
+    assert got["velocity"].value == pytest.approx(0.5) and got["velocity"].stamp == 0.0
 
 
 def test_joystick_dbc_if_shipped():

@@ -46,6 +46,9 @@ frames = st.lists(st.tuples(st.integers(0, 0x7FF), st.binary(max_size=64), st.bo
                   max_size=40)
 
 
+MULTITURN = {"position"}  # GrcMultiTurn in every device DBC
+
+
 @pytest.mark.parametrize("dbc", DBCS)
 @pytest.mark.parametrize("cls", [CanBus, CanDevice])
 @SETTINGS
@@ -69,9 +72,12 @@ def test_can_decoders_take_only_values_inside_the_dbc_range(dbc, cls, batch, nea
     out = end.read(0.0) if cls is CanBus else end.read_commands(0.0)
     h = end.health
     assert h.frames_in == len(batch) + len(near)
+    n = len(batch) + len(near)
     for name, s in out.items():
         lo, hi = ranges[name]
-        assert math.isfinite(s.value) and lo - 1e-9 <= s.value <= hi + 1e-9, (name, s.value)
+        # a multi-turn position may leave its range by whole turns, at most one per frame
+        turns = n * (hi - lo) if name in MULTITURN else 0.0
+        assert math.isfinite(s.value) and lo - turns - 1e-9 <= s.value <= hi + turns + 1e-9, (name, s.value)
 
 
 @SETTINGS

@@ -100,5 +100,30 @@ class DeviceBus(ABC):
         self.close()
 
 
+class MultiTurn:
+    """Receiver side of a multi-turn position that its sender wraps into [lo, lo + span),
+    as a 32-bit encoder count does. A step from the top quarter of the range to the bottom
+    quarter (or back) is a wrap, not motion, so the value stays continuous for any number
+    of turns; a corrupt value anywhere else moves it by less than a span, as without wraps."""
+
+    __slots__ = ("span", "low_q", "high_q", "base", "last")
+
+    def __init__(self, lo: float, span: float):
+        self.span = span
+        self.low_q, self.high_q = lo + span / 4, lo + 3 * span / 4
+        self.base = 0.0
+        self.last = None
+
+    def __call__(self, v: float) -> float:
+        last = self.last
+        if last is not None:
+            if last > self.high_q and v < self.low_q:
+                self.base += self.span
+            elif last < self.low_q and v > self.high_q:
+                self.base -= self.span
+        self.last = v
+        return v + self.base
+
+
 def finite(x: float) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x)

@@ -31,7 +31,7 @@ import can
 import cantools
 
 from ..errors import ConfigError, InputError
-from .base import Bus, DeviceBus, Health, Sample
+from .base import Bus, DeviceBus, Health, MultiTurn, Sample
 
 #: keys of a CAN bus spec this driver consumes; every other key goes to ``can.Bus``
 OWN_KEYS = ("dbc", "id_offset", "node", "max_frames", "send_timeout", "brs", "kind", "interface")
@@ -42,7 +42,8 @@ _FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 class _Sig:
     """One DBC signal, compiled for the hot path."""
 
-    __slots__ = ("name", "lo", "hi", "tol", "counter", "modulo", "period", "na", "initial")
+    __slots__ = ("name", "lo", "hi", "tol", "counter", "modulo", "period", "na", "initial",
+                 "unwrap")
 
     def __init__(self, s):
         self.name = s.name
@@ -70,8 +71,14 @@ class _Sig:
             self.na = na
         self.initial = s.initial
         period = 0.0
-        if s.dbc is not None and "GrcPeriod" in s.dbc.attributes:
-            period = float(s.dbc.attributes["GrcPeriod"].value or 0.0)
+        attrs = s.dbc.attributes if s.dbc is not None else {}
+        if "GrcPeriod" in attrs:
+            period = float(attrs["GrcPeriod"].value or 0.0)
+        # GrcMultiTurn: the sender wraps the value into [min, max), the receiver unwraps it
+        self.unwrap = None
+        if "GrcMultiTurn" in attrs and attrs["GrcMultiTurn"].value:
+            period = self.hi - self.lo
+            self.unwrap = MultiTurn(self.lo, period)
         self.period = period
 
 
@@ -269,13 +276,13 @@ class _CanEndpoint:
             for name, lo, hi, sig in mm.vfast:
                 v = decoded[name]
                 if lo <= v <= hi:
-                    samples[name] = Sample(v, now)
+                    samples[name] = Sample(v if sig.unwrap is None else sig.unwrap(v), now)
                 elif sig.na is not None and abs(v - sig.na) <= sig.tol:
                     x["not_available"] += 1
                 else:
                     v = self._accept(sig, float(v))
                     if v is not None:
-                        samples[name] = Sample(v, now)
+                        samples[name] = Sample(v if sig.unwrap is None else sig.unwrap(v), now)
         else:
             x["drain_limit_hits"] += 1
         return dict(samples)

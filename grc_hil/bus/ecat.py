@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 from ..errors import InputError
 from . import cia402
-from .base import Bus, DeviceBus, Health, Sample
+from .base import Bus, DeviceBus, Health, MultiTurn, Sample
 from .image import ProcessImage
 
 PORT = 0x88A4            # 34980
@@ -145,6 +145,7 @@ class MasterCodec:
         self._err_i = image.in_index("error_code")
         self._outs = [(image.outputs.index(e), e) for e in image.out_signals]
         self._ins = [(image.inputs.index(e), e) for e in image.in_signals]
+        self._unwrap = {e.name: MultiTurn(e.lo, e.period) for e in image.in_signals if e.multiturn}
         self._raw_out = [e.to_raw(e.safe) if e.signal else 0 for e in image.outputs]
         if self._mode_i is not None:
             self._raw_out[self._mode_i] = image.mode
@@ -192,6 +193,8 @@ class MasterCodec:
             if not math.isfinite(v) or not e.in_range(v):
                 h.out_of_range += 1
                 continue
+            if e.multiturn:
+                v = self._unwrap[e.name](v)
             samples[e.name] = Sample(v, now)
 
 

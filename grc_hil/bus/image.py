@@ -45,6 +45,8 @@ class Entry:
     safe: float = 0.0
     period: float = 0.0
     na_raw: int | None = None
+    #: a multi-turn position: the slave wraps it within [lo, hi), the master unwraps it
+    multiturn: bool = False
 
     @property
     def bits(self) -> int:
@@ -122,7 +124,7 @@ def _entry(d, where: str, source: str, direction: str) -> Entry:
     if not isinstance(d, dict):
         raise ConfigError(source, where, "each entry must be a mapping {object, type, name|signal, ...}")
     unknown = set(d) - {"object", "subindex", "name", "signal", "type", "scale", "offset", "min",
-                        "max", "unit", "safe", "period", "value"}
+                        "max", "unit", "safe", "period", "value", "multiturn"}
     if unknown:
         raise ConfigError(source, where, f"unknown keys {sorted(unknown)}")
     if "object" not in d or not isinstance(d["object"], int) or not 0 <= d["object"] <= 0xFFFF:
@@ -162,8 +164,15 @@ def _entry(d, where: str, source: str, direction: str) -> Entry:
         raise ConfigError(source, where, "min, max, safe and period must be numbers") from None
     if not lo <= hi:
         raise ConfigError(source, where, f"min {lo} > max {hi}")
+    multiturn = d.get("multiturn", False)
+    if not isinstance(multiturn, bool):
+        raise ConfigError(source, where + ".multiturn", f"must be true or false, got {multiturn!r}")
+    if multiturn:
+        if direction != "in" or not math.isfinite(hi - lo):
+            raise ConfigError(source, where + ".multiturn", "only for bounded integer inputs")
+        period = hi - lo
     return Entry(int(d["object"]), int(d.get("subindex", 0)), nm, t, sig, scale, offset, lo, hi,
-                 safe, period, na)
+                 safe, period, na, multiturn)
 
 
 def image_from_dict(raw: dict, source: str = "image") -> ProcessImage:
