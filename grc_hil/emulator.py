@@ -28,7 +28,9 @@ class Emulator:
         self.stats = EmulatorStats()
         self.applied = dict(safe)
 
-    def cycle(self, now: float) -> None:
+    def cycle(self, now: float, periods: int = 1) -> None:
+        """One device cycle; `periods` > 1 after a stall, so the physics keeps real time
+        (a real plant does not stop while its drive is late)."""
         cmds = self.device.read_commands(now)
         fresh = {n: s.value for n, s in cmds.items() if now - s.stamp <= self.watchdog_s}
         if all(n in fresh for n in self.safe):
@@ -39,7 +41,7 @@ class Emulator:
                 self.stats.watchdog_trips += 1
             self.stats.in_watchdog = True
             self.applied = dict(self.safe)
-        self.plant.step(self.applied, self.period)
+        self.plant.step(self.applied, self.period * periods)
         self.device.write_sensors(self.plant.measure(), now)
         self.stats.cycles += 1
 
@@ -54,6 +56,7 @@ class Emulator:
             k += 1
             deadline = start + k * self.period
             now = clock()
+            late = 0
             if now < deadline:
                 time.sleep(deadline - now)
             else:
@@ -62,7 +65,7 @@ class Emulator:
                     self.stats.late_cycles += late
                     k += late
             now = clock()
-            self.cycle(now)
+            self.cycle(now, 1 + late)
             if report and now >= next_report:
                 report(self, now - start)
                 next_report += report_every
