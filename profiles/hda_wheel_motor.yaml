@@ -5,8 +5,14 @@
 #
 # Scaling. States are taken at the ground: x1 = travel, x2 = ground speed, both in cm
 # (scale r/N·100 = 0.85/17.7·100 from the motor encoder). With ½k = 1.5 per layer, P_l in
-# MPa gives the speed layer ≈ 28 1/s, the spool in units of 50 µm gives the pressure
-# layer ≈ 700 1/s, and the spool loop itself a discrete pole at 0.3 (stable at 1 kHz).
+# units of 2 MPa and the spool in units of 200 µm make the pressure and spool layers fast
+# enough to serve the speed layer yet keep the spool loop's discrete pole inside the unit
+# circle from 200 Hz up (e^{−h/τ_v} − (1 − e^{−h/τ_v})·½k·(spool per volt)). Measured with
+# `grc-hil sim` over 20 s: at 1 kHz RMS 0.48 cm/s (1 MPa / 50 µm units: 0.81, with the
+# valve chattering), at 200 Hz 0.48 cm/s (1 MPa / 50 µm: 1.03 with the valve saturated
+# 47 % of the time), and on all 8 perturbed plants of `grc-hil reproduce` 0.39–0.62.
+# u2, the spool reference, may ask for twice the 0.5 mm travel: the proportional spool
+# layer holds a standing error, and at ±0.5 mm the valve would never open fully.
 name: hda_wheel_motor
 description: Valve-controlled hydraulic motor driving a wheel of a 5.5 t robot (Experiment 2)
 kind: hda_motor_valve
@@ -21,12 +27,12 @@ signals:
 states:
   x1: {name: s_ground, unit: cm, signal: position, scale: 4.80226}      # 100·0.85/17.7
   x2: {name: v_ground, unit: cm/s, signal: velocity, scale: 4.80226}
-  x3: {name: P_l, unit: MPa, signal: {difference: [p_a, p_b]}, scale: 1.0e-6}
-  x4: {name: W_x_v, unit: 50 µm spool, signal: spool, scale: 2.0e4}
+  x3: {name: P_l, unit: 2 MPa, signal: {difference: [p_a, p_b]}, scale: 5.0e-7}
+  x4: {name: W_x_v, unit: 200 µm spool, signal: spool, scale: 5000.0}
 controls:
   u0: {unit: cm/s, u_min: -50.0, u_max: 50.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01}
-  u1: {unit: MPa, u_min: -18.0, u_max: 18.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01}
-  u2: {unit: 50 µm spool, u_min: -10.0, u_max: 10.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01}
+  u1: {unit: 2 MPa, u_min: -9.0, u_max: 9.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01}
+  u2: {unit: 200 µm spool, u_min: -5.0, u_max: 5.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01}
   u3: {unit: V, u_min: -10.0, u_max: 10.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01,
        command: valve, safe: 0.0}
 reference:
