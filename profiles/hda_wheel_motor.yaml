@@ -74,8 +74,8 @@ controllers:                 # baselines (issue: reproduce); GRC keeps the paper
   pid: {k: 1.0, ti: 1.0, td: 0.0, n: 10.0, b: 1.0, c: 0.0, anti_windup: true, direction: 1}
   # mfac: 0.0459 (start 0.07182)
   mfac: {phi0: 0.001816, eta: 0.02174, rho: 0.01, decimation: 1, lam: 7.393e-09, mu: 0.5274}
-  # bsmc: 0.04621 (start 0.1034)
-  bsmc: {c: 150.6, c_ratio: 2.326, tau_f: 0.005449, tde: true, g: [0.06568, 0.09424, 500.0],
-         phi: 1.114, eta: 75.41}
+  # bsmc: 0.04406 (start 0.04778)
+  bsmc: {c: 300.0, c_ratio: 1.468, tau_f: 0.005449, tde: true, g: [0.012, 0.188, 250.0],
+         phi: 1.114, eta: 150.5}
 plant:                       # emulator only: the controller never reads this section
   preset: hda_wheel_motor    # grc_hil/plants/presets/hda_wheel_motor.yaml, sources inside

@@ -45,8 +45,8 @@ reference:                   # Jazar ch. 13 quintic, rest to rest: 0 → 10 cm i
 controllers:                 # baselines (issue: reproduce); GRC keeps the paper's gains above
   # grc-hil tune pmsm_linear_eda --controller pid --budget 120 --seed 1
   # on the built-in via-point quintic (60 % out, hold, back to 20 %), not the reported one;
-  # cost J = RMS(e)/y_ref + 1e-4·RMS(command rate/span): 0.008451 (start 0.6649)
-  pid: {n: 10.0, k: 5.547, ti: 0.01231, td: 0.0128, b: 0.8472, aux_k: 23.36, aux_ti: 0.004202}
+  # cost J = RMS(e)/y_ref + 1e-4·RMS(command rate/span): 0.01066 (start 0.01169)
+  pid: {n: 10.0, k: 5.547, ti: 0.01231, td: 0.0005808, b: 0.6722, aux_k: 23.36, aux_ti: 0.01673}
 plant:                       # emulator only: the controller never reads this section
   preset: pmsm_linear_eda    # grc_hil/plants/presets/pmsm_linear_eda.yaml, sources inside
   params:
