@@ -45,12 +45,25 @@ def grc_update_cost(profile, n: int = 20000) -> dict:
 
 
 def emulator_rate(profile, seconds: float = 2.0) -> dict:
-    """Simulated seconds per wall second of `sim` (controller + emulator, in-process seam)."""
+    """Simulated seconds per wall second: of the emulator alone (plant step + measure per
+    period, the commands a GRC run sent), and of the whole `sim` (controller, state
+    mapping, recording and emulator on the in-process seam) in the same run."""
     from . import sim
+    from .plants import build_plant
 
     res = sim.run(profile, duration=seconds, seed=0, bus="inproc")
-    return {"realtime_factor": res.duration_s / res.wall_s, "sim_s": res.duration_s,
-            "wall_s": res.wall_s}
+    names = res.command_names
+    cmds = [dict(zip(names, row)) for row in res.u.tolist()]
+    plant = build_plant(dict(profile.plant), profile.source, seed=0)
+    step, measure, dt = plant.step, plant.measure, res.dt
+    t0 = time.perf_counter()
+    for c in cmds:
+        step(c, dt)
+        measure()
+    plant_wall = time.perf_counter() - t0
+    return {"realtime_factor": res.duration_s / res.wall_s,
+            "emulator_realtime_factor": res.duration_s / plant_wall,
+            "sim_s": res.duration_s, "wall_s": res.wall_s}
 
 
 def core(seconds: float = 2.0) -> list[dict]:
@@ -65,9 +78,9 @@ def core(seconds: float = 2.0) -> list[dict]:
 
 
 def core_table(rows: list[dict]) -> str:
-    head = ("| profile | n | GRC update p50 µs | p99 µs | empty call µs | sim × real time |\n"
-            "|---|---|---|---|---|---|")
+    head = ("| profile | n | GRC update p50 µs | p99 µs | empty call µs | emulator × real time "
+            "| whole sim × real time |\n|---|---|---|---|---|---|---|")
     body = [f"| {r['profile']} | {r['subsystems']} | {r['update_p50_us']:.2f} | "
             f"{r['update_p99_us']:.2f} | {r['empty_call_p50_us']:.2f} | "
-            f"{r['realtime_factor']:.0f} |" for r in rows]
+            f"{r['emulator_realtime_factor']:.0f} | {r['realtime_factor']:.0f} |" for r in rows]
     return "\n".join([head, *body])

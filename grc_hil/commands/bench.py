@@ -7,6 +7,8 @@ import json
 import os
 import runpy
 
+from ..errors import InputError
+
 NAME = "bench"
 HELP = "measure GRC update cost, emulator speed and the loop's cost and wake-up latency"
 
@@ -28,11 +30,13 @@ def run(args):
         out["core"] = core(seconds=1.0 if args.quick else 2.0)
     if args.only in (None, "loop"):
         path = os.path.join(_TOOLS, "bench_loop.py")
-        if os.path.exists(path):
-            mod = runpy.run_path(path)
-            res = mod["run_bench"](seconds=1.0 if args.quick else 2.0)
-            out.update(res)
-            out["loop_table"] = mod["table"](res)
+        if not os.path.exists(path):
+            raise InputError("the loop benchmark is tools/bench_loop.py of a checkout; "
+                             "run `grc-hil bench` from one (pip install -e .)")
+        mod = runpy.run_path(path)
+        res = mod["run_bench"](seconds=1.0 if args.quick else 2.0)
+        out.update(res)
+        out["loop_table"] = mod["table"](res)
     if args.json:
         out.pop("loop_table", None)
         print(json.dumps(out, default=float))
