@@ -271,7 +271,11 @@ def axis_from_profile(profile, bus, *, name: str | None = None, controller: str 
     smap = StateMap(spec)
     states = smap.states
     ctl = make_controller(controller, spec, tuning if tuning is not None
-                          else dict(profile.tuning.get(controller, {})))
+                          else dict(profile.tuning.get(controller, {})), source=profile.source)
+    if any(spec.command_neutral):  # limits below are physical: neutral + centred u
+        from .mapping import Neutral
+
+        ctl = Neutral(ctl, spec.command_neutral)
     ref = reference if reference is not None else profile.reference
     ref_fn = ref.sample if hasattr(ref, "sample") else ref
     max_age = {}

@@ -52,8 +52,9 @@ class StateMap:
 
 
 def limit_commands(spec, u: list[float]) -> tuple[dict[str, float], int]:
-    """The last line before write: clip each real input to [u_min, u_max]; a non-finite
-    value becomes the safe command. Returns the commands and how many were replaced."""
+    """The last line before write: clip each real input to [u_min, u_max] and add its
+    neutral (the physical command at u = 0); a non-finite value becomes the safe command.
+    Returns the commands and how many were replaced."""
     out = {}
     bad = 0
     for v, value in zip(spec.real_inputs, u):
@@ -62,5 +63,27 @@ def limit_commands(spec, u: list[float]) -> tuple[dict[str, float], int]:
             out[c.command] = c.safe
             bad += 1
         else:
-            out[c.command] = c.u_min if value < c.u_min else c.u_max if value > c.u_max else value
+            out[c.command] = c.neutral + (c.u_min if value < c.u_min else
+                                          c.u_max if value > c.u_max else value)
     return out, bad
+
+
+class Neutral:
+    """Controller adapter for a loop that limits physical commands: adds each real input's
+    neutral to the controller's centred output (see ControlLaw.neutral)."""
+
+    def __init__(self, controller, neutrals):
+        self.controller = controller
+        self.neutrals = tuple(neutrals)
+
+    def update(self, x, ref):
+        return [u + n for u, n in zip(self.controller.update(x, ref), self.neutrals)]
+
+    def reset(self):
+        self.controller.reset()
+
+    def diagnostics(self):
+        return self.controller.diagnostics()
+
+    def __getattr__(self, name):  # u_sat, chi_hat, ... of the wrapped controller
+        return getattr(self.controller, name)

@@ -82,7 +82,12 @@ class StateSpec:
 
 @dataclass(frozen=True)
 class ControlLaw:
-    """Limits and gains of one control signal u_v (eqs. 19, 21, 22)."""
+    """Limits and gains of one control signal u_v (eqs. 19, 21, 22).
+
+    u_min/u_max are the limits of u_v itself. A real input may have a `neutral`: the
+    physical command at u_v = 0 (5 V for a 0–10 V proportional valve); the command written
+    is neutral + u_v, so the profile's physical limits [u_min + neutral, u_max + neutral]
+    and the controller's centred ones are the same bounds."""
 
     v: int
     u_min: float
@@ -94,7 +99,8 @@ class ControlLaw:
     chi_hat0: float
     unit: str
     command: str | None  # the command signal name when u_v is a real input
-    safe: float | None
+    safe: float | None   # physical command
+    neutral: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -118,7 +124,13 @@ class ControlSpec:
 
     @property
     def command_limits(self) -> tuple[tuple[float, float], ...]:
-        return tuple((self.controls[v].u_min, self.controls[v].u_max) for v in self.real_inputs)
+        """Physical limits of the commands (neutral included)."""
+        return tuple((self.controls[v].u_min + self.controls[v].neutral,
+                      self.controls[v].u_max + self.controls[v].neutral) for v in self.real_inputs)
+
+    @property
+    def command_neutral(self) -> tuple[float, ...]:
+        return tuple(self.controls[v].neutral for v in self.real_inputs)
 
     @property
     def safe_command(self) -> dict[str, float]:
@@ -289,20 +301,26 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
         real = i in kind.real
         req = ("u_min", "u_max", "k", "eps", "gamma", "delta", "unit")
         req += ("command", "safe") if real else ()
-        v.mapping(cd, p, required=req, optional=("chi_hat0",))
+        v.mapping(cd, p, required=req, optional=("chi_hat0",) + (("neutral",) if real else ()))
         u_min, u_max = v.num(cd, "u_min", p), v.num(cd, "u_max", p)
         if not u_min < u_max:
             v.err(p, f"u_min ({u_min:g}) must be < u_max ({u_max:g})")
         gains = {g: v.num(cd, g, p, positive=True) for g in ("k", "eps", "gamma", "delta")}
         safe = command = None
+        neutral = 0.0
         if real:
             command = v.text(cd, "command", p)
             safe = v.num(cd, "safe", p)
             if not u_min <= safe <= u_max:
                 v.err(f"{p}.safe", f"safe command {safe:g} is outside [{u_min:g}, {u_max:g}]")
-        controls.append(ControlLaw(i, u_min, u_max, gains["k"], gains["eps"], gains["gamma"],
-                                   gains["delta"], v.num(cd, "chi_hat0", p, default=0.0, minimum=0.0),
-                                   v.text(cd, "unit", p), command, safe))
+            neutral = v.num(cd, "neutral", p, default=0.0)
+            if not u_min < neutral < u_max:
+                v.err(f"{p}.neutral", f"neutral {neutral:g} is not inside ({u_min:g}, {u_max:g})")
+        # stored centred on the neutral: what the controller's u_v is clipped to
+        controls.append(ControlLaw(i, u_min - neutral, u_max - neutral, gains["k"], gains["eps"],
+                                   gains["gamma"], gains["delta"],
+                                   v.num(cd, "chi_hat0", p, default=0.0, minimum=0.0),
+                                   v.text(cd, "unit", p), command, safe, neutral))
     names = [c.command for c in controls if c.command]
     if len(set(names)) != len(names):
         v.err("controls", f"two real inputs write the same command: {names}")

@@ -35,7 +35,7 @@ class SimResult:
     ref: np.ndarray         # (cycles, 3) x_d, ẋ_d, ẍ_d
     desired: np.ndarray     # (cycles, n) desired value of each state
     u: np.ndarray           # (cycles, n_real) commands written
-    u_raw: np.ndarray       # (cycles, n_real) commands before the final limit
+    u_raw: np.ndarray       # (cycles, n_real) commands before the final limit (physical)
     chi_hat: np.ndarray     # (cycles, n) adaptive gains (GRC), zeros otherwise
     truth: dict = field(default_factory=dict)
     wall_s: float = 0.0
@@ -136,6 +136,7 @@ def run(profile, controller: str = "grc", duration: float | None = None, seed: i
     cbus, dev, service = open_seam(profile, bus)
     X, R, U, UR, US, CH = [], [], [], [], [], []
     commands = spec.commands
+    neutral = spec.command_neutral
     safe = spec.safe_command
     # GRC exposes its internals as attributes; other controllers through diagnostics()
     direct = hasattr(ctrl, "u_sat") and hasattr(ctrl, "chi_hat")
@@ -168,7 +169,8 @@ def run(profile, controller: str = "grc", duration: float | None = None, seed: i
             dev.write_sensors(plant.measure(), t + dt)
             if service:
                 service()
-            X.append(x); R.append(r); UR.append(u)
+            X.append(x); R.append(r)
+            UR.append([ui + ni for ui, ni in zip(u, neutral)])  # physical, like the limits
             U.append([cmd[c] for c in commands])
             if direct:
                 US.append(list(ctrl.u_sat)); CH.append(list(ctrl.chi_hat))

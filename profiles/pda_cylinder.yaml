@@ -8,8 +8,8 @@
 # accelerometer noise, from chattering the valve: measured with k = 3 over scales
 # x1 ∈ {10, 100}, x3 ∈ {0.01, 0.001, 0.0001}, this set is the most accurate
 # one that keeps the valve off its limits.
-# The valve is a ±5 V proportional valve centred at 0 V (plant override below): GRC's
-# commands are centred at zero, and a 0–10 V valve would need a command offset.
+# The valve is a 0–10 V proportional valve with its spool centred at 5 V: `neutral: 5.0`
+# centres GRC's u on it (the command written is 5 V + u).
 name: pda_cylinder
 description: pneumatic cylinder, proportional valve
 kind: pda
@@ -26,8 +26,8 @@ states:
 controls:
   u0: {unit: dm/s, u_min: -5.0, u_max: 5.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01}
   u1: {unit: 100 m/s², u_min: -2.0, u_max: 2.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01}
-  u2: {unit: V, u_min: -5.0, u_max: 5.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01, command: valve, safe: 0.0}
+  u2: {unit: V, u_min: 0.0, u_max: 10.0, neutral: 5.0, k: 3, eps: 1, gamma: 0.001, delta: 0.01,
+    command: valve, safe: 5.0}
 reference: {kind: quintic, q0: 0.0, q1: 1.0, duration: 2.0, t0: 0.5, error_state: x1}
 plant:                       # emulator only: the controller never reads this section
   preset: pda_cylinder   # grc_hil/plants/presets/pda_cylinder.yaml, sources inside
-  params: {u_center: 0.0, u_min: -5.0, u_max: 5.0}   # a ±5 V valve, see above

@@ -81,6 +81,10 @@ CASES = [
      "controllers.lqr", "unknown controller"),
     ("bad baseline tuning", lambda r: r.__setitem__("controllers", {"pid": {"kp": 1}}),
      "controllers.pid.kp", "unknown key"),
+    ("neutral outside the limits", lambda r: r["controls"]["u2"].__setitem__("neutral", 12),
+     "controls.u2.neutral", "not inside"),
+    ("neutral on a virtual control", lambda r: r["controls"]["u1"].__setitem__("neutral", 1),
+     "controls.u1.neutral", "unknown key"),
     ("non-finite", lambda r: r["controls"]["u0"].__setitem__("k", float("inf")), "controls.u0.k",
      "finite"),
 ]

@@ -29,8 +29,10 @@ def explain(profile, plant) -> list[str]:
         lines.append(f"    x{j} = {s.name} [{s.unit}] ← {src} × {s.scale:g}; desired {want}")
     lines.append("  controls (u_v = −½(k + ε·χ̂)·z_{v+1}; limits in the unit shown):")
     for c in spec.controls:
-        role = f"real → {c.command} (safe {c.safe:g})" if c.command else "virtual"
-        lines.append(f"    u{c.v} [{c.unit}] in [{c.u_min:g}, {c.u_max:g}], k={c.k:g} ε={c.eps:g} "
+        role = (f"real → {c.command} = {c.neutral:g} + u{c.v} (safe {c.safe:g})" if c.command
+                else "virtual")
+        lines.append(f"    u{c.v} [{c.unit}] in [{c.u_min + c.neutral:g}, {c.u_max + c.neutral:g}], "
+                     f"k={c.k:g} ε={c.eps:g} "
                      f"γ={c.gamma:g} δ={c.delta:g}; {role}")
     err = spec.states[spec.error_state]
     lines.append(f"  reference: {profile.reference_section.get('kind')}, "

@@ -1,0 +1,42 @@
+"""Every shipped profile closes the loop the same way over real frames as over the
+in-process seam: the DBC and process-image layouts carry what the profile needs (ranges,
+resolution, a valve's neutral), so only quantisation separates the results."""
+
+import pytest
+
+from grc_hil import sim
+from grc_hil.mapping import limit_commands
+from grc_hil.profile import load_profile, shipped_profiles
+
+
+@pytest.mark.parametrize("path", shipped_profiles(), ids=lambda p: p.rsplit("/", 1)[-1][:-5])
+@pytest.mark.parametrize("bus", ["virtual", "ecat-udp"])
+def test_same_tracking_over_frames_as_in_process(path, bus):
+    p = load_profile(path)
+    ref = sim.run(p, duration=3.0, bus="inproc").metrics()
+    got = sim.run(p, duration=3.0, bus=bus).metrics()
+    assert got["rms_error"] == pytest.approx(ref["rms_error"], rel=0.05), (ref, got)
+    assert got["saturated_fraction"] <= ref["saturated_fraction"] + 0.01
+
+
+def test_a_valve_neutral_centres_the_command():
+    spec = load_profile("pda_cylinder").control
+    (lo, hi), = spec.command_limits
+    assert (lo, hi) == (0.0, 10.0) and spec.command_neutral == (5.0,)
+    assert limit_commands(spec, [0.0])[0] == {"valve": 5.0}
+    assert limit_commands(spec, [-1e9])[0] == {"valve": 0.0}
+    assert limit_commands(spec, [1e9])[0] == {"valve": 10.0}
+    assert limit_commands(spec, [float("nan")]) == ({"valve": 5.0}, 1)  # the safe command
+
+
+def test_the_loop_writes_the_neutral_centred_command():
+    from grc_hil.bus.inproc import pair
+    from grc_hil.loop import axis_from_profile
+
+    p = load_profile("pda_cylinder")
+    bus, _dev = pair()
+    ports = axis_from_profile(p, bus)
+    assert (list(ports.u_min), list(ports.u_max)) == ([0.0], [10.0])
+    # at rest on the reference the controller's centred u is ~0: the valve sits at 5 V
+    out = ports.controller.update([0.0, 0.0, 0.0], (0.0, 0.0, 0.0))
+    assert out == pytest.approx([5.0])
