@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 from .control import CONTROLLER_NAMES
 from .errors import ConfigError
-from .profile import Profile, load_profile, load_yaml
+from .profile import Profile, load_profile, read_yaml
 
 
 @dataclass
@@ -67,15 +67,7 @@ _LOGGING = {"mcap", "rotate_mb", "rotate_s", "fsync", "chunk_kb"}
 
 
 def load_config(path: str) -> DaemonConfig:
-    try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-    except OSError as exc:
-        raise ConfigError(path, "", f"cannot read: {exc.strerror}") from None
-    try:
-        raw = load_yaml(text)
-    except Exception as exc:  # noqa: BLE001 - YAML errors come in many classes
-        raise ConfigError(path, "", f"not valid YAML: {getattr(exc, 'problem', exc)}") from None
+    text, raw = read_yaml(path)
     if not isinstance(raw, dict):
         raise ConfigError(path, "", "expected a mapping at the top")
     for k in raw:

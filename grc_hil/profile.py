@@ -398,8 +398,8 @@ def resolve(path_or_name: str) -> str:
     raise ConfigError(path_or_name, "", "no such profile file (nor a shipped profile of that name)")
 
 
-def load_profile(path_or_name: str) -> Profile:
-    path = resolve(path_or_name)
+def read_yaml(path: str):
+    """(text, parsed) of a YAML file; unreadable, invalid or empty → ConfigError naming it."""
     try:
         with open(path, encoding="utf-8") as f:
             text = f.read()
@@ -413,6 +413,12 @@ def load_profile(path_or_name: str) -> Profile:
         raise ConfigError(path, where, f"not valid YAML: {getattr(exc, 'problem', exc)}") from None
     if raw is None:
         raise ConfigError(path, "", "empty file")
+    return text, raw
+
+
+def load_profile(path_or_name: str) -> Profile:
+    path = resolve(path_or_name)
+    text, raw = read_yaml(path)
     return parse_profile(raw, path, text)
 
 
