@@ -218,6 +218,25 @@ class _V:
         return v
 
 
+def _reference_file(v: "_V", section: dict) -> tuple[dict, str]:
+    """`reference: {kind: file, path: traj.yaml}`: the trajectory from a separate file
+    (relative to the profile), so several profiles can share one. Returns (section, file)."""
+    v.mapping(section, "reference", required=("kind", "path"),
+              optional=("error_state", "limits", "remote", "joystick"))
+    path = section["path"]
+    if not isinstance(path, str) or not path:
+        v.err("reference.path", "expected the trajectory file's path")
+    full = path if os.path.isabs(path) else os.path.join(
+        os.path.dirname(os.path.abspath(v.source)), path)
+    _, raw = read_yaml(full)
+    if isinstance(raw, dict) and set(raw) == {"reference"}:
+        raw = raw["reference"]
+    if not isinstance(raw, dict) or raw.get("kind") == "file":
+        raise ConfigError(full, "", "expected one reference mapping (quintic, via_points, "
+                                    "trapezoid or velocity)")
+    return raw, full
+
+
 _TOP_REQUIRED = ("name", "kind", "rate_hz", "signals", "states", "controls", "reference")
 _TOP_OPTIONAL = ("description", "motion", "controllers", "bus", "plant")
 
@@ -332,7 +351,10 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
     err_key = ref_raw.get("error_state", "x1")
     if err_key not in want[:2]:
         v.err("reference.error_state", f"expected 'x1' or 'x2', got {err_key!r}")
-    reference = build_reference(ref_raw, source)
+    if ref_raw.get("kind") == "file":
+        reference = build_reference(*_reference_file(v, ref_raw))
+    else:
+        reference = build_reference(ref_raw, source)
 
     # baseline tunings: one mapping per controller name, checked by the controller itself
     tuning = raw.get("controllers", {}) or {}

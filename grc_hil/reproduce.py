@@ -193,11 +193,25 @@ def _task(args):
     """One simulation (a worker process runs it): returns metrics and, if asked, traces."""
     from . import sim
 
-    path, controller, duration, seed, scale, tuning, traces = args
+    path, controller, duration, seed, scale, tuning, traces, mcap = args
+    recorder = None
     try:
         profile = load_profile(path)
-        res = sim.run(profile, controller, duration=duration, seed=seed, plant_scale=scale,
-                      tuning=tuning)
+        if mcap:  # the same channels as `sim --mcap` and the daemon: `grc-hil report` reads it
+            from .mcaplog import McapLogger
+            from .records import SimRecorder
+
+            recorder = SimRecorder([McapLogger(mcap, node="reproduce", profile_text=profile.text,
+                                               profile_name=os.path.basename(path),
+                                               metadata={"controller": controller,
+                                                         "seed": str(seed)})],
+                                   profile, node="reproduce", axis=controller)
+        try:
+            res = sim.run(profile, controller, duration=duration, seed=seed, plant_scale=scale,
+                          tuning=tuning, sinks=[recorder] if recorder else ())
+        finally:
+            if recorder:
+                recorder.close()
     except ConfigError as exc:  # travels back as data: exceptions with 3 args do not pickle
         return {"error": (exc.source, exc.path, exc.message)}
     m = res.metrics()
@@ -222,8 +236,9 @@ def _pool_map(tasks, jobs):
 
 
 def run_all(quick: bool = False, seeds: int | None = None, jobs: int = 1,
-            experiments=EXPERIMENTS, log=None) -> dict:
-    """Every nominal and robustness run; returns the results dict (see write_results)."""
+            experiments=EXPERIMENTS, log=None, mcap_dir: str | None = None) -> dict:
+    """Every nominal and robustness run; returns the results dict (see write_results).
+    With `mcap_dir`, each nominal run is logged to <exp>_<controller>.mcap there."""
     seeds = (2 if quick else 8) if seeds is None else seeds
     results = {"meta": {"quick": quick, "seeds": seeds, "param_range": PARAM_RANGE,
                         "load_range": LOAD_RANGE}}
@@ -242,12 +257,13 @@ def run_all(quick: bool = False, seeds: int | None = None, jobs: int = 1,
                 raise exc.with_source(src) from None
         plans[ex.key] = (ex, profile, duration, tunings)
         for c in ex.controllers:
-            tasks.append((profile.source, c, duration, 0, None, tunings[c][0], True))
+            mcap = os.path.join(mcap_dir, f"{ex.key}_{c}.mcap") if mcap_dir else None
+            tasks.append((profile.source, c, duration, 0, None, tunings[c][0], True, mcap))
             index.append((ex.key, c, None))
         for s in range(1, seeds + 1):
             scale = perturbation(profile, s)
             for c in ex.controllers:
-                tasks.append((profile.source, c, duration, s, scale, tunings[c][0], False))
+                tasks.append((profile.source, c, duration, s, scale, tunings[c][0], False, None))
                 index.append((ex.key, c, s))
     t0 = time.perf_counter()
     outs = _pool_map(tasks, jobs)

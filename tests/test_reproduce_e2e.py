@@ -50,6 +50,22 @@ def test_quick_writes_every_file(quick):
 
 
 @pytest.mark.slow
+def test_each_nominal_run_is_logged_like_sim_and_the_daemon(quick, tmp_path):
+    from mcap.reader import make_reader
+
+    out, view = quick
+    for ex, ctrls in (("exp1", ("grc", "pid")), ("exp2", ("grc", "pid", "mfac", "bsmc"))):
+        for c in ctrls:
+            with open(out / f"{ex}_{c}.mcap", "rb") as f:
+                summary = make_reader(f).get_summary()
+            topics = {ch.topic for ch in summary.channels.values()}
+            assert {f"/grc/{c}/state", f"/grc/{c}/command"} <= topics, topics
+            assert summary.statistics.message_count > 1000
+    assert main(["report", str(out / "exp1_grc.mcap"), "--out", str(tmp_path / "r")]) == 0
+    assert (tmp_path / "r" / "summary.md").is_file()
+
+
+@pytest.mark.slow
 def test_json_view_has_finite_metrics_with_units_and_verdicts(quick):
     _, view = quick
     assert set(view["exp1"]) >= {"grc", "pid"}

@@ -37,7 +37,12 @@ def run(args):
     command = "grc-hil reproduce" + (" --quick" if args.quick else "") + (
         f" --seeds {args.seeds}" if args.seeds is not None else "") + (
         f" --only {args.only}" if args.only else "")
-    results = rp.run_all(quick=args.quick, seeds=args.seeds, jobs=args.jobs, experiments=exps)
+    try:
+        os.makedirs(args.out, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out {args.out}: cannot create the directory: {exc.strerror}") from None
+    results = rp.run_all(quick=args.quick, seeds=args.seeds, jobs=args.jobs, experiments=exps,
+                         mcap_dir=args.out)
     files = rp.write_results(results, args.out, command)
     if args.json:
         view = rp.json_view(results)
