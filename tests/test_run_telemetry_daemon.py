@@ -256,10 +256,20 @@ def test_remote_reference_drives_the_wheel_and_garbage_never_moves_it(tmp_path, 
         # the limit runs on the monotonic clock: allow for the cycles' wake-up jitter
         dt = max((b["cycle"] - a["cycle"]) / 200, b["wall"] - a["wall"]) + 0.01
         assert abs(b["x_d"][1] - a["x_d"][1]) <= 50.0 * dt
-    plateau = [st for st in states if st["x_d"][1] == 40.0]
-    assert len(plateau) >= 100
+    # the longest stretch held at 40 (a loaded machine may delay messages past the deadman
+    # and break the plateau): the wheel has followed by its second half
+    runs, cur = [], []
+    for st in states:
+        if st["x_d"][1] == 40.0:
+            cur.append(st)
+        elif cur:
+            runs.append(cur)
+            cur = []
+    runs.append(cur)
+    plateau = max(runs, key=len)
+    assert len(plateau) >= 100, [len(r) for r in runs]
     late = plateau[len(plateau) // 2:]
-    assert abs(sum(st["x"][1] for st in late) / len(late) - 40.0) < 6.0
+    assert abs(sum(st["x"][1] for st in late) / len(late) - 40.0) < 6.0, [len(r) for r in runs]
     assert vref[-1] == 0.0 and sum(1 for v in vref[vref.index(40.0):] if v == 0.0) >= 100
 
 
