@@ -22,8 +22,17 @@ class AxisMeta:
         self.desired = [s.desired for s in spec.states]
 
 
+def _as_list(v) -> list:
+    """Diagnostics as lists: controllers may report a scalar (a PID's single u)."""
+    if v is None:
+        return []
+    if isinstance(v, (int, float)):
+        return [float(v)]
+    return list(v)
+
+
 def state_record(meta: AxisMeta, node, axis, t, cycle, mode, x, ref, diag, wall=None):
-    u_sat = diag.get("u_sat") or []
+    u_sat = _as_list(diag.get("u_sat"))
     x_d = []
     for j, d in enumerate(meta.desired):
         if j < 2:
@@ -33,12 +42,12 @@ def state_record(meta: AxisMeta, node, axis, t, cycle, mode, x, ref, diag, wall=
         else:
             x_d.append(d)
     e = [None if (xi is None or di is None) else xi - di for xi, di in zip(x or [], x_d)]
-    u = diag.get("u") or []
+    u = _as_list(diag.get("u"))
     return {"kind": "state", "node": node, "axis": axis, "t": t, "cycle": cycle,
             "wall": wall if wall is not None else time.time(), "mode": mode,
             "x": list(x) if x is not None else [], "x_d": x_d, "e": e,
-            "z": list(diag.get("z") or []), "chi_hat": list(diag.get("chi_hat") or []),
-            "u": list(u), "u_sat": list(u_sat),
+            "z": _as_list(diag.get("z")), "chi_hat": _as_list(diag.get("chi_hat")),
+            "u": u, "u_sat": u_sat,
             "saturated": [not (lo < v < hi) for v, lo, hi in zip(u, meta.lo, meta.hi)],
             "state_names": meta.state_names, "units": meta.units, "u_names": meta.u_names}
 

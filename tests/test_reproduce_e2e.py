@@ -112,3 +112,13 @@ def test_nominal_metrics_match_the_sim_command(quick, capsys):
         s = json.loads(capsys.readouterr().out)
         for k in METRICS:
             assert s[k] == pytest.approx(view["exp1"][c]["metrics"][k], rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize("controller", ["pid", "mfac", "bsmc"])
+def test_sim_logs_a_baseline_run_to_mcap(tmp_path, controller, capsys):
+    """Baselines report scalar diagnostics; the log takes them as well as GRC's vectors."""
+    path = tmp_path / "run.mcap"
+    assert main(["sim", "pmsm_linear_eda", "--controller", controller, "--duration", "0.5",
+                 "--bus", "inproc", "--mcap", str(path), "--json"]) == 0
+    capsys.readouterr()
+    assert main(["report", str(path), "--out", str(tmp_path / "r")]) == 0
