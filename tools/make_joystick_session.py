@@ -151,7 +151,8 @@ def main() -> int:
     a = ap.parse_args()
     snaps = generate(a.seed)
     write_jsonl(a.out, header(2, 4, rate_hz=RATE, device="synthetic gamepad (tools/make_joystick_session.py)",
-                              seed=a.seed, note="axis 1 commands the wheel (invert), button 0 = enable"),
+                              seed=a.seed, note="axis 1 commands the wheel (invert), button 0 = enable",
+                              mapping={"axis": 1, "invert": True, "enable_button": 0}),
                 snaps)
     Path(a.raw).write_bytes(to_js_events(snaps, 8.0))
     print(f"{a.out}: {len(snaps)} snapshots, {snaps[-1].t:.1f} s; {a.raw}")
