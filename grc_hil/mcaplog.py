@@ -51,8 +51,8 @@ from mcap.writer import CompressionType, Writer
 from . import __version__
 from .errors import InputError
 from .handoff import RingSink
-from .telemetry import (COMMAND, EVENT, FOXGLOVE_LOG_SCHEMA, LOOP, SCHEMAS, STATE, WallClock, dumps,
-                        key_of, to_foxglove_log, to_payload)
+from .telemetry import (COMMAND, FOXGLOVE_LOG_SCHEMA, LOOP, SCHEMAS, STATE, WallClock, dumps,
+                        to_foxglove_log, to_payload)
 
 FSYNC_POLICIES = ("chunk", "interval", "none")
 LOG_SCHEMA_NAME = "foxglove.Log"

@@ -3,8 +3,6 @@ the search's determinism and its stated trajectory."""
 
 import json
 import math
-import os
-import shutil
 from types import SimpleNamespace
 
 import numpy as np

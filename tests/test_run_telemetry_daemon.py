@@ -5,7 +5,6 @@ floods ignored end to end), and logger trouble forwarded as events."""
 
 from __future__ import annotations
 
-import base64
 import json
 import os
 import re
@@ -17,6 +16,7 @@ import time
 
 import pytest
 
+from wsclient import ws_connect, ws_frames, ws_send_text
 from test_run_joystick_daemon import (CLI, ROOT, bus_of, free_port, mcap_messages, procs,  # noqa: F401
                                       start_daemon, start_emulator, summary_of, wheel_profile,
                                       write_config)
@@ -32,50 +32,6 @@ def zenoh_session(port):
 
 def zen_telemetry(port):
     return {"zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{port}"], "connect": []}}
-
-
-# -- a minimal Foxglove WebSocket client -----------------------------------------------------------
-def ws_connect(port):
-    s = socket.create_connection(("127.0.0.1", port), timeout=10)
-    key = base64.b64encode(os.urandom(16)).decode()
-    s.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
-               f"Sec-WebSocket-Protocol: foxglove.websocket.v1, foxglove.sdk.v1\r\n\r\n").encode())
-    head = b""
-    while b"\r\n\r\n" not in head:
-        c = s.recv(1)
-        assert c, "closed during the handshake"
-        head += c
-    assert b" 101 " in head.split(b"\r\n")[0], head
-    return s
-
-
-def _exact(s, n):
-    buf = b""
-    while len(buf) < n:
-        c = s.recv(n - len(buf))
-        assert c, "connection closed"
-        buf += c
-    return buf
-
-
-def ws_frames(s):
-    while True:
-        b0, b1 = _exact(s, 2)
-        n = b1 & 0x7F
-        if n == 126:
-            n = struct.unpack(">H", _exact(s, 2))[0]
-        elif n == 127:
-            n = struct.unpack(">Q", _exact(s, 8))[0]
-        yield b0 & 0x0F, _exact(s, n)
-
-
-def ws_send_text(s, text):
-    data = text.encode()
-    mask = os.urandom(4)
-    n = len(data)
-    head = bytes([0x81]) + (bytes([0x80 | n]) if n < 126 else bytes([0x80 | 126]) + struct.pack(">H", n))
-    s.sendall(head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(data)))
 
 
 def foxglove_first_state(port, topic="/grc/wheel/state", max_frames=5000):

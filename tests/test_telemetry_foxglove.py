@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import base64
 import json
-import os
-import socket
-import struct
 import time
 
 import pytest
@@ -14,43 +10,7 @@ import pytest
 pytest.importorskip("foxglove")
 
 from grc_hil.foxglove_ws import FoxgloveLive  # noqa: E402
-
-
-def ws_connect(port: int) -> socket.socket:
-    s = socket.create_connection(("127.0.0.1", port), timeout=5)
-    key = base64.b64encode(os.urandom(16)).decode()
-    s.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
-               f"Sec-WebSocket-Protocol: foxglove.websocket.v1, foxglove.sdk.v1\r\n\r\n").encode())
-    head = b""
-    while b"\r\n\r\n" not in head:
-        chunk = s.recv(1)
-        assert chunk, "server closed during the handshake"
-        head += chunk
-    assert b" 101 " in head.split(b"\r\n")[0]
-    # foxglove-sdk >= 0.2x speaks foxglove.sdk.v1, older servers foxglove.websocket.v1
-    assert b"foxglove.websocket.v1" in head or b"foxglove.sdk.v1" in head
-    return s
-
-
-def recv_exact(s, n):
-    buf = b""
-    while len(buf) < n:
-        c = s.recv(n - len(buf))
-        assert c, "connection closed"
-        buf += c
-    return buf
-
-
-def ws_frames(s):
-    while True:
-        b0, b1 = recv_exact(s, 2)
-        n = b1 & 0x7F
-        if n == 126:
-            n = struct.unpack(">H", recv_exact(s, 2))[0]
-        elif n == 127:
-            n = struct.unpack(">Q", recv_exact(s, 8))[0]
-        yield b0 & 0x0F, recv_exact(s, n)
+from wsclient import ws_connect, ws_frames  # noqa: E402
 
 
 def test_live_view_advertises_channels_with_schemas():

@@ -15,7 +15,7 @@ import select
 import sys
 import time
 
-from ..errors import ConfigError, InputError
+from ..errors import InputError
 
 NAME = "joystick"
 HELP = "record a joystick session from a device, or show / replay a recorded session"

@@ -6,7 +6,7 @@ import json
 import os
 import sys
 
-from ..errors import ConfigError, InputError
+from ..errors import InputError
 from ..profile import load_profile
 
 NAME = "tune"
