@@ -54,10 +54,23 @@ class Health:
                 + self.wkc_errors + self.send_errors)
 
 
-class Bus(ABC):
-    """Controller side of a bus."""
+class _Endpoint(ABC):
+    """What both sides share: health counters, close(), use as a context manager."""
 
     health: Health
+
+    def close(self) -> None:  # noqa: B027 - optional
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class Bus(_Endpoint):
+    """Controller side of a bus."""
 
     @abstractmethod
     def read(self, now: float) -> dict[str, Sample]:
@@ -67,20 +80,9 @@ class Bus(ABC):
     def write(self, commands: dict[str, float], now: float) -> None:
         """Send one cycle's commands (already limited by the caller)."""
 
-    def close(self) -> None:  # noqa: B027 - optional
-        pass
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-
-class DeviceBus(ABC):
+class DeviceBus(_Endpoint):
     """Device side of a bus (a drive, a valve controller, the emulator)."""
-
-    health: Health
 
     @abstractmethod
     def read_commands(self, now: float) -> dict[str, Sample]:
@@ -89,15 +91,6 @@ class DeviceBus(ABC):
     @abstractmethod
     def write_sensors(self, values: dict[str, float], now: float) -> None:
         """Send the current sensor values."""
-
-    def close(self) -> None:  # noqa: B027 - optional
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 class MultiTurn:

@@ -46,24 +46,24 @@ ERR_FIELDBUS = 0x8130   # EMCY: life guard / heartbeat (fieldbus) error
 ERR_GENERIC = 0x1000
 
 
+#: (mask, value, state): the CiA 402 table of statusword state coding
+_STATUSWORD_STATES = (
+    (0x4F, 0x00, NOT_READY),
+    (0x4F, 0x40, SWITCH_ON_DISABLED),
+    (0x6F, 0x21, READY),
+    (0x6F, 0x23, SWITCHED_ON),
+    (0x6F, 0x27, OPERATION_ENABLED),
+    (0x6F, 0x07, QUICK_STOP),
+    (0x4F, 0x0F, FAULT_REACTION),
+    (0x4F, 0x08, FAULT),
+)
+
+
 def decode_statusword(sw: int) -> str:
     """Drive state from a statusword (CiA 402 table of statusword state coding)."""
-    if sw & 0x4F == 0x00:
-        return NOT_READY
-    if sw & 0x4F == 0x40:
-        return SWITCH_ON_DISABLED
-    if sw & 0x6F == 0x21:
-        return READY
-    if sw & 0x6F == 0x23:
-        return SWITCHED_ON
-    if sw & 0x6F == 0x27:
-        return OPERATION_ENABLED
-    if sw & 0x6F == 0x07:
-        return QUICK_STOP
-    if sw & 0x4F == 0x0F:
-        return FAULT_REACTION
-    if sw & 0x4F == 0x08:
-        return FAULT
+    for mask, value, state in _STATUSWORD_STATES:
+        if sw & mask == value:
+            return state
     return "unknown"
 
 
