@@ -3,7 +3,7 @@ standard as profiles: one line naming the file, the key path and what is wrong.
 
     node: rig1
     loop: {rate_hz, spin_s, overrun: skip|catch_up, catch_up_max, stats_window,
-           status_interval_s}
+           status_interval_s, reset_wait_s}
     realtime: {policy: other|fifo|rr, priority, cpus, mlockall, gc: auto|freeze|idle,
                switch_interval_s (default in `run`: 0.0005, sys.setswitchinterval), timer_slack_ns,
                required}

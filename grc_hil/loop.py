@@ -359,6 +359,7 @@ class LoopConfig:
     status_interval_s: float = 1.0    # STATUS= and timing records this often
     overrun_log_interval_s: float = 1.0  # at most one overrun log line per interval
     start_delay_s: float = 0.0        # first deadline this long after run() starts
+    reset_wait_s: float = 1.0         # a reset waits this long for a faulted drive to recover
     node: str = "grc"
 
     def __post_init__(self):
@@ -375,6 +376,9 @@ class LoopConfig:
             raise ConfigError("loop", "catch_up_max", "must be >= 0")
         if self.stats_window < 1:
             raise ConfigError("loop", "stats_window", "must be >= 1")
+        if not (isinstance(self.reset_wait_s, (int, float)) and 0 <= self.reset_wait_s <= 60):
+            raise ConfigError("loop", "reset_wait_s", f"must be within 0..60 s, got "
+                              f"{self.reset_wait_s!r}")
 
     @property
     def period(self) -> float:
@@ -440,7 +444,8 @@ class Loop:
         self.log = logger or log
         self._axes = [_Axis(p) for p in axes]
         self.supervisor = Supervisor([a.safety for a in self._axes], on_event=self._event,
-                                     on_running=self._on_running)
+                                     on_running=self._on_running, on_reset=self._on_reset,
+                                     reset_wait_s=cfg.reset_wait_s)
         self.timing = LoopTiming(cfg.stats_window)
         self.sink_drops = 0
         self._sink_drops_by = [0] * len(self.sinks)
@@ -502,6 +507,15 @@ class Loop:
         a = self._axes[i]
         a.k_run = self._k      # reference time restarts at 0 on every entry to RUNNING
         a.p.controller.reset()  # no stale integrators / adaptive gains
+
+    def _on_reset(self, i: int) -> bool:
+        """A reset request found axis i's device faulted: ask the bus to reset it (CiA 402
+        fault reset), if it can."""
+        reset = getattr(self._axes[i].p.bus, "fault_reset", None)
+        if reset is None:
+            return False
+        reset()
+        return True
 
     def _offer(self, rec: dict) -> None:
         for j, s in enumerate(self.sinks):

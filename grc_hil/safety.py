@@ -7,7 +7,10 @@ States::
       └──────────────(any trigger)──────────┴───────────────(any trigger)────────────┘
                                             ▼
                                           FAULT (latched; the safe command every cycle)
-                                            │ reset request, accepted only when healthy
+                                            │ reset request, accepted only when healthy; a
+                                            │ bus that can reset its device (CiA 402) is
+                                            │ asked to, and the request waits up to
+                                            │ reset_wait_s for the drive to come back
                                             ▼
                                           READY
     any state ──(SIGTERM/SIGINT, stop)──▶ STOPPING (terminal; the safe command)
@@ -22,6 +25,10 @@ Triggers, each checked every cycle so a fault is entered in the cycle that sees 
 * ``lost_cycles`` — ``Health.lost_cycles`` grew in K consecutive cycles;
 * ``device_fault`` — the bus reports a device fault (``Health.extra['drive_fault']`` or any
   key in ``SafetyConfig.fault_keys``, truthy);
+* ``drive_disabled`` — the bus reports a drive that is not in Operation enabled
+  (``Health.extra['enabled']`` present and false: CiA 402 masters). In INIT this means "the
+  drive is still being enabled"; in READY/RUNNING it is a fault, because the drive then
+  ignores the commands (quick stop, switched off, or a fault the drive cleared itself);
 * ``bus_read`` / ``bus_write`` — the driver raised;
 * ``controller_error`` / ``nonfinite_command`` — raised by the loop from the update stage;
 * ``group`` — another axis of the same group faulted.
@@ -86,7 +93,9 @@ class SafetyConfig:
             raise ValueError("lost_streak must be >= 1")
 
 
-WAITING_CODES = frozenset({"no_data", "stale"})
+WAITING_CODES = frozenset({"no_data", "stale", "drive_disabled"})
+#: faults a device reset can clear: a reset request waits for these to go away
+DEVICE_CODES = frozenset({"device_fault", "drive_disabled"})
 
 
 class AxisSafety:
@@ -137,6 +146,9 @@ class AxisSafety:
                 v = extra.get(key)
                 if v:
                     return Fault("device_fault", f"device reports {key}={v!r}", now)
+            if extra.get("enabled") is False:
+                return Fault("drive_disabled", f"drive is {extra.get('drive_state', 'unknown')}, "
+                             "not Operation enabled", now)
         if self._lost_run >= cfg.lost_streak:
             return Fault("lost_cycles", f"lost cycles reported in {self._lost_run} consecutive "
                          f"cycles (limit {cfg.lost_streak})", now)
@@ -188,7 +200,8 @@ class Supervisor:
     `on_running(index)` is called on every entry to RUNNING (the loop resets the controller).
     """
 
-    def __init__(self, axes: list[AxisSafety], on_event=None, on_running=None):
+    def __init__(self, axes: list[AxisSafety], on_event=None, on_running=None, on_reset=None,
+                 reset_wait_s: float = 1.0):
         self.axes = axes
         self.index = {a.name: i for i, a in enumerate(axes)}
         if len(self.index) != len(axes):
@@ -199,6 +212,11 @@ class Supervisor:
                 self.groups.setdefault(a.group, []).append(i)
         self.on_event = on_event or (lambda *a: None)
         self.on_running = on_running or (lambda i: None)
+        #: on_reset(index) -> bool: ask axis i's device to reset its own fault; True when it
+        #: can (the reset request then waits up to reset_wait_s for the device to recover)
+        self.on_reset = on_reset or (lambda i: False)
+        self.reset_wait_s = float(reset_wait_s)
+        self._reset_until: dict[int, float] = {}
         self._lock = threading.Lock()
         self._requests: list[_Request] = []
         self._pending = False      # cheap check in the loop without taking the lock
@@ -312,10 +330,24 @@ class Supervisor:
         for i in list(self._reset_wanted):
             a = axes[i]
             if a.state is not AxisState.FAULT:
+                self._reset_until.pop(i, None)
                 self._resolve(self._reset_wanted, i, False, f"{a.name}: not in FAULT ({a.state})")
                 continue
             members = self._members(i)
             bad = [(axes[j].name, verdicts[j]) for j in members if verdicts[j] is not None]
+            if bad and all(f.code in DEVICE_CODES for _, f in bad):
+                until = self._reset_until.get(i)
+                if until is None:
+                    asked = [self.on_reset(j) for j in members if verdicts[j] is not None]
+                    if all(asked):
+                        self._reset_until[i] = now + self.reset_wait_s
+                        self.on_event("info", a.name, "device_reset",
+                                      f"reset: asking the device to clear its fault "
+                                      f"(waiting up to {self.reset_wait_s:g} s)")
+                        continue
+                elif now < until:
+                    continue
+            self._reset_until.pop(i, None)
             if bad:
                 why = "; ".join(f"{n}: {f.code}: {f.text}" for n, f in bad)
                 self.on_event("warning", a.name, "reset_refused", f"reset refused: {why}")
@@ -348,6 +380,7 @@ class Supervisor:
             if a.state is not AxisState.STOPPING:
                 self.on_event("info", a.name, "stopping", f"{a.state} -> STOPPING ({why})")
                 a.state = AxisState.STOPPING
+        self._reset_until.clear()
         for wanted in (self._reset_wanted, self._start_wanted):
             for i in list(wanted):
                 self._resolve(wanted, i, False, "stopping")

@@ -11,6 +11,9 @@ loop:
   catch_up_max: 10
   stats_window: 10000         # cycles in the sliding timing statistics (10 s at 1 kHz)
   status_interval_s: 1.0      # STATUS= line in `systemctl status` and timing telemetry
+  reset_wait_s: 1.0           # a reset (SIGUSR1, Zenoh) of an axis whose drive faulted
+                              # asks the drive for a CiA 402 fault reset and waits this long
+                              # for it to be back in Operation enabled
 
 realtime:
   policy: fifo                # other | fifo | rr   (the unit already starts the daemon as fifo 80)

@@ -98,7 +98,10 @@ def check_tracking(summary, states, rate, seconds, max_faults=0, statistic="rms"
 def test_daemon_and_emulator_close_the_loop_over_ecat_udp(tmp_path):
     port = free_udp_port()
     bus = f"ecat-udp:host=127.0.0.1,port={port}"
-    summary, states = closed_loop(tmp_path, bus, bus + ",timeout_ms=20")
+    # the drive's fieldbus watchdog (default 100 ms) above this machine's process stalls of
+    # up to ~100 ms: a trip latches device_fault (test_drive_faults_in_loop.py) and ends
+    # the tracking this test is about
+    summary, states = closed_loop(tmp_path, bus + ",watchdog_ms=1000", bus + ",timeout_ms=20")
     check_tracking(summary, states, 200, 4.0)
 
 

@@ -40,13 +40,22 @@ def free_port(kind=socket.SOCK_STREAM):
         return s.getsockname()[1]
 
 
+#: This shared 2-core machine stalls a process for up to ~100 ms now and then (measured in
+#: 3-minute daemon runs). These tests are about the reference inputs, so the sensor max age
+#: (40 periods = 200 ms) and the emulated drive's fieldbus watchdog (1 s) sit above such
+#: stalls; the stale and watchdog faults themselves are tested deterministically in
+#: test_safety_triggers.py, test_drive_faults_in_loop.py and test_bus_ecat.py.
+MAX_AGE_PERIODS = 40
+SLAVE_WATCHDOG_MS = 1000
+
+
 def wheel_profile(tmp_path, rate=RATE, remote=None, name="wheel.yaml"):
-    """The wheel profile at a rate a loaded 2-core machine sustains (max ages of 20 periods);
-    `remote` sets reference.remote."""
+    """The wheel profile at a rate a loaded 2-core machine sustains (max ages of
+    MAX_AGE_PERIODS periods); `remote` sets reference.remote."""
     raw = yaml.safe_load(open(os.path.join(ROOT, "profiles", "hda_wheel_motor.yaml")))
     raw["rate_hz"] = rate
     for s in raw["signals"].values():
-        s["max_age_ms"] = 20 * 1000.0 / rate
+        s["max_age_ms"] = MAX_AGE_PERIODS * 1000.0 / rate
     if remote is not None:
         raw["reference"]["remote"] = remote
     path = tmp_path / name
@@ -124,7 +133,8 @@ def procs():
 
 
 def start_emulator(procs, prof, port, seconds=90):
-    emu = subprocess.Popen(CLI + ["emulate", prof, "--bus", f"ecat-udp:host=127.0.0.1,port={port}",
+    emu = subprocess.Popen(CLI + ["emulate", prof, "--bus", f"ecat-udp:host=127.0.0.1,port={port},"
+                                  f"watchdog_ms={SLAVE_WATCHDOG_MS}",
                                   "--duration", str(seconds)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
 
     class _E(Proc):
@@ -192,10 +202,16 @@ def check_followed_and_deadman(states, target=TARGET, rate=RATE, a_max=A_MAX):
     return run
 
 
-def summary_of(daemon):
+def summary_of(daemon, faults=0):
+    """The daemon's --json summary; with `faults` (default 0) the number of faults of every
+    axis is checked, and a failure shows the daemon's log (which says why it faulted)."""
     out, _ = daemon.p.communicate(timeout=60)
     assert daemon.p.returncode == 0, "".join(daemon.lines)
-    return json.loads(out)
+    summary = json.loads(out)
+    if faults is not None:
+        assert all(n == faults for n in summary["faults"].values()), \
+            (summary["faults"], "".join(daemon.lines)[-4000:])
+    return summary
 
 
 # -- js device: a FIFO carrying js_event records ---------------------------------------------------

@@ -175,14 +175,17 @@ class MasterCodec:
         h = self.health
         raw = self.image.unpack_inputs(data, offset)
         x = h.extra
+        if self._err_i is not None:
+            x["error_code"] = raw[self._err_i]
         if self._sw_i is not None:
             sw = raw[self._sw_i]
             st = self.seq.update(sw)
             x["statusword"] = sw
             x["drive_state"] = st
             x["enabled"] = st == cia402.OPERATION_ENABLED
-        if self._err_i is not None:
-            x["error_code"] = raw[self._err_i]
+            # the safety supervisor's device_fault trigger (safety.SafetyConfig.fault_keys)
+            x["drive_fault"] = (f"{st} (error code {x.get('error_code') or 0:#06x})"
+                                if st in (cia402.FAULT, cia402.FAULT_REACTION) else 0)
         samples = self.samples
         for i, e in self._ins:
             r = raw[i]
@@ -200,7 +203,7 @@ class MasterCodec:
 
 def master_extra() -> dict:
     return dict(drive_state="unknown", statusword=None, error_code=0, enabled=False,
-                refused_commands=0, not_available=0, foreign_frames=0)
+                drive_fault=0, refused_commands=0, not_available=0, foreign_frames=0)
 
 
 class Cia402Master:

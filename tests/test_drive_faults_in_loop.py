@@ -1,0 +1,183 @@
+"""A CiA 402 drive's own state reaches the safety supervisor: the loop over a real ecat-udp
+master and an emulated slave (thread mode, 127.0.0.1).
+
+* while the drive is being enabled, the axis waits in INIT (``drive_disabled``);
+* a drive fault (the slave's fieldbus watchdog, an injected fault) latches ``device_fault``
+  with the drive's error code in the cycle whose reply carries it — the axis does not stay RUNNING
+  while the drive ignores its commands;
+* a drive that leaves Operation enabled on its own (quick stop done, STO) latches
+  ``drive_disabled``;
+* a reset request asks the drive for a fault reset and waits for it to be enabled again;
+  a drive that cannot recover gets the reset refused, with the reason.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+from grc_hil.bus import cia402, drivers_dir
+from grc_hil.bus.ecat import EcatUdpBus, EcatUdpSlave
+from grc_hil.bus.image import load_image
+from grc_hil.loop import FakeClock, ListSink, Loop, LoopConfig
+from grc_hil.safety import AxisState
+
+from test_loop_core import FakeController, make_axis
+
+SENSORS = {"position": 0.01, "velocity": 0.0}
+
+
+class Rig:
+    """Loop (fake clock, 1 kHz) ↔ EcatUdpBus ↔ UDP ↔ EcatUdpSlave (its own thread)."""
+
+    def __init__(self, reset_wait_s=1.0, watchdog_ms=60_000):
+        img = load_image(os.path.join(drivers_dir(), "cia402_drive.yaml"))
+        self.dev = EcatUdpSlave(img, port=0, watchdog_ms=watchdog_ms)
+        self.dev.write_sensors(SENSORS, 0.0)
+        self.dev.start()
+        self.bus = EcatUdpBus(img, port=self.dev.address[1], timeout_ms=500)
+        self.ctl = FakeController()
+        self.ctl.output = [3.0]
+        axis = make_axis("d", bus=self.bus, controller=self.ctl, safe=0.0, max_age=1.0,
+                         limits=(-10.0, 10.0))
+        self.sink = ListSink()
+        self.hooks: dict[int, object] = {}
+        self.n = 0
+        self.loop = Loop([axis], LoopConfig(rate_hz=1000.0, spin_s=0.0, reset_wait_s=reset_wait_s),
+                         clock=FakeClock(start=10.0), sinks=[self.sink], idle_hooks=[self._hook])
+
+    def _hook(self, _deadline):
+        self.n += 1
+        h = self.hooks.pop(self.n, None)
+        if h:
+            h()
+
+    def run(self, cycles):
+        self.loop.run(max_cycles=cycles)
+
+    def column(self, key):
+        return [r["axes"]["d"][key] for r in self.sink.of("cycle")]
+
+    def events(self, code):
+        return [e for e in self.sink.of("event") if e["code"] == code]
+
+    def close(self):
+        self.bus.close()
+        self.dev.close()
+
+
+@pytest.fixture
+def rig():
+    made = []
+
+    def make(**kw):
+        r = Rig(**kw)
+        made.append(r)
+        return r
+    yield make
+    for r in made:
+        r.close()
+
+
+def _applied(rig):
+    return rig.dev.read_commands(time.monotonic())["voltage"].value
+
+
+def _at(r, n, fn):
+    """Run fn at the idle time after cycle n (one loop.run: it ends in STOPPING)."""
+    r.hooks[n] = fn
+
+
+def test_axis_waits_in_init_until_the_drive_is_enabled_then_runs(rig):
+    r = rig()
+    seen = {}
+    _at(r, 39, lambda: seen.__setitem__("applied", _applied(r)))
+    r.run(40)
+    states = r.column("state")
+    assert states[0] == "INIT"                      # first exchange: drive Switch on disabled
+    assert "RUNNING" in states
+    assert states.index("RUNNING") >= 3             # disabled -> ready -> switched on -> enabled
+    assert "FAULT" not in states
+    assert r.dev.sm.state == cia402.OPERATION_ENABLED
+    assert seen["applied"] == pytest.approx(3.0)    # the controller's command reaches the drive
+
+
+def _trip_watchdog(r):
+    r.dev.watchdog = 0.02
+    r.dev.check_watchdog(time.monotonic())          # arms on the last frame...
+    time.sleep(0.05)
+    r.dev.check_watchdog(time.monotonic())          # ...and 50 ms without one trips it
+    r.dev.watchdog = 60.0
+
+
+@pytest.mark.parametrize("how", ["watchdog", "injected"])
+def test_a_drive_fault_latches_device_fault_with_the_error_code(rig, how):
+    r = rig()
+    code = cia402.ERR_FIELDBUS if how == "watchdog" else 0x2310
+    _at(r, 30, (lambda: _trip_watchdog(r)) if how == "watchdog" else (lambda: r.dev.inject_fault(code)))
+    r.run(40)
+    states = r.column("state")
+    assert states[29] == "RUNNING"
+    # the reply in flight was made before the fault: the next exchange carries it
+    assert states[31] == "FAULT"
+    assert set(states[31:]) == {"FAULT"}            # latched: the drive stays faulted
+    f = r.loop.axis_fault("d")
+    assert f.code == "device_fault" and f"{code:#06x}" in f.text, f
+    assert r.bus.health.extra["drive_state"] == cia402.FAULT
+
+
+def test_a_drive_that_switches_itself_off_latches_drive_disabled(rig):
+    r = rig()
+
+    def switched_off():
+        with r.dev._lock:     # its quick stop ramp done (option code 2), or its STO input
+            r.dev.sm.state = cia402.SWITCH_ON_DISABLED
+    _at(r, 30, switched_off)
+    r.run(40)
+    states = r.column("state")
+    assert states[29] == "RUNNING" and states[31] == "FAULT"
+    assert set(states[31:]) == {"FAULT"}            # even though the master enables it again
+    f = r.loop.axis_fault("d")
+    assert f.code == "drive_disabled" and cia402.SWITCH_ON_DISABLED in f.text, f
+
+
+def test_reset_asks_the_drive_for_a_fault_reset_and_waits_for_it(rig):
+    r = rig()
+    seen = {}
+    _at(r, 30, lambda: r.dev.inject_fault(0x2310))
+    _at(r, 40, lambda: seen.__setitem__("fut", r.loop.request_reset("d")))
+    _at(r, 79, lambda: seen.__setitem__("applied", _applied(r)))
+    r.run(80)
+    ok, text = seen["fut"].result(timeout=0)
+    assert ok, text
+    states = r.column("state")
+    assert set(states[31:41]) == {"FAULT"}
+    assert states[-1] == "RUNNING"
+    assert r.events("device_reset")                 # the loop asked the drive
+    assert seen["applied"] == pytest.approx(3.0)
+
+
+def test_reset_is_refused_with_the_reason_when_the_drive_stays_faulted(rig):
+    r = rig(reset_wait_s=0.02)                      # 20 cycles of the fake 1 kHz clock
+    seen = {}
+
+    def broken_for_good():
+        orig = r.dev.sm.process
+
+        def process(cw):                            # re-enters Fault after every reset
+            orig(cw)
+            if r.dev.sm.state not in (cia402.FAULT, cia402.FAULT_REACTION):
+                r.dev.sm.fault(0x2310)
+        r.dev.sm.process = process
+        r.dev.inject_fault(0x2310)
+    _at(r, 30, broken_for_good)
+    _at(r, 40, lambda: seen.__setitem__("fut", r.loop.request_reset("d")))
+    _at(r, 99, lambda: seen.__setitem__("applied", _applied(r)))
+    r.run(100)
+    ok, text = seen["fut"].result(timeout=0)
+    assert not ok
+    assert "reset refused" in text and "0x2310" in text, text
+    assert set(r.column("state")[31:]) == {"FAULT"}
+    assert seen["applied"] == 0.0                   # safe output all along
