@@ -4,12 +4,19 @@
 when no fresh command arrived within the watchdog time, as a real drive does), advance
 the plant by one period, publish the sensors. `grc-hil sim` calls it in lockstep;
 `grc-hil emulate` paces it in real time on absolute deadlines.
+
+A device bus with fault-code signals (``fault_signals``: CAN GrcFault) reports the watchdog
+there, as a drive reports a command timeout: 0x8130 while it holds the safe commands after
+commands had arrived, 0 otherwise. (The EtherCAT slave has its own CiA 402 fault handling.)
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+
+#: CiA 301 emergency code "communication: lifeguard error / heartbeat error"
+ERR_COMMAND_TIMEOUT = 0x8130
 
 
 @dataclass
@@ -27,6 +34,8 @@ class Emulator:
         self.period, self.watchdog_s = period, watchdog_s
         self.stats = EmulatorStats()
         self.applied = dict(safe)
+        self.fault_signals = tuple(getattr(device, "fault_signals", ()))
+        self._armed = False
 
     def cycle(self, now: float, periods: int = 1) -> None:
         """One device cycle; `periods` > 1 after a stall, so the physics keeps real time
@@ -36,13 +45,19 @@ class Emulator:
         if all(n in fresh for n in self.safe):
             self.applied = {n: fresh[n] for n in self.safe}
             self.stats.in_watchdog = False
+            self._armed = True          # the timeout is reported once commands have come
         else:
             if not self.stats.in_watchdog and self.stats.cycles > 0:
                 self.stats.watchdog_trips += 1
             self.stats.in_watchdog = True
             self.applied = dict(self.safe)
         self.plant.step(self.applied, self.period * periods)
-        self.device.write_sensors(self.plant.measure(), now)
+        meas = self.plant.measure()
+        if self.fault_signals:
+            code = ERR_COMMAND_TIMEOUT if self.stats.in_watchdog and self._armed else 0
+            for n in self.fault_signals:
+                meas[n] = code
+        self.device.write_sensors(meas, now)
         self.stats.cycles += 1
 
     def serve(self, duration: float | None = None, report=None, report_every: float = 1.0,

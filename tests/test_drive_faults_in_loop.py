@@ -1,5 +1,7 @@
-"""A CiA 402 drive's own state reaches the safety supervisor: the loop over a real ecat-udp
-master and an emulated slave (thread mode, 127.0.0.1).
+"""A drive's own fault reaches the safety supervisor.
+
+EtherCAT (CiA 402): the loop over a real ecat-udp master and an emulated slave (thread
+mode, 127.0.0.1).
 
 * while the drive is being enabled, the axis waits in INIT (``drive_disabled``);
 * a drive fault (the slave's fieldbus watchdog, an injected fault) latches ``device_fault``
@@ -9,16 +11,21 @@ master and an emulated slave (thread mode, 127.0.0.1).
   ``drive_disabled``;
 * a reset request asks the drive for a fault reset and waits for it to be enabled again;
   a drive that cannot recover gets the reset refused, with the reason.
+
+CAN: the DBC's GrcFault signal (``fault_code``) carries the device's fault code over python-can's
+virtual bus; the emulator reports its command timeout there.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import os
 import time
 
 import pytest
 
-from grc_hil.bus import cia402, drivers_dir
+from grc_hil.bus import cia402, drivers_dir, open_bus
 from grc_hil.bus.ecat import EcatUdpBus, EcatUdpSlave
 from grc_hil.bus.image import load_image
 from grc_hil.loop import FakeClock, ListSink, Loop, LoopConfig
@@ -181,3 +188,99 @@ def test_reset_is_refused_with_the_reason_when_the_drive_stays_faulted(rig):
     assert "reset refused" in text and "0x2310" in text, text
     assert set(r.column("state")[31:]) == {"FAULT"}
     assert seen["applied"] == 0.0                   # safe output all along
+
+
+# -- CAN: the GrcFault signal ------------------------------------------------------------------
+_ch = itertools.count()
+
+
+def _can_pair(kind="hydraulic_valve"):
+    spec = f"virtual:channel=test-fault-{os.getpid()}-{next(_ch)}"
+    dev = open_bus(spec, kind, "device")
+    return open_bus(spec, kind, "controller"), dev
+
+
+@pytest.mark.parametrize("kind", ["electric_drive", "hydraulic_valve", "pneumatic_valve"])
+def test_can_fault_code_sets_and_clears_drive_fault(kind):
+    bus, dev = _can_pair(kind)
+    try:
+        assert dev.fault_signals == ("fault_code",)
+        dev.write_sensors({"position": 0.1}, 0.0)           # fault_code not given: sent as 0
+        bus.read(0.0)
+        assert bus.read(0.0)["fault_code"].value == 0
+        assert not bus.health.extra.get("drive_fault")
+        dev.write_sensors({"position": 0.1, "fault_code": 0x2310}, 1.0)
+        bus.read(1.0)
+        assert bus.health.extra["drive_fault"] == "fault_code 0x2310"
+        dev.write_sensors({"position": 0.1, "fault_code": float("nan")}, 2.0)  # not available
+        bus.read(2.0)
+        assert bus.health.extra["drive_fault"] == "fault_code 0x2310"           # kept
+        dev.write_sensors({"position": 0.1, "fault_code": 0}, 3.0)
+        bus.read(3.0)
+        assert bus.health.extra["drive_fault"] == 0
+    finally:
+        bus.close(); dev.close()
+
+
+def test_emulator_reports_its_command_timeout_as_a_fault_code_after_commands_came():
+    from grc_hil.emulator import ERR_COMMAND_TIMEOUT, Emulator
+
+    class Still:                                            # a plant that does nothing
+        def step(self, u, dt):
+            self.u = u
+
+        def measure(self):
+            return {"position": 0.0, "velocity": 0.0}
+
+    bus, dev = _can_pair()
+    try:
+        emu = Emulator(Still(), dev, {"valve": 0.0}, period=0.01, watchdog_s=0.05)
+        emu.cycle(0.0)                                      # no command yet: not a timeout
+        bus.read(0.0)
+        assert bus.health.extra.get("drive_fault", 0) == 0
+        bus.write({"valve": 1.0}, 0.01)
+        emu.cycle(0.01)
+        bus.read(0.01)
+        assert emu.applied == {"valve": 1.0} and bus.health.extra.get("drive_fault", 0) == 0
+        emu.cycle(0.2)                                      # 190 ms without a command
+        bus.read(0.2)
+        assert emu.applied == {"valve": 0.0}
+        assert bus.health.extra["drive_fault"] == f"fault_code {ERR_COMMAND_TIMEOUT:#06x}"
+        bus.write({"valve": 1.0}, 0.21)
+        emu.cycle(0.21)
+        bus.read(0.21)
+        assert bus.health.extra["drive_fault"] == 0         # the device recovered by itself
+    finally:
+        bus.close(); dev.close()
+
+
+def test_a_can_device_fault_latches_the_axis_in_the_loop():
+    bus, dev = _can_pair()
+    seen = {}
+    try:
+        ctl = FakeController()
+        ctl.output = [2.0]
+        axis = dataclasses.replace(make_axis("v", bus=bus, controller=ctl, max_age=1.0),
+                                   commands=["valve"], safe={"valve": 0.0})
+        sink = ListSink()
+        n = [0]
+
+        def hook(_deadline):
+            n[0] += 1
+            code = 0x2310 if n[0] >= 20 else 0
+            dev.write_sensors({"position": 0.0, "velocity": 0.0, "fault_code": code}, 0.0)
+            if n[0] == 30:
+                seen["valve"] = dev.read_commands(0.0)["valve"].value
+        hook(None)
+        n[0] = 0
+        loop = Loop([axis], LoopConfig(rate_hz=1000.0, spin_s=0.0), clock=FakeClock(start=1.0),
+                    sinks=[sink], idle_hooks=[hook])
+        loop.run(max_cycles=30)
+        states = [r["axes"]["v"]["state"] for r in sink.of("cycle")]
+        assert states[19] == "RUNNING" and states[20] == "FAULT", states
+        assert set(states[20:]) == {"FAULT"}
+        f = loop.axis_fault("v")
+        assert f.code == "device_fault" and "0x2310" in f.text, f
+        assert seen["valve"] == 0.0                         # the safe command since the fault
+    finally:
+        bus.close(); dev.close()

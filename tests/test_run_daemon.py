@@ -48,7 +48,7 @@ def mcap_states(path, axis):
 
 
 def closed_loop(tmp_path, emu_bus, run_bus, rate=200, seconds=4.0, max_age_periods=20,
-                before_run=None):
+                before_run=None, emu_args=()):
     prof = slow_profile(tmp_path, rate, max_age_periods)
     cfg = tmp_path / "run.yaml"
     cfg.write_text(yaml.safe_dump({"node": "t", "loop": {"rate_hz": rate, "spin_s": 0.0},
@@ -56,7 +56,8 @@ def closed_loop(tmp_path, emu_bus, run_bus, rate=200, seconds=4.0, max_age_perio
                                    "axes": [{"name": "wheel", "profile": prof, "bus": run_bus}]}))
     log = tmp_path / "run.mcap"
     cmd = [sys.executable, "-m", "grc_hil.cli"]
-    emu = subprocess.Popen(cmd + ["emulate", prof, "--bus", emu_bus, "--duration", str(seconds + 8)],
+    emu = subprocess.Popen(cmd + ["emulate", prof, "--bus", emu_bus, "--duration", str(seconds + 8),
+                                  *emu_args],
                            cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         # the emulator announces itself once its bus is open
@@ -123,10 +124,12 @@ def test_daemon_and_emulator_close_the_loop_over_vcan0(tmp_path):
 
     try:
         # the guest's one CPU runs both processes, candump and the log writer: sensors may
-        # be 125 periods (1 s) old before the axis faults
+        # be 125 periods (1 s) old before the axis faults, and the valve's command timeout
+        # (reported as fault_code 0x8130, which faults the axis) is 1 s too
         summary, states = closed_loop(tmp_path, "socketcan:channel=vcan0",
                                       "socketcan:channel=vcan0", rate=125, seconds=8.0,
-                                      max_age_periods=125, before_run=record)
+                                      max_age_periods=125, before_run=record,
+                                      emu_args=("--watchdog-ms", "1000"))
     finally:
         for p in cd:
             p.terminate()

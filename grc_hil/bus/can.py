@@ -15,6 +15,9 @@ Conventions the shipped DBC files follow (documented in their comments):
 * ``GrcHeartbeat`` (message attribute) = 1: the device sends this message on every write.
 * ``GrcPeriod`` (signal attribute): the device wraps the value into [min, min + period)
   before encoding (electrical angle).
+* ``GrcFault`` (signal attribute) = 1: the device's fault code; a received nonzero value
+  sets ``Health.extra['drive_fault']`` (the safety supervisor's device_fault trigger), a
+  received 0 clears it. A device side that is not given the value sends 0 (no fault).
 
 Receivers drain without blocking (``recv(timeout=0)``, at most ``max_frames`` per call) and
 stamp each accepted value with the ``now`` passed in. Nothing received ever raises: wrong
@@ -43,7 +46,7 @@ class _Sig:
     """One DBC signal, compiled for the hot path."""
 
     __slots__ = ("name", "lo", "hi", "tol", "counter", "modulo", "period", "na", "initial",
-                 "unwrap")
+                 "unwrap", "fault")
 
     def __init__(self, s):
         self.name = s.name
@@ -80,6 +83,7 @@ class _Sig:
             period = self.hi - self.lo
             self.unwrap = MultiTurn(self.lo, period)
         self.period = period
+        self.fault = bool("GrcFault" in attrs and attrs["GrcFault"].value)
 
 
 class _FastCodec:
@@ -133,7 +137,7 @@ class _FastCodec:
 class _Msg:
     __slots__ = ("m", "name", "length", "wire_id", "extended", "fd", "sigs", "values",
                  "counters", "counter", "last_counter", "heartbeat", "decode", "encode",
-                 "names", "vfast", "cname", "cmod", "frame")
+                 "names", "vfast", "cname", "cmod", "frame", "faults")
 
     def __init__(self, m, offset: int, fd: bool):
         self.m = m
@@ -150,6 +154,7 @@ class _Msg:
         self.names = tuple(s.name for s in self.values)
         # (name, min - tol, max + tol, sig): the in-range test of the hot path
         self.vfast = tuple((s.name, s.lo - s.tol, s.hi + s.tol, s) for s in self.values)
+        self.faults = tuple(s.name for s in self.values if s.fault)
         c = self.counters[0] if self.counters else None
         self.cname, self.cmod = (c.name, c.modulo) if c else (None, 1)
         self.frame = None
@@ -283,6 +288,10 @@ class _CanEndpoint:
                     v = self._accept(sig, float(v))
                     if v is not None:
                         samples[name] = Sample(v if sig.unwrap is None else sig.unwrap(v), now)
+            for name in mm.faults:
+                s = samples.get(name)
+                if s is not None and s.stamp == now:
+                    x["drive_fault"] = f"{name} {int(s.value):#06x}" if s.value else 0
         else:
             x["drain_limit_hits"] += 1
         return dict(samples)
@@ -379,6 +388,8 @@ class CanDevice(_CanEndpoint, DeviceBus):
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
         self.health.extra["sensor_not_available"] = 0
+        #: the device's fault-code signals (GrcFault), for the emulator to report into
+        self.fault_signals = tuple(n for mm in self._tx for n in mm.faults)
 
     def _accept(self, sig: _Sig, v: float) -> float | None:
         if not math.isfinite(v):
@@ -399,6 +410,8 @@ class CanDevice(_CanEndpoint, DeviceBus):
             if math.isfinite(v) and sig.lo - sig.tol <= v <= sig.hi + sig.tol:
                 return v
             self.health.extra["sensor_not_available"] += 1
+        elif sig.fault:
+            return 0.0                  # a device with nothing to report has no fault
         if sig.na is not None:
             return sig.na
         if sig.initial is not None:
