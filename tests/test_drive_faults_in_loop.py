@@ -32,6 +32,7 @@ from grc_hil.loop import FakeClock, ListSink, Loop, LoopConfig
 from grc_hil.safety import AxisState
 
 from test_loop_core import FakeController, make_axis
+from test_run_joystick_daemon import procs  # noqa: F401  (fixture)
 
 SENSORS = {"position": 0.01, "velocity": 0.0}
 
@@ -284,3 +285,40 @@ def test_a_can_device_fault_latches_the_axis_in_the_loop():
         assert seen["valve"] == 0.0                         # the safe command since the fault
     finally:
         bus.close(); dev.close()
+
+
+# -- two processes: the daemon stalls past the drive's watchdog ---------------------------------
+def test_a_stalled_daemon_trips_the_drive_watchdog_and_faults_instead_of_running_on(tmp_path, procs):
+    """`grc-hil run` against `grc-hil emulate` over ecat-udp; the daemon is stopped (SIGSTOP)
+    for 400 ms, four times the drive's 100 ms fieldbus watchdog. The drive faults with 0x8130
+    and holds its safe output; the daemon must latch device_fault, not report RUNNING while
+    its commands are ignored."""
+    import signal
+    import socket
+
+    from test_run_joystick_daemon import (free_port, mcap_messages, start_daemon, start_emulator,
+                                          bus_of, wheel_profile, write_config)
+
+    prof = wheel_profile(tmp_path)
+    port = free_port(socket.SOCK_DGRAM)
+    cfg = write_config(tmp_path, prof, bus_of(port))
+    start_emulator(procs, prof, port, watchdog_ms=100)
+    log = tmp_path / "run.mcap"
+    d = start_daemon(procs, cfg, log, seconds=30)
+    d.wait_for("ready")
+    time.sleep(1.0)
+    d.p.send_signal(signal.SIGSTOP)
+    time.sleep(0.4)
+    d.p.send_signal(signal.SIGCONT)
+    d.wait_for("device_fault")
+    time.sleep(0.5)
+    d.stop()
+    d.p.communicate(timeout=60)
+    assert d.p.returncode == 0, "".join(d.lines)
+    log_text = "".join(d.lines)
+    assert "0x8130" in log_text, log_text[-3000:]          # the drive's fieldbus watchdog code
+    states = mcap_messages(log, "/grc/wheel/state")
+    modes = [s["mode"] for s in states]
+    assert "RUNNING" in modes
+    last_run = len(modes) - 1 - modes[::-1].index("RUNNING")
+    assert set(modes[last_run + 1:]) <= {"FAULT", "STOPPING"} and "FAULT" in modes[last_run + 1:]

@@ -132,9 +132,9 @@ def procs():
         p.kill()
 
 
-def start_emulator(procs, prof, port, seconds=90):
+def start_emulator(procs, prof, port, seconds=90, watchdog_ms=SLAVE_WATCHDOG_MS):
     emu = subprocess.Popen(CLI + ["emulate", prof, "--bus", f"ecat-udp:host=127.0.0.1,port={port},"
-                                  f"watchdog_ms={SLAVE_WATCHDOG_MS}",
+                                  f"watchdog_ms={watchdog_ms}",
                                   "--duration", str(seconds)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
 
     class _E(Proc):
