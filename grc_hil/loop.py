@@ -376,7 +376,8 @@ class LoopConfig:
             raise ConfigError("loop", "catch_up_max", "must be >= 0")
         if self.stats_window < 1:
             raise ConfigError("loop", "stats_window", "must be >= 1")
-        if not (isinstance(self.reset_wait_s, (int, float)) and 0 <= self.reset_wait_s <= 60):
+        if not (isinstance(self.reset_wait_s, (int, float)) and not isinstance(self.reset_wait_s, bool)
+                and 0 <= self.reset_wait_s <= 60):
             raise ConfigError("loop", "reset_wait_s", f"must be within 0..60 s, got "
                               f"{self.reset_wait_s!r}")
 

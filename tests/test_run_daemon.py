@@ -161,6 +161,8 @@ BAD = [
                              "safety": {"lost_streak": 0}}]}, "axes[0].safety.lost_streak", "positive"),
     ({"node": "n", "loop": {"rate_hz": -1},
       "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual"}]}, "rate_hz", "> 0"),
+    ({"node": "n", "loop": {"reset_wait_s": "soon"},
+      "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual"}]}, "reset_wait_s", "0..60 s"),
     ({"node": "n", "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "nonsense:x=1"}]},
      "kind", "unknown bus kind"),
 ]
