@@ -32,12 +32,13 @@ from grc_hil.loop import FakeClock, ListSink, Loop, LoopConfig
 from grc_hil.safety import AxisState
 
 from test_loop_core import FakeController, make_axis
+from test_safety_triggers import Driver
 from test_run_joystick_daemon import procs  # noqa: F401  (fixture)
 
 SENSORS = {"position": 0.01, "velocity": 0.0}
 
 
-class Rig:
+class Rig(Driver):
     """Loop (fake clock, 1 kHz) ↔ EcatUdpBus ↔ UDP ↔ EcatUdpSlave (its own thread)."""
 
     def __init__(self, reset_wait_s=1.0, watchdog_ms=60_000):
@@ -48,22 +49,8 @@ class Rig:
         self.bus = EcatUdpBus(img, port=self.dev.address[1], timeout_ms=500)
         self.ctl = FakeController()
         self.ctl.output = [3.0]
-        axis = make_axis("d", bus=self.bus, controller=self.ctl, safe=0.0, max_age=1.0,
-                         limits=(-10.0, 10.0))
-        self.sink = ListSink()
-        self.hooks: dict[int, object] = {}
-        self.n = 0
-        self.loop = Loop([axis], LoopConfig(rate_hz=1000.0, spin_s=0.0, reset_wait_s=reset_wait_s),
-                         clock=FakeClock(start=10.0), sinks=[self.sink], idle_hooks=[self._hook])
-
-    def _hook(self, _deadline):
-        self.n += 1
-        h = self.hooks.pop(self.n, None)
-        if h:
-            h()
-
-    def run(self, cycles):
-        self.loop.run(max_cycles=cycles)
+        super().__init__([make_axis("d", bus=self.bus, controller=self.ctl, safe=0.0,
+                                    max_age=1.0)], reset_wait_s=reset_wait_s)
 
     def column(self, key):
         return [r["axes"]["d"][key] for r in self.sink.of("cycle")]
