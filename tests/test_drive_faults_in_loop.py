@@ -29,7 +29,6 @@ from grc_hil.bus import cia402, drivers_dir, open_bus
 from grc_hil.bus.ecat import EcatUdpBus, EcatUdpSlave
 from grc_hil.bus.image import load_image
 from grc_hil.loop import FakeClock, ListSink, Loop, LoopConfig
-from grc_hil.safety import AxisState
 
 from test_loop_core import FakeController, make_axis
 from test_safety_triggers import Driver
@@ -275,7 +274,7 @@ def test_a_can_device_fault_latches_the_axis_in_the_loop():
 
 
 # -- two processes: the daemon stalls past the drive's watchdog ---------------------------------
-def test_a_stalled_daemon_trips_the_drive_watchdog_and_faults_instead_of_running_on(tmp_path, procs):
+def test_a_stalled_daemon_trips_the_drive_watchdog_and_faults_instead_of_running_on(tmp_path, procs):  # noqa: F811
     """`grc-hil run` against `grc-hil emulate` over ecat-udp; the daemon is stopped (SIGSTOP)
     for 400 ms, four times the drive's 100 ms fieldbus watchdog. The drive faults with 0x8130
     and holds its safe output; the daemon must latch device_fault, not report RUNNING while
