@@ -93,6 +93,13 @@ class DeviceBus(_Endpoint):
         """Send the current sensor values."""
 
 
+def wrap(v: float, lo: float, period: float) -> float:
+    """Sender side of a periodic or multi-turn value: v wrapped into [lo, lo + period)
+    (finite v)."""
+    v = lo + math.fmod(v - lo, period)
+    return v + period if v < lo else v
+
+
 class MultiTurn:
     """Receiver side of a multi-turn position that its sender wraps into [lo, lo + span),
     as a 32-bit encoder count does. A step from the top quarter of the range to the bottom

@@ -34,7 +34,7 @@ import can
 import cantools
 
 from ..errors import ConfigError, InputError
-from .base import Bus, DeviceBus, Health, MultiTurn, Sample
+from .base import Bus, DeviceBus, Health, MultiTurn, Sample, wrap
 
 #: keys of a CAN bus spec this driver consumes; every other key goes to ``can.Bus``
 OWN_KEYS = ("dbc", "id_offset", "node", "max_frames", "send_timeout", "brs", "kind", "interface")
@@ -404,9 +404,7 @@ class CanDevice(_CanEndpoint, DeviceBus):
         if v is not None:
             v = float(v)
             if sig.period and math.isfinite(v):
-                v = sig.lo + math.fmod(v - sig.lo, sig.period)
-                if v < sig.lo:
-                    v += sig.period
+                v = wrap(v, sig.lo, sig.period)
             if math.isfinite(v) and sig.lo - sig.tol <= v <= sig.hi + sig.tol:
                 return v
             self.health.extra["sensor_not_available"] += 1

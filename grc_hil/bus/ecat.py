@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 from ..errors import InputError
 from . import cia402
-from .base import Bus, DeviceBus, Health, MultiTurn, Sample
+from .base import Bus, DeviceBus, Health, MultiTurn, Sample, wrap
 from .image import ProcessImage
 
 PORT = 0x88A4            # 34980
@@ -590,9 +590,7 @@ class EcatUdpSlave(DeviceBus):
                 if v is not None:
                     v = float(v)
                     if e.period and math.isfinite(v):
-                        v = e.lo + math.fmod(v - e.lo, e.period)
-                        if v < e.lo:
-                            v += e.period
+                        v = wrap(v, e.lo, e.period)
                     if math.isfinite(v) and e.in_range(v):
                         raw[i] = e.to_raw(v)
                         continue
