@@ -341,8 +341,9 @@ class Supervisor:
                     asked = [self.on_reset(j) for j in members if verdicts[j] is not None]
                     if all(asked):
                         self._reset_until[i] = now + self.reset_wait_s
+                        why = "; ".join(f"{n}: {f.code}: {f.text}" for n, f in bad)
                         self.on_event("info", a.name, "device_reset",
-                                      f"reset: asking the device to clear its fault "
+                                      f"reset: {why}; asking the device to clear its fault "
                                       f"(waiting up to {self.reset_wait_s:g} s)")
                         continue
                 elif now < until:

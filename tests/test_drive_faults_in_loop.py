@@ -274,16 +274,17 @@ def test_a_can_device_fault_latches_the_axis_in_the_loop():
 
 
 # -- two processes: the daemon stalls past the drive's watchdog ---------------------------------
-def test_a_stalled_daemon_trips_the_drive_watchdog_and_faults_instead_of_running_on(tmp_path, procs):  # noqa: F811
+def test_a_stalled_daemon_faults_and_a_reset_brings_the_drive_back(tmp_path, procs):  # noqa: F811
     """`grc-hil run` against `grc-hil emulate` over ecat-udp; the daemon is stopped (SIGSTOP)
-    for 400 ms, four times the drive's 100 ms fieldbus watchdog. The drive faults with 0x8130
-    and holds its safe output; the daemon must latch device_fault, not report RUNNING while
-    its commands are ignored."""
+    for 400 ms, four times the drive's 100 ms fieldbus watchdog. The daemon must fault
+    rather than run on: the reply it finds is 400 ms old (stale) and the drive is in Fault
+    with 0x8130, holding its safe output. SIGUSR1 then resets the drive (CiA 402 fault
+    reset) and the axis, and the wheel runs again."""
     import signal
     import socket
 
-    from test_run_joystick_daemon import (free_port, mcap_messages, start_daemon, start_emulator,
-                                          bus_of, wheel_profile, write_config)
+    from test_run_joystick_daemon import (bus_of, free_port, mcap_messages, start_daemon,
+                                          start_emulator, wheel_profile, write_config)
 
     prof = wheel_profile(tmp_path)
     port = free_port(socket.SOCK_DGRAM)
@@ -296,15 +297,18 @@ def test_a_stalled_daemon_trips_the_drive_watchdog_and_faults_instead_of_running
     d.p.send_signal(signal.SIGSTOP)
     time.sleep(0.4)
     d.p.send_signal(signal.SIGCONT)
-    d.wait_for("device_fault")
-    time.sleep(0.5)
+    d.wait_for("-> FAULT")
+    time.sleep(0.3)
+    d.p.send_signal(signal.SIGUSR1)
+    d.wait_for("FAULT -> READY")
+    time.sleep(1.0)
     d.stop()
     d.p.communicate(timeout=60)
     assert d.p.returncode == 0, "".join(d.lines)
-    log_text = "".join(d.lines)
-    assert "0x8130" in log_text, log_text[-3000:]          # the drive's fieldbus watchdog code
-    states = mcap_messages(log, "/grc/wheel/state")
-    modes = [s["mode"] for s in states]
-    assert "RUNNING" in modes
-    last_run = len(modes) - 1 - modes[::-1].index("RUNNING")
-    assert set(modes[last_run + 1:]) <= {"FAULT", "STOPPING"} and "FAULT" in modes[last_run + 1:]
+    text = "".join(d.lines)
+    assert "0x8130" in text, text[-3000:]                 # the drive's fieldbus watchdog code
+    assert "asking the device to clear its fault" in text, text[-3000:]
+    modes = [s["mode"] for s in mcap_messages(log, "/grc/wheel/state")]
+    first_fault = modes.index("FAULT")
+    assert "RUNNING" in modes[:first_fault]
+    assert modes[first_fault:].count("RUNNING") >= 100    # running again after the reset

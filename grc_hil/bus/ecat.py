@@ -262,7 +262,7 @@ class EcatUdpBus(Cia402Master, Bus):
     ``write(commands, now)`` sends one LRW with the controlword the CiA 402 sequencer picks
     and the commands (safe values unless the drive reports Operation enabled); ``read(now)``
     waits up to ``timeout_ms`` for the reply with the same idx, checks the working counter
-    and takes the inputs. A missing reply is a lost cycle; replies with another idx are
+    and takes the inputs, stamped with the ``now`` of the write that sent the request. A missing reply is a lost cycle; replies with another idx are
     stale. ``service`` (optional) is called while waiting, so a slave polled in the same
     thread can answer (lockstep simulation). Drive state: ``health.extra['drive_state']``,
     ``['statusword']``, ``['error_code']``, ``['enabled']``.
@@ -291,6 +291,7 @@ class EcatUdpBus(Cia402Master, Bus):
         self._sock.setblocking(False)
         self._cycle = 0
         self._pending: int | None = None
+        self._sent_at = 0.0
         self._last_commands: dict[str, float] = {}
         self._codec = MasterCodec(image, self.health, self.seq)
         self._samples = self._codec.samples
@@ -319,6 +320,7 @@ class EcatUdpBus(Cia402Master, Bus):
             return
         h.frames_out += 1
         self._pending = idx
+        self._sent_at = now
 
     def read(self, now: float) -> dict[str, Sample]:
         if self._pending is None:
@@ -373,8 +375,9 @@ class EcatUdpBus(Cia402Master, Bus):
         if dg.wkc != self.expected_wkc:
             h.wkc_errors += 1             # the slave did not process it: inputs not valid
             return
-        self._codec.inputs(dg.data, self.image.out_size, now)
-        return
+        # stamped with the request's send time: the slave answered at or after it, and a
+        # reply that waited in the socket while this process stalled is that old
+        self._codec.inputs(dg.data, self.image.out_size, min(now, self._sent_at))
 
     def describe(self) -> str:
         return f"ecat-udp {self.peer[0]}:{self.peer[1]}"
