@@ -48,12 +48,13 @@ def mcap_states(path, axis):
 
 
 def closed_loop(tmp_path, emu_bus, run_bus, rate=200, seconds=4.0, max_age_periods=20,
-                before_run=None, emu_args=()):
+                before_run=None, emu_args=(), lost_streak=3):
     prof = slow_profile(tmp_path, rate, max_age_periods)
     cfg = tmp_path / "run.yaml"
     cfg.write_text(yaml.safe_dump({"node": "t", "loop": {"rate_hz": rate, "spin_s": 0.0},
                                    "realtime": {"gc": "idle"},
-                                   "axes": [{"name": "wheel", "profile": prof, "bus": run_bus}]}))
+                                   "axes": [{"name": "wheel", "profile": prof, "bus": run_bus,
+                                             "safety": {"lost_streak": lost_streak}}]}))
     log = tmp_path / "run.mcap"
     cmd = [sys.executable, "-m", "grc_hil.cli"]
     emu = subprocess.Popen(cmd + ["emulate", prof, "--bus", emu_bus, "--duration", str(seconds + 8),
@@ -99,10 +100,13 @@ def check_tracking(summary, states, rate, seconds, max_faults=0, statistic="rms"
 def test_daemon_and_emulator_close_the_loop_over_ecat_udp(tmp_path):
     port = free_udp_port()
     bus = f"ecat-udp:host=127.0.0.1,port={port}"
-    # the drive's fieldbus watchdog (default 100 ms) above this machine's process stalls of
-    # up to ~100 ms: a trip latches device_fault (test_drive_faults_in_loop.py) and ends
-    # the tracking this test is about
-    summary, states = closed_loop(tmp_path, bus + ",watchdog_ms=1000", bus + ",timeout_ms=20")
+    # the drive's fieldbus watchdog (default 100 ms), the sensors' max age (40 periods,
+    # 200 ms) and the lost-cycle streak (20 x 20 ms) above this machine's process stalls of
+    # up to ~100 ms: any of these faults
+    # (test_drive_faults_in_loop.py, test_safety_triggers.py) would end the tracking this
+    # test is about
+    summary, states = closed_loop(tmp_path, bus + ",watchdog_ms=1000", bus + ",timeout_ms=20",
+                                  max_age_periods=40, lost_streak=20)
     check_tracking(summary, states, 200, 4.0)
 
 

@@ -42,11 +42,14 @@ def free_port(kind=socket.SOCK_STREAM):
 
 #: This shared 2-core machine stalls a process for up to ~100 ms now and then (measured in
 #: 3-minute daemon runs). These tests are about the reference inputs, so the sensor max age
-#: (40 periods = 200 ms) and the emulated drive's fieldbus watchdog (1 s) sit above such
-#: stalls; the stale and watchdog faults themselves are tested deterministically in
-#: test_safety_triggers.py, test_drive_faults_in_loop.py and test_bus_ecat.py.
+#: (40 periods = 200 ms), the lost-cycle streak and the emulated drive's fieldbus watchdog
+#: (1 s) sit above such stalls; the stale, lost-cycle and watchdog faults themselves are
+#: tested deterministically in test_safety_triggers.py, test_drive_faults_in_loop.py and
+#: test_bus_ecat.py.
 MAX_AGE_PERIODS = 40
 SLAVE_WATCHDOG_MS = 1000
+#: likewise, lost replies (20 ms timeout) in 20 consecutive cycles before a lost_cycles fault
+SAFETY = {"lost_streak": 20}
 
 
 def wheel_profile(tmp_path, rate=RATE, remote=None, name="wheel.yaml"):
@@ -64,7 +67,7 @@ def wheel_profile(tmp_path, rate=RATE, remote=None, name="wheel.yaml"):
 
 
 def write_config(tmp_path, prof, bus, reference=None, telemetry=None, rate=RATE, node="t", **extra):
-    axis = {"name": "wheel", "profile": prof, "bus": bus}
+    axis = {"name": "wheel", "profile": prof, "bus": bus, "safety": SAFETY}
     if reference is not None:
         axis["reference"] = reference
     raw = {"node": node, "loop": {"rate_hz": rate, "spin_s": 0.0, "status_interval_s": 0.5},
@@ -226,17 +229,12 @@ def test_wheel_follows_a_js_device_and_the_deadman_stops_it(tmp_path, procs):
         "kind": "joystick", "source": {"kind": "js", "device": str(fifo)},
         "axis": 0, "dead_band": DEAD_BAND, "deadman_ms": 200})
     start_emulator(procs, prof, port)
+    # the writer end first (O_RDWR never blocks on a FIFO): a reader of a FIFO without a
+    # writer gets EOF, which the source treats as a device gone
+    w = os.open(fifo, os.O_RDWR | os.O_NONBLOCK)
     log = tmp_path / "run.mcap"
     d = start_daemon(procs, cfg, log)
     d.wait_for("ready")
-    w = None
-    for _ in range(200):  # the daemon opened the FIFO for reading: a writer may open now
-        try:
-            w = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
-            break
-        except OSError:
-            time.sleep(0.05)
-    assert w is not None
     # the driver's init events (neutral), then garbage, then a deflection held
     os.write(w, encode(0, 0, JS_EVENT_AXIS | JS_EVENT_INIT, 0) + encode(0, 0, JS_EVENT_BUTTON | JS_EVENT_INIT, 0))
     time.sleep(1.0)
