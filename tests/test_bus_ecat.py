@@ -473,3 +473,23 @@ def test_slave_in_a_separate_process():
     finally:
         p.stdin.close()
         p.wait(timeout=30)
+
+
+def test_samples_carry_the_send_time_of_their_request():
+    """A reply that waited in the socket (the master stalled between write and read) is as
+    old as its request: the samples are stamped with the write's `now`, so the loop's max
+    age check sees the stall."""
+    img = _image("cia402_valve.yaml")
+    dev = EcatUdpSlave(img, port=0, watchdog_ms=5000)
+    dev.start()
+    bus = open_bus(f"ecat-udp:port={dev.address[1]},timeout_ms=500", "hydraulic_valve")
+    try:
+        bus.enable(timeout_s=10.0)
+        dev.write_sensors({"p_a": 1.5e6, "position": 0.01}, 0.0)
+        bus.write({"valve": 1.0}, 10.0)
+        got = bus.read(10.4)                       # 400 ms later
+        assert got["p_a"].stamp == 10.0
+        got = bus.read(11.0)                       # nothing in flight: exchanged now
+        assert got["p_a"].stamp == 11.0
+    finally:
+        bus.close(); dev.close()
