@@ -262,10 +262,11 @@ class EcatUdpBus(Cia402Master, Bus):
     ``write(commands, now)`` sends one LRW with the controlword the CiA 402 sequencer picks
     and the commands (safe values unless the drive reports Operation enabled); ``read(now)``
     waits up to ``timeout_ms`` for the reply with the same idx, checks the working counter
-    and takes the inputs, stamped with the ``now`` of the write that sent the request. A missing reply is a lost cycle; replies with another idx are
-    stale. ``service`` (optional) is called while waiting, so a slave polled in the same
-    thread can answer (lockstep simulation). Drive state: ``health.extra['drive_state']``,
-    ``['statusword']``, ``['error_code']``, ``['enabled']``.
+    and takes the inputs, stamped with the ``now`` of the write that sent the request. A
+    missing reply is a lost cycle; replies with another idx are stale. ``service``
+    (optional) is called while waiting, so a slave polled in the same thread can answer
+    (lockstep simulation). Drive state: ``health.extra['drive_state']``, ``['statusword']``,
+    ``['error_code']``, ``['enabled']``, ``['drive_fault']``.
     """
 
     def __init__(self, image: ProcessImage, host: str = "127.0.0.1", port: int = PORT, *,
