@@ -312,3 +312,40 @@ def test_a_stalled_daemon_faults_and_a_reset_brings_the_drive_back(tmp_path, pro
     first_fault = modes.index("FAULT")
     assert "RUNNING" in modes[:first_fault]
     assert modes[first_fault:].count("RUNNING") >= 100    # running again after the reset
+
+
+def test_a_drive_left_in_fault_by_a_previous_run_latches_at_start_until_reset(tmp_path, procs):  # noqa: F811
+    """The service restarts against a drive whose fieldbus watchdog tripped when the last
+    daemon stopped: the fault is not reset behind the operator's back. The axis latches
+    device_fault at start, and SIGUSR1 (after checking the drive) resets drive and axis."""
+    import signal
+    import socket
+
+    from test_run_joystick_daemon import (bus_of, free_port, mcap_messages, start_daemon,
+                                          start_emulator, wheel_profile, write_config)
+
+    prof = wheel_profile(tmp_path)
+    port = free_port(socket.SOCK_DGRAM)
+    cfg = write_config(tmp_path, prof, bus_of(port))
+    start_emulator(procs, prof, port, watchdog_ms=100)
+    first = start_daemon(procs, cfg, tmp_path / "first.mcap", seconds=1.5)
+    first.wait_for("ready")
+    first.p.communicate(timeout=60)
+    assert first.p.returncode == 0, "".join(first.lines)
+    time.sleep(0.5)                                       # > 100 ms: the drive's watchdog trips
+    log = tmp_path / "second.mcap"
+    d = start_daemon(procs, cfg, log, seconds=30)
+    line = d.wait_for("-> FAULT")
+    assert "INIT -> FAULT: device_fault" in line and "0x8130" in line, line
+    time.sleep(0.5)
+    assert d.p.poll() is None                             # latched, and the loop goes on
+    d.p.send_signal(signal.SIGUSR1)
+    d.wait_for("FAULT -> READY")
+    d.wait_for("ready")
+    time.sleep(1.0)
+    d.stop()
+    d.p.communicate(timeout=60)
+    assert d.p.returncode == 0, "".join(d.lines)
+    modes = [s["mode"] for s in mcap_messages(log, "/grc/wheel/state")]
+    assert "RUNNING" not in modes[:modes.index("FAULT")]
+    assert modes[modes.index("FAULT"):].count("RUNNING") >= 100
