@@ -341,9 +341,10 @@ class _CanEndpoint:
                     frame = mm.frame = can.Message(
                         arbitration_id=mm.wire_id, is_extended_id=mm.extended, data=payload,
                         is_fd=mm.fd, bitrate_switch=mm.fd and self._brs, check=False)
-                else:
-                    frame.data = bytearray(payload)
-                    frame.dlc = len(payload)
+                # immutable bytes: interfaces only read them, and the virtual bus's per-frame
+                # deepcopy takes bytes as they are (a bytearray costs it a full reconstruct)
+                frame.data = payload
+                frame.dlc = len(payload)
                 try:
                     send(frame, timeout=self._send_timeout)
                     h.frames_out += 1
