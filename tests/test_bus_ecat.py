@@ -316,22 +316,29 @@ def test_not_available_inputs_are_not_taken():
         bus.close(); fake.close()
 
 
-def test_thread_mode_slave_serves_a_separate_master():
-    img = _image("cia402_valve.yaml")
-    dev = EcatUdpSlave(img, port=0, watchdog_ms=5000)
+@pytest.fixture
+def threaded_valve():
+    """A valve slave serving from its own thread, a master enabled against it, and the
+    slave's sensors set."""
+    dev = EcatUdpSlave(_image("cia402_valve.yaml"), port=0, watchdog_ms=5000)
     dev.start()
     bus = open_bus(f"ecat-udp:port={dev.address[1]},timeout_ms=500", "hydraulic_valve")
     try:
         bus.enable(timeout_s=10.0)
         dev.write_sensors({"p_a": 1.5e6, "position": 0.01}, 0.0)
-        for _ in range(10):
-            bus.write({"valve": 2.5}, 0.0)
-            got = bus.read(0.0)
-        assert got["p_a"].value == 1.5e6
-        assert dev.read_commands(0.0)["valve"].value == pytest.approx(2.5)
-        assert bus.health.lost_cycles == 0
+        yield bus, dev
     finally:
         bus.close(); dev.close()
+
+
+def test_thread_mode_slave_serves_a_separate_master(threaded_valve):
+    bus, dev = threaded_valve
+    for _ in range(10):
+        bus.write({"valve": 2.5}, 0.0)
+        got = bus.read(0.0)
+    assert got["p_a"].value == 1.5e6
+    assert dev.read_commands(0.0)["valve"].value == pytest.approx(2.5)
+    assert bus.health.lost_cycles == 0
 
 
 def test_enable_fails_clearly_without_a_slave():
@@ -475,21 +482,13 @@ def test_slave_in_a_separate_process():
         p.wait(timeout=30)
 
 
-def test_samples_carry_the_send_time_of_their_request():
+def test_samples_carry_the_send_time_of_their_request(threaded_valve):
     """A reply that waited in the socket (the master stalled between write and read) is as
     old as its request: the samples are stamped with the write's `now`, so the loop's max
     age check sees the stall."""
-    img = _image("cia402_valve.yaml")
-    dev = EcatUdpSlave(img, port=0, watchdog_ms=5000)
-    dev.start()
-    bus = open_bus(f"ecat-udp:port={dev.address[1]},timeout_ms=500", "hydraulic_valve")
-    try:
-        bus.enable(timeout_s=10.0)
-        dev.write_sensors({"p_a": 1.5e6, "position": 0.01}, 0.0)
-        bus.write({"valve": 1.0}, 10.0)
-        got = bus.read(10.4)                       # 400 ms later
-        assert got["p_a"].stamp == 10.0
-        got = bus.read(11.0)                       # nothing in flight: exchanged now
-        assert got["p_a"].stamp == 11.0
-    finally:
-        bus.close(); dev.close()
+    bus, _ = threaded_valve
+    bus.write({"valve": 1.0}, 10.0)
+    got = bus.read(10.4)                       # 400 ms later
+    assert got["p_a"].stamp == 10.0
+    got = bus.read(11.0)                       # nothing in flight: exchanged now
+    assert got["p_a"].stamp == 11.0
