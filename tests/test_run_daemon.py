@@ -12,6 +12,8 @@ import yaml
 
 from grc_hil.cli import main
 
+from test_run_joystick_daemon import MAX_AGE_PERIODS, SAFETY, SLAVE_WATCHDOG_MS
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -100,13 +102,11 @@ def check_tracking(summary, states, rate, seconds, max_faults=0, statistic="rms"
 def test_daemon_and_emulator_close_the_loop_over_ecat_udp(tmp_path):
     port = free_udp_port()
     bus = f"ecat-udp:host=127.0.0.1,port={port}"
-    # the drive's fieldbus watchdog (default 100 ms), the sensors' max age (40 periods,
-    # 200 ms) and the lost-cycle streak (20 x 20 ms) above this machine's process stalls of
-    # up to ~100 ms: any of these faults
-    # (test_drive_faults_in_loop.py, test_safety_triggers.py) would end the tracking this
-    # test is about
-    summary, states = closed_loop(tmp_path, bus + ",watchdog_ms=1000", bus + ",timeout_ms=20",
-                                  max_age_periods=40, lost_streak=20)
+    # limits above this machine's process stalls, as in the joystick daemon tests: any of
+    # these faults would end the tracking this test is about
+    summary, states = closed_loop(tmp_path, f"{bus},watchdog_ms={SLAVE_WATCHDOG_MS}",
+                                  bus + ",timeout_ms=20", max_age_periods=MAX_AGE_PERIODS,
+                                  lost_streak=SAFETY["lost_streak"])
     check_tracking(summary, states, 200, 4.0)
 
 

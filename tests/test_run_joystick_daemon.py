@@ -205,15 +205,13 @@ def check_followed_and_deadman(states, target=TARGET, rate=RATE, a_max=A_MAX):
     return run
 
 
-def summary_of(daemon, faults=0):
-    """The daemon's --json summary; with `faults` (default 0) the number of faults of every
-    axis is checked, and a failure shows the daemon's log (which says why it faulted)."""
+def summary_of(daemon):
+    """The daemon's --json summary, after checking that no axis faulted (a failure shows the
+    daemon's log, which says why)."""
     out, _ = daemon.p.communicate(timeout=60)
     assert daemon.p.returncode == 0, "".join(daemon.lines)
     summary = json.loads(out)
-    if faults is not None:
-        assert all(n == faults for n in summary["faults"].values()), \
-            (summary["faults"], "".join(daemon.lines)[-4000:])
+    assert not any(summary["faults"].values()), (summary["faults"], "".join(daemon.lines)[-4000:])
     return summary
 
 
