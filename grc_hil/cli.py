@@ -12,8 +12,8 @@ import importlib
 import pkgutil
 import sys
 
-from . import __version__, commands
-from .errors import ConfigError, InputError
+from grc_hil import __version__, commands
+from grc_hil.errors import GrcHilError
 
 
 def _subcommands():
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args._run(args) or 0)
-    except (ConfigError, InputError) as exc:
+    except GrcHilError as exc:
         print(f"grc-hil {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

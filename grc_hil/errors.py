@@ -1,7 +1,16 @@
-"""Errors a user can act on: each names the file, the key path and what is wrong."""
+"""Errors a user can act on: each names the file, the key path and what is wrong.
+
+Every error the library raises on purpose derives from `GrcHilError`; the command line
+prints one as one line and exits 2. This module imports nothing from the project, so
+every layer may use it.
+"""
 
 
-class ConfigError(Exception):
+class GrcHilError(Exception):
+    """Base class of the errors grc-hil raises on purpose."""
+
+
+class ConfigError(GrcHilError):
     """A bad profile, config or input file. The CLI prints it as one line and exits 2."""
 
     def __init__(self, source: str, path: str, message: str):
@@ -12,5 +21,9 @@ class ConfigError(Exception):
         super().__init__(f"{where}: {message}")
 
 
-class InputError(Exception):
+class InputError(GrcHilError):
     """Bad command-line or runtime input that is not a config file (exit 2)."""
+
+
+class BusOpenError(InputError):
+    """A bus or device could not be opened (no such interface, no rights, no peer)."""

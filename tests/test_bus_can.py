@@ -26,12 +26,23 @@ def _pair(kind="electric_drive", extra=""):
 def drive():
     bus, dev, raw = _pair()
     yield bus, dev, raw
-    bus.close(); dev.close(); raw.shutdown()
+    bus.close()
+    dev.close()
+    raw.shutdown()
 
 
-SENSORS = {"position": 0.1234567, "velocity": -1.234567, "torque": 12.345, "i_a": 310.25,
-           "i_b": -150.125, "i_c": -160.125, "theta_e": 1.2345, "i_d": -0.5, "i_q": 401.0,
-           "current": 0.0}
+SENSORS = {
+    "position": 0.1234567,
+    "velocity": -1.234567,
+    "torque": 12.345,
+    "i_a": 310.25,
+    "i_b": -150.125,
+    "i_c": -160.125,
+    "theta_e": 1.2345,
+    "i_d": -0.5,
+    "i_q": 401.0,
+    "current": 0.0,
+}
 
 
 def test_values_flow_with_canonical_names_and_dbc_resolution(drive):
@@ -40,20 +51,36 @@ def test_values_flow_with_canonical_names_and_dbc_resolution(drive):
     got = bus.read(5.0)
     for k, v in SENSORS.items():
         assert got[k].value == pytest.approx(v, abs=1e-7 if k == "position" else 1e-3), k
-        assert got[k].stamp == 5.0                     # arrival stamp is the reader's now
+        assert got[k].stamp == 5.0  # arrival stamp is the reader's now
     bus.write({"u_d": -12.5, "u_q": 299.999}, 5.0)
     cmd = dev.read_commands(6.0)
     assert cmd["u_d"].value == pytest.approx(-12.5) and cmd["u_q"].value == pytest.approx(299.999)
-    assert "voltage" not in cmd                        # its message was not sent
+    assert "voltage" not in cmd  # its message was not sent
     assert bus.health.decode_errors == dev.health.decode_errors == 0
 
 
-@pytest.mark.parametrize("kind, sensors, command", [
-    ("hydraulic_valve", {"position": -0.05, "velocity": 0.2, "p_a": 12.5e6, "p_b": 3.4e6,
-                         "p_s": 20e6, "spool": 0.00045}, {"valve": -9.876}),
-    ("pneumatic_valve", {"position": 0.3, "velocity": -0.1, "acceleration": 12.5,
-                         "p_a": 6.0e5, "p_b": 2.1e5, "spool": -0.0011}, {"valve": 7.5}),
-])
+@pytest.mark.parametrize(
+    "kind, sensors, command",
+    [
+        (
+            "hydraulic_valve",
+            {"position": -0.05, "velocity": 0.2, "p_a": 12.5e6, "p_b": 3.4e6, "p_s": 20e6, "spool": 0.00045},
+            {"valve": -9.876},
+        ),
+        (
+            "pneumatic_valve",
+            {
+                "position": 0.3,
+                "velocity": -0.1,
+                "acceleration": 12.5,
+                "p_a": 6.0e5,
+                "p_b": 2.1e5,
+                "spool": -0.0011,
+            },
+            {"valve": 7.5},
+        ),
+    ],
+)
 def test_valve_dbcs_round_trip(kind, sensors, command):
     bus, dev, raw = _pair(kind)
     try:
@@ -63,10 +90,12 @@ def test_valve_dbcs_round_trip(kind, sensors, command):
             tol = 10 if k.startswith("p_") else 1e-6
             assert got[k].value == pytest.approx(v, abs=tol), k
         bus.write(command, 0.0)
-        (name, v), = command.items()
+        ((name, v),) = command.items()
         assert dev.read_commands(0.0)[name].value == pytest.approx(v, abs=1e-3)
     finally:
-        bus.close(); dev.close(); raw.shutdown()
+        bus.close()
+        dev.close()
+        raw.shutdown()
 
 
 def test_lockstep_without_sleeps(drive):
@@ -75,8 +104,19 @@ def test_lockstep_without_sleeps(drive):
         t = k * 1e-3
         bus.write({"u_d": 0.0, "u_q": k * 0.5}, t)
         assert dev.read_commands(t)["u_q"].value == pytest.approx(k * 0.5)
-        dev.write_sensors({"position": k * 1e-4, "velocity": 0.1, "i_a": 1.0, "i_b": 0.0,
-                           "i_c": -1.0, "theta_e": k * 0.1, "i_d": 0.0, "i_q": 1.0}, t)
+        dev.write_sensors(
+            {
+                "position": k * 1e-4,
+                "velocity": 0.1,
+                "i_a": 1.0,
+                "i_b": 0.0,
+                "i_c": -1.0,
+                "theta_e": k * 0.1,
+                "i_d": 0.0,
+                "i_q": 1.0,
+            },
+            t,
+        )
         got = bus.read(t)
         assert got["position"].value == pytest.approx(k * 1e-4, abs=1e-7)
         assert got["position"].stamp == t
@@ -96,12 +136,14 @@ def test_can_fd_single_frame(tmp_path):
     bus, dev, raw = _pair("electric_drive", ",fd=true")
     try:
         dev.write_sensors(SENSORS, 0.0)
-        assert dev.health.frames_out == 2                  # 32-byte sensor frame + heartbeat
+        assert dev.health.frames_out == 2  # 32-byte sensor frame + heartbeat
         got = bus.read(0.0)
         assert got["i_q"].value == pytest.approx(401.0)
         assert got["velocity"].value == pytest.approx(-1.234567, abs=1e-6)
     finally:
-        bus.close(); dev.close(); raw.shutdown()
+        bus.close()
+        dev.close()
+        raw.shutdown()
 
 
 def test_multi_axis_id_offset_keeps_axes_apart():
@@ -115,7 +157,7 @@ def test_multi_axis_id_offset_keeps_axes_apart():
         d1.write_sensors({"position": 0.2}, 0.0)
         assert b0.read(0.0)["position"].value == pytest.approx(0.1)
         assert b1.read(0.0)["position"].value == pytest.approx(0.2)
-        assert b0.health.unknown_ids > 0                   # the other axis' frames: counted only
+        assert b0.health.unknown_ids > 0  # the other axis' frames: counted only
         b1.write({"u_d": 0.0, "u_q": 5.0}, 0.0)
         assert "u_q" not in d0.read_commands(0.0)
         assert d1.read_commands(0.0)["u_q"].value == 5.0
@@ -126,11 +168,13 @@ def test_multi_axis_id_offset_keeps_axes_apart():
 
 def test_id_offset_outside_the_id_range_is_a_config_error():
     from grc_hil.errors import ConfigError
+
     with pytest.raises(ConfigError, match="id_offset"):
         open_bus("virtual:channel=x,id_offset=0x700", "electric_drive")
 
 
 # -- bad input -------------------------------------------------------------------------
+
 
 def _send(raw, arb, data, **kw):
     raw.send(can.Message(arbitration_id=arb, data=bytes(data), is_extended_id=False, **kw))
@@ -140,8 +184,8 @@ def test_wrong_dlc_unknown_id_error_and_remote_frames_are_counted(drive):
     bus, dev, raw = drive
     dev.write_sensors({"position": 0.5}, 0.0)
     bus.read(0.0)
-    _send(raw, 0x180, b"\x01\x02\x03")                     # DRIVE_POSITION with DLC 3
-    _send(raw, 0x555, b"\x00" * 8)                         # nobody's ID
+    _send(raw, 0x180, b"\x01\x02\x03")  # DRIVE_POSITION with DLC 3
+    _send(raw, 0x555, b"\x00" * 8)  # nobody's ID
     raw.send(can.Message(arbitration_id=0x180, is_error_frame=True, is_extended_id=False))
     raw.send(can.Message(arbitration_id=0x180, is_remote_frame=True, dlc=8, is_extended_id=False))
     got = bus.read(1.0)
@@ -157,25 +201,26 @@ def test_out_of_range_and_not_available_codes_are_never_taken(drive):
     dev.write_sensors({"position": 0.5, "theta_e": 1.0}, 0.0)
     bus.read(0.0)
     # theta_e raw 65000 = 6.5 rad > max 6.2832; position is the not-available code
-    _send(raw, 0x180, m.encode({"position": -214.7483648, "theta_e": 6.5, "position_counter": 7},
-                               strict=False))
+    _send(
+        raw, 0x180, m.encode({"position": -214.7483648, "theta_e": 6.5, "position_counter": 7}, strict=False)
+    )
     got = bus.read(1.0)
     assert bus.health.out_of_range == 1
     assert bus.health.extra["not_available"] >= 1
     assert got["position"].value == pytest.approx(0.5) and got["theta_e"].value == pytest.approx(1.0)
-    assert got["theta_e"].stamp == 0.0                      # last good value keeps its age
+    assert got["theta_e"].stamp == 0.0  # last good value keeps its age
 
 
 def test_counter_repeat_means_frozen_sender_and_skip_is_counted(drive):
-    bus, dev, raw = drive
+    bus, _dev, raw = drive
     m = load_dbc(os.path.join(drivers_dir(), "electric_drive.dbc")).get_message_by_name("DRIVE_POSITION")
-    enc = lambda p, c: m.encode({"position": p, "theta_e": 0.0, "position_counter": c})  # noqa: E731
+    enc = lambda p, c: m.encode({"position": p, "theta_e": 0.0, "position_counter": c})
     _send(raw, 0x180, enc(0.1, 3))
     assert bus.read(1.0)["position"].value == pytest.approx(0.1)
-    _send(raw, 0x180, enc(0.2, 3))                          # same counter: stale
+    _send(raw, 0x180, enc(0.2, 3))  # same counter: stale
     assert bus.read(2.0)["position"].stamp == 1.0
     assert bus.health.extra["counter_repeats"] == 1
-    _send(raw, 0x180, enc(0.3, 6))                          # two frames missing
+    _send(raw, 0x180, enc(0.3, 6))  # two frames missing
     assert bus.read(3.0)["position"].value == pytest.approx(0.3)
     assert bus.health.extra["counter_skips"] == 1
 
@@ -189,10 +234,12 @@ def test_garbage_burst_is_drained_bounded_and_counted():
             _send(raw, (i * 37) % 0x800, bytes((i * 7 + j) % 256 for j in range(i % 9)))
         bus.read(0.0)
         assert bus.health.frames_in == 100 and bus.health.extra["drain_limit_hits"] == 1
-        bus.read(0.0); bus.read(0.0)
+        bus.read(0.0)
+        bus.read(0.0)
         assert bus.health.frames_in == 250
     finally:
-        bus.close(); raw.shutdown()
+        bus.close()
+        raw.shutdown()
 
 
 def test_device_clamps_out_of_range_commands_and_counts():
@@ -206,13 +253,15 @@ def test_device_clamps_out_of_range_commands_and_counts():
         assert dev.read_commands(1.0)["valve"].value == 10.0
         assert dev.health.extra["not_available"] == 1
     finally:
-        bus.close(); dev.close(); raw.shutdown()
+        bus.close()
+        dev.close()
+        raw.shutdown()
 
 
 def test_controller_refuses_non_finite_and_unencodable_commands(drive):
     bus, dev, _ = drive
     bus.write({"u_d": math.nan, "u_q": 1.0}, 0.0)
-    bus.write({"u_d": 0.0, "u_q": 5000.0}, 0.0)            # beyond what CMD_DQ carries
+    bus.write({"u_d": 0.0, "u_q": 5000.0}, 0.0)  # beyond what CMD_DQ carries
     bus.write({"voltage": math.inf}, 0.0)
     assert bus.health.extra["refused_commands"] == 3 and bus.health.frames_out == 0
     assert dev.read_commands(0.0) == {}
@@ -259,7 +308,7 @@ def test_joystick_dbc_if_shipped():
         pytest.skip("drivers/j1939_joystick.dbc not shipped")
     db = load_dbc(path)
     assert any((m.frame_id >> 8) & 0x3FFFF == 0xFDD6 for m in db.messages)
-    bus, dev, raw = _pair("joystick")                     # its node is spelt "Controller"
+    bus, dev, raw = _pair("joystick")  # its node is spelt "Controller"
     try:
         name = next(n for n in dev.signals_out if "X_Axis_Position" in n)
         sig = next(sg for m in db.messages for sg in m.signals if sg.name == name)
@@ -267,4 +316,6 @@ def test_joystick_dbc_if_shipped():
         dev.write_sensors({name: v}, 0.0)
         assert bus.read(0.0)[name].value == pytest.approx(v, abs=sig.scale)
     finally:
-        bus.close(); dev.close(); raw.shutdown()
+        bus.close()
+        dev.close()
+        raw.shutdown()

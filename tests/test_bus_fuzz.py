@@ -13,12 +13,12 @@ from hypothesis import strategies as st
 
 from grc_hil.bus import drivers_dir
 from grc_hil.bus.can import CanBus, CanDevice, load_dbc
-from grc_hil.bus.ecat import (LRW, Datagram, EcatUdpBus, EcatUdpSlave, FrameError, decode_frame,
-                              encode_frame)
+from grc_hil.bus.ecat import LRW, Datagram, EcatUdpBus, EcatUdpSlave, FrameError, decode_frame, encode_frame
 from grc_hil.bus.image import load_image
 
-SETTINGS = settings(max_examples=150, deadline=None,
-                    suppress_health_check=[HealthCheck.function_scoped_fixture])
+SETTINGS = settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 DBCS = ("electric_drive.dbc", "electric_drive_fd.dbc", "hydraulic_valve.dbc", "pneumatic_valve.dbc")
 IMAGES = ("cia402_drive.yaml", "cia402_valve.yaml", "cia402_pneumatic_valve.yaml")
 
@@ -41,9 +41,15 @@ def _ranges(db):
     return {s.name: (s.minimum, s.maximum) for m in db.messages for s in m.signals}
 
 
-frames = st.lists(st.tuples(st.integers(0, 0x7FF), st.binary(max_size=64), st.booleans(),
-                            st.sampled_from(["data", "data", "data", "error", "remote"])),
-                  max_size=40)
+frames = st.lists(
+    st.tuples(
+        st.integers(0, 0x7FF),
+        st.binary(max_size=64),
+        st.booleans(),
+        st.sampled_from(["data", "data", "data", "error", "remote"]),
+    ),
+    max_size=40,
+)
 
 
 MULTITURN = {"position"}  # GrcMultiTurn in every device DBC
@@ -52,8 +58,10 @@ MULTITURN = {"position"}  # GrcMultiTurn in every device DBC
 @pytest.mark.parametrize("dbc", DBCS)
 @pytest.mark.parametrize("cls", [CanBus, CanDevice])
 @SETTINGS
-@given(batch=frames, near=st.lists(st.tuples(st.integers(0, 15), st.binary(min_size=8, max_size=32)),
-                                   max_size=20))
+@given(
+    batch=frames,
+    near=st.lists(st.tuples(st.integers(0, 15), st.binary(min_size=8, max_size=32)), max_size=20),
+)
 def test_can_decoders_take_only_values_inside_the_dbc_range(dbc, cls, batch, near):
     db = load_dbc(os.path.join(drivers_dir(), dbc))
     ranges = _ranges(db)
@@ -61,14 +69,29 @@ def test_can_decoders_take_only_values_inside_the_dbc_range(dbc, cls, batch, nea
     q = _QueueBus()
     end = cls(q, db, fd=any(m.is_fd for m in db.messages))
     for arb, data, fd, kind in batch:
-        q.q.append(can.Message(arbitration_id=arb, data=data if kind == "data" else b"",
-                               is_fd=fd, is_error_frame=kind == "error",
-                               is_remote_frame=kind == "remote", is_extended_id=False, check=False))
+        q.q.append(
+            can.Message(
+                arbitration_id=arb,
+                data=data if kind == "data" else b"",
+                is_fd=fd,
+                is_error_frame=kind == "error",
+                is_remote_frame=kind == "remote",
+                is_extended_id=False,
+                check=False,
+            )
+        )
     # frames with known IDs and the right length: they get past the DLC check
     for i, data in near:
         m = db.messages[i % len(ids)]
-        q.q.append(can.Message(arbitration_id=m.frame_id, data=(data * 8)[:m.length],
-                               is_fd=m.is_fd, is_extended_id=False, check=False))
+        q.q.append(
+            can.Message(
+                arbitration_id=m.frame_id,
+                data=(data * 8)[: m.length],
+                is_fd=m.is_fd,
+                is_extended_id=False,
+                check=False,
+            )
+        )
     out = end.read(0.0) if cls is CanBus else end.read_commands(0.0)
     h = end.health
     assert h.frames_in == len(batch) + len(near)
@@ -81,9 +104,27 @@ def test_can_decoders_take_only_values_inside_the_dbc_range(dbc, cls, batch, nea
 
 
 @SETTINGS
-@given(values=st.dictionaries(st.sampled_from(["position", "velocity", "torque", "i_a", "i_b", "i_c",
-                                               "theta_e", "i_d", "i_q", "current", "bogus"]),
-                              st.floats(allow_nan=True, allow_infinity=True), max_size=11))
+@given(
+    values=st.dictionaries(
+        st.sampled_from(
+            [
+                "position",
+                "velocity",
+                "torque",
+                "i_a",
+                "i_b",
+                "i_c",
+                "theta_e",
+                "i_d",
+                "i_q",
+                "current",
+                "bogus",
+            ]
+        ),
+        st.floats(allow_nan=True, allow_infinity=True),
+        max_size=11,
+    )
+)
 def test_can_device_encodes_anything_and_the_controller_reads_it_back_in_range(values):
     db = load_dbc(os.path.join(drivers_dir(), "electric_drive.dbc"))
     ranges = _ranges(db)
@@ -111,14 +152,26 @@ def test_ecat_frame_decoder_raises_only_frame_error(buf):
         dgs = decode_frame(buf)
     except FrameError:
         return
-    assert encode_frame(dgs) == buf[:2 + sum(12 + len(d.data) for d in dgs)]
+    assert encode_frame(dgs) == buf[: 2 + sum(12 + len(d.data) for d in dgs)]
 
 
 @SETTINGS
-@given(dgs=st.lists(st.builds(Datagram, st.integers(0, 14), st.integers(0, 255),
-                              st.integers(0, 0xFFFFFFFF), st.binary(max_size=100),
-                              st.integers(0, 0xFFFF), st.integers(0, 0xFFFF), st.booleans()),
-                    min_size=1, max_size=8))
+@given(
+    dgs=st.lists(
+        st.builds(
+            Datagram,
+            st.integers(0, 14),
+            st.integers(0, 255),
+            st.integers(0, 0xFFFFFFFF),
+            st.binary(max_size=100),
+            st.integers(0, 0xFFFF),
+            st.integers(0, 0xFFFF),
+            st.booleans(),
+        ),
+        min_size=1,
+        max_size=8,
+    )
+)
 def test_ecat_frames_round_trip(dgs):
     assert decode_frame(encode_frame(dgs)) == dgs
 
@@ -133,9 +186,11 @@ def sockets():
 
 @pytest.mark.parametrize("name", IMAGES)
 @SETTINGS
-@given(payloads=st.lists(st.one_of(st.binary(max_size=120), st.binary(min_size=1, max_size=80)),
-                         max_size=8),
-       cws=st.lists(st.integers(0, 0xFFFF), max_size=8), data=st.data())
+@given(
+    payloads=st.lists(st.one_of(st.binary(max_size=120), st.binary(min_size=1, max_size=80)), max_size=8),
+    cws=st.lists(st.integers(0, 0xFFFF), max_size=8),
+    data=st.data(),
+)
 def test_ecat_slave_never_applies_a_command_outside_the_image(name, sockets, payloads, cws, data):
     img = load_image(os.path.join(drivers_dir(), name))
     dev = EcatUdpSlave(img, port=0)
@@ -149,8 +204,9 @@ def test_ecat_slave_never_applies_a_command_outside_the_image(name, sockets, pay
             struct.pack_into("<H", out, 0, cw)
             if data.draw(st.booleans()):
                 struct.pack_into("<b", out, 2, img.mode)
-            dev._handle(encode_frame([Datagram(LRW, 0, img.logical_address,
-                                               bytes(out) + bytes(img.in_size))]), peer)
+            dev._handle(
+                encode_frame([Datagram(LRW, 0, img.logical_address, bytes(out) + bytes(img.in_size))]), peer
+            )
             for e in img.out_signals:
                 s = dev.read_commands(0.0)[e.name]
                 assert e.lo <= s.value <= e.hi
@@ -173,19 +229,22 @@ def test_ecat_master_never_takes_an_input_outside_the_image(name, replies, input
             bus._handle(r, peer, 0.0)
         raw_in = inputs.draw(st.binary(min_size=img.in_size, max_size=img.in_size))
         wkc = inputs.draw(st.sampled_from([3, 3, 0, 1, 2, 7]))
-        frame = encode_frame([Datagram(LRW, bus._pending or 0, img.logical_address,
-                                       bytes(img.out_size) + raw_in, wkc=wkc)])
+        frame = encode_frame(
+            [Datagram(LRW, bus._pending or 0, img.logical_address, bytes(img.out_size) + raw_in, wkc=wkc)]
+        )
         bus._handle(frame, peer, 0.0)
         for e in img.in_signals:
             s = bus._codec.samples.get(e.name)
             if s is not None:
                 assert math.isfinite(s.value) and e.lo - abs(e.scale) <= s.value <= e.hi + abs(e.scale)
     finally:
-        bus.close(); fake.close()
+        bus.close()
+        fake.close()
 
 
 def _messages():
     from grc_hil.bus.can import _FastCodec
+
     out = []
     for name in DBCS:
         for m in load_dbc(os.path.join(drivers_dir(), name)).messages:

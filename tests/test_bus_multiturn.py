@@ -20,13 +20,20 @@ def test_unwrap_is_continuous_across_many_wraps_both_ways():
 def test_a_corrupt_value_mid_range_is_not_taken_for_a_wrap():
     u = MultiTurn(-5.0, 10.0)
     assert u(4.0) == 4.0
-    assert u(-0.5) == -0.5          # a jump inside the range stays a jump, never a turn
+    assert u(-0.5) == -0.5  # a jump inside the range stays a jump, never a turn
     assert u(4.5) == 4.5
-    assert u(-4.8) == pytest.approx(5.2)   # top quarter → bottom quarter: one turn
+    assert u(-4.8) == pytest.approx(5.2)  # top quarter → bottom quarter: one turn
 
 
-@pytest.mark.parametrize("bus,kind", [("virtual", "hda_motor_valve"), ("ecat-udp", "hda_motor_valve"),
-                                      ("virtual", "pmsm_rotary"), ("ecat-udp", "pmsm_rotary")])
+@pytest.mark.parametrize(
+    "bus,kind",
+    [
+        ("virtual", "hda_motor_valve"),
+        ("ecat-udp", "hda_motor_valve"),
+        ("virtual", "pmsm_rotary"),
+        ("ecat-udp", "pmsm_rotary"),
+    ],
+)
 def test_position_beyond_the_32_bit_range_stays_continuous(bus, kind):
     class P:  # what open_lockstep_pair reads of a profile
         pass

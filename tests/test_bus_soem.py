@@ -81,7 +81,9 @@ def test_soem_bus_sequences_the_drive_and_counts_wkc():
     out = img.unpack_outputs(fake.slaves[0].output)
     assert out[img.out_index("u_q")] == 120000
     fake.wkc = 1
-    bus.write({}, 0.0); bus.read(0.0)
+    bus.write({}, 0.0)
+    bus.read(0.0)
     fake.wkc = 0
-    bus.write({}, 0.0); bus.read(0.0)
+    bus.write({}, 0.0)
+    bus.read(0.0)
     assert bus.health.wkc_errors == 1 and bus.health.lost_cycles == 1

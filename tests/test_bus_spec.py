@@ -28,27 +28,31 @@ def test_ecat_and_inproc_specs():
 
 
 def test_mapping_form_from_a_profile():
-    s = parse_spec({"kind": "can", "interface": "virtual", "channel": "grc0",
-                    "dbc": "drivers/electric_drive.dbc"})
+    s = parse_spec(
+        {"kind": "can", "interface": "virtual", "channel": "grc0", "dbc": "drivers/electric_drive.dbc"}
+    )
     assert s.kind == "can" and s.options["interface"] == "virtual"
     assert parse_spec({"interface": "virtual"}).kind == "can"
     assert parse_spec({"kind": "ecat-udp", "port": 0}).options["port"] == 0
 
 
-@pytest.mark.parametrize("spec, key, words", [
-    ("bogus:channel=x", "kind", "unknown bus kind 'bogus'"),
-    ("virtual:channel", "channel", "expected KEY=VALUE"),
-    ("virtual:channel=a,channel=b", "channel", "given twice"),
-    ("ecat-udp:port=abc", "port", "must be an integer"),
-    ("ecat-udp:port=70000", "port", "0..65535"),
-    ("ecat-udp:timeout_ms=0", "timeout_ms", "> 0"),
-    ("socketcan:fd=maybe", "fd", "true or false"),
-    ("udp_multicast:channel=x", "interface", "not supported"),
-    ("can:channel=x", "interface", "needs interface"),
-    ("can:interface=nosuch", "interface", "unknown python-can interface"),
-    ("", "", "empty bus spec"),
-    ("virtual:a=1,,b=2", "", "empty item"),
-])
+@pytest.mark.parametrize(
+    "spec, key, words",
+    [
+        ("bogus:channel=x", "kind", "unknown bus kind 'bogus'"),
+        ("virtual:channel", "channel", "expected KEY=VALUE"),
+        ("virtual:channel=a,channel=b", "channel", "given twice"),
+        ("ecat-udp:port=abc", "port", "must be an integer"),
+        ("ecat-udp:port=70000", "port", "0..65535"),
+        ("ecat-udp:timeout_ms=0", "timeout_ms", "> 0"),
+        ("socketcan:fd=maybe", "fd", "true or false"),
+        ("udp_multicast:channel=x", "interface", "not supported"),
+        ("can:channel=x", "interface", "needs interface"),
+        ("can:interface=nosuch", "interface", "unknown python-can interface"),
+        ("", "", "empty bus spec"),
+        ("virtual:a=1,,b=2", "", "empty item"),
+    ],
+)
 def test_bad_specs_name_what_is_wrong(spec, key, words):
     with pytest.raises(ConfigError) as ei:
         parse_spec(spec)
@@ -85,7 +89,8 @@ def test_open_bus_both_sides_on_virtual():
         b.write({"u_d": 1.0, "u_q": 2.0}, 0.0)
         assert d.read_commands(0.0)["u_q"].value == 2.0
     finally:
-        b.close(); d.close()
+        b.close()
+        d.close()
 
 
 def test_open_bus_rejects_bad_side_and_missing_device():
@@ -115,12 +120,13 @@ def test_inproc_named_links_connect_separately_opened_sides():
         assert d.read_commands(0.2)["valve"].value == 1.5
         assert other.read_commands(0.2) == {}
     finally:
-        release("axis7"); release("axis8")
+        release("axis7")
+        release("axis8")
 
 
 def test_lockstep_pairs_get_private_channels():
     b1, d1, s1 = open_lockstep_pair(None, "virtual", "electric_drive")
-    b2, d2, s2 = open_lockstep_pair(None, "virtual", "electric_drive")
+    b2, d2, _s2 = open_lockstep_pair(None, "virtual", "electric_drive")
     try:
         assert s1 is None
         d1.write_sensors({"position": 0.25}, 0.0)
@@ -134,6 +140,7 @@ def test_lockstep_pairs_get_private_channels():
 def test_pysoem_guard():
     try:
         import pysoem  # noqa: F401
+
         pytest.skip("pysoem is installed; the guard only matters without it")
     except ImportError:
         pass

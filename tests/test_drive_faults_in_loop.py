@@ -24,15 +24,16 @@ import os
 import time
 
 import pytest
+from test_loop_core import FakeController, make_axis
+from test_run_joystick_daemon import procs  # noqa: F401  (fixture)
+from test_safety_triggers import Driver
 
 from grc_hil.bus import cia402, drivers_dir, open_bus
 from grc_hil.bus.ecat import EcatUdpBus, EcatUdpSlave
 from grc_hil.bus.image import load_image
-from grc_hil.loop import FakeClock, ListSink, Loop, LoopConfig
-
-from test_loop_core import FakeController, make_axis
-from test_safety_triggers import Driver
-from test_run_joystick_daemon import procs  # noqa: F401  (fixture)
+from grc_hil.runtime.clock import FakeClock
+from grc_hil.runtime.handoff import ListSink
+from grc_hil.runtime.loop import Loop, LoopConfig
 
 SENSORS = {"position": 0.01, "velocity": 0.0}
 
@@ -48,8 +49,10 @@ class Rig(Driver):
         self.bus = EcatUdpBus(img, port=self.dev.address[1], timeout_ms=500)
         self.ctl = FakeController()
         self.ctl.output = [3.0]
-        super().__init__([make_axis("d", bus=self.bus, controller=self.ctl, safe=0.0,
-                                    max_age=1.0)], reset_wait_s=reset_wait_s)
+        super().__init__(
+            [make_axis("d", bus=self.bus, controller=self.ctl, safe=0.0, max_age=1.0)],
+            reset_wait_s=reset_wait_s,
+        )
 
     def column(self, key):
         return [r["axes"]["d"][key] for r in self.sink.of("cycle")]
@@ -70,6 +73,7 @@ def rig():
         r = Rig(**kw)
         made.append(r)
         return r
+
     yield make
     for r in made:
         r.close()
@@ -90,19 +94,19 @@ def test_axis_waits_in_init_until_the_drive_is_enabled_then_runs(rig):
     _at(r, 39, lambda: seen.__setitem__("applied", _applied(r)))
     r.run(40)
     states = r.column("state")
-    assert states[0] == "INIT"                      # first exchange: drive Switch on disabled
+    assert states[0] == "INIT"  # first exchange: drive Switch on disabled
     assert "RUNNING" in states
-    assert states.index("RUNNING") >= 3             # disabled -> ready -> switched on -> enabled
+    assert states.index("RUNNING") >= 3  # disabled -> ready -> switched on -> enabled
     assert "FAULT" not in states
     assert r.dev.sm.state == cia402.OPERATION_ENABLED
-    assert seen["applied"] == pytest.approx(3.0)    # the controller's command reaches the drive
+    assert seen["applied"] == pytest.approx(3.0)  # the controller's command reaches the drive
 
 
 def _trip_watchdog(r):
     r.dev.watchdog = 0.02
-    r.dev.check_watchdog(time.monotonic())          # arms on the last frame...
+    r.dev.check_watchdog(time.monotonic())  # arms on the last frame...
     time.sleep(0.05)
-    r.dev.check_watchdog(time.monotonic())          # ...and 50 ms without one trips it
+    r.dev.check_watchdog(time.monotonic())  # ...and 50 ms without one trips it
     r.dev.watchdog = 60.0
 
 
@@ -116,7 +120,7 @@ def test_a_drive_fault_latches_device_fault_with_the_error_code(rig, how):
     assert states[29] == "RUNNING"
     # the reply in flight was made before the fault: the next exchange carries it
     assert states[31] == "FAULT"
-    assert set(states[31:]) == {"FAULT"}            # latched: the drive stays faulted
+    assert set(states[31:]) == {"FAULT"}  # latched: the drive stays faulted
     f = r.loop.axis_fault("d")
     assert f.code == "device_fault" and f"{code:#06x}" in f.text, f
     assert r.bus.health.extra["drive_state"] == cia402.FAULT
@@ -126,13 +130,14 @@ def test_a_drive_that_switches_itself_off_latches_drive_disabled(rig):
     r = rig()
 
     def switched_off():
-        with r.dev._lock:     # its quick stop ramp done (option code 2), or its STO input
+        with r.dev._lock:  # its quick stop ramp done (option code 2), or its STO input
             r.dev.sm.state = cia402.SWITCH_ON_DISABLED
+
     _at(r, 30, switched_off)
     r.run(40)
     states = r.column("state")
     assert states[29] == "RUNNING" and states[31] == "FAULT"
-    assert set(states[31:]) == {"FAULT"}            # even though the master enables it again
+    assert set(states[31:]) == {"FAULT"}  # even though the master enables it again
     f = r.loop.axis_fault("d")
     assert f.code == "drive_disabled" and cia402.SWITCH_ON_DISABLED in f.text, f
 
@@ -149,23 +154,25 @@ def test_reset_asks_the_drive_for_a_fault_reset_and_waits_for_it(rig):
     states = r.column("state")
     assert set(states[31:41]) == {"FAULT"}
     assert states[-1] == "RUNNING"
-    assert r.events("device_reset")                 # the loop asked the drive
+    assert r.events("device_reset")  # the loop asked the drive
     assert seen["applied"] == pytest.approx(3.0)
 
 
 def test_reset_is_refused_with_the_reason_when_the_drive_stays_faulted(rig):
-    r = rig(reset_wait_s=0.02)                      # 20 cycles of the fake 1 kHz clock
+    r = rig(reset_wait_s=0.02)  # 20 cycles of the fake 1 kHz clock
     seen = {}
 
     def broken_for_good():
         orig = r.dev.sm.process
 
-        def process(cw):                            # re-enters Fault after every reset
+        def process(cw):  # re-enters Fault after every reset
             orig(cw)
             if r.dev.sm.state not in (cia402.FAULT, cia402.FAULT_REACTION):
                 r.dev.sm.fault(0x2310)
+
         r.dev.sm.process = process
         r.dev.inject_fault(0x2310)
+
     _at(r, 30, broken_for_good)
     _at(r, 40, lambda: seen.__setitem__("fut", r.loop.request_reset("d")))
     _at(r, 99, lambda: seen.__setitem__("applied", _applied(r)))
@@ -174,7 +181,7 @@ def test_reset_is_refused_with_the_reason_when_the_drive_stays_faulted(rig):
     assert not ok
     assert "reset refused" in text and "0x2310" in text, text
     assert set(r.column("state")[31:]) == {"FAULT"}
-    assert seen["applied"] == 0.0                   # safe output all along
+    assert seen["applied"] == 0.0  # safe output all along
 
 
 # -- CAN: the GrcFault signal ------------------------------------------------------------------
@@ -192,7 +199,7 @@ def test_can_fault_code_sets_and_clears_drive_fault(kind):
     bus, dev = _can_pair(kind)
     try:
         assert dev.fault_signals == ("fault_code",)
-        dev.write_sensors({"position": 0.1}, 0.0)           # fault_code not given: sent as 0
+        dev.write_sensors({"position": 0.1}, 0.0)  # fault_code not given: sent as 0
         bus.read(0.0)
         assert bus.read(0.0)["fault_code"].value == 0
         assert not bus.health.extra.get("drive_fault")
@@ -201,18 +208,19 @@ def test_can_fault_code_sets_and_clears_drive_fault(kind):
         assert bus.health.extra["drive_fault"] == "fault_code 0x2310"
         dev.write_sensors({"position": 0.1, "fault_code": float("nan")}, 2.0)  # not available
         bus.read(2.0)
-        assert bus.health.extra["drive_fault"] == "fault_code 0x2310"           # kept
+        assert bus.health.extra["drive_fault"] == "fault_code 0x2310"  # kept
         dev.write_sensors({"position": 0.1, "fault_code": 0}, 3.0)
         bus.read(3.0)
         assert bus.health.extra["drive_fault"] == 0
     finally:
-        bus.close(); dev.close()
+        bus.close()
+        dev.close()
 
 
 def test_emulator_reports_its_command_timeout_as_a_fault_code_after_commands_came():
-    from grc_hil.emulator import ERR_COMMAND_TIMEOUT, Emulator
+    from grc_hil.emulation.emulator import ERR_COMMAND_TIMEOUT, Emulator
 
-    class Still:                                            # a plant that does nothing
+    class Still:  # a plant that does nothing
         def step(self, u, dt):
             self.u = u
 
@@ -222,23 +230,24 @@ def test_emulator_reports_its_command_timeout_as_a_fault_code_after_commands_cam
     bus, dev = _can_pair()
     try:
         emu = Emulator(Still(), dev, {"valve": 0.0}, period=0.01, watchdog_s=0.05)
-        emu.cycle(0.0)                                      # no command yet: not a timeout
+        emu.cycle(0.0)  # no command yet: not a timeout
         bus.read(0.0)
         assert bus.health.extra.get("drive_fault", 0) == 0
         bus.write({"valve": 1.0}, 0.01)
         emu.cycle(0.01)
         bus.read(0.01)
         assert emu.applied == {"valve": 1.0} and bus.health.extra.get("drive_fault", 0) == 0
-        emu.cycle(0.2)                                      # 190 ms without a command
+        emu.cycle(0.2)  # 190 ms without a command
         bus.read(0.2)
         assert emu.applied == {"valve": 0.0}
         assert bus.health.extra["drive_fault"] == f"fault_code {ERR_COMMAND_TIMEOUT:#06x}"
         bus.write({"valve": 1.0}, 0.21)
         emu.cycle(0.21)
         bus.read(0.21)
-        assert bus.health.extra["drive_fault"] == 0         # the device recovered by itself
+        assert bus.health.extra["drive_fault"] == 0  # the device recovered by itself
     finally:
-        bus.close(); dev.close()
+        bus.close()
+        dev.close()
 
 
 def test_a_can_device_fault_latches_the_axis_in_the_loop():
@@ -247,8 +256,9 @@ def test_a_can_device_fault_latches_the_axis_in_the_loop():
     try:
         ctl = FakeController()
         ctl.output = [2.0]
-        axis = dataclasses.replace(make_axis("v", bus=bus, controller=ctl, max_age=1.0),
-                                   commands=["valve"], safe={"valve": 0.0})
+        axis = dataclasses.replace(
+            make_axis("v", bus=bus, controller=ctl, max_age=1.0), commands=["valve"], safe={"valve": 0.0}
+        )
         sink = ListSink()
         n = [0]
 
@@ -258,19 +268,26 @@ def test_a_can_device_fault_latches_the_axis_in_the_loop():
             dev.write_sensors({"position": 0.0, "velocity": 0.0, "fault_code": code}, 0.0)
             if n[0] == 30:
                 seen["valve"] = dev.read_commands(0.0)["valve"].value
+
         hook(None)
         n[0] = 0
-        loop = Loop([axis], LoopConfig(rate_hz=1000.0, spin_s=0.0), clock=FakeClock(start=1.0),
-                    sinks=[sink], idle_hooks=[hook])
+        loop = Loop(
+            [axis],
+            LoopConfig(rate_hz=1000.0, spin_s=0.0),
+            clock=FakeClock(start=1.0),
+            sinks=[sink],
+            idle_hooks=[hook],
+        )
         loop.run(max_cycles=30)
         states = [r["axes"]["v"]["state"] for r in sink.of("cycle")]
         assert states[19] == "RUNNING" and states[20] == "FAULT", states
         assert set(states[20:]) == {"FAULT"}
         f = loop.axis_fault("v")
         assert f.code == "device_fault" and "0x2310" in f.text, f
-        assert seen["valve"] == 0.0                         # the safe command since the fault
+        assert seen["valve"] == 0.0  # the safe command since the fault
     finally:
-        bus.close(); dev.close()
+        bus.close()
+        dev.close()
 
 
 # -- two processes: the daemon stalls past the drive's watchdog ---------------------------------
@@ -283,8 +300,15 @@ def test_a_stalled_daemon_faults_and_a_reset_brings_the_drive_back(tmp_path, pro
     import signal
     import socket
 
-    from test_run_joystick_daemon import (bus_of, free_port, mcap_messages, start_daemon,
-                                          start_emulator, wheel_profile, write_config)
+    from test_run_joystick_daemon import (
+        bus_of,
+        free_port,
+        mcap_messages,
+        start_daemon,
+        start_emulator,
+        wheel_profile,
+        write_config,
+    )
 
     prof = wheel_profile(tmp_path)
     port = free_port(socket.SOCK_DGRAM)
@@ -306,12 +330,12 @@ def test_a_stalled_daemon_faults_and_a_reset_brings_the_drive_back(tmp_path, pro
     d.p.communicate(timeout=60)
     assert d.p.returncode == 0, "".join(d.lines)
     text = "".join(d.lines)
-    assert "0x8130" in text, text[-3000:]                 # the drive's fieldbus watchdog code
+    assert "0x8130" in text, text[-3000:]  # the drive's fieldbus watchdog code
     assert "asking the device to clear its fault" in text, text[-3000:]
     modes = [s["mode"] for s in mcap_messages(log, "/grc/wheel/state")]
     first_fault = modes.index("FAULT")
     assert "RUNNING" in modes[:first_fault]
-    assert modes[first_fault:].count("RUNNING") >= 100    # running again after the reset
+    assert modes[first_fault:].count("RUNNING") >= 100  # running again after the reset
 
 
 def test_a_drive_left_in_fault_by_a_previous_run_latches_at_start_until_reset(tmp_path, procs):  # noqa: F811
@@ -321,8 +345,15 @@ def test_a_drive_left_in_fault_by_a_previous_run_latches_at_start_until_reset(tm
     import signal
     import socket
 
-    from test_run_joystick_daemon import (bus_of, free_port, mcap_messages, start_daemon,
-                                          start_emulator, wheel_profile, write_config)
+    from test_run_joystick_daemon import (
+        bus_of,
+        free_port,
+        mcap_messages,
+        start_daemon,
+        start_emulator,
+        wheel_profile,
+        write_config,
+    )
 
     prof = wheel_profile(tmp_path)
     port = free_port(socket.SOCK_DGRAM)
@@ -332,13 +363,13 @@ def test_a_drive_left_in_fault_by_a_previous_run_latches_at_start_until_reset(tm
     first.wait_for("ready")
     first.p.communicate(timeout=60)
     assert first.p.returncode == 0, "".join(first.lines)
-    time.sleep(0.5)                                       # > 100 ms: the drive's watchdog trips
+    time.sleep(0.5)  # > 100 ms: the drive's watchdog trips
     log = tmp_path / "second.mcap"
     d = start_daemon(procs, cfg, log, seconds=30)
     line = d.wait_for("-> FAULT")
     assert "INIT -> FAULT: device_fault" in line and "0x8130" in line, line
     time.sleep(0.5)
-    assert d.p.poll() is None                             # latched, and the loop goes on
+    assert d.p.poll() is None  # latched, and the loop goes on
     d.p.send_signal(signal.SIGUSR1)
     d.wait_for("FAULT -> READY")
     d.wait_for("ready")
@@ -347,5 +378,5 @@ def test_a_drive_left_in_fault_by_a_previous_run_latches_at_start_until_reset(tm
     d.p.communicate(timeout=60)
     assert d.p.returncode == 0, "".join(d.lines)
     modes = [s["mode"] for s in mcap_messages(log, "/grc/wheel/state")]
-    assert "RUNNING" not in modes[:modes.index("FAULT")]
-    assert modes[modes.index("FAULT"):].count("RUNNING") >= 100
+    assert "RUNNING" not in modes[: modes.index("FAULT")]
+    assert modes[modes.index("FAULT") :].count("RUNNING") >= 100

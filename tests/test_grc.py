@@ -5,27 +5,39 @@ import math
 import numpy as np
 import pytest
 
+from grc_hil.config.profile import parse_profile
 from grc_hil.control import make_controller
 from grc_hil.control.grc import chi_hat_step
 from grc_hil.control.saturation import sat, sat_coefficients
-from grc_hil.profile import parse_profile
 
 
-def chain_profile(kind="hda_cylinder", k=10.0, eps=1.0, gamma=0.001, delta=0.01, rate=1000.0,
-                  limits=1e9, chi0=0.0):
+def chain_profile(
+    kind="hda_cylinder", k=10.0, eps=1.0, gamma=0.001, delta=0.01, rate=1000.0, limits=1e9, chi0=0.0
+):
     n = 4 if kind in ("pmsm_linear", "pmsm_rotary", "hda_motor_valve", "pda_valve") else 3
-    real = {"pmsm_linear": (2, 3), "pmsm_rotary": (2, 3), "hda_motor_valve": (3,),
-            "pda_valve": (3,)}.get(kind, (2,))
+    real = {"pmsm_linear": (2, 3), "pmsm_rotary": (2, 3), "hda_motor_valve": (3,), "pda_valve": (3,)}.get(
+        kind, (2,)
+    )
     controls = {}
     ks = list(k) if isinstance(k, (list, tuple)) else [k] * n
     for v in range(n):
-        c = {"u_min": -limits, "u_max": limits, "k": ks[v], "eps": eps, "gamma": gamma,
-             "delta": delta, "unit": "-", "chi_hat0": chi0}
+        c = {
+            "u_min": -limits,
+            "u_max": limits,
+            "k": ks[v],
+            "eps": eps,
+            "gamma": gamma,
+            "delta": delta,
+            "unit": "-",
+            "chi_hat0": chi0,
+        }
         if v in real:
             c.update(command=f"c{v}", safe=0.0)
         controls[f"u{v}"] = c
     raw = {
-        "name": "test", "kind": kind, "rate_hz": rate,
+        "name": "test",
+        "kind": kind,
+        "rate_hz": rate,
         "signals": {f"s{j}": {"unit": "-", "max_age_ms": 10} for j in range(1, n + 1)},
         "states": {f"x{j}": {"name": f"x{j}", "unit": "-", "signal": f"s{j}"} for j in range(1, n + 1)},
         "controls": controls,
@@ -63,8 +75,8 @@ def test_control_signals_for_given_z():
     z1 = 0.3 - 0.1
     u0 = -g * z1
     z2 = -0.1 - 0.2 - u0
-    u1 = -g * z2 - z1          # eq. 21, v = 1
-    z3 = 0.7 - u1              # x3d = Sat(u1)
+    u1 = -g * z2 - z1  # eq. 21, v = 1
+    z3 = 0.7 - u1  # x3d = Sat(u1)
     u2 = -g * z3
     assert c.z == pytest.approx([z1, z2, z3])
     assert c.u == pytest.approx([u0, u1, u2])
@@ -75,7 +87,7 @@ def test_pmsm_d_axis_tracks_zero_through_its_own_input():
     p = chain_profile(kind="pmsm_linear", k=6.0, gamma=1e-9, delta=1e-9)
     c = make_controller("grc", p.control)
     uq, ud = c.update([0.0, 0.0, 0.0, 2.0], (0.0, 0.0, 0.0))
-    assert ud == pytest.approx(-3.0 * 2.0)   # z4 = i_d − 0
+    assert ud == pytest.approx(-3.0 * 2.0)  # z4 = i_d − 0
     assert uq == pytest.approx(0.0)
     assert p.control.commands == ("c2", "c3")
 

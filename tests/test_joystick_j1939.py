@@ -5,7 +5,8 @@ import os
 
 import can
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from grc_hil.errors import ConfigError
 from grc_hil.inputs.j1939 import PGN_BJM1, Bjm1Codec, J1939JoystickSource, can_id, parse_bus_spec, pgn_of
@@ -30,8 +31,9 @@ def tx(channel):
 
 
 def frame(data, sa=0x13, pgn=PGN_BJM1, extended=True):
-    return can.Message(arbitration_id=can_id(pgn, sa) if extended else 0x123, data=data,
-                       is_extended_id=extended)
+    return can.Message(
+        arbitration_id=can_id(pgn, sa) if extended else 0x123, data=data, is_extended_id=extended
+    )
 
 
 def test_codec_layout_against_hand_packed_bytes():
@@ -45,15 +47,18 @@ def test_codec_layout_against_hand_packed_bytes():
     assert CODEC.decode(CODEC.encode(0.5, -0.25, [True])) == d
 
 
-@pytest.mark.parametrize("raw,status", [
-    ({"X_Axis_Position": 0x3FE}, "error"),
-    ({"X_Axis_Position": 0x3FF}, "not_available"),
-    ({"X_Lever_Right_Pos_Pos_Status": 2}, "error"),
-    ({"X_Axis_Neutral_Pos_Status": 3}, "not_available"),
-    ({"X_Axis_Position": 1010}, "error"),                  # reserved range
-    ({"X_Lever_Left_Neg_Pos_Status": 1}, "error"),         # both sides at once
-    ({"X_Lever_Right_Pos_Pos_Status": 0}, "error"),        # deflected, no side
-])
+@pytest.mark.parametrize(
+    "raw,status",
+    [
+        ({"X_Axis_Position": 0x3FE}, "error"),
+        ({"X_Axis_Position": 0x3FF}, "not_available"),
+        ({"X_Lever_Right_Pos_Pos_Status": 2}, "error"),
+        ({"X_Axis_Neutral_Pos_Status": 3}, "not_available"),
+        ({"X_Axis_Position": 1010}, "error"),  # reserved range
+        ({"X_Lever_Left_Neg_Pos_Status": 1}, "error"),  # both sides at once
+        ({"X_Lever_Right_Pos_Pos_Status": 0}, "error"),  # deflected, no side
+    ],
+)
 def test_codec_error_codes(raw, status):
     d = CODEC.decode(CODEC.encode(0.7, 0.0, raw=raw))
     assert d.axis_status[0] == status and d.axes[0] == 0.0
@@ -64,7 +69,10 @@ def test_pgn_and_filter_helpers():
     assert pgn_of(0x0CFDD613) == 0xFDD6 and pgn_of(0x18FDD6A0) == 0xFDD6
     assert pgn_of(0x18EF1322) == 0xEF00  # PDU1: the PS byte is a destination
     assert parse_bus_spec("virtual:channel=joy,bitrate=250000") == {
-        "interface": "virtual", "channel": "joy", "bitrate": 250000}
+        "interface": "virtual",
+        "channel": "joy",
+        "bitrate": 250000,
+    }
     with pytest.raises(ConfigError, match="udp_multicast"):
         parse_bus_spec("udp_multicast:channel=239.0.0.1")
     with pytest.raises(ConfigError, match="key=value"):
@@ -74,10 +82,10 @@ def test_pgn_and_filter_helpers():
 def test_source_filters_pgn_and_source_address(tx, channel):
     src = J1939JoystickSource(f"virtual:channel={channel}", source_address=0x13)
     assert src.poll(0.0) is None
-    tx.send(frame(CODEC.encode(0.9), sa=0x22))                 # another joystick
-    tx.send(frame(CODEC.encode(0.9), pgn=0xFDD8))              # BJM2
-    tx.send(frame(b"\x00" * 8, extended=False))                # 11-bit frame
-    tx.send(frame(CODEC.encode(0.9)[:5]))                      # short payload
+    tx.send(frame(CODEC.encode(0.9), sa=0x22))  # another joystick
+    tx.send(frame(CODEC.encode(0.9), pgn=0xFDD8))  # BJM2
+    tx.send(frame(b"\x00" * 8, extended=False))  # 11-bit frame
+    tx.send(frame(CODEC.encode(0.9)[:5]))  # short payload
     assert src.poll(0.01) is None
     tx.send(frame(CODEC.encode(-0.3, 0.2, [False, True])))
     s = src.poll(0.02)
@@ -100,17 +108,30 @@ def _drive(ref, tx, payload_at, n, t0=0.0, period=10):
     return out
 
 
-@pytest.mark.parametrize("bad,reason", [
-    ({"X_Axis_Position": 0x3FE}, "error"), ({"X_Axis_Position": 0x3FF}, "not_available"),
-    ({"X_Lever_Right_Pos_Pos_Status": 3}, "not_available"),
-    ({"X_Axis_Neutral_Pos_Status": 2}, "error"), (None, "stale")])
+@pytest.mark.parametrize(
+    "bad,reason",
+    [
+        ({"X_Axis_Position": 0x3FE}, "error"),
+        ({"X_Axis_Position": 0x3FF}, "not_available"),
+        ({"X_Lever_Right_Pos_Pos_Status": 3}, "not_available"),
+        ({"X_Axis_Neutral_Pos_Status": 2}, "error"),
+        (None, "stale"),
+    ],
+)
 def test_deadman_paths_over_the_bus(tx, channel, bad, reason):
     """error / not-available codes and silence (None) each ramp ẋ_d to zero at a_max."""
     ref = build_joystick_reference(
-        {"kind": "joystick", "source": {"kind": "j1939", "bus": f"virtual:channel={channel}",
-                                        "source_address": "0x13"},
-         "axis": "x", "dead_band": 0.05, "v_max": 1.5, "a_max": 6.0, "deadman_ms": 100,
-         "enable_button": 0})
+        {
+            "kind": "joystick",
+            "source": {"kind": "j1939", "bus": f"virtual:channel={channel}", "source_address": "0x13"},
+            "axis": "x",
+            "dead_band": 0.05,
+            "v_max": 1.5,
+            "a_max": 6.0,
+            "deadman_ms": 100,
+            "enable_button": 0,
+        }
+    )
     ref.start(0.0)
     good = _drive(ref, tx, lambda t: CODEC.encode(0.0 if t < 0.05 else 1.0, 0, [True]), 600)
     assert good[-1][2] == pytest.approx(1.5) and ref.deadman is None
@@ -124,8 +145,10 @@ def test_deadman_paths_over_the_bus(tx, channel, bad, reason):
 
 
 def test_enable_button_released_over_the_bus(tx, channel):
-    ref = JoystickReference(J1939JoystickSource(f"virtual:channel={channel}"),
-                            ShaperParams(axis=1, v_max=1.0, a_max=4.0, enable_button=2))
+    ref = JoystickReference(
+        J1939JoystickSource(f"virtual:channel={channel}"),
+        ShaperParams(axis=1, v_max=1.0, a_max=4.0, enable_button=2),
+    )
     ref.start(0.0)
     _drive(ref, tx, lambda t: CODEC.encode(0, 0.0 if t < 0.05 else -1.0, [False, False, True]), 500)
     assert ref.sample(0.5)[1] == pytest.approx(-1.0)
@@ -153,7 +176,7 @@ def test_fuzz_bjm1_roundtrip(x, y, buttons):
     d = CODEC.decode(CODEC.encode(x, y, buttons))
     assert d.axes[0] == pytest.approx(round(abs(x) * 1000) / 1000 * (1 if x >= 0 else -1), abs=1e-12)
     assert d.axes[1] == pytest.approx(round(abs(y) * 1000) / 1000 * (1 if y >= 0 else -1), abs=1e-12)
-    assert d.buttons[:len(buttons)] == tuple(buttons)
+    assert d.buttons[: len(buttons)] == tuple(buttons)
 
 
 @pytest.mark.vcan

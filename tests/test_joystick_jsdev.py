@@ -4,11 +4,18 @@ import os
 import struct
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from grc_hil.errors import InputError
-from grc_hil.inputs.jsdev import (JS_EVENT_AXIS, JS_EVENT_BUTTON, JS_EVENT_INIT, JsDeviceSource,
-                                  JsEventParser, encode)
+from grc_hil.inputs.jsdev import (
+    JS_EVENT_AXIS,
+    JS_EVENT_BUTTON,
+    JS_EVENT_INIT,
+    JsDeviceSource,
+    JsEventParser,
+    encode,
+)
 from grc_hil.inputs.reference import JoystickReference
 from grc_hil.inputs.shaping import ShaperParams
 
@@ -56,11 +63,13 @@ def test_garbage_records_counted_and_ignored(pipe):
     src = JsDeviceSource(fd=r)
     os.write(w, init_events() + encode(300, 20000, JS_EVENT_AXIS, 0))
     before = src.poll(0.0)
-    junk = (encode(301, 32767, 0x04, 0)            # unknown type
-            + encode(302, 32767, 0x00, 0)          # no type bits
-            + encode(303, -32768, JS_EVENT_AXIS, 0)  # below the driver's range
-            + encode(304, 7, JS_EVENT_BUTTON, 1)   # a button is 0 or 1
-            + encode(305, 32767, JS_EVENT_AXIS, 200))  # no such axis
+    junk = (
+        encode(301, 32767, 0x04, 0)  # unknown type
+        + encode(302, 32767, 0x00, 0)  # no type bits
+        + encode(303, -32768, JS_EVENT_AXIS, 0)  # below the driver's range
+        + encode(304, 7, JS_EVENT_BUTTON, 1)  # a button is 0 or 1
+        + encode(305, 32767, JS_EVENT_AXIS, 200)
+    )  # no such axis
     os.write(w, junk)
     after = src.poll(0.01)
     assert after.axes == before.axes and after.buttons == before.buttons
@@ -105,7 +114,7 @@ def test_device_path_reopens_after_loss(tmp_path):
     os.write(w, init_events(1, 1))
     assert src.poll(0.0).axes == (0.0,)
     os.close(w)
-    assert src.poll(0.01).stamp == 0.0   # EOF: frozen stamp, device closed
+    assert src.poll(0.01).stamp == 0.0  # EOF: frozen stamp, device closed
     w = os.open(path, os.O_RDWR | os.O_NONBLOCK)
     os.write(w, init_events(1, 1) + encode(5, -32767, JS_EVENT_AXIS, 0))
     s = src.poll(0.2)  # reopened: fresh init events, then the change
@@ -123,7 +132,7 @@ def test_fuzz_parser_any_bytes_any_split(data, cuts):
     split = JsEventParser()
     pos = 0
     for c in cuts:
-        split.feed(data[pos:pos + c])
+        split.feed(data[pos : pos + c])
         pos += c
     split.feed(data[pos:])
     assert split.axes == whole.axes and split.buttons == whole.buttons
@@ -135,8 +144,17 @@ def test_fuzz_parser_any_bytes_any_split(data, cuts):
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 2**32 - 1), st.integers(-32767, 32767),
-                          st.sampled_from([1, 2, 0x81, 0x82]), st.integers(0, 15)), max_size=50))
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(0, 2**32 - 1),
+            st.integers(-32767, 32767),
+            st.sampled_from([1, 2, 0x81, 0x82]),
+            st.integers(0, 15),
+        ),
+        max_size=50,
+    )
+)
 def test_fuzz_valid_records_roundtrip(events):
     p = JsEventParser()
     p.feed(b"".join(struct.pack("<IhBB", t, v if ty & 2 else v & 1, ty, n) for t, v, ty, n in events))

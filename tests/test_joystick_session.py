@@ -9,8 +9,15 @@ import pytest
 
 from grc_hil.cli import main
 from grc_hil.errors import ConfigError
-from grc_hil.inputs import (FeedSample, FeedSource, FileJoystickSource, JoystickReference,
-                            build_joystick_reference, load_session, parse_joystick_config)
+from grc_hil.inputs import (
+    FeedSample,
+    FeedSource,
+    FileJoystickSource,
+    JoystickReference,
+    build_joystick_reference,
+    load_session,
+    parse_joystick_config,
+)
 from grc_hil.inputs.jsdev import JS_EVENT_AXIS, JS_EVENT_BUTTON, JS_EVENT_INIT, encode
 from grc_hil.inputs.session import SCHEMA
 
@@ -33,7 +40,7 @@ def test_exp2_session_is_human_like_and_long_enough():
     s = load_session(EXP2)
     assert s.format == "jsonl" and s.duration >= 60.0
     ax = [e.axes[1] for e in s.events]
-    assert min(ax) <= -0.95 and max(ax) >= 0.95          # full stroke both ways
+    assert min(ax) <= -0.95 and max(ax) >= 0.95  # full stroke both ways
     en = [e.buttons[0] for e in s.events]
     released = [e for e in s.events if not e.buttons[0] and e.t > 5]
     assert any(abs(e.axes[1]) > 0.5 for e in released)  # stick pushed during the enable pause
@@ -44,9 +51,18 @@ def test_exp2_session_is_human_like_and_long_enough():
 
 
 def test_exp2_replay_through_shaping_is_deterministic_and_bounded():
-    cfg = {"kind": "joystick", "source": {"kind": "file", "path": str(EXP2)}, "axis": 1,
-           "invert": True, "dead_band": 0.05, "expo": 0.3, "v_max": 2.0, "a_max": 8.0,
-           "deadman_ms": 200, "enable_button": 0}
+    cfg = {
+        "kind": "joystick",
+        "source": {"kind": "file", "path": str(EXP2)},
+        "axis": 1,
+        "invert": True,
+        "dead_band": 0.05,
+        "expo": 0.3,
+        "v_max": 2.0,
+        "a_max": 8.0,
+        "deadman_ms": 200,
+        "enable_button": 0,
+    }
 
     def replay():
         ref = build_joystick_reference(cfg)
@@ -59,7 +75,7 @@ def test_exp2_replay_through_shaping_is_deterministic_and_bounded():
     assert max(abs(v) for _, v, _ in a) == pytest.approx(2.0)
     assert max(abs(acc) for _, _, acc in a) <= 8.0 + 1e-9
     # during the enable pause (24..32 s) the reference stands still after its ramp-down
-    pause = a[int(25.0 / 0.002):int(31.9 / 0.002)]
+    pause = a[int(25.0 / 0.002) : int(31.9 / 0.002)]
     assert all(v == 0.0 for _, v, _ in pause)
     assert len({x for x, _, _ in pause}) == 1
     trips = ref.shaper.diagnostics()["deadman_trips"]
@@ -79,9 +95,11 @@ def test_raw_js_event_file_replays():
 
 def test_raw_times_from_records_with_wraparound(tmp_path):
     t0 = 2**32 - 500
-    data = (encode(t0, 0, JS_EVENT_AXIS | JS_EVENT_INIT, 0)
-            + encode(t0 + 300, 1000, JS_EVENT_AXIS, 0)
-            + encode((t0 + 1500) & 0xFFFFFFFF, 1, JS_EVENT_BUTTON, 0))
+    data = (
+        encode(t0, 0, JS_EVENT_AXIS | JS_EVENT_INIT, 0)
+        + encode(t0 + 300, 1000, JS_EVENT_AXIS, 0)
+        + encode((t0 + 1500) & 0xFFFFFFFF, 1, JS_EVENT_BUTTON, 0)
+    )
     s = load_session(write(tmp_path, "wrap.js", data))
     assert [e.t for e in s.events] == [0.0, 0.3, 1.5]
     assert s.events[-1].buttons == (True,)
@@ -90,19 +108,28 @@ def test_raw_times_from_records_with_wraparound(tmp_path):
 # -- malformed files: the file, the line/record and what is wrong ------------------------------
 
 
-@pytest.mark.parametrize("body,where,what", [
-    ('{"schema": "other/1", "axes": 1, "buttons": 0}\n', "line 1", "schema"),
-    (HDR + '\n{"t": 0, "axes": [0, 0], "buttons": [0]}\n{"t": 1, "axes": [0.5], "buttons": [0]}\n',
-     "line 3", "axes must be a list of 2"),
-    (HDR + '\n{"t": 0, "axes": [0, NaN], "buttons": [0]}\n', "line 2", "not valid JSON"),
-    (HDR + '\n{"t": 0, "axes": [0, 1.5], "buttons": [0]}\n', "line 2: axes[1]", "-1..1"),
-    (HDR + '\n{"t": 1, "axes": [0, 0], "buttons": [0]}\n{"t": 0.5, "axes": [0, 0], "buttons": [0]}\n',
-     "line 3", "backwards"),
-    (HDR + '\n{"t": 0, "axes": [0, 0], "buttons": [2]}\n', "line 2: buttons[0]", "0, 1"),
-    (HDR + '\n{"t": 0, "axes": [0, 0], "buttons": [0], "status": "meh"}\n', "line 2", "status"),
-    (HDR + '\n\n{"t": 0, "axes": [0, 0], "buttons": [0]\n', "line 3", "not valid JSON"),
-    (HDR + '\n', "", "no events"),
-])
+@pytest.mark.parametrize(
+    "body,where,what",
+    [
+        ('{"schema": "other/1", "axes": 1, "buttons": 0}\n', "line 1", "schema"),
+        (
+            HDR + '\n{"t": 0, "axes": [0, 0], "buttons": [0]}\n{"t": 1, "axes": [0.5], "buttons": [0]}\n',
+            "line 3",
+            "axes must be a list of 2",
+        ),
+        (HDR + '\n{"t": 0, "axes": [0, NaN], "buttons": [0]}\n', "line 2", "not valid JSON"),
+        (HDR + '\n{"t": 0, "axes": [0, 1.5], "buttons": [0]}\n', "line 2: axes[1]", "-1..1"),
+        (
+            HDR + '\n{"t": 1, "axes": [0, 0], "buttons": [0]}\n{"t": 0.5, "axes": [0, 0], "buttons": [0]}\n',
+            "line 3",
+            "backwards",
+        ),
+        (HDR + '\n{"t": 0, "axes": [0, 0], "buttons": [2]}\n', "line 2: buttons[0]", "0, 1"),
+        (HDR + '\n{"t": 0, "axes": [0, 0], "buttons": [0], "status": "meh"}\n', "line 2", "status"),
+        (HDR + '\n\n{"t": 0, "axes": [0, 0], "buttons": [0]\n', "line 3", "not valid JSON"),
+        (HDR + "\n", "", "no events"),
+    ],
+)
 def test_malformed_jsonl(tmp_path, body, where, what):
     p = write(tmp_path, "bad.jsonl", body)
     with pytest.raises(ConfigError) as ei:
@@ -110,13 +137,16 @@ def test_malformed_jsonl(tmp_path, body, where, what):
     assert ei.value.source == p and ei.value.path == where and what in ei.value.message
 
 
-@pytest.mark.parametrize("data,where,what", [
-    (encode(0, 0, 2, 0) + b"\x01\x02\x03", "record 2", "incomplete"),
-    (encode(0, 0, 2, 0) + encode(1, 5, 0x07, 0), "record 2", "unknown js_event type"),
-    (encode(5, 0, 2, 0) + encode(1, 5, 2, 0), "record 2", "backwards"),
-    (encode(0, -32768, 2, 0), "record 1", "out of range"),
-    (encode(0, 3, 1, 0), "record 1", "not 0 or 1"),
-])
+@pytest.mark.parametrize(
+    "data,where,what",
+    [
+        (encode(0, 0, 2, 0) + b"\x01\x02\x03", "record 2", "incomplete"),
+        (encode(0, 0, 2, 0) + encode(1, 5, 0x07, 0), "record 2", "unknown js_event type"),
+        (encode(5, 0, 2, 0) + encode(1, 5, 2, 0), "record 2", "backwards"),
+        (encode(0, -32768, 2, 0), "record 1", "out of range"),
+        (encode(0, 3, 1, 0), "record 1", "not 0 or 1"),
+    ],
+)
 def test_malformed_raw(tmp_path, data, where, what):
     p = write(tmp_path, "bad.js", data)
     with pytest.raises(ConfigError) as ei:
@@ -133,8 +163,26 @@ def test_cli_malformed_file_exit_2_one_line(tmp_path, capsys):
 
 
 def test_cli_show_json(capsys):
-    assert main(["joystick", "show", str(EXP2), "--axis", "1", "--invert", "--v-max", "2",
-                 "--enable-button", "0", "--rate", "200", "--json"]) == 0
+    assert (
+        main(
+            [
+                "joystick",
+                "show",
+                str(EXP2),
+                "--axis",
+                "1",
+                "--invert",
+                "--v-max",
+                "2",
+                "--enable-button",
+                "0",
+                "--rate",
+                "200",
+                "--json",
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     assert out["format"] == "jsonl" and out["duration_s"] >= 60
     assert out["replay"]["peak_xd_dot"] == pytest.approx(2.0)
@@ -143,15 +191,16 @@ def test_cli_show_json(capsys):
 
 
 def test_lost_and_status_lines_drive_the_deadman(tmp_path):
-    lines = [HDR,
-             '{"t": 0, "axes": [0, 0], "buttons": [1]}',
-             '{"t": 0.1, "axes": [0, 1], "buttons": [1]}',
-             '{"t": 1.0, "lost": true}',
-             '{"t": 2.0, "axes": [0, 1], "buttons": [1], "status": ["ok", "error"]}',
-             '{"t": 3.0, "axes": [0, 0], "buttons": [1]}']
+    lines = [
+        HDR,
+        '{"t": 0, "axes": [0, 0], "buttons": [1]}',
+        '{"t": 0.1, "axes": [0, 1], "buttons": [1]}',
+        '{"t": 1.0, "lost": true}',
+        '{"t": 2.0, "axes": [0, 1], "buttons": [1], "status": ["ok", "error"]}',
+        '{"t": 3.0, "axes": [0, 0], "buttons": [1]}',
+    ]
     p = write(tmp_path, "s.jsonl", "\n".join(lines) + "\n")
-    cfg = {"source": {"kind": "file", "path": p}, "axis": 1, "v_max": 1.0, "a_max": 10.0,
-           "deadman_ms": 100}
+    cfg = {"source": {"kind": "file", "path": p}, "axis": 1, "v_max": 1.0, "a_max": 10.0, "deadman_ms": 100}
     ref = build_joystick_reference(cfg)
     ref.start(0.0)
     res = {round(k * 0.001, 3): ref.sample(k * 0.001) for k in range(1, 3500)}
@@ -173,9 +222,13 @@ def fifo(tmp_path):
 
 
 def _events():
-    return (encode(10, 0, JS_EVENT_AXIS | JS_EVENT_INIT, 0) + encode(10, 0, JS_EVENT_AXIS | JS_EVENT_INIT, 1)
-            + encode(10, 0, JS_EVENT_BUTTON | JS_EVENT_INIT, 0)
-            + encode(50, -16384, JS_EVENT_AXIS, 1) + encode(60, 1, JS_EVENT_BUTTON, 0))
+    return (
+        encode(10, 0, JS_EVENT_AXIS | JS_EVENT_INIT, 0)
+        + encode(10, 0, JS_EVENT_AXIS | JS_EVENT_INIT, 1)
+        + encode(10, 0, JS_EVENT_BUTTON | JS_EVENT_INIT, 0)
+        + encode(50, -16384, JS_EVENT_AXIS, 1)
+        + encode(60, 1, JS_EVENT_BUTTON, 0)
+    )
 
 
 def test_record_jsonl_from_device(fifo, tmp_path, capsys):
@@ -204,47 +257,79 @@ def test_record_raw_from_device(fifo, tmp_path):
 # -- config schema ----------------------------------------------------------------------------
 
 
-GOOD = {"kind": "joystick", "source": {"kind": "js", "device": "/dev/input/js0"}, "axis": 1,
-        "invert": True, "dead_band": 0.05, "expo": 0.3, "v_max": 2.0, "a_max": 8.0,
-        "deadman_ms": 200, "enable_button": 0}
+GOOD = {
+    "kind": "joystick",
+    "source": {"kind": "js", "device": "/dev/input/js0"},
+    "axis": 1,
+    "invert": True,
+    "dead_band": 0.05,
+    "expo": 0.3,
+    "v_max": 2.0,
+    "a_max": 8.0,
+    "deadman_ms": 200,
+    "enable_button": 0,
+}
 
 
 def test_config_good_and_defaults():
     jc = parse_joystick_config(GOOD, "wheel.yaml")
     p = jc.params
-    assert (p.axis, p.invert, p.dead_band, p.expo, p.v_max, p.a_max, p.deadman_s, p.enable_button) == \
-        (1, True, 0.05, 0.3, 2.0, 8.0, 0.2, 0)
-    jc = parse_joystick_config({"source": {"kind": "j1939", "bus": "virtual:channel=j",
-                                           "source_address": "0x13"}, "axis": "y"},
-                               v_max=3.0, a_max=9.0)
+    assert (p.axis, p.invert, p.dead_band, p.expo, p.v_max, p.a_max, p.deadman_s, p.enable_button) == (
+        1,
+        True,
+        0.05,
+        0.3,
+        2.0,
+        8.0,
+        0.2,
+        0,
+    )
+    jc = parse_joystick_config(
+        {"source": {"kind": "j1939", "bus": "virtual:channel=j", "source_address": "0x13"}, "axis": "y"},
+        v_max=3.0,
+        a_max=9.0,
+    )
     assert jc.params.axis == 1 and jc.params.v_max == 3.0 and jc.params.enable_button is None
     assert jc.source["source_address"] == 0x13
     jc = parse_joystick_config(GOOD, source_override={"kind": "file", "path": "x.jsonl"})
     assert jc.source == {"kind": "file", "path": "x.jsonl"}
 
 
-@pytest.mark.parametrize("change,keypath,what", [
-    ({"kind": "quintic"}, "reference.kind", "joystick"),
-    ({"axis": -1}, "reference.axis", "axis index"),
-    ({"invert": "yes"}, "reference.invert", "true or false"),
-    ({"dead_band": 0.9}, "reference.dead_band", "<= 0.5"),
-    ({"expo": math.nan}, "reference.expo", "finite"),
-    ({"v_max": 0}, "reference.v_max", "> 0"),
-    ({"a_max": None}, "reference.a_max", "missing"),
-    ({"deadman_ms": -5}, "reference.deadman_ms", "> 0"),
-    ({"enable_button": "A"}, "reference.enable_button", "button index"),
-    ({"dead_zone": 0.1}, "reference.dead_zone", "unknown key"),
-    ({"source": {"kind": "hid"}}, "reference.source.kind", "one of"),
-    ({"source": {"kind": "js"}}, "reference.source.device", "missing"),
-    ({"source": {"kind": "js", "device": "/dev/input/js0", "rate": 5}}, "reference.source.rate", "unknown"),
-    ({"source": {"kind": "j1939", "bus": "virtual:channel=j"}, "axis": 2}, "reference.axis", "two axes"),
-    ({"source": {"kind": "j1939", "bus": "virtual:channel=j", "source_address": 254}},
-     "reference.source.source_address", "0..253"),
-    ({"source": {"kind": "j1939", "bus": 5}}, "reference.source.bus", "interface"),
-    ({"source": {"kind": "j1939", "bus": "virtual:channel=j"}, "enable_button": 12},
-     "reference.enable_button", "0..11"),
-    ({"source": {"kind": "zenoh"}, "axis": 1}, "reference.axis", "one axis"),
-])
+@pytest.mark.parametrize(
+    "change,keypath,what",
+    [
+        ({"kind": "quintic"}, "reference.kind", "joystick"),
+        ({"axis": -1}, "reference.axis", "axis index"),
+        ({"invert": "yes"}, "reference.invert", "true or false"),
+        ({"dead_band": 0.9}, "reference.dead_band", "<= 0.5"),
+        ({"expo": math.nan}, "reference.expo", "finite"),
+        ({"v_max": 0}, "reference.v_max", "> 0"),
+        ({"a_max": None}, "reference.a_max", "missing"),
+        ({"deadman_ms": -5}, "reference.deadman_ms", "> 0"),
+        ({"enable_button": "A"}, "reference.enable_button", "button index"),
+        ({"dead_zone": 0.1}, "reference.dead_zone", "unknown key"),
+        ({"source": {"kind": "hid"}}, "reference.source.kind", "one of"),
+        ({"source": {"kind": "js"}}, "reference.source.device", "missing"),
+        (
+            {"source": {"kind": "js", "device": "/dev/input/js0", "rate": 5}},
+            "reference.source.rate",
+            "unknown",
+        ),
+        ({"source": {"kind": "j1939", "bus": "virtual:channel=j"}, "axis": 2}, "reference.axis", "two axes"),
+        (
+            {"source": {"kind": "j1939", "bus": "virtual:channel=j", "source_address": 254}},
+            "reference.source.source_address",
+            "0..253",
+        ),
+        ({"source": {"kind": "j1939", "bus": 5}}, "reference.source.bus", "interface"),
+        (
+            {"source": {"kind": "j1939", "bus": "virtual:channel=j"}, "enable_button": 12},
+            "reference.enable_button",
+            "0..11",
+        ),
+        ({"source": {"kind": "zenoh"}, "axis": 1}, "reference.axis", "one axis"),
+    ],
+)
 def test_config_errors_name_the_key(change, keypath, what):
     cfg = {**GOOD, **change}
     with pytest.raises(ConfigError) as ei:
@@ -284,9 +369,12 @@ class ListFeed:
 
 def test_feed_adapter_shapes_and_deadmans():
     feed = ListFeed()
-    ref = JoystickReference(FeedSource(feed), parse_joystick_config(
-        {"source": {"kind": "zenoh"}, "v_max": 1.0, "a_max": 5.0, "deadman_ms": 50,
-         "enable_button": 0}).params)
+    ref = JoystickReference(
+        FeedSource(feed),
+        parse_joystick_config(
+            {"source": {"kind": "zenoh"}, "v_max": 1.0, "a_max": 5.0, "deadman_ms": 50, "enable_button": 0}
+        ).params,
+    )
     ref.start(0.0)
     t = 0.0
     for k in range(1, 400):
@@ -295,7 +383,7 @@ def test_feed_adapter_shapes_and_deadmans():
         ref.sample(t)
     assert ref.shaper.v == pytest.approx(1.0)
     feed.sample = (math.nan, t)  # garbage from the wire: ramps, never jumps
-    x, v, a = ref.sample(t + 0.001)
+    _x, v, _a = ref.sample(t + 0.001)
     assert ref.deadman == "invalid" and 1.0 - v <= 5.0 * 0.001 + 1e-12
     feed.sample = "junk"
     ref.sample(t + 0.002)
@@ -310,15 +398,21 @@ def test_feed_adapter_shapes_and_deadmans():
 
 def _profile(section):
     from types import SimpleNamespace
+
     return SimpleNamespace(source="wheel.yaml", reference_section=section)
 
 
 def test_session_reference_uses_profile_shaping_and_limits():
     from grc_hil.inputs import session_reference
 
-    prof = _profile({"kind": "velocity", "points": [[0, 0]],
-                     "joystick": {"axis": 1, "invert": True, "enable_button": 0, "expo": 0.3},
-                     "limits": {"velocity": [-2.0, 2.0], "a_max": 8.0}})
+    prof = _profile(
+        {
+            "kind": "velocity",
+            "points": [[0, 0]],
+            "joystick": {"axis": 1, "invert": True, "enable_button": 0, "expo": 0.3},
+            "limits": {"velocity": [-2.0, 2.0], "a_max": 8.0},
+        }
+    )
     ref = session_reference(EXP2, prof)
     assert ref.duration == pytest.approx(62.0)
     assert (ref.params.v_max, ref.params.a_max, ref.params.axis, ref.params.invert) == (2.0, 8.0, 1, True)

@@ -3,19 +3,27 @@
 import math
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from grc_hil.inputs import JoystickState, Shaper, ShaperParams, dead_band, expo, rate_limit, shape_axis
-from grc_hil.inputs.shaping import (AXIS_ERROR, ENABLE_RELEASED, INVALID, NO_INPUT, NOT_AVAILABLE,
-                                    REARM, STALE)
+from grc_hil.inputs.shaping import AXIS_ERROR, ENABLE_RELEASED, INVALID, NO_INPUT, NOT_AVAILABLE, REARM, STALE
 
 DT = 0.001
 V_MAX, A_MAX = 2.0, 8.0
 
 
 def params(**kw):
-    base = dict(axis=0, dead_band=0.05, expo=0.0, v_max=V_MAX, a_max=A_MAX, deadman_s=0.2,
-                enable_button=None, rearm_at_neutral=True)
+    base = dict(
+        axis=0,
+        dead_band=0.05,
+        expo=0.0,
+        v_max=V_MAX,
+        a_max=A_MAX,
+        deadman_s=0.2,
+        enable_button=None,
+        rearm_at_neutral=True,
+    )
     base.update(kw)
     return ShaperParams(**base)
 
@@ -113,7 +121,7 @@ def _assert_ramps_to_zero(shaper, states, t0, reason):
     t = t0
     for k in range(1, 400):
         t = t0 + k * DT
-        x, v, a = shaper.step(states(t), t)
+        _x, v, a = shaper.step(states(t), t)
         assert abs(a) <= A_MAX + 1e-9
         assert v <= v_prev + 1e-12
         assert v_prev - v <= A_MAX * DT + 1e-9
@@ -195,10 +203,21 @@ def test_time_not_advancing_repeats_sample():
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.one_of(st.none(), st.tuples(
-    st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1, 1)),
-    st.sampled_from(["ok", "error", "not_available", "bogus"]),
-    st.booleans(), st.floats(-0.5, 0.05))), min_size=1, max_size=300))
+@given(
+    st.lists(
+        st.one_of(
+            st.none(),
+            st.tuples(
+                st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1, 1)),
+                st.sampled_from(["ok", "error", "not_available", "bogus"]),
+                st.booleans(),
+                st.floats(-0.5, 0.05),
+            ),
+        ),
+        min_size=1,
+        max_size=300,
+    )
+)
 def test_fuzz_any_input_respects_bounds(seq):
     """Whatever arrives, |ẋ_d| ≤ v_max and |ẍ_d| ≤ a_max, everything finite."""
     s = Shaper(params(enable_button=0))

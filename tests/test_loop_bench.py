@@ -16,8 +16,7 @@ import bench_loop  # noqa: E402
 
 
 def test_run_bench_keys_and_frames():
-    res = bench_loop.run_bench(axes=(1, 2), rate=500.0, seconds=0.05, rate_seconds=0.02,
-                               rounds=2)
+    res = bench_loop.run_bench(axes=(1, 2), rate=500.0, seconds=0.05, rate_seconds=0.02, rounds=2)
     json.dumps(res)
     assert [r["n"] for r in res["axes"]] == [1, 2]
     for r in res["axes"]:
@@ -29,12 +28,15 @@ def test_run_bench_keys_and_frames():
         # the same frames as the real driver moves: sensors in, commands out, per axis
         assert r["frames_in_per_cycle"] >= r["n"] and r["frames_out_per_cycle"] >= r["n"]
         assert r["axis_states"] == ["STOPPING"]
-    for k in ("wake_p99_us", "bare_wake_p99_us", "wake_p99_ratio", "wake_p50_us",
-              "bare_wake_max_us"):
+    for k in ("wake_p99_us", "bare_wake_p99_us", "wake_p99_ratio", "wake_p50_us", "bare_wake_max_us"):
         assert isinstance(res[k], float) and res[k] >= 0, k
 
 
 def test_cli_rejects_bad_axes():
-    out = subprocess.run([sys.executable, str(TOOLS / "bench_loop.py"), "--axes", "0,x"],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, str(TOOLS / "bench_loop.py"), "--axes", "0,x"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 2 and "--axes must be" in out.stderr and "Traceback" not in out.stderr

@@ -14,10 +14,12 @@ import pytest
 from grc_hil.bus.base import Health, Sample
 from grc_hil.bus.inproc import pair
 from grc_hil.errors import ConfigError
-from grc_hil.loop import (AxisPorts, FakeClock, ListSink, Loop, LoopConfig, ThreadedSink,
-                          limit)
-from grc_hil.safety import AxisState, SafetyConfig
-from grc_hil.timing import Stat
+from grc_hil.runtime.axis import AxisPorts, limit
+from grc_hil.runtime.clock import FakeClock
+from grc_hil.runtime.handoff import ListSink, ThreadedSink
+from grc_hil.runtime.loop import Loop, LoopConfig
+from grc_hil.runtime.safety import AxisState, SafetyConfig
+from grc_hil.runtime.timing import Stat
 
 
 # ---------------------------------------------------------------------------------------
@@ -45,8 +47,11 @@ class FakeBus:
         self.health.frames_in += 1
         self.health.decode_errors += self.errors_per_read
         self.health.lost_cycles += self.lost_per_read
-        return {k: Sample(v, self.stale_at if k in self.stale else now)
-                for k, v in self.values.items() if k not in self.missing}
+        return {
+            k: Sample(v, self.stale_at if k in self.stale else now)
+            for k, v in self.values.items()
+            if k not in self.missing
+        }
 
     def write(self, commands, now):
         if self.write_raises is not None:
@@ -93,18 +98,36 @@ class FakeController:
         return {"integral": self.integral}
 
 
-def make_axis(name="a", bus=None, controller=None, *, limits=(-10.0, 10.0), safe=0.5,
-              max_age=0.05, group=None, autostart=True, safety=None, ref=None):
+def make_axis(
+    name="a",
+    bus=None,
+    controller=None,
+    *,
+    limits=(-10.0, 10.0),
+    safe=0.5,
+    max_age=0.05,
+    group=None,
+    autostart=True,
+    safety=None,
+    ref=None,
+):
     bus = bus if bus is not None else FakeBus()
     controller = controller if controller is not None else FakeController()
     return AxisPorts(
-        name=name, bus=bus,
+        name=name,
+        bus=bus,
         state=lambda s: [s["position"].value, s["velocity"].value],
         controller=controller,
         reference=ref or (lambda t: (1.0, 0.0, 0.0)),
-        commands=["voltage"], u_min=[limits[0]], u_max=[limits[1]],
-        safe={"voltage": safe}, max_age={"position": max_age, "velocity": max_age},
-        group=group, autostart=autostart, safety=safety or SafetyConfig())
+        commands=["voltage"],
+        u_min=[limits[0]],
+        u_max=[limits[1]],
+        safe={"voltage": safe},
+        max_age={"position": max_age, "velocity": max_age},
+        group=group,
+        autostart=autostart,
+        safety=safety or SafetyConfig(),
+    )
 
 
 def make_loop(axes, rate=1000.0, clock=None, sinks=(), **cfg):
@@ -132,8 +155,9 @@ def test_deadlines_are_absolute_over_hours_with_jitter():
         def close(self):
             pass
 
-    loop, _ = make_loop([make_axis(max_age=1.0)], rate=2.0, clock=clock, sinks=[Rec()],
-                        spin_s=0.0, status_interval_s=600.0)
+    loop, _ = make_loop(
+        [make_axis(max_age=1.0)], rate=2.0, clock=clock, sinks=[Rec()], spin_s=0.0, status_interval_s=600.0
+    )
     hours = 12
     loop.run(duration_s=hours * 3600.0)
     n = hours * 3600 * 2
@@ -164,8 +188,9 @@ def test_wake_is_exactly_on_deadline_when_jitter_within_spin_window():
 def _overrun_loop(policy, **kw):
     clock = FakeClock(start=0.0)
     ctl = FakeController(clock=clock)
-    loop, _ = make_loop([make_axis(controller=ctl)], rate=1000.0, clock=clock, spin_s=0.0,
-                        overrun=policy, **kw)
+    loop, _ = make_loop(
+        [make_axis(controller=ctl)], rate=1000.0, clock=clock, spin_s=0.0, overrun=policy, **kw
+    )
     # axis is RUNNING from cycle 1 (INIT→READY at 0, READY→RUNNING at 1); the 10th update
     # takes 5.5 periods
     ctl.cost_at[10] = 5.5e-3
@@ -195,21 +220,22 @@ def test_overrun_catch_up_bounded_by_catch_up_max():
 
 def test_overrun_log_is_rate_limited(caplog):
     clock = FakeClock(start=0.0)
-    ctl = FakeController(clock=clock, cost=1.5e-3)    # every cycle overruns
+    ctl = FakeController(clock=clock, cost=1.5e-3)  # every cycle overruns
     loop, _ = make_loop([make_axis(controller=ctl)], rate=1000.0, clock=clock, spin_s=0.0)
-    with caplog.at_level("WARNING", logger="grc_hil.loop"):
+    with caplog.at_level("WARNING", logger="grc_hil.runtime.loop"):
         loop.run(duration_s=5.0)
     msgs = [r.getMessage() for r in caplog.records if "overrun" in r.getMessage()]
     assert loop.timing.overruns > 1000
-    assert 3 <= len(msgs) <= 6       # about one per second of (fake) time
+    assert 3 <= len(msgs) <= 6  # about one per second of (fake) time
     assert "suppressed" in msgs[1]
 
 
 # ---------------------------------------------------------------------------------------
 # limits, safe command, records
 def test_limit_clips_and_replaces_nonfinite():
-    out, nclip, nbad = limit([20.0, -20.0, math.nan, math.inf, 1.0],
-                             [-10] * 5, [10] * 5, [0.5, 0.5, 0.25, 0.75, 0.5])
+    out, nclip, nbad = limit(
+        [20.0, -20.0, math.nan, math.inf, 1.0], [-10] * 5, [10] * 5, [0.5, 0.5, 0.25, 0.75, 0.5]
+    )
     assert out == [10.0, -10.0, 0.25, 0.75, 1.0]
     assert (nclip, nbad) == (2, 2)
 
@@ -279,6 +305,7 @@ def test_threaded_sink_flushes_everything_accepted_on_close():
 
 def test_threaded_sink_refuses_when_full():
     import threading
+
     gate = threading.Event()
     s = ThreadedSink(lambda r: gate.wait(), capacity=5, poll_s=0.001)
     acc = sum(s.offer({"kind": "x"}) for _ in range(100))
@@ -291,10 +318,18 @@ def test_inproc_bus_closed_loop():
     bus, dev = pair()
     clock = FakeClock(start=0.0)
     ctl = FakeController(gain=1.0)
-    axis = AxisPorts(name="m", bus=bus, state=lambda s: [s["position"].value],
-                     controller=ctl, reference=lambda t: (0.3, 0.0, 0.0),
-                     commands=["voltage"], u_min=[-5], u_max=[5], safe={"voltage": 0.0},
-                     max_age={"position": 0.01})
+    axis = AxisPorts(
+        name="m",
+        bus=bus,
+        state=lambda s: [s["position"].value],
+        controller=ctl,
+        reference=lambda t: (0.3, 0.0, 0.0),
+        commands=["voltage"],
+        u_min=[-5],
+        u_max=[5],
+        safe={"voltage": 0.0},
+        max_age={"position": 0.01},
+    )
     pos = [0.0]
 
     def device(next_deadline):
@@ -307,14 +342,18 @@ def test_inproc_bus_closed_loop():
     loop = Loop([axis], LoopConfig(rate_hz=1000, spin_s=0.0), clock=clock, idle_hooks=[device])
     loop.run(max_cycles=3)
     assert loop.axis_state("m") is AxisState.STOPPING
-    loop2 = Loop([AxisPorts(**{**axis.__dict__})], LoopConfig(rate_hz=1000, spin_s=0.0),
-                 clock=clock, idle_hooks=[device])
+    loop2 = Loop(
+        [AxisPorts(**{**axis.__dict__})],
+        LoopConfig(rate_hz=1000, spin_s=0.0),
+        clock=clock,
+        idle_hooks=[device],
+    )
     sink = ListSink()
     loop2.sinks.append(sink)
     loop2.run(max_cycles=200)
     xs = [r["axes"]["m"]["x"] for r in sink.of("cycle") if r["axes"]["m"]["x"]]
-    assert xs and xs[-1][0] > 0.1     # the plant moved toward the reference
-    assert dev.read_commands(clock.now())["voltage"].value == 0.0   # safe command last
+    assert xs and xs[-1][0] > 0.1  # the plant moved toward the reference
+    assert dev.read_commands(clock.now())["voltage"].value == 0.0  # safe command last
 
 
 def test_axis_ports_validation_errors_name_the_key():

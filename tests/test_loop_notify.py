@@ -11,11 +11,11 @@ import time
 import uuid
 
 import pytest
-
-from grc_hil.loop import FakeClock, Loop, LoopConfig, MonotonicClock
-from grc_hil.sdnotify import Notifier
-
 from test_loop_core import FakeBus, FakeController, make_axis
+
+from grc_hil.runtime.clock import FakeClock, MonotonicClock
+from grc_hil.runtime.loop import Loop, LoopConfig
+from grc_hil.runtime.sdnotify import Notifier
 
 
 @pytest.fixture(params=["path", "abstract"])
@@ -64,7 +64,7 @@ def test_notifier_messages(notify_socket):
     got = drain(s)
     assert got[0].split("\n")[0] == "READY=1"
     assert f"MAINPID={os.getpid()}" in got[0].split("\n")
-    assert "STATUS=all fine" in got[0].split("\n")      # one line, newline folded
+    assert "STATUS=all fine" in got[0].split("\n")  # one line, newline folded
     assert got[1:] == ["STATUS=running 2 axes", "WATCHDOG=1", "STOPPING=1"]
 
 
@@ -89,22 +89,28 @@ def test_loop_ready_once_watchdog_cadence_status_stopping(notify_socket):
         if count[0] == 20:
             bus.missing.clear()
 
-    n = Notifier({"NOTIFY_SOCKET": env, "WATCHDOG_USEC": "100000"})   # ping every 50 ms
-    loop = Loop([make_axis(bus=bus)], LoopConfig(rate_hz=1000, spin_s=0.0), clock=FakeClock(0.0),
-                notifier=n, idle_hooks=[hook])
+    n = Notifier({"NOTIFY_SOCKET": env, "WATCHDOG_USEC": "100000"})  # ping every 50 ms
+    loop = Loop(
+        [make_axis(bus=bus)],
+        LoopConfig(rate_hz=1000, spin_s=0.0),
+        clock=FakeClock(0.0),
+        notifier=n,
+        idle_hooks=[hook],
+    )
     loop.run(duration_s=2.0)
     msgs.extend(drain(s))
     assert n.errors == 0
     ready = [i for i, m in enumerate(msgs) if m.startswith("READY=1")]
     assert len(ready) == 1
-    assert loop.ready_at_cycle == 21           # after cycle 20, the first healthy one
+    assert loop.ready_at_cycle == 21  # after cycle 20, the first healthy one
     pings = [i for i, m in enumerate(msgs) if m == "WATCHDOG=1"]
-    assert 39 <= len(pings) <= 41 and len(pings) == loop.watchdog_pings   # 2 s / 50 ms
-    assert pings[0] < ready[0]                 # the loop was alive while waiting for sensors
+    assert 39 <= len(pings) <= 41 and len(pings) == loop.watchdog_pings  # 2 s / 50 ms
+    assert pings[0] < ready[0]  # the loop was alive while waiting for sensors
     status = [m for m in msgs if m.startswith("STATUS=")]
     assert status[0].startswith("STATUS=waiting for sensors (a: position never received)")
-    assert any(m.startswith("STATUS=running 1 axis at 1000 Hz, p99 wake ") and "0 faults" in m
-               for m in status)
+    assert any(
+        m.startswith("STATUS=running 1 axis at 1000 Hz, p99 wake ") and "0 faults" in m for m in status
+    )
     assert msgs[-1].startswith("STOPPING=1")
     assert "STATUS=stopping: loop finished" in msgs[-1].split("\n")
 
@@ -131,7 +137,7 @@ def _wait_for(s, pred, timeout=10.0):
     while time.monotonic() < deadline:
         try:
             m = s.recv(65536).decode()
-        except socket.timeout:
+        except TimeoutError:
             break
         seen.append(m)
         if pred(seen):
@@ -142,9 +148,13 @@ def _wait_for(s, pred, timeout=10.0):
 def test_no_watchdog_while_loop_stalled(notify_socket):
     s, env = notify_socket
     ctl = BlockingController()
-    n = Notifier({"NOTIFY_SOCKET": env, "WATCHDOG_USEC": "20000"})    # ping every 10 ms
-    loop = Loop([make_axis(controller=ctl, max_age=10.0)],
-                LoopConfig(rate_hz=200, spin_s=0.0), clock=MonotonicClock(), notifier=n)
+    n = Notifier({"NOTIFY_SOCKET": env, "WATCHDOG_USEC": "20000"})  # ping every 10 ms
+    loop = Loop(
+        [make_axis(controller=ctl, max_age=10.0)],
+        LoopConfig(rate_hz=200, spin_s=0.0),
+        clock=MonotonicClock(),
+        notifier=n,
+    )
     th = threading.Thread(target=loop.run, daemon=True)
     th.start()
     try:
@@ -152,8 +162,8 @@ def test_no_watchdog_while_loop_stalled(notify_socket):
         ctl.stall.set()
         assert ctl.entered.wait(10.0)
         pings_before = loop.watchdog_pings
-        drain(s)                  # everything sent before the stall began
-        time.sleep(0.3)           # 30 watchdog intervals' worth
+        drain(s)  # everything sent before the stall began
+        time.sleep(0.3)  # 30 watchdog intervals' worth
         during = drain(s)
         assert during == [], during
         assert loop.watchdog_pings == pings_before
@@ -164,4 +174,4 @@ def test_no_watchdog_while_loop_stalled(notify_socket):
         loop.request_stop("test done")
         th.join(10.0)
     assert not th.is_alive()
-    assert loop.timing.overruns >= 1         # the stall was seen as an overrun
+    assert loop.timing.overruns >= 1  # the stall was seen as an overrun

@@ -6,9 +6,12 @@ from __future__ import annotations
 import pytest
 
 from grc_hil.bus import open_lockstep_pair
-from grc_hil.loop import FakeClock, ListSink, Loop, LoopConfig, axis_from_profile
-from grc_hil.plants import build_plant
-from grc_hil.profile import load_profile
+from grc_hil.config.profile import load_profile
+from grc_hil.emulation.plants import build_plant
+from grc_hil.runtime.axis import axis_from_profile
+from grc_hil.runtime.clock import FakeClock
+from grc_hil.runtime.handoff import ListSink
+from grc_hil.runtime.loop import Loop, LoopConfig
 
 
 @pytest.mark.parametrize("bus_spec", ["virtual", "inproc"])
@@ -35,8 +38,14 @@ def test_profile_axis_closed_loop(bus_spec):
     dev.write_sensors(plant.measure(), clock.now())
     ax = axis_from_profile(p, bus, name="m")
     sink = ListSink()
-    loop = Loop([ax], LoopConfig(rate_hz=p.control.rate_hz, spin_s=0.0), clock=clock,
-                sinks=[sink], idle_hooks=[device], close_buses=True)
+    loop = Loop(
+        [ax],
+        LoopConfig(rate_hz=p.control.rate_hz, spin_s=0.0),
+        clock=clock,
+        sinks=[sink],
+        idle_hooks=[device],
+        close_buses=True,
+    )
     try:
         loop.run(max_cycles=1500)
     finally:
@@ -44,13 +53,13 @@ def test_profile_axis_closed_loop(bus_spec):
     cyc = sink.of("cycle")
     states = [r["axes"]["m"]["state"] for r in cyc]
     assert states[0] == "READY" and set(states[1:]) == {"RUNNING"}, sink.of("event")[:3]
-    (lo, hi), = p.control.command_limits
+    ((lo, hi),) = p.control.command_limits
     u = [r["axes"]["m"]["u"]["voltage"] for r in cyc]
     assert all(lo <= v <= hi for v in u) and len(set(u)) > 10
     # the controller tracks: the position error late in the run is small against the
     # reference travel so far
     x = [r["axes"]["m"]["x"][0] for r in cyc[1:]]
     ref = [r["axes"]["m"]["ref"][0] for r in cyc[1:]]
-    assert max(abs(a) for a in ref) > 0      # the reference moved
+    assert max(abs(a) for a in ref) > 0  # the reference moved
     assert {"z", "chi_hat"} <= set(cyc[-1]["axes"]["m"]["diagnostics"])
     assert abs(x[-1] - ref[-1]) <= 0.2 * max(abs(a) for a in ref) + 1e-3

@@ -16,9 +16,10 @@ import pytest
 SCRIPT = textwrap.dedent('''
     import json, sys
     from grc_hil.bus.base import Health, Sample
-    from grc_hil.loop import (AxisPorts, Loop, LoopConfig, ThreadedSink,
-                              install_signal_handlers)
-    from grc_hil.sdnotify import Notifier
+    from grc_hil.runtime.axis import AxisPorts
+    from grc_hil.runtime.loop import Loop, LoopConfig, install_signal_handlers
+    from grc_hil.runtime.handoff import ThreadedSink
+    from grc_hil.runtime.sdnotify import Notifier
 
     writes_path, records_path = sys.argv[1], sys.argv[2]
 
@@ -65,8 +66,13 @@ def test_signal_stops_cleanly(tmp_path, sig):
     ns = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     ns.bind(str(tmp_path / "notify"))
     env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify"))
-    p = subprocess.Popen([sys.executable, str(script), str(writes), str(records)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    p = subprocess.Popen(
+        [sys.executable, str(script), str(writes), str(records)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     try:
         line = p.stdout.readline()
         assert line.strip() == "running", p.stderr.read()
@@ -80,8 +86,8 @@ def test_signal_stops_cleanly(tmp_path, sig):
     assert "Traceback" not in err
     cmds = [json.loads(x) for x in writes.read_text().splitlines()]
     assert len(cmds) >= 50
-    assert {"voltage": 7.0} in cmds              # it was running
-    assert cmds[-1] == {"voltage": 0.25}         # safe command last
+    assert {"voltage": 7.0} in cmds  # it was running
+    assert cmds[-1] == {"voltage": 0.25}  # safe command last
     recs = [json.loads(x) for x in records.read_text().splitlines()]
     ks = [r["k"] for r in recs if r["kind"] == "cycle"]
     # flushed, nothing lost: one record per executed cycle (k may skip after an overrun)

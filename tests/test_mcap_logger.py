@@ -10,33 +10,69 @@ import pytest
 from mcap.reader import make_reader
 
 from grc_hil.errors import InputError
-from grc_hil.mcaplog import McapLogger, segment_path, topic_of
-from grc_hil.telemetry import COMMAND, LOOP, SCHEMAS, STATE
+from grc_hil.telemetry.mcap import McapLogger, segment_path, topic_of
+from grc_hil.telemetry.zenoh import COMMAND, LOOP, SCHEMAS, STATE
 
 
 def state(i, axis="x"):
-    return {"kind": "state", "node": "n1", "axis": axis, "t": i * 1e-3, "wall": 1.7e9 + i * 1e-3, "cycle": i,
-            "mode": "RUNNING", "x": [0.1 * i, float("nan")], "x_d": [0.0, 0.0], "e": [0.1 * i, 0.0],
-            "z": [0.0, 0.0], "chi_hat": [0.5], "u": [1.0, 2.0], "u_sat": [1.0, 1.5], "saturated": [False, True],
-            "state_names": ["position", "velocity"], "units": ["m", "m/s"]}
+    return {
+        "kind": "state",
+        "node": "n1",
+        "axis": axis,
+        "t": i * 1e-3,
+        "wall": 1.7e9 + i * 1e-3,
+        "cycle": i,
+        "mode": "RUNNING",
+        "x": [0.1 * i, float("nan")],
+        "x_d": [0.0, 0.0],
+        "e": [0.1 * i, 0.0],
+        "z": [0.0, 0.0],
+        "chi_hat": [0.5],
+        "u": [1.0, 2.0],
+        "u_sat": [1.0, 1.5],
+        "saturated": [False, True],
+        "state_names": ["position", "velocity"],
+        "units": ["m", "m/s"],
+    }
 
 
 def command(i, axis="x"):
-    return {"kind": "command", "axis": axis, "t": i * 1e-3, "cycle": i, "commands": {"voltage": 1.5},
-            "limits": {"voltage": [-24.0, 24.0]}, "saturated": {"voltage": False}}
+    return {
+        "kind": "command",
+        "axis": axis,
+        "t": i * 1e-3,
+        "cycle": i,
+        "commands": {"voltage": 1.5},
+        "limits": {"voltage": [-24.0, 24.0]},
+        "saturated": {"voltage": False},
+    }
 
 
 def loop(i):
-    return {"kind": "loop", "t": i * 1e-3, "cycle": i, "read_us": 1.0, "update_us": 2.0, "write_us": 1.0,
-            "publish_us": 0.5, "total_us": 4.5, "wake_us": 30.0, "overruns": 0, "missed": 0, "drops": {}}
+    return {
+        "kind": "loop",
+        "t": i * 1e-3,
+        "cycle": i,
+        "read_us": 1.0,
+        "update_us": 2.0,
+        "write_us": 1.0,
+        "publish_us": 0.5,
+        "total_us": 4.5,
+        "wake_us": 30.0,
+        "overruns": 0,
+        "missed": 0,
+        "drops": {},
+    }
 
 
 def read_all(path):
     with open(path, "rb") as f:
         r = make_reader(f)
         summary = r.get_summary()
-        msgs = [(ch.topic, sc.name if sc else None, json.loads(m.data), m.log_time)
-                for sc, ch, m in r.iter_messages()]
+        msgs = [
+            (ch.topic, sc.name if sc else None, json.loads(m.data), m.log_time)
+            for sc, ch, m in r.iter_messages()
+        ]
         atts = {a.name: a.data for a in r.iter_attachments()}
         meta = {m.name: dict(m.metadata) for m in r.iter_metadata()}
     return summary, msgs, atts, meta
@@ -44,13 +80,23 @@ def read_all(path):
 
 def test_channels_schemas_and_attachments(tmp_path):
     p = tmp_path / "run.mcap"
-    with McapLogger(p, node="n1", profile_text="name: eda\n", config_text="loop: {rate_hz: 1000}\n",
-                    chunk_size=4096) as log:
+    with McapLogger(
+        p, node="n1", profile_text="name: eda\n", config_text="loop: {rate_hz: 1000}\n", chunk_size=4096
+    ) as log:
         for i in range(200):
             assert log.offer(state(i))
             assert log.offer(command(i))
             assert log.offer(loop(i))
-        log.offer({"kind": "event", "t": 0.2, "level": "warning", "axis": "x", "message": "saturated", "code": "sat"})
+        log.offer(
+            {
+                "kind": "event",
+                "t": 0.2,
+                "level": "warning",
+                "axis": "x",
+                "message": "saturated",
+                "code": "sat",
+            }
+        )
         log.offer({"kind": "unknown"})
     c = log.counters
     assert c["written"] == 601 and c["durable"] == 601 and c["dropped"] == 0 and c["ignored"] == 1
@@ -74,8 +120,16 @@ def test_channels_schemas_and_attachments(tmp_path):
     assert st[3]["schema"] == STATE and st[3]["x"][1] is None  # NaN -> null, valid JSON
     assert set(st[0]) >= set(SCHEMAS[STATE]["required"])
     ev = [m for t, _, m, _ in msgs if t == "/grc/events"]
-    assert ev == [{"timestamp": ev[0]["timestamp"], "level": 3, "message": "saturated", "name": "n1/x",
-                   "file": "sat", "line": 0}]
+    assert ev == [
+        {
+            "timestamp": ev[0]["timestamp"],
+            "level": 3,
+            "message": "saturated",
+            "name": "n1/x",
+            "file": "sat",
+            "line": 0,
+        }
+    ]
     # log time follows `wall`; records without wall get t + the last offset
     lt = {(t, m.get("cycle")): ns for t, _, m, ns in msgs}
     assert lt[("/grc/x/state", 10)] == int((1.7e9 + 0.010) * 1e9)
@@ -92,7 +146,7 @@ def test_rotation_by_size_makes_self_contained_files(tmp_path):
     assert log.paths[1] == segment_path(p, 1) == tmp_path / "rot.001.mcap"
     cycles = []
     for path in log.paths:
-        summary, msgs, atts, meta = read_all(path)
+        summary, msgs, atts, _meta = read_all(path)
         assert atts == {"profile.yaml": b"p: 1\n"}
         assert {ch.topic for ch in summary.channels.values()} == {"/grc/x/state", "/grc/x/command"}
         cycles += [m["cycle"] for t, _, m, _ in msgs if t == "/grc/x/state"]
@@ -100,7 +154,7 @@ def test_rotation_by_size_makes_self_contained_files(tmp_path):
 
 
 def test_rotation_by_time(tmp_path, monkeypatch):
-    import grc_hil.mcaplog as ml
+    import grc_hil.telemetry.mcap as ml
 
     clock = [1000.0]
     monkeypatch.setattr(ml.time, "monotonic", lambda: clock[0])
@@ -154,7 +208,7 @@ class FullDisk:
 
 
 def test_enospc_degrades_counts_and_keeps_completed_chunks(tmp_path):
-    from grc_hil.mcaplog import recover
+    from grc_hil.telemetry.mcap import recover
 
     p = tmp_path / "full.mcap"
     events = []
@@ -170,18 +224,23 @@ def test_enospc_degrades_counts_and_keeps_completed_chunks(tmp_path):
     assert c["durable"] + c["lost"] == 2000  # every record is either on disk or counted lost
     res = recover(p, tmp_path / "rec.mcap")
     assert res["messages"] == c["durable"]
-    summary, msgs, _, _ = read_all(tmp_path / "rec.mcap")
+    _summary, msgs, _, _ = read_all(tmp_path / "rec.mcap")
     assert [m["cycle"] for _, _, m, _ in msgs] == list(range(c["durable"]))
 
 
 def test_retry_resumes_in_a_new_segment(tmp_path, monkeypatch):
-    import grc_hil.mcaplog as ml
+    import grc_hil.telemetry.mcap as ml
 
     clock = [0.0]
     monkeypatch.setattr(ml.time, "monotonic", lambda: clock[0])
     budgets = iter([6000, 10**9])
-    log = McapLogger(tmp_path / "r.mcap", chunk_size=1024, retry_s=5.0, start=False,
-                     opener=lambda path: FullDisk(path, next(budgets)))
+    log = McapLogger(
+        tmp_path / "r.mcap",
+        chunk_size=1024,
+        retry_s=5.0,
+        start=False,
+        opener=lambda path: FullDisk(path, next(budgets)),
+    )
     for i in range(300):
         log._handle([state(i)])
         clock[0] += 0.1

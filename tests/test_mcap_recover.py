@@ -16,7 +16,7 @@ from grc_hil.cli import main
 
 WRITER = textwrap.dedent("""
     import sys, time
-    from grc_hil.mcaplog import McapLogger
+    from grc_hil.telemetry.mcap import McapLogger
     log = McapLogger(sys.argv[1], node="killme", profile_text="name: victim\\n", chunk_size=4096,
                      fsync="chunk", flush_interval_s=60.0)
     i = 0
@@ -57,7 +57,7 @@ def test_recover_after_sigkill(killed_log, tmp_path, capsys):
     path, durable = killed_log
     with open(path, "rb") as f:  # the killed file has no summary or footer
         with pytest.raises(Exception):
-            make_reader(f).get_summary().statistics.message_count
+            _ = make_reader(f).get_summary().statistics.message_count
     out = tmp_path / "fixed.mcap"
     assert main(["recover", str(path), "-o", str(out), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)

@@ -5,11 +5,26 @@ from __future__ import annotations
 import pytest
 import yaml
 
+from grc_hil.emulation.plants import (
+    MODELS,
+    PRESET_DIR,
+    build_plant,
+    describe,
+    describe_text,
+    load_preset,
+    presets,
+)
 from grc_hil.errors import ConfigError
-from grc_hil.plants import MODELS, PRESET_DIR, build_plant, describe, describe_text, load_preset, presets
 
-SEVEN = ["universal_motor_eda", "pmsm_linear_eda", "pmsm_rotary_eda", "hda_cylinder",
-         "hda_wheel_motor", "pda_cylinder", "pda_cylinder_valve"]
+SEVEN = [
+    "universal_motor_eda",
+    "pmsm_linear_eda",
+    "pmsm_rotary_eda",
+    "hda_cylinder",
+    "hda_wheel_motor",
+    "pda_cylinder",
+    "pda_cylinder_valve",
+]
 
 CANONICAL = {
     "universal_motor": {"position", "velocity", "current"},
@@ -32,7 +47,7 @@ def test_all_seven_presets_exist_and_build():
         assert CANONICAL[plant.model] <= set(plant.outputs)
         m = plant.measure()
         assert set(m) == set(plant.outputs)
-        plant.step({}, 1e-3)      # no command yet: the device's idle input
+        plant.step({}, 1e-3)  # no command yet: the device's idle input
 
 
 def test_models_registry_and_describe():
@@ -71,29 +86,35 @@ def _hda(**over):
     return sec
 
 
-@pytest.mark.parametrize("section,path,words", [
-    ("not a mapping", "plant", "mapping"),
-    ({"model": "warp_drive"}, "plant.model", "unknown plant model"),
-    ({"model": "pmsm", "colour": 1}, "plant.colour", "unknown key"),
-    ({"preset": "nope"}, "plant.preset", "unknown preset"),
-    ({"preset": "hda_cylinder", "model": "pmsm"}, "plant.model", "preset"),
-])
+@pytest.mark.parametrize(
+    "section,path,words",
+    [
+        ("not a mapping", "plant", "mapping"),
+        ({"model": "warp_drive"}, "plant.model", "unknown plant model"),
+        ({"model": "pmsm", "colour": 1}, "plant.colour", "unknown key"),
+        ({"preset": "nope"}, "plant.preset", "unknown preset"),
+        ({"preset": "hda_cylinder", "model": "pmsm"}, "plant.model", "preset"),
+    ],
+)
 def test_bad_top_level(section, path, words):
     e = _err(section)
     assert e.path == path and words in e.message
 
 
-@pytest.mark.parametrize("params,path,words", [
-    ({"J_m2": 1.0}, "plant.params.J_m2", "unknown parameter"),
-    ({"m": "heavy"}, "plant.params.m", "expected a number"),
-    ({"m": True}, "plant.params.m", "expected a number"),
-    ({"m": -5.0}, "plant.params.m", "> 0"),
-    ({"beta_e": 0}, "plant.params.beta_e", "> 0"),
-    ({"C_t": -1e-12}, "plant.params.C_t", ">= 0"),
-    ({"V0": 1e-4}, "plant.params.V0", "A·stroke/2"),
-    ({"P_r": 30e6}, "plant.params.P_r", "below P_s"),
-    ({"p_min": float("nan")}, "plant.params.p_min", "number"),
-])
+@pytest.mark.parametrize(
+    "params,path,words",
+    [
+        ({"J_m2": 1.0}, "plant.params.J_m2", "unknown parameter"),
+        ({"m": "heavy"}, "plant.params.m", "expected a number"),
+        ({"m": True}, "plant.params.m", "expected a number"),
+        ({"m": -5.0}, "plant.params.m", "> 0"),
+        ({"beta_e": 0}, "plant.params.beta_e", "> 0"),
+        ({"C_t": -1e-12}, "plant.params.C_t", ">= 0"),
+        ({"V0": 1e-4}, "plant.params.V0", "A·stroke/2"),
+        ({"P_r": 30e6}, "plant.params.P_r", "below P_s"),
+        ({"p_min": float("nan")}, "plant.params.p_min", "number"),
+    ],
+)
 def test_bad_params(params, path, words):
     e = _err(_hda(params=params))
     assert e.path == path and words in e.message
@@ -114,27 +135,30 @@ def test_bad_choice_and_integer():
     sec["params"]["n_p"] = 2.5
     assert _err(sec).path == "plant.params.n_p"
     sec = load_preset("pmsm_linear_eda")
-    sec["params"]["dL_q"] = -2e-3      # L_q + ΔL_q < 0
+    sec["params"]["dL_q"] = -2e-3  # L_q + ΔL_q < 0
     assert _err(sec).path == "plant.params.dL_q"
 
 
-@pytest.mark.parametrize("over,path", [
-    ({"load": [{"kind": "gust", "value": 1}]}, "plant.load[0].kind"),
-    ({"load": [{"kind": "step", "value": 1}]}, "plant.load[0].t"),
-    ({"load": [{"kind": "constant", "value": 1, "colour": 2}]}, "plant.load[0].colour"),
-    ({"load": [{"kind": "ramp", "t0": 2.0, "t1": 1.0, "value": 3}]}, "plant.load[0].t1"),
-    ({"load": "heavy"}, "plant.load"),
-    ({"supply": {"kind": "square"}}, "plant.supply.kind"),
-    ({"supply": {"amplitude_frac": 2.0}}, "plant.supply"),
-    ({"supply": {"noise_frac": -0.1}}, "plant.supply.noise_frac"),
-    ({"sensors": {"altitude": {"noise_std": 1.0}}}, "plant.sensors.altitude"),
-    ({"sensors": {"position": {"noise_std": -1.0}}}, "plant.sensors.position.noise_std"),
-    ({"sensors": {"position": {"jitter": 1.0}}}, "plant.sensors.position.jitter"),
-    ({"initial": {"position": 1.0}}, "plant.initial.position"),
-    ({"initial": {"spin": 1.0}}, "plant.initial.spin"),
-    ({"step_s": 0.1}, "plant.step_s"),
-    ({"step_s": -1e-4}, "plant.step_s"),
-])
+@pytest.mark.parametrize(
+    "over,path",
+    [
+        ({"load": [{"kind": "gust", "value": 1}]}, "plant.load[0].kind"),
+        ({"load": [{"kind": "step", "value": 1}]}, "plant.load[0].t"),
+        ({"load": [{"kind": "constant", "value": 1, "colour": 2}]}, "plant.load[0].colour"),
+        ({"load": [{"kind": "ramp", "t0": 2.0, "t1": 1.0, "value": 3}]}, "plant.load[0].t1"),
+        ({"load": "heavy"}, "plant.load"),
+        ({"supply": {"kind": "square"}}, "plant.supply.kind"),
+        ({"supply": {"amplitude_frac": 2.0}}, "plant.supply"),
+        ({"supply": {"noise_frac": -0.1}}, "plant.supply.noise_frac"),
+        ({"sensors": {"altitude": {"noise_std": 1.0}}}, "plant.sensors.altitude"),
+        ({"sensors": {"position": {"noise_std": -1.0}}}, "plant.sensors.position.noise_std"),
+        ({"sensors": {"position": {"jitter": 1.0}}}, "plant.sensors.position.jitter"),
+        ({"initial": {"position": 1.0}}, "plant.initial.position"),
+        ({"initial": {"spin": 1.0}}, "plant.initial.spin"),
+        ({"step_s": 0.1}, "plant.step_s"),
+        ({"step_s": -1e-4}, "plant.step_s"),
+    ],
+)
 def test_bad_sections(over, path):
     assert _err(_hda(**over)).path == path
 
@@ -157,4 +181,4 @@ def test_pneumatic_eq16_needs_its_coefficients_and_runs_with_them():
         p.step({"valve": 6.0}, 1e-3)
         tr = p.truth()
         assert 101325.0 * 0.99 <= tr["p_b"] <= 7e5 * 1.01 and tr["p_a"] <= 7e5 * 1.01
-    assert tr["position"] == pytest.approx(0.1)   # pushed out to the end of the stroke
+    assert tr["position"] == pytest.approx(0.1)  # pushed out to the end of the stroke

@@ -7,7 +7,7 @@ import statistics
 
 import pytest
 
-from grc_hil.plants import build_plant, load_preset
+from grc_hil.emulation.plants import build_plant, load_preset
 
 QUIET = {"supply": {}, "sensors": {}}
 
@@ -90,9 +90,11 @@ def test_default_step_respects_the_fastest_mode():
 
 # --- sensors -------------------------------------------------------------------------------
 
+
 def test_noise_statistics():
-    sec = quiet("hda_cylinder", sensors={"position": {"noise_std": 1e-3},
-                                         "p_a": {"noise_std": 1e5, "bias": 2e5}})
+    sec = quiet(
+        "hda_cylinder", sensors={"position": {"noise_std": 1e-3}, "p_a": {"noise_std": 1e5, "bias": 2e5}}
+    )
     p = build_plant(sec, "t", seed=11)
     pos, pa = [], []
     for _ in range(5000):
@@ -111,7 +113,7 @@ def test_quantisation():
     q = 1e-4
     sec = quiet("universal_motor_eda", sensors={"position": {"quantum": q}})
     p = build_plant(sec, "t")
-    for k in range(300):
+    for _k in range(300):
         p.step({"voltage": 40.0}, 1e-3)
         m, tr = p.measure()["position"], p.truth()["position"]
         assert abs(m - tr) <= q / 2 + 1e-12
@@ -120,8 +122,11 @@ def test_quantisation():
 
 
 def test_noise_then_quantisation_dithers_to_the_truth():
-    sec = quiet("hda_cylinder", sensors={"position": {"noise_std": 6e-6, "quantum": 1e-5}},
-                initial={"position": 3.3e-6})
+    sec = quiet(
+        "hda_cylinder",
+        sensors={"position": {"noise_std": 6e-6, "quantum": 1e-5}},
+        initial={"position": 3.3e-6},
+    )
     p = build_plant(sec, "t", seed=2)
     vals = [p.measure()["position"] for _ in range(20000)]
     assert set(round(v / 1e-5) for v in vals) <= {-3, -2, -1, 0, 1, 2, 3}
@@ -145,23 +150,35 @@ def test_seed_determinism():
 
 def test_supply_noise_independent_of_sensor_configuration():
     a = build_plant(quiet("hda_cylinder", supply={"noise_frac": 0.01}), "t", seed=5)
-    b = build_plant(quiet("hda_cylinder", supply={"noise_frac": 0.01},
-                          sensors={"position": {"noise_std": 1e-3}}), "t", seed=5)
+    b = build_plant(
+        quiet("hda_cylinder", supply={"noise_frac": 0.01}, sensors={"position": {"noise_std": 1e-3}}),
+        "t",
+        seed=5,
+    )
     for _ in range(50):
-        a.step({"valve": 1.0}, 1e-3); a.measure()
-        b.step({"valve": 1.0}, 1e-3); b.measure()
+        a.step({"valve": 1.0}, 1e-3)
+        a.measure()
+        b.step({"valve": 1.0}, 1e-3)
+        b.measure()
     assert a.truth()["p_s"] == b.truth()["p_s"] != 20e6
     assert a.truth()["position"] == b.truth()["position"]
 
 
 # --- loads and commands ----------------------------------------------------------------------
 
-def test_load_terms_sum():
-    from grc_hil.plants.loads import Load
 
-    L = Load([{"kind": "constant", "value": 10.0}, {"kind": "step", "t": 1.0, "value": 5.0},
-              {"kind": "sine", "amplitude": 2.0, "freq_hz": 1.0, "phase": 0.0},
-              {"kind": "ramp", "t0": 2.0, "t1": 4.0, "value": 8.0}], scale=2.0)
+def test_load_terms_sum():
+    from grc_hil.emulation.plants.loads import Load
+
+    L = Load(
+        [
+            {"kind": "constant", "value": 10.0},
+            {"kind": "step", "t": 1.0, "value": 5.0},
+            {"kind": "sine", "amplitude": 2.0, "freq_hz": 1.0, "phase": 0.0},
+            {"kind": "ramp", "t0": 2.0, "t1": 4.0, "value": 8.0},
+        ],
+        scale=2.0,
+    )
     assert L.value(0.0) == pytest.approx(20.0)
     assert L.value(0.25) == pytest.approx(2 * (10 + 2))
     assert L.value(1.5) == pytest.approx(2 * (15 + 0.0), abs=1e-9)
@@ -184,8 +201,8 @@ def test_bad_commands_are_ignored_and_counted():
     p.step({"valve": "x"}, 1e-3)
     p.step({"valve": float("inf"), "unrelated": 1.0}, 1e-3)
     assert p.bad_commands == 3
-    assert p.u == 3.0                                 # held the last valid input
-    p.step({"valve": 99}, 1e-3)                       # ints accepted, clipped to ±u_max
+    assert p.u == 3.0  # held the last valid input
+    p.step({"valve": 99}, 1e-3)  # ints accepted, clipped to ±u_max
     assert p.u == 10.0
     assert all(math.isfinite(v) for v in p.measure().values())
 

@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from grc_hil.plants import build_plant, load_preset
+from grc_hil.emulation.plants import build_plant, load_preset
 
 QUIET = {"supply": {}, "sensors": {}}
 
@@ -31,11 +31,13 @@ def run(plant, cmd, seconds, dt=1e-3):
 
 # --- statics ----------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("F", [5000.0, 20000.0, -15000.0])
 def test_stalled_cylinder_load_pressure_is_force_over_area(F):
     # closed valve, no leakage: the oil springs compress until A·P_l carries the load
-    sec = preset("hda_cylinder", load=[{"kind": "constant", "value": F}], initial={},
-                 params={"C_t": 0.0, "F_c": 0.0})
+    sec = preset(
+        "hda_cylinder", load=[{"kind": "constant", "value": F}], initial={}, params={"C_t": 0.0, "F_c": 0.0}
+    )
     p = build_plant(sec, "t")
     tr = run(p, {"valve": 0.0}, 4.0)
     A = sec["params"]["A"]
@@ -45,8 +47,11 @@ def test_stalled_cylinder_load_pressure_is_force_over_area(F):
 
 
 def test_stalled_hydraulic_motor_load_pressure_is_torque_over_displacement():
-    sec = preset("hda_wheel_motor", load=[{"kind": "constant", "value": 60.0}],
-                 params={"C_t": 0.0, "tau_c": 0.0, "rolling_coeff": 0.0, "b": 20.0})
+    sec = preset(
+        "hda_wheel_motor",
+        load=[{"kind": "constant", "value": 60.0}],
+        params={"C_t": 0.0, "tau_c": 0.0, "rolling_coeff": 0.0, "b": 20.0},
+    )
     p = build_plant(sec, "t")
     tr = run(p, {"valve": 0.0}, 8.0)
     assert abs(tr["velocity"]) < 1e-4
@@ -59,15 +64,16 @@ def test_pneumatic_cylinder_holds_force_balance_at_rest():
     F = 150.0
     sec = preset("pda_cylinder", load=[{"kind": "constant", "value": F}], params={"F_c": 0.0})
     p = build_plant(sec, "t")
-    tr = run(p, {"valve": 5.0}, 2.0)       # neutral: both chambers closed
-    A1 = math.pi * 0.032 ** 2 / 4
-    A2 = A1 - math.pi * 0.012 ** 2 / 4
+    tr = run(p, {"valve": 5.0}, 2.0)  # neutral: both chambers closed
+    A1 = math.pi * 0.032**2 / 4
+    A2 = A1 - math.pi * 0.012**2 / 4
     net = tr["p_a"] * A1 - tr["p_b"] * A2 - 101325.0 * (A1 - A2)
     assert abs(tr["velocity"]) < 1e-4
     assert net == pytest.approx(F, rel=1e-3)
 
 
 # --- motors -------------------------------------------------------------------------------
+
 
 def _series_steady_state(p: dict, V: float, tau_load: float) -> tuple[float, float]:
     """Solve V = R i + ω φ(i), φ(i)·i = b ω + τ_fs tanh(ω/ω_s) + τ_L/(η N) for (i, ω)."""
@@ -95,7 +101,7 @@ def _series_steady_state(p: dict, V: float, tau_load: float) -> tuple[float, flo
 def test_series_motor_steady_state_follows_the_equations(V, tau):
     sec = preset("universal_motor_eda", load=[{"kind": "constant", "value": tau}])
     p = build_plant(sec, "t")
-    tr = run(p, {"voltage": V}, 15.0)     # mechanical time constant of seconds at light load
+    tr = run(p, {"voltage": V}, 15.0)  # mechanical time constant of seconds at light load
     i, w = _series_steady_state(sec["params"], V, tau)
     assert tr["current"] == pytest.approx(i, rel=2e-3)
     assert tr["motor_velocity"] == pytest.approx(w, rel=2e-3)
@@ -103,7 +109,9 @@ def test_series_motor_steady_state_follows_the_equations(V, tau):
     # back-EMF law: speed = (V − R i)/φ(i)
     prm = sec["params"]
     phi = prm["phi_sat"] * math.tanh(prm["k_phi"] * tr["current"] / prm["phi_sat"])
-    assert tr["motor_velocity"] == pytest.approx((V - (prm["R_a"] + prm["R_f"]) * tr["current"]) / phi, rel=1e-3)
+    assert tr["motor_velocity"] == pytest.approx(
+        (V - (prm["R_a"] + prm["R_f"]) * tr["current"]) / phi, rel=1e-3
+    )
 
 
 def test_series_motor_speed_rises_as_load_falls():
@@ -133,7 +141,7 @@ def test_pmsm_torque_matches_eq4_with_decoupling_voltages(i_d_ref, i_q_ref):
     plant, prm = _pmsm(F_c=0.0)
     R, Ld, Lq, psi, npp = prm["R_s"], prm["L_d"], prm["L_q"], prm["psi"], prm["n_p"]
     dt = 1e-4
-    for _ in range(4000):   # steady-state d-q voltages for the wanted currents at the present speed
+    for _ in range(4000):  # steady-state d-q voltages for the wanted currents at the present speed
         we = npp * plant.truth()["motor_velocity"]
         u_d = R * i_d_ref - we * Lq * i_q_ref
         u_q = R * i_q_ref + we * (Ld * i_d_ref + psi)
@@ -144,11 +152,11 @@ def test_pmsm_torque_matches_eq4_with_decoupling_voltages(i_d_ref, i_q_ref):
     eq4 = 1.5 * npp * tr["i_q"] * (psi + (Ld - Lq) * tr["i_d"])
     assert tr["torque"] == pytest.approx(eq4, rel=1e-9)
     assert tr["torque"] == pytest.approx(1.5 * npp * i_q_ref * (psi + (Ld - Lq) * i_d_ref), rel=0.03)
-    assert (tr["velocity"] > 0) == (i_q_ref > 0)     # the motor accelerates the way it pushes
+    assert (tr["velocity"] > 0) == (i_q_ref > 0)  # the motor accelerates the way it pushes
 
 
 def test_pmsm_inverse_park_phase_currents():
-    plant, prm = _pmsm()
+    plant, _prm = _pmsm()
     for k in range(600):
         plant.step({"u_d": 5.0 * math.sin(k * 0.01), "u_q": 20.0}, 1e-3)
         tr = plant.truth()
@@ -156,8 +164,16 @@ def test_pmsm_inverse_park_phase_currents():
         assert ia + ib + ic == pytest.approx(0.0, abs=1e-9 * (1 + abs(ia)))
         assert 0.0 <= th < 2 * math.pi
         # Park transform back (amplitude invariant) recovers i_d, i_q
-        i_d = 2 / 3 * (ia * math.cos(th) + ib * math.cos(th - 2 * math.pi / 3) + ic * math.cos(th + 2 * math.pi / 3))
-        i_q = -2 / 3 * (ia * math.sin(th) + ib * math.sin(th - 2 * math.pi / 3) + ic * math.sin(th + 2 * math.pi / 3))
+        i_d = (
+            2
+            / 3
+            * (ia * math.cos(th) + ib * math.cos(th - 2 * math.pi / 3) + ic * math.cos(th + 2 * math.pi / 3))
+        )
+        i_q = (
+            -2
+            / 3
+            * (ia * math.sin(th) + ib * math.sin(th - 2 * math.pi / 3) + ic * math.sin(th + 2 * math.pi / 3))
+        )
         assert i_d == pytest.approx(tr["i_d"], abs=1e-9 * (1 + abs(i_d)))
         assert i_q == pytest.approx(tr["i_q"], abs=1e-9 * (1 + abs(i_q)))
     # the electrical angle is n_p times the motor angle
@@ -165,7 +181,7 @@ def test_pmsm_inverse_park_phase_currents():
 
 
 def test_pmsm_ball_screw_force_capacity_against_73kN():
-    plant, prm = _pmsm("pmsm_linear_eda")
+    _plant, _prm = _pmsm("pmsm_linear_eda")
     sec = preset("pmsm_linear_eda")
     p = build_plant(sec, "t")
     r = 0.01 / (2 * math.pi * 5)
@@ -191,6 +207,7 @@ def test_pmsm_voltage_vector_is_limited_by_the_dc_link():
 
 # --- energy -------------------------------------------------------------------------------
 
+
 def test_passive_pmsm_energy_balance():
     # windings shorted (u = 0), spring, viscous + Coulomb friction: the stored energy
     # (kinetic + spring + magnetic) falls by exactly what R, b and F_c dissipate
@@ -201,8 +218,11 @@ def test_passive_pmsm_energy_balance():
     Fc, vs = prm["F_c"], prm["v_s"]
 
     def stored(tr):
-        return (0.5 * M * tr["velocity"] ** 2 + 0.5 * k * tr["position"] ** 2
-                + 0.75 * (Ld * tr["i_d"] ** 2 + Lq * tr["i_q"] ** 2))
+        return (
+            0.5 * M * tr["velocity"] ** 2
+            + 0.5 * k * tr["position"] ** 2
+            + 0.75 * (Ld * tr["i_d"] ** 2 + Lq * tr["i_q"] ** 2)
+        )
 
     def loss_rate(tr):
         v = tr["velocity"]
@@ -218,21 +238,22 @@ def test_passive_pmsm_energy_balance():
         lost += 0.5 * (lr + lr2) * dt
         lr = lr2
     E1 = stored(tr)
-    assert E1 < 0.5 * E0                         # it really dissipated
+    assert E1 < 0.5 * E0  # it really dissipated
     assert E0 - E1 == pytest.approx(lost, rel=0.01)
 
 
 def test_passive_hydraulic_cylinder_energy_balance():
     # closed valve, no leakage: the oil columns are springs with P(V) = P0 − β ln(V/V0);
     # kinetic + compression energy falls by the viscous + Coulomb losses
-    sec = preset("hda_cylinder", load=[], initial={"velocity": 0.3}, step_s=1e-5,
-                 params={"C_t": 0.0, "F_c": 100.0})
+    sec = preset(
+        "hda_cylinder", load=[], initial={"velocity": 0.3}, step_s=1e-5, params={"C_t": 0.0, "F_c": 100.0}
+    )
     plant = build_plant(sec, "t")
     prm = sec["params"]
     A, V0, beta, m, b, vs = prm["A"], prm["V0"], prm["beta_e"], prm["m"], prm["b"], prm["v_s"]
     P0 = 0.5 * (prm["P_s"] + prm["P_r"])
 
-    def U(V):   # −∫ P dV from V0 (the constant P0 part cancels between the chambers)
+    def U(V):  # −∫ P dV from V0 (the constant P0 part cancels between the chambers)
         return -P0 * (V - V0) + beta * (V * math.log(V / V0) - V + V0)
 
     def stored(tr):
@@ -260,6 +281,7 @@ def test_passive_hydraulic_cylinder_energy_balance():
 
 # --- pressure bounds ------------------------------------------------------------------------
 
+
 def _random_valve(rng, lo, hi, k):
     return lo + (hi - lo) * rng.random() if k % 50 == 0 else None
 
@@ -283,7 +305,7 @@ def test_pneumatic_pressures_stay_between_atmosphere_and_supply(name):
         seen_hi = max(seen_hi, tr["p_a"], tr["p_b"])
     assert seen_lo >= lo * 0.99
     assert seen_hi <= hi * 1.01
-    assert seen_hi - seen_lo > 0.5 * (hi - lo)      # the test exercised the range
+    assert seen_hi - seen_lo > 0.5 * (hi - lo)  # the test exercised the range
 
 
 def test_pneumatic_pressures_stay_positive_and_finite_under_hard_commands():
@@ -335,15 +357,15 @@ def test_hydraulic_overrunning_load_never_gives_nan():
     sec = preset("hda_cylinder", load=[{"kind": "constant", "value": 150000.0}], initial={})
     p = build_plant(sec, "t")
     top = 0.0
-    for k in range(2000):
-        p.step({"valve": 10.0}, 1e-3)        # the valve pushes up, the load wins
+    for _k in range(2000):
+        p.step({"valve": 10.0}, 1e-3)  # the valve pushes up, the load wins
         tr = p.truth()
         assert all(math.isfinite(v) for v in tr.values())
         assert tr["p_a"] <= 22.0e6 + 1.0 and tr["p_b"] >= sec["params"]["p_min"]
         top = max(top, tr["p_a"])
-    assert top > sec["params"]["P_s"]               # above supply while driven back
-    assert tr["p_a"] == pytest.approx(sec["params"]["P_s"], rel=1e-3)   # at rest on the stop
-    assert tr["position"] == pytest.approx(-0.25)   # pushed back onto the end stop
+    assert top > sec["params"]["P_s"]  # above supply while driven back
+    assert tr["p_a"] == pytest.approx(sec["params"]["P_s"], rel=1e-3)  # at rest on the stop
+    assert tr["position"] == pytest.approx(-0.25)  # pushed back onto the end stop
 
 
 def test_hydraulic_motor_spool_lag_and_travel_limit():
@@ -355,7 +377,7 @@ def test_hydraulic_motor_spool_lag_and_travel_limit():
     assert p.truth()["spool"] == pytest.approx(x_ss * (1 - math.exp(-1)), rel=1e-9)
     run(p, {"valve": 10.0}, 0.05)
     assert p.truth()["spool"] == pytest.approx(sec["params"]["x_v_max"])
-    run(p, {"valve": 50.0}, 0.05)                        # clipped to ±u_max
+    run(p, {"valve": 50.0}, 0.05)  # clipped to ±u_max
     assert p.truth()["spool"] <= sec["params"]["x_v_max"]
 
 
@@ -363,7 +385,7 @@ def test_wheel_reflected_inertia_and_rolling_resistance():
     sec = preset("hda_wheel_motor")
     p = build_plant(sec, "t")
     prm = sec["params"]
-    assert p.Jeq == pytest.approx(0.05 + 5500 / 4 * 0.85 ** 2 / 17.7 ** 2, rel=1e-9)
+    assert p.Jeq == pytest.approx(0.05 + 5500 / 4 * 0.85**2 / 17.7**2, rel=1e-9)
     assert p.tauc == pytest.approx(5.0 + 0.03 * 5500 / 4 * 9.80665 * 0.85 / 17.7, rel=1e-9)
     tr = run(p, {"valve": 5.0}, 4.0)
     assert tr["wheel_velocity"] == pytest.approx(tr["velocity"] / prm["gear_ratio"])

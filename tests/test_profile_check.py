@@ -6,13 +6,18 @@ import pytest
 import yaml
 
 from grc_hil.cli import main
-from grc_hil.profile import load_profile, shipped_profiles
+from grc_hil.config.profile import load_profile, shipped_profiles
 
 BASE = {
-    "name": "t", "kind": "hda_cylinder", "rate_hz": 1000,
-    "signals": {"position": {"unit": "m", "max_age_ms": 5},
-                "velocity": {"unit": "m/s", "max_age_ms": 5},
-                "p_a": {"unit": "Pa", "max_age_ms": 5}, "p_b": {"unit": "Pa", "max_age_ms": 5}},
+    "name": "t",
+    "kind": "hda_cylinder",
+    "rate_hz": 1000,
+    "signals": {
+        "position": {"unit": "m", "max_age_ms": 5},
+        "velocity": {"unit": "m/s", "max_age_ms": 5},
+        "p_a": {"unit": "Pa", "max_age_ms": 5},
+        "p_b": {"unit": "Pa", "max_age_ms": 5},
+    },
     "states": {
         "x1": {"name": "x_L", "unit": "mm", "signal": "position", "scale": 1000},
         "x2": {"name": "xdot_L", "unit": "mm/s", "signal": "velocity", "scale": 1000},
@@ -21,8 +26,17 @@ BASE = {
     "controls": {
         "u0": {"u_min": -100, "u_max": 100, "k": 3, "eps": 1, "gamma": 0.001, "delta": 0.01, "unit": "mm/s"},
         "u1": {"u_min": -15, "u_max": 15, "k": 3, "eps": 1, "gamma": 0.001, "delta": 0.01, "unit": "MPa"},
-        "u2": {"u_min": -10, "u_max": 10, "k": 3, "eps": 1, "gamma": 0.001, "delta": 0.01, "unit": "V",
-               "command": "valve", "safe": 0.0},
+        "u2": {
+            "u_min": -10,
+            "u_max": 10,
+            "k": 3,
+            "eps": 1,
+            "gamma": 0.001,
+            "delta": 0.01,
+            "unit": "V",
+            "command": "valve",
+            "safe": 0.0,
+        },
     },
     "reference": {"kind": "quintic", "q0": 0, "q1": 100, "duration": 2.0},
 }
@@ -51,42 +65,101 @@ CASES = [
     ("missing key", lambda r: r.pop("rate_hz"), "rate_hz", "missing required key"),
     ("missing nested key", lambda r: r["controls"]["u1"].pop("k"), "controls.u1.k", "missing"),
     ("wrong type", lambda r: r.__setitem__("rate_hz", "fast"), "rate_hz", "expected a number"),
-    ("wrong type gain", lambda r: r["controls"]["u0"].__setitem__("eps", [1]), "controls.u0.eps",
-     "expected a number"),
-    ("negative gain", lambda r: r["controls"]["u2"].__setitem__("gamma", -0.001),
-     "controls.u2.gamma", "must be > 0"),
-    ("u_min >= u_max", lambda r: r["controls"]["u1"].update(u_min=5, u_max=5), "controls.u1",
-     "u_min (5) must be < u_max (5)"),
-    ("unknown kind", lambda r: r.__setitem__("kind", "steam_engine"), "kind",
-     "unknown actuator kind 'steam_engine'"),
+    (
+        "wrong type gain",
+        lambda r: r["controls"]["u0"].__setitem__("eps", [1]),
+        "controls.u0.eps",
+        "expected a number",
+    ),
+    (
+        "negative gain",
+        lambda r: r["controls"]["u2"].__setitem__("gamma", -0.001),
+        "controls.u2.gamma",
+        "must be > 0",
+    ),
+    (
+        "u_min >= u_max",
+        lambda r: r["controls"]["u1"].update(u_min=5, u_max=5),
+        "controls.u1",
+        "u_min (5) must be < u_max (5)",
+    ),
+    (
+        "unknown kind",
+        lambda r: r.__setitem__("kind", "steam_engine"),
+        "kind",
+        "unknown actuator kind 'steam_engine'",
+    ),
     ("rate zero", lambda r: r.__setitem__("rate_hz", 0), "rate_hz", "must be > 0"),
     ("rate negative", lambda r: r.__setitem__("rate_hz", -100), "rate_hz", "must be > 0"),
-    ("state mapped to no signal", lambda r: r["states"]["x2"].pop("signal"), "states.x2.signal",
-     "missing required key"),
-    ("state mapped to undeclared signal", lambda r: r["states"]["x1"].__setitem__("signal", "encoder"),
-     "states.x1.signal", "signal 'encoder' is not declared"),
-    ("state signal null", lambda r: r["states"]["x1"].__setitem__("signal", None),
-     "states.x1.signal", "mapped to no signal"),
+    (
+        "state mapped to no signal",
+        lambda r: r["states"]["x2"].pop("signal"),
+        "states.x2.signal",
+        "missing required key",
+    ),
+    (
+        "state mapped to undeclared signal",
+        lambda r: r["states"]["x1"].__setitem__("signal", "encoder"),
+        "states.x1.signal",
+        "signal 'encoder' is not declared",
+    ),
+    (
+        "state signal null",
+        lambda r: r["states"]["x1"].__setitem__("signal", None),
+        "states.x1.signal",
+        "mapped to no signal",
+    ),
     ("unknown top key", lambda r: r.__setitem__("colour", "red"), "colour", "unknown key"),
-    ("unknown nested key", lambda r: r["controls"]["u0"].__setitem__("kp", 1), "controls.u0.kp",
-     "unknown key"),
+    (
+        "unknown nested key",
+        lambda r: r["controls"]["u0"].__setitem__("kp", 1),
+        "controls.u0.kp",
+        "unknown key",
+    ),
     ("missing state", lambda r: r["states"].pop("x3"), "states.x3", "missing required key"),
-    ("safe outside limits", lambda r: r["controls"]["u2"].__setitem__("safe", 11),
-     "controls.u2.safe", "outside"),
-    ("real input without command", lambda r: r["controls"]["u2"].pop("command"),
-     "controls.u2.command", "missing"),
-    ("bad reference kind", lambda r: r["reference"].__setitem__("kind", "spline"),
-     "reference.kind", "unknown reference kind"),
-    ("unknown baseline", lambda r: r.__setitem__("controllers", {"lqr": {"q": 1}}),
-     "controllers.lqr", "unknown controller"),
-    ("bad baseline tuning", lambda r: r.__setitem__("controllers", {"pid": {"kp": 1}}),
-     "controllers.pid.kp", "unknown key"),
-    ("neutral outside the limits", lambda r: r["controls"]["u2"].__setitem__("neutral", 12),
-     "controls.u2.neutral", "not inside"),
-    ("neutral on a virtual control", lambda r: r["controls"]["u1"].__setitem__("neutral", 1),
-     "controls.u1.neutral", "unknown key"),
-    ("non-finite", lambda r: r["controls"]["u0"].__setitem__("k", float("inf")), "controls.u0.k",
-     "finite"),
+    (
+        "safe outside limits",
+        lambda r: r["controls"]["u2"].__setitem__("safe", 11),
+        "controls.u2.safe",
+        "outside",
+    ),
+    (
+        "real input without command",
+        lambda r: r["controls"]["u2"].pop("command"),
+        "controls.u2.command",
+        "missing",
+    ),
+    (
+        "bad reference kind",
+        lambda r: r["reference"].__setitem__("kind", "spline"),
+        "reference.kind",
+        "unknown reference kind",
+    ),
+    (
+        "unknown baseline",
+        lambda r: r.__setitem__("controllers", {"lqr": {"q": 1}}),
+        "controllers.lqr",
+        "unknown controller",
+    ),
+    (
+        "bad baseline tuning",
+        lambda r: r.__setitem__("controllers", {"pid": {"kp": 1}}),
+        "controllers.pid.kp",
+        "unknown key",
+    ),
+    (
+        "neutral outside the limits",
+        lambda r: r["controls"]["u2"].__setitem__("neutral", 12),
+        "controls.u2.neutral",
+        "not inside",
+    ),
+    (
+        "neutral on a virtual control",
+        lambda r: r["controls"]["u1"].__setitem__("neutral", 1),
+        "controls.u1.neutral",
+        "unknown key",
+    ),
+    ("non-finite", lambda r: r["controls"]["u0"].__setitem__("k", float("inf")), "controls.u0.k", "finite"),
 ]
 
 
@@ -111,7 +184,7 @@ def test_invalid_yaml_and_missing_file(tmp_path, capsys):
 
 
 def test_valid_profile_without_plant_is_explained(tmp_path, capsys):
-    code, err, path = run_check(tmp_path, BASE, capsys)
+    code, err, _path = run_check(tmp_path, BASE, capsys)
     assert code == 0, err
 
 
@@ -124,5 +197,12 @@ def test_shipped_profiles_check_clean(path, capsys):
 
 def test_every_table1_row_has_a_profile():
     kinds = {load_profile(p).control.kind for p in shipped_profiles()}
-    assert kinds == {"universal_motor", "pmsm_linear", "pmsm_rotary", "hda_cylinder",
-                     "hda_motor_valve", "pda", "pda_valve"}
+    assert kinds == {
+        "universal_motor",
+        "pmsm_linear",
+        "pmsm_rotary",
+        "hda_cylinder",
+        "hda_motor_valve",
+        "pda",
+        "pda_valve",
+    }

@@ -4,9 +4,9 @@ resolution, a valve's neutral), so only quantisation separates the results."""
 
 import pytest
 
-from grc_hil import sim
-from grc_hil.mapping import limit_commands
-from grc_hil.profile import load_profile, shipped_profiles
+from grc_hil.analysis import sim
+from grc_hil.config.profile import load_profile, shipped_profiles
+from grc_hil.control.mapping import limit_commands
 
 
 @pytest.mark.parametrize("path", shipped_profiles(), ids=lambda p: p.rsplit("/", 1)[-1][:-5])
@@ -21,7 +21,7 @@ def test_same_tracking_over_frames_as_in_process(path, bus):
 
 def test_a_valve_neutral_centres_the_command():
     spec = load_profile("pda_cylinder").control
-    (lo, hi), = spec.command_limits
+    ((lo, hi),) = spec.command_limits
     assert (lo, hi) == (0.0, 10.0) and spec.command_neutral == (5.0,)
     assert limit_commands(spec, [0.0])[0] == {"valve": 5.0}
     assert limit_commands(spec, [-1e9])[0] == {"valve": 0.0}
@@ -31,7 +31,7 @@ def test_a_valve_neutral_centres_the_command():
 
 def test_the_loop_writes_the_neutral_centred_command():
     from grc_hil.bus.inproc import pair
-    from grc_hil.loop import axis_from_profile
+    from grc_hil.runtime.axis import axis_from_profile
 
     p = load_profile("pda_cylinder")
     bus, _dev = pair()

@@ -7,25 +7,66 @@ import json
 import pytest
 
 from grc_hil.cli import main
-from grc_hil.mcaplog import McapLogger
+from grc_hil.telemetry.mcap import McapLogger
 
 
 def write_run(path, n=400):
     with McapLogger(path, node="rig", profile_text="name: eda\n", chunk_size=4096, rotate_bytes=32768) as log:
         for i in range(n):
             e1 = 0.5 if i % 2 else -0.5  # RMS 0.5, max 0.5
-            log.offer({"kind": "state", "axis": "lift", "t": i * 1e-3, "wall": 1.7e9 + i * 1e-3, "cycle": i,
-                       "mode": "RUNNING", "x": [e1, 0.0, 1.0], "x_d": [0.0, 0.0, 1.0], "e": [e1, 0.0, 0.0],
-                       "z": [e1, 0.0, 0.0], "chi_hat": [0.01 * i, 0.0], "u": [0.0, 0.0, 30.0],
-                       "u_sat": [0.0, 0.0, 24.0], "saturated": [False, False, i % 4 == 0],
-                       "state_names": ["position", "velocity", "current"], "units": ["m", "m/s", "A"]})
-            log.offer({"kind": "command", "axis": "lift", "t": i * 1e-3, "cycle": i,
-                       "commands": {"voltage": 24.0 if i % 4 == 0 else 3.0}, "limits": {"voltage": [-24.0, 24.0]},
-                       "saturated": {"voltage": i % 4 == 0}})
-            log.offer({"kind": "loop", "t": i * 1e-3, "cycle": i, "total_us": float(i % 100), "wake_us": 50.0,
-                       "overruns": i // 200, "missed": 0, "drops": {"mcap": 0, "zenoh": 0}})
-        log.offer({"kind": "event", "t": 0.3, "level": "error", "axis": "lift", "message": "position sensor stale",
-                   "code": "sensor.stale"})
+            log.offer(
+                {
+                    "kind": "state",
+                    "axis": "lift",
+                    "t": i * 1e-3,
+                    "wall": 1.7e9 + i * 1e-3,
+                    "cycle": i,
+                    "mode": "RUNNING",
+                    "x": [e1, 0.0, 1.0],
+                    "x_d": [0.0, 0.0, 1.0],
+                    "e": [e1, 0.0, 0.0],
+                    "z": [e1, 0.0, 0.0],
+                    "chi_hat": [0.01 * i, 0.0],
+                    "u": [0.0, 0.0, 30.0],
+                    "u_sat": [0.0, 0.0, 24.0],
+                    "saturated": [False, False, i % 4 == 0],
+                    "state_names": ["position", "velocity", "current"],
+                    "units": ["m", "m/s", "A"],
+                }
+            )
+            log.offer(
+                {
+                    "kind": "command",
+                    "axis": "lift",
+                    "t": i * 1e-3,
+                    "cycle": i,
+                    "commands": {"voltage": 24.0 if i % 4 == 0 else 3.0},
+                    "limits": {"voltage": [-24.0, 24.0]},
+                    "saturated": {"voltage": i % 4 == 0},
+                }
+            )
+            log.offer(
+                {
+                    "kind": "loop",
+                    "t": i * 1e-3,
+                    "cycle": i,
+                    "total_us": float(i % 100),
+                    "wake_us": 50.0,
+                    "overruns": i // 200,
+                    "missed": 0,
+                    "drops": {"mcap": 0, "zenoh": 0},
+                }
+            )
+        log.offer(
+            {
+                "kind": "event",
+                "t": 0.3,
+                "level": "error",
+                "axis": "lift",
+                "message": "position sensor stale",
+                "code": "sensor.stale",
+            }
+        )
     return log.paths
 
 
@@ -47,7 +88,13 @@ def test_report_figures_and_plots(tmp_path, capsys):
     assert lp["cycles"] == 400 and lp["total_us_max"] == 99.0 and lp["overruns"] == 1
     assert lp["total_us_p50"] == pytest.approx(49.5)
     assert summ["events"][0]["code"] == "sensor.stale" and summ["events"][0]["level"] == "error"
-    for name in ("lift_states.png", "lift_errors.png", "lift_commands.png", "lift_chi_hat.png", "loop_timing.png"):
+    for name in (
+        "lift_states.png",
+        "lift_errors.png",
+        "lift_commands.png",
+        "lift_chi_hat.png",
+        "loop_timing.png",
+    ):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "summary.md").read_text()
     assert "| position | m | 0.5 | 0.5 |" in md and "25.00 %" in md and "sensor.stale" in md

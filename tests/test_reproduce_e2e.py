@@ -6,15 +6,20 @@ import os
 
 import pytest
 
-from grc_hil import reproduce as rp
-from grc_hil import sim
+from grc_hil.analysis import reproduce as rp
+from grc_hil.analysis import sim
 from grc_hil.cli import main
-from grc_hil.profile import load_profile
+from grc_hil.config.profile import load_profile
 
-FILES = ("results.md", "results.json", "exp1_tracking.png", "exp2_tracking.png",
-         "robustness.png")
-METRICS = ("rms_error", "max_error", "steady_state_error", "control_effort",
-           "saturated_fraction", "command_rate_rms")
+FILES = ("results.md", "results.json", "exp1_tracking.png", "exp2_tracking.png", "robustness.png")
+METRICS = (
+    "rms_error",
+    "max_error",
+    "steady_state_error",
+    "control_effort",
+    "saturated_fraction",
+    "command_rate_rms",
+)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +39,7 @@ def quick(tmp_path_factory):
 
 @pytest.mark.slow
 def test_quick_writes_every_file(quick):
-    out, view = quick
+    out, _view = quick
     for name in FILES:
         path = out / name
         assert path.is_file() and path.stat().st_size > 0, name
@@ -53,7 +58,7 @@ def test_quick_writes_every_file(quick):
 def test_each_nominal_run_is_logged_like_sim_and_the_daemon(quick, tmp_path):
     from mcap.reader import make_reader
 
-    out, view = quick
+    out, _view = quick
     for ex, ctrls in (("exp1", ("grc", "pid")), ("exp2", ("grc", "pid", "mfac", "bsmc"))):
         for c in ctrls:
             with open(out / f"{ex}_{c}.mcap", "rb") as f:
@@ -92,8 +97,13 @@ def test_nominal_metrics_are_exactly_what_sim_computes(quick):
         run = view[ex]["_run"]
         profile = load_profile(os.path.join(rp.REPO_DIR, run["profile"]))
         for c in ("grc", "pid") if ex == "exp1" else ("mfac", "bsmc"):
-            res = sim.run(profile, c, duration=run["duration_s"], seed=0,
-                          tuning=view[ex][c]["tuning"] if c != "grc" else None)
+            res = sim.run(
+                profile,
+                c,
+                duration=run["duration_s"],
+                seed=0,
+                tuning=view[ex][c]["tuning"] if c != "grc" else None,
+            )
             m = res.metrics()
             for k in METRICS:
                 assert m[k] == pytest.approx(view[ex][c]["metrics"][k], rel=1e-12, abs=1e-15)
@@ -105,9 +115,21 @@ def test_nominal_metrics_match_the_sim_command(quick, capsys):
     run = view["exp1"]["_run"]
     for c in ("grc", "pid"):
         capsys.readouterr()
-        rc = main(["sim", os.path.join(rp.REPO_DIR, run["profile"]), "--controller", c,
-                   "--duration", str(run["duration_s"]), "--seed", "0", "--bus", "inproc",
-                   "--json"])
+        rc = main(
+            [
+                "sim",
+                os.path.join(rp.REPO_DIR, run["profile"]),
+                "--controller",
+                c,
+                "--duration",
+                str(run["duration_s"]),
+                "--seed",
+                "0",
+                "--bus",
+                "inproc",
+                "--json",
+            ]
+        )
         assert rc == 0
         s = json.loads(capsys.readouterr().out)
         for k in METRICS:
@@ -118,7 +140,23 @@ def test_nominal_metrics_match_the_sim_command(quick, capsys):
 def test_sim_logs_a_baseline_run_to_mcap(tmp_path, controller, capsys):
     """Baselines report scalar diagnostics; the log takes them as well as GRC's vectors."""
     path = tmp_path / "run.mcap"
-    assert main(["sim", "pmsm_linear_eda", "--controller", controller, "--duration", "0.5",
-                 "--bus", "inproc", "--mcap", str(path), "--json"]) == 0
+    assert (
+        main(
+            [
+                "sim",
+                "pmsm_linear_eda",
+                "--controller",
+                controller,
+                "--duration",
+                "0.5",
+                "--bus",
+                "inproc",
+                "--mcap",
+                str(path),
+                "--json",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     assert main(["report", str(path), "--out", str(tmp_path / "r")]) == 0

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import yaml
 
-from grc_hil import reproduce as rp
-from grc_hil import tune
+from grc_hil.analysis import reproduce as rp
+from grc_hil.analysis import tune
 from grc_hil.cli import main
-from grc_hil.profile import load_profile, resolve
+from grc_hil.config.profile import load_profile, resolve
 
 
 def test_perturbation_is_a_seeded_corner_of_the_box():
@@ -25,7 +25,8 @@ def test_perturbation_is_a_seeded_corner_of_the_box():
     assert len(params) >= 8
     assert all(v in (pytest.approx(0.8), pytest.approx(1.2)) for v in params.values())
     # every name is a parameter the plant accepts (build_plant validates them)
-    from grc_hil.plants import build_plant
+    from grc_hil.emulation.plants import build_plant
+
     build_plant(dict(p.plant), p.source, seed=0, scale=a)
 
 
@@ -76,26 +77,37 @@ def test_plateau_error_growth_is_seen_in_the_thirds():
 
 def _results(e1, e2):
     def block(metrics):
-        return {"error_unit": metrics.pop("_unit"), "controllers": {
-            c: {"metrics": m} for c, m in metrics.items()},
-            "robustness": {c: {"runs": []} for c in metrics}}
+        return {
+            "error_unit": metrics.pop("_unit"),
+            "controllers": {c: {"metrics": m} for c, m in metrics.items()},
+            "robustness": {c: {"runs": []} for c in metrics},
+        }
+
     return {"exp1": block(e1), "exp2": block(e2)}
 
 
 def _m(rms, mx=None, rate=1.0, rough=1.0, settle=0.1, plat=0.1, first=0.1, last=0.1):
-    return {"rms_error": rms, "max_error": mx or 2 * rms, "command_rate_rms": rate,
-            "motion_roughness": rough, "settling_s": settle, "plateau_rms": plat,
-            "plateau_rms_first_third": first, "plateau_rms_last_third": last}
+    return {
+        "rms_error": rms,
+        "max_error": mx or 2 * rms,
+        "command_rate_rms": rate,
+        "motion_roughness": rough,
+        "settling_s": settle,
+        "plateau_rms": plat,
+        "plateau_rms_first_third": first,
+        "plateau_rms_last_third": last,
+    }
 
 
 def test_claim_verdicts_follow_the_stated_readings():
-    e1 = {"_unit": "cm", "grc": _m(0.05, mx=0.12, rate=1.0, rough=1.0),
-          "pid": _m(0.16, rate=2.0, rough=3.0)}
-    e2 = {"_unit": "cm/s",
-          "grc": _m(1, settle=0.2, plat=0.10, first=0.1, last=0.1),
-          "pid": _m(1, settle=0.1, plat=0.30, first=0.1, last=0.2),
-          "mfac": _m(1, settle=0.3, plat=0.40, first=0.1, last=0.3),
-          "bsmc": _m(1, settle=0.5, plat=0.12)}
+    e1 = {"_unit": "cm", "grc": _m(0.05, mx=0.12, rate=1.0, rough=1.0), "pid": _m(0.16, rate=2.0, rough=3.0)}
+    e2 = {
+        "_unit": "cm/s",
+        "grc": _m(1, settle=0.2, plat=0.10, first=0.1, last=0.1),
+        "pid": _m(1, settle=0.1, plat=0.30, first=0.1, last=0.2),
+        "mfac": _m(1, settle=0.3, plat=0.40, first=0.1, last=0.3),
+        "bsmc": _m(1, settle=0.5, plat=0.12),
+    }
     claims = {c["claim"]: c for c in rp.check_claims(_results(e1, e2))}
     assert all(c["verdict"] == "reproduced" for c in claims.values()), claims
     assert claims["GRC tracks position to about 1 mm"]["numbers"]["grc_max_error_mm"] == pytest.approx(1.2)
@@ -141,8 +153,11 @@ def _profile_copy(tmp_path, name, extra):
 
 
 def test_search_is_reproducible_and_honours_tuning_reference(tmp_path):
-    path = _profile_copy(tmp_path, "pmsm_linear_eda", {"tuning_reference": {
-        "kind": "quintic", "q0": 0.0, "q1": 3.0, "duration": 1.0}})
+    path = _profile_copy(
+        tmp_path,
+        "pmsm_linear_eda",
+        {"tuning_reference": {"kind": "quintic", "q0": 0.0, "q1": 3.0, "duration": 1.0}},
+    )
     p = load_profile(path)
     ref, desc = tune.tuning_reference(p)
     assert desc == "the profile's controllers.tuning_reference" and ref.duration == 1.0
@@ -156,8 +171,11 @@ def test_search_is_reproducible_and_honours_tuning_reference(tmp_path):
 
 
 def test_tune_command_prints_a_pasteable_block(tmp_path, capsys):
-    path = _profile_copy(tmp_path, "pmsm_linear_eda", {"tuning_reference": {
-        "kind": "quintic", "q0": 0.0, "q1": 3.0, "duration": 1.0}})
+    path = _profile_copy(
+        tmp_path,
+        "pmsm_linear_eda",
+        {"tuning_reference": {"kind": "quintic", "q0": 0.0, "q1": 3.0, "duration": 1.0}},
+    )
     rc = main(["tune", path, "--controller", "pid", "--budget", "3", "--seed", "2"])
     assert rc == 0
     out = capsys.readouterr().out

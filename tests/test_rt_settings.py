@@ -10,30 +10,39 @@ import sys
 import textwrap
 
 import pytest
+from test_loop_core import FakeController, make_axis
 
 from grc_hil.errors import ConfigError
-from grc_hil.loop import FakeClock, Loop, LoopConfig
-from grc_hil.rt import GCControl, RTConfig, RTError, apply
-
-from test_loop_core import FakeController, make_axis
+from grc_hil.runtime.clock import FakeClock
+from grc_hil.runtime.loop import Loop, LoopConfig
+from grc_hil.runtime.rt import GCControl, RTConfig, RTError, apply
 
 
 def test_from_dict_validates_with_key_paths():
-    cfg = RTConfig.from_dict({"policy": "fifo", "priority": 80, "cpus": [1], "mlockall": True,
-                              "gc": "idle", "required": True})
-    assert (cfg.policy, cfg.priority, cfg.cpus, cfg.mlockall, cfg.gc, cfg.required) == \
-        ("fifo", 80, [1], True, "idle", True)
+    cfg = RTConfig.from_dict(
+        {"policy": "fifo", "priority": 80, "cpus": [1], "mlockall": True, "gc": "idle", "required": True}
+    )
+    assert (cfg.policy, cfg.priority, cfg.cpus, cfg.mlockall, cfg.gc, cfg.required) == (
+        "fifo",
+        80,
+        [1],
+        True,
+        "idle",
+        True,
+    )
     assert RTConfig.from_dict({"policy": "fifo"}).priority == 50
-    bad = [({"policy": "deadline"}, "realtime.policy"),
-           ({"policy": "fifo", "priority": 120}, "realtime.priority"),
-           ({"priority": 5}, "realtime.priority"),
-           ({"cpus": []}, "realtime.cpus"),
-           ({"cpus": ["0"]}, "realtime.cpus"),
-           ({"mlockall": "yes"}, "realtime.mlockall"),
-           ({"gc": "never"}, "realtime.gc"),
-           ({"switch_interval_s": 1.0}, "realtime.switch_interval_s"),
-           ({"timer_slack_ns": 0}, "realtime.timer_slack_ns"),
-           ({"fifo": True}, "realtime.fifo")]
+    bad = [
+        ({"policy": "deadline"}, "realtime.policy"),
+        ({"policy": "fifo", "priority": 120}, "realtime.priority"),
+        ({"priority": 5}, "realtime.priority"),
+        ({"cpus": []}, "realtime.cpus"),
+        ({"cpus": ["0"]}, "realtime.cpus"),
+        ({"mlockall": "yes"}, "realtime.mlockall"),
+        ({"gc": "never"}, "realtime.gc"),
+        ({"switch_interval_s": 1.0}, "realtime.switch_interval_s"),
+        ({"timer_slack_ns": 0}, "realtime.timer_slack_ns"),
+        ({"fifo": True}, "realtime.fifo"),
+    ]
     for d, key in bad:
         with pytest.raises(ConfigError) as ei:
             RTConfig.from_dict(d, "grc-hil.yaml")
@@ -84,8 +93,11 @@ def test_missing_permission_is_a_warning_by_default():
 
 def test_missing_permission_is_fatal_when_required():
     cfg = RTConfig(policy="fifo", priority=70, required=True)
-    with pytest.raises(RTError, match=r"^realtime: scheduling: asked SCHED_FIFO priority 70: "
-                                      r"EPERM .*realtime.required is true"):
+    with pytest.raises(
+        RTError,
+        match=r"^realtime: scheduling: asked SCHED_FIFO priority 70: "
+        r"EPERM .*realtime.required is true",
+    ):
         apply(cfg, osmod=DenyingOS())
 
 
@@ -101,7 +113,7 @@ def test_defaults_report_without_changing_anything():
 def test_affinity_applied_for_real():
     cpus = sorted(os.sched_getaffinity(0))
     code = textwrap.dedent(f"""
-        from grc_hil.rt import RTConfig, apply
+        from grc_hil.runtime.rt import RTConfig, apply
         rep = apply(RTConfig(cpus=[{cpus[0]}]))
         print(rep.lines[1])
     """)
@@ -112,7 +124,7 @@ def test_affinity_applied_for_real():
 
 def test_switch_interval_and_timer_slack_applied_for_real():
     code = textwrap.dedent("""
-        from grc_hil.rt import RTConfig, apply
+        from grc_hil.runtime.rt import RTConfig, apply
         rep = apply(RTConfig.from_dict({"switch_interval_s": 0.0002, "timer_slack_ns": 1000}))
         print("\\n".join(rep.lines))
     """)
@@ -127,7 +139,7 @@ def test_unprivileged_process_gets_a_clear_message():
     """A real EPERM: the child drops to nobody, then asks for SCHED_FIFO and mlockall."""
     code = textwrap.dedent("""
         import os, resource, sys
-        from grc_hil.rt import RTConfig, RTError, apply
+        from grc_hil.runtime.rt import RTConfig, RTError, apply
         resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
         resource.setrlimit(resource.RLIMIT_MEMLOCK, (65536, 65536))
         os.setgroups([]); os.setgid(65534); os.setuid(65534)
@@ -139,8 +151,7 @@ def test_unprivileged_process_gets_a_clear_message():
             print("fatal:", exc)
             sys.exit(2)
     """)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-                         cwd="/")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd="/")
     assert out.returncode == 2, out.stderr
     assert "Traceback" not in out.stderr
     lines = out.stdout.splitlines()
@@ -154,7 +165,7 @@ def test_gc_idle_collects_only_with_slack():
     try:
         g.start()
         assert not gc.isenabled()
-        for _ in range(3 * gc.get_threshold()[0]):   # cyclic garbage only a collection frees
+        for _ in range(3 * gc.get_threshold()[0]):  # cyclic garbage only a collection frees
             a = []
             a.append(a)
         del a
@@ -169,12 +180,13 @@ def test_gc_idle_collects_only_with_slack():
 def test_loop_runs_gc_in_idle_time_not_when_late():
     clock = FakeClock(0.0)
     ctl = FakeController(clock=clock, cost=0.0)
-    loop = Loop([make_axis(controller=ctl)], LoopConfig(rate_hz=1000, spin_s=0.0), clock=clock,
-                gc=GCControl("idle"))
+    loop = Loop(
+        [make_axis(controller=ctl)], LoopConfig(rate_hz=1000, spin_s=0.0), clock=clock, gc=GCControl("idle")
+    )
     keep = []
 
     def allocate(_):
-        keep.append([[] for _ in range(50)])      # garbage-collector-tracked objects
+        keep.append([[] for _ in range(50)])  # garbage-collector-tracked objects
 
     loop.idle_hooks.append(allocate)
     loop.run(max_cycles=200)
@@ -183,8 +195,13 @@ def test_loop_runs_gc_in_idle_time_not_when_late():
     # now every cycle leaves less than half a period: collections deferred, never run
     clock2 = FakeClock(0.0)
     ctl2 = FakeController(clock=clock2, cost=0.8e-3)
-    loop2 = Loop([make_axis(controller=ctl2)], LoopConfig(rate_hz=1000, spin_s=0.0),
-                 clock=clock2, gc=GCControl("idle"), idle_hooks=[allocate])
+    loop2 = Loop(
+        [make_axis(controller=ctl2)],
+        LoopConfig(rate_hz=1000, spin_s=0.0),
+        clock=clock2,
+        gc=GCControl("idle"),
+        idle_hooks=[allocate],
+    )
     loop2.run(max_cycles=200)
     assert loop2.timing.gc_collections == 0 and loop2.timing.gc_deferred > 0
     assert loop2.summary()["gc"]["max_pending"] > gc.get_threshold()[0]

@@ -9,10 +9,9 @@ import sys
 
 import pytest
 import yaml
+from test_run_joystick_daemon import MAX_AGE_PERIODS, SAFETY, SLAVE_WATCHDOG_MS
 
 from grc_hil.cli import main
-
-from test_run_joystick_daemon import MAX_AGE_PERIODS, SAFETY, SLAVE_WATCHDOG_MS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -40,7 +39,7 @@ def mcap_messages(path, topic):
 
     out = []
     with open(path, "rb") as f:
-        for _schema, channel, msg in make_reader(f).iter_messages(topics=[topic]):
+        for _schema, _channel, msg in make_reader(f).iter_messages(topics=[topic]):
             out.append(json.loads(msg.data))
     return out
 
@@ -49,35 +48,62 @@ def mcap_states(path, axis):
     return mcap_messages(path, f"/grc/{axis}/state")
 
 
-def closed_loop(tmp_path, emu_bus, run_bus, rate=200, seconds=4.0, max_age_periods=20,
-                before_run=None, emu_args=(), lost_streak=3):
+def closed_loop(
+    tmp_path,
+    emu_bus,
+    run_bus,
+    rate=200,
+    seconds=4.0,
+    max_age_periods=20,
+    before_run=None,
+    emu_args=(),
+    lost_streak=3,
+):
     prof = slow_profile(tmp_path, rate, max_age_periods)
     cfg = tmp_path / "run.yaml"
-    cfg.write_text(yaml.safe_dump({"node": "t", "loop": {"rate_hz": rate, "spin_s": 0.0},
-                                   "realtime": {"gc": "idle"},
-                                   "axes": [{"name": "wheel", "profile": prof, "bus": run_bus,
-                                             "safety": {"lost_streak": lost_streak}}]}))
+    cfg.write_text(
+        yaml.safe_dump(
+            {
+                "node": "t",
+                "loop": {"rate_hz": rate, "spin_s": 0.0},
+                "realtime": {"gc": "idle"},
+                "axes": [
+                    {"name": "wheel", "profile": prof, "bus": run_bus, "safety": {"lost_streak": lost_streak}}
+                ],
+            }
+        )
+    )
     log = tmp_path / "run.mcap"
     cmd = [sys.executable, "-m", "grc_hil.cli"]
-    emu = subprocess.Popen(cmd + ["emulate", prof, "--bus", emu_bus, "--duration", str(seconds + 8),
-                                  *emu_args],
-                           cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    emu = subprocess.Popen(
+        cmd + ["emulate", prof, "--bus", emu_bus, "--duration", str(seconds + 8), *emu_args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         # the emulator announces itself once its bus is open
         assert emu.stdout.readline().startswith("emulating"), "emulator did not start"
         if before_run:
             before_run()
-        run = subprocess.run(cmd + ["run", str(cfg), "--duration", str(seconds), "--mcap", str(log),
-                                    "--json"], cwd=ROOT, capture_output=True, text=True,
-                             timeout=seconds + 60)
+        run = subprocess.run(
+            cmd + ["run", str(cfg), "--duration", str(seconds), "--mcap", str(log), "--json"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=seconds + 60,
+        )
     finally:
         emu.terminate()
         emu.wait(timeout=10)
     assert run.returncode == 0, run.stderr
     summary = json.loads(run.stdout)
     states = mcap_states(log, "wheel")
-    summary["events"] = [e.get("message") for e in mcap_messages(log, "/grc/events")
-                         if e.get("level", 0) >= 3 and "overrun" not in e.get("message", "")]
+    summary["events"] = [
+        e.get("message")
+        for e in mcap_messages(log, "/grc/events")
+        if e.get("level", 0) >= 3 and "overrun" not in e.get("message", "")
+    ]
     return summary, states
 
 
@@ -90,7 +116,7 @@ def check_tracking(summary, states, rate, seconds, max_faults=0, statistic="rms"
     # deadlines; the count, not the timing, is the point)
     assert len(running) >= rate, (len(running), len(states), summary["events"])
     assert summary["faults"]["wheel"] <= max_faults, (summary["faults"], summary["events"])
-    tail = running[len(running) // 2:]
+    tail = running[len(running) // 2 :]
     ev = sorted(abs(s["e"][1]) for s in tail if s["e"][1] is not None)
     rms = math.sqrt(sum(e * e for e in ev) / len(ev))
     median = ev[len(ev) // 2]
@@ -104,9 +130,13 @@ def test_daemon_and_emulator_close_the_loop_over_ecat_udp(tmp_path):
     bus = f"ecat-udp:host=127.0.0.1,port={port}"
     # limits above this machine's process stalls, as in the joystick daemon tests: any of
     # these faults would end the tracking this test is about
-    summary, states = closed_loop(tmp_path, f"{bus},watchdog_ms={SLAVE_WATCHDOG_MS}",
-                                  bus + ",timeout_ms=20", max_age_periods=MAX_AGE_PERIODS,
-                                  lost_streak=SAFETY["lost_streak"])
+    summary, states = closed_loop(
+        tmp_path,
+        f"{bus},watchdog_ms={SLAVE_WATCHDOG_MS}",
+        bus + ",timeout_ms=20",
+        max_age_periods=MAX_AGE_PERIODS,
+        lost_streak=SAFETY["lost_streak"],
+    )
     check_tracking(summary, states, 200, 4.0)
 
 
@@ -123,17 +153,22 @@ def test_daemon_and_emulator_close_the_loop_over_vcan0(tmp_path):
         # the first 3000 frames (about 3 s) from the daemon's start: every frame wakes
         # candump, and on the guest's one CPU a recorder running throughout would take the
         # cycles the loop is judged on
-        cd.append(subprocess.Popen(["candump", "-L", "-n", "3000", "vcan0"],
-                                   stdout=open(dump, "w")))
+        cd.append(subprocess.Popen(["candump", "-L", "-n", "3000", "vcan0"], stdout=open(dump, "w")))
 
     try:
         # the guest's one CPU runs both processes, candump and the log writer: sensors may
         # be 125 periods (1 s) old before the axis faults, and the valve's command timeout
         # (reported as fault_code 0x8130, which faults the axis) is 1 s too
-        summary, states = closed_loop(tmp_path, "socketcan:channel=vcan0",
-                                      "socketcan:channel=vcan0", rate=125, seconds=8.0,
-                                      max_age_periods=125, before_run=record,
-                                      emu_args=("--watchdog-ms", "1000"))
+        summary, states = closed_loop(
+            tmp_path,
+            "socketcan:channel=vcan0",
+            "socketcan:channel=vcan0",
+            rate=125,
+            seconds=8.0,
+            max_age_periods=125,
+            before_run=record,
+            emu_args=("--watchdog-ms", "1000"),
+        )
     finally:
         for p in cd:
             p.terminate()
@@ -157,18 +192,52 @@ BAD = [
     ({"node": "a b", "axes": []}, "node", "plain name"),
     ({"node": "n", "axes": []}, "axes", "non-empty list"),
     ({"node": "n", "axes": [{"name": "a", "bus": "virtual"}]}, "axes[0].profile", "missing"),
-    ({"node": "n", "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual",
-                             "controller": "lqr"}]}, "axes[0].controller", "unknown controller"),
-    ({"node": "n", "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual"}],
-      "colour": 1}, "colour", "unknown key"),
-    ({"node": "n", "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual",
-                             "safety": {"lost_streak": 0}}]}, "axes[0].safety.lost_streak", "positive"),
-    ({"node": "n", "loop": {"rate_hz": -1},
-      "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual"}]}, "rate_hz", "> 0"),
-    ({"node": "n", "loop": {"reset_wait_s": "soon"},
-      "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual"}]}, "reset_wait_s", "0..60 s"),
-    ({"node": "n", "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "nonsense:x=1"}]},
-     "kind", "unknown bus kind"),
+    (
+        {
+            "node": "n",
+            "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual", "controller": "lqr"}],
+        },
+        "axes[0].controller",
+        "unknown controller",
+    ),
+    (
+        {"node": "n", "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual"}], "colour": 1},
+        "colour",
+        "unknown key",
+    ),
+    (
+        {
+            "node": "n",
+            "axes": [
+                {"name": "a", "profile": "hda_cylinder", "bus": "virtual", "safety": {"lost_streak": 0}}
+            ],
+        },
+        "axes[0].safety.lost_streak",
+        "positive",
+    ),
+    (
+        {
+            "node": "n",
+            "loop": {"rate_hz": -1},
+            "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual"}],
+        },
+        "rate_hz",
+        "> 0",
+    ),
+    (
+        {
+            "node": "n",
+            "loop": {"reset_wait_s": "soon"},
+            "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual"}],
+        },
+        "reset_wait_s",
+        "0..60 s",
+    ),
+    (
+        {"node": "n", "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "nonsense:x=1"}]},
+        "kind",
+        "unknown bus kind",
+    ),
 ]
 
 

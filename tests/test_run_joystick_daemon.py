@@ -27,10 +27,10 @@ from grc_hil.cli import main
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = [sys.executable, "-m", "grc_hil.cli"]
 RATE = 200
-V_MAX, A_MAX = 150.0, 100.0          # the wheel profile's reference limits (cm/s, cm/s²)
+V_MAX, A_MAX = 150.0, 100.0  # the wheel profile's reference limits (cm/s, cm/s²)
 STICK = 0.6
 DEAD_BAND = 0.05
-TARGET = V_MAX * (STICK - DEAD_BAND) / (1 - DEAD_BAND)   # ≈ 86.8 cm/s
+TARGET = V_MAX * (STICK - DEAD_BAND) / (1 - DEAD_BAND)  # ≈ 86.8 cm/s
 
 
 # -- helpers shared with test_run_telemetry_daemon.py -------------------------------------------
@@ -70,8 +70,12 @@ def write_config(tmp_path, prof, bus, reference=None, telemetry=None, rate=RATE,
     axis = {"name": "wheel", "profile": prof, "bus": bus, "safety": SAFETY}
     if reference is not None:
         axis["reference"] = reference
-    raw = {"node": node, "loop": {"rate_hz": rate, "spin_s": 0.0, "status_interval_s": 0.5},
-           "axes": [axis], **extra}
+    raw = {
+        "node": node,
+        "loop": {"rate_hz": rate, "spin_s": 0.0, "status_interval_s": 0.5},
+        "axes": [axis],
+        **extra,
+    }
     if telemetry is not None:
         raw["telemetry"] = telemetry
     cfg = tmp_path / "run.yaml"
@@ -136,9 +140,20 @@ def procs():
 
 
 def start_emulator(procs, prof, port, seconds=90, watchdog_ms=SLAVE_WATCHDOG_MS):
-    emu = subprocess.Popen(CLI + ["emulate", prof, "--bus", f"ecat-udp:host=127.0.0.1,port={port},"
-                                  f"watchdog_ms={watchdog_ms}",
-                                  "--duration", str(seconds)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    emu = subprocess.Popen(
+        CLI
+        + [
+            "emulate",
+            prof,
+            "--bus",
+            f"ecat-udp:host=127.0.0.1,port={port},watchdog_ms={watchdog_ms}",
+            "--duration",
+            str(seconds),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
 
     class _E(Proc):
         def __init__(self, p):
@@ -185,14 +200,14 @@ def check_followed_and_deadman(states, target=TARGET, rate=RATE, a_max=A_MAX):
     top = max(range(len(run)), key=lambda i: vref[i])
     assert abs(vref[top] - target) < 0.01, (vref[top], target)  # js quantises to 1/32767
     plateau = [i for i, v in enumerate(vref) if abs(v - vref[top]) < 1e-9]
-    assert len(plateau) >= rate // 2, len(plateau)       # held for ≥ 0.5 s worth of cycles
+    assert len(plateau) >= rate // 2, len(plateau)  # held for ≥ 0.5 s worth of cycles
     # the wheel followed: measured ground speed in the second half of the plateau
-    late = plateau[len(plateau) // 2:]
+    late = plateau[len(plateau) // 2 :]
     v_meas = [run[i]["x"][1] for i in late]
     # (within 15 %: at 200 Hz on a loaded machine the spool layer chatters, see test_run_daemon)
     assert abs(sum(v_meas) / len(v_meas) - target) < 0.15 * target, (sum(v_meas) / len(v_meas), target)
     # deadman: after the plateau, ẋ_d only falls, within the acceleration bound, to zero
-    after = run[plateau[-1]:]
+    after = run[plateau[-1] :]
     for a, b in zip(after, after[1:]):
         dt = (b["cycle"] - a["cycle"]) / rate
         assert b["x_d"][1] <= a["x_d"][1] + 1e-9, (a["x_d"][1], b["x_d"][1])
@@ -200,7 +215,7 @@ def check_followed_and_deadman(states, target=TARGET, rate=RATE, a_max=A_MAX):
     zero = [s for s in after if s["x_d"][1] == 0.0]
     assert len(zero) >= rate // 2, len(zero)
     assert after[-1]["x_d"][1] == 0.0
-    tail = [s["x"][1] for s in after[-rate // 2:]]
+    tail = [s["x"][1] for s in after[-rate // 2 :]]
     assert abs(sum(tail) / len(tail)) < 5.0, tail[-5:]
     return run
 
@@ -223,9 +238,18 @@ def test_wheel_follows_a_js_device_and_the_deadman_stops_it(tmp_path, procs):
     os.mkfifo(fifo)
     prof = wheel_profile(tmp_path)
     port = free_port(socket.SOCK_DGRAM)
-    cfg = write_config(tmp_path, prof, bus_of(port), reference={
-        "kind": "joystick", "source": {"kind": "js", "device": str(fifo)},
-        "axis": 0, "dead_band": DEAD_BAND, "deadman_ms": 200})
+    cfg = write_config(
+        tmp_path,
+        prof,
+        bus_of(port),
+        reference={
+            "kind": "joystick",
+            "source": {"kind": "js", "device": str(fifo)},
+            "axis": 0,
+            "dead_band": DEAD_BAND,
+            "deadman_ms": 200,
+        },
+    )
     start_emulator(procs, prof, port)
     # the writer end first (O_RDWR never blocks on a FIFO): a reader of a FIFO without a
     # writer gets EOF, which the source treats as a device gone
@@ -234,7 +258,9 @@ def test_wheel_follows_a_js_device_and_the_deadman_stops_it(tmp_path, procs):
     d = start_daemon(procs, cfg, log)
     d.wait_for("ready")
     # the driver's init events (neutral), then garbage, then a deflection held
-    os.write(w, encode(0, 0, JS_EVENT_AXIS | JS_EVENT_INIT, 0) + encode(0, 0, JS_EVENT_BUTTON | JS_EVENT_INIT, 0))
+    os.write(
+        w, encode(0, 0, JS_EVENT_AXIS | JS_EVENT_INIT, 0) + encode(0, 0, JS_EVENT_BUTTON | JS_EVENT_INIT, 0)
+    )
     time.sleep(1.0)
     os.write(w, encode(10, 12345, 0x40, 0) + b"\x01\x02\x03")  # unknown type, then a short record
     os.write(w, b"\x04\x05\x06\x07\x08")  # completes the short record: garbage, never motion
@@ -252,16 +278,24 @@ def test_wheel_follows_j1939_bjm1_and_the_deadman_stops_it(tmp_path, procs):
     import can
 
     from grc_hil.commands.run import build, close_inputs
-    from grc_hil.config import load_config
+    from grc_hil.config.daemon import load_config
     from grc_hil.inputs.j1939 import Bjm1Codec, can_id
 
     prof = wheel_profile(tmp_path)
     port = free_port(socket.SOCK_DGRAM)
     chan = f"joy-{os.getpid()}"
-    cfg = write_config(tmp_path, prof, bus_of(port), reference={
-        "kind": "joystick", "source": {"kind": "j1939", "bus": f"virtual:channel={chan}",
-                                       "source_address": 0x13},
-        "axis": "x", "dead_band": DEAD_BAND, "deadman_ms": 200})
+    cfg = write_config(
+        tmp_path,
+        prof,
+        bus_of(port),
+        reference={
+            "kind": "joystick",
+            "source": {"kind": "j1939", "bus": f"virtual:channel={chan}", "source_address": 0x13},
+            "axis": "x",
+            "dead_band": DEAD_BAND,
+            "deadman_ms": 200,
+        },
+    )
     start_emulator(procs, prof, port)
     log = tmp_path / "run.mcap"
     loop, _rt = build(load_config(cfg), str(log))
@@ -278,15 +312,26 @@ def test_wheel_follows_j1939_bjm1_and_the_deadman_stops_it(tmp_path, procs):
 
             def send(x, n, raw=None):
                 for _ in range(n):
-                    bus.send(can.Message(arbitration_id=can_id(source_address=0x13),
-                                         data=codec.encode(x, 0.0, raw=raw), is_extended_id=True))
+                    bus.send(
+                        can.Message(
+                            arbitration_id=can_id(source_address=0x13),
+                            data=codec.encode(x, 0.0, raw=raw),
+                            is_extended_id=True,
+                        )
+                    )
                     phase["sent"] += 1
                     time.sleep(0.02)
 
             send(0.0, 50)
             # another source address and a short frame: ignored
-            bus.send(can.Message(arbitration_id=can_id(source_address=0x22), data=codec.encode(1.0), is_extended_id=True))
-            bus.send(can.Message(arbitration_id=can_id(source_address=0x13), data=b"\x00\x01", is_extended_id=True))
+            bus.send(
+                can.Message(
+                    arbitration_id=can_id(source_address=0x22), data=codec.encode(1.0), is_extended_id=True
+                )
+            )
+            bus.send(
+                can.Message(arbitration_id=can_id(source_address=0x13), data=b"\x00\x01", is_extended_id=True)
+            )
             phase["garbage"] += 2
             send(STICK, 175)
             time.sleep(3.5)  # silence: stale BJM1 → deadman
@@ -308,14 +353,23 @@ def test_wheel_follows_j1939_bjm1_and_the_deadman_stops_it(tmp_path, procs):
 def test_wheel_follows_the_zenoh_reference_topic_and_the_deadman_stops_it(tmp_path, procs):
     import zenoh
 
-    from grc_hil.telemetry import zenoh_config_text
+    from grc_hil.telemetry.zenoh import zenoh_config_text
 
     prof = wheel_profile(tmp_path)
     port = free_port(socket.SOCK_DGRAM)
     zport = free_port()
-    cfg = write_config(tmp_path, prof, bus_of(port), reference={
-        "kind": "joystick", "source": {"kind": "zenoh"}, "dead_band": DEAD_BAND, "deadman_ms": 200},
-        telemetry={"zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{zport}"], "connect": []}})
+    cfg = write_config(
+        tmp_path,
+        prof,
+        bus_of(port),
+        reference={
+            "kind": "joystick",
+            "source": {"kind": "zenoh"},
+            "dead_band": DEAD_BAND,
+            "deadman_ms": 200,
+        },
+        telemetry={"zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{zport}"], "connect": []}},
+    )
     start_emulator(procs, prof, port)
     log = tmp_path / "run.mcap"
     d = start_daemon(procs, cfg, log)
@@ -346,14 +400,18 @@ def test_wheel_follows_the_zenoh_reference_topic_and_the_deadman_stops_it(tmp_pa
 def test_sim_replays_the_recorded_session_end_to_end(tmp_path, capsys):
     session = os.path.join(ROOT, "tests", "data", "joystick", "exp2_session.jsonl")
     log = tmp_path / "sim.mcap"
-    assert main(["sim", "hda_wheel_motor", "--joystick", session, "--duration", "8",
-                 "--mcap", str(log), "--json"]) == 0
+    assert (
+        main(
+            ["sim", "hda_wheel_motor", "--joystick", session, "--duration", "8", "--mcap", str(log), "--json"]
+        )
+        == 0
+    )
     s = json.loads(capsys.readouterr().out)
     assert s["cycles"] == 8000 and s["error_unit"] == "cm/s"
     states = mcap_messages(log, "/grc/hda_wheel_motor/state")
     assert len(states) == 8000
     vref = [st["x_d"][1] for st in states]
-    assert max(abs(v) for v in vref) > 10.0          # the session moved the wheel
+    assert max(abs(v) for v in vref) > 10.0  # the session moved the wheel
     assert s["rms_error"] < 5.0, s
 
 
@@ -379,11 +437,17 @@ BAD = [
     ({"reference": _joy(source={"kind": "tty"})}, "axes[0].reference.source.kind", "must be one of"),
     ({"reference": _joy(source={"kind": "js"})}, "axes[0].reference.source.device", "missing device"),
     ({"reference": _joy(dead_band=0.9)}, "axes[0].reference.dead_band", "<= 0.5"),
-    ({"reference": _joy(source={"kind": "j1939", "bus": "udp_multicast:channel=x"})},
-     "axes[0].reference.source.bus", "not supported"),
+    (
+        {"reference": _joy(source={"kind": "j1939", "bus": "udp_multicast:channel=x"})},
+        "axes[0].reference.source.bus",
+        "not supported",
+    ),
     ({"reference": _joy(source={"kind": "zenoh"})}, "axes[0].reference.source", "needs telemetry.zenoh"),
-    ({"reference": _joy(source={"kind": "zenoh", "rate": 3}),
-      "telemetry": {"zenoh": {"mode": "peer"}}}, "axes[0].reference.source.rate", "unknown key"),
+    (
+        {"reference": _joy(source={"kind": "zenoh", "rate": 3}), "telemetry": {"zenoh": {"mode": "peer"}}},
+        "axes[0].reference.source.rate",
+        "unknown key",
+    ),
     ({"telemetry": {"foxglove": {"port": "x"}}}, "telemetry.foxglove.port", "TCP port"),
     ({"telemetry": {"foxglove": {"enabled": 1}}}, "telemetry.foxglove.enabled", "true or false"),
     ({"telemetry": {"grafana": {}}}, "telemetry.grafana", "unknown key"),
@@ -407,8 +471,14 @@ def test_reference_config_errors_name_file_and_key(tmp_path, capsys, extra, path
 
 def test_joystick_on_a_position_profile_is_refused(tmp_path, capsys):
     cfg = tmp_path / "c.yaml"
-    cfg.write_text(yaml.safe_dump({"node": "n", "axes": [
-        {"name": "a", "profile": "hda_cylinder", "bus": "virtual", "reference": _joy()}]}))
+    cfg.write_text(
+        yaml.safe_dump(
+            {
+                "node": "n",
+                "axes": [{"name": "a", "profile": "hda_cylinder", "bus": "virtual", "reference": _joy()}],
+            }
+        )
+    )
     assert main(["run", str(cfg), "--duration", "0.1"]) == 2
     err = capsys.readouterr().err
     assert "axes[0].reference" in err and "velocity" in err, err
@@ -435,10 +505,18 @@ bus.shutdown()
 def test_wheel_follows_a_j1939_joystick_process_on_vcan0(tmp_path, procs):
     prof = wheel_profile(tmp_path)
     port = free_port(socket.SOCK_DGRAM)
-    cfg = write_config(tmp_path, prof, bus_of(port), reference={
-        "kind": "joystick", "source": {"kind": "j1939", "bus": "socketcan:channel=vcan0",
-                                       "source_address": 0x13},
-        "axis": "x", "dead_band": DEAD_BAND, "deadman_ms": 200})
+    cfg = write_config(
+        tmp_path,
+        prof,
+        bus_of(port),
+        reference={
+            "kind": "joystick",
+            "source": {"kind": "j1939", "bus": "socketcan:channel=vcan0", "source_address": 0x13},
+            "axis": "x",
+            "dead_band": DEAD_BAND,
+            "deadman_ms": 200,
+        },
+    )
     start_emulator(procs, prof, port)
     log = tmp_path / "run.mcap"
     d = start_daemon(procs, cfg, log)

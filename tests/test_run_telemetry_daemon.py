@@ -15,17 +15,26 @@ import subprocess
 import time
 
 import pytest
-
+from test_run_joystick_daemon import (
+    CLI,
+    ROOT,
+    bus_of,
+    free_port,
+    mcap_messages,
+    procs,  # noqa: F401
+    start_daemon,
+    start_emulator,
+    summary_of,
+    wheel_profile,
+    write_config,
+)
 from wsclient import ws_connect, ws_frames, ws_send_text
-from test_run_joystick_daemon import (CLI, ROOT, bus_of, free_port, mcap_messages, procs,  # noqa: F401
-                                      start_daemon, start_emulator, summary_of, wheel_profile,
-                                      write_config)
 
 
 def zenoh_session(port):
     import zenoh
 
-    from grc_hil.telemetry import zenoh_config_text
+    from grc_hil.telemetry.zenoh import zenoh_config_text
 
     return zenoh.open(zenoh.Config.from_json5(zenoh_config_text("peer", [], [f"tcp/127.0.0.1:{port}"])))
 
@@ -49,8 +58,15 @@ def foxglove_first_state(port, topic="/grc/wheel/state", max_frames=5000):
                     for ch in msg["channels"]:
                         advertised[ch["topic"]] = ch
                 if topic in advertised and not sub_sent:
-                    ws_send_text(s, json.dumps({"op": "subscribe", "subscriptions": [
-                        {"id": 7, "channelId": advertised[topic]["id"]}]}))
+                    ws_send_text(
+                        s,
+                        json.dumps(
+                            {
+                                "op": "subscribe",
+                                "subscriptions": [{"id": 7, "channelId": advertised[topic]["id"]}],
+                            }
+                        ),
+                    )
                     sub_sent = True
             elif opcode == 2 and data[0] == 0x01:  # MessageData: op, subscription id, log time, payload
                 sub_id = struct.unpack("<I", data[1:5])[0]
@@ -75,19 +91,24 @@ def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs):  # n
     fport = int(re.search(r"ws://127\.0\.0\.1:(\d+)", line).group(1))
     d.wait_for("ready")
     # top: one snapshot over Zenoh on loopback
-    top = subprocess.run(CLI + ["top", "--once", "--connect", f"tcp/127.0.0.1:{zport}", "--wait", "20"],
-                         cwd=ROOT, capture_output=True, text=True, timeout=90)
+    top = subprocess.run(
+        CLI + ["top", "--once", "--connect", f"tcp/127.0.0.1:{zport}", "--wait", "20"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=90,
+    )
     assert top.returncode == 0, top.stderr
     out = top.stdout
-    assert "== node t RUNNING" in out, out                        # the status queryable's state
+    assert "== node t RUNNING" in out, out  # the status queryable's state
     assert "axis wheel  mode RUNNING" in out, out
     for text in ("v_ground", "chi_hat", "cmd valve", "loop  cycle", "wake"):
         assert text in out, (text, out)
-    assert re.search(r"cmd valve .*\[\s*-10,\s*10\]", out), out   # command against its limits
+    assert re.search(r"cmd valve .*\[\s*-10,\s*10\]", out), out  # command against its limits
     # the status queryable, directly
     s = zenoh_session(zport)
     try:
-        from grc_hil.telemetry import query_status
+        from grc_hil.telemetry.zenoh import query_status
 
         st = {}
         for _ in range(20):
@@ -107,8 +128,13 @@ def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs):  # n
     summary = summary_of(d)
     assert summary["states"]["wheel"] == "STOPPING"
     # the MCAP file afterwards
-    rep = subprocess.run(CLI + ["report", str(log), "--out", str(tmp_path / "rep"), "--json"],
-                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    rep = subprocess.run(
+        CLI + ["report", str(log), "--out", str(tmp_path / "rep"), "--json"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert rep.returncode == 0, rep.stderr
     json.loads(rep.stdout)
     pngs = [f for f in os.listdir(tmp_path / "rep") if f.endswith(".png")]
@@ -140,8 +166,13 @@ def test_mcap_of_a_sigkilled_daemon_is_recovered(tmp_path, procs):  # noqa: F811
         with open(log, "rb") as f:
             list(make_reader(f).iter_messages())
     out = tmp_path / "fixed.mcap"
-    rec = subprocess.run(CLI + ["recover", str(log), "-o", str(out), "--json"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=120)
+    rec = subprocess.run(
+        CLI + ["recover", str(log), "-o", str(out), "--json"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert rec.returncode == 0, rec.stderr
     json.loads(rec.stdout)
     with open(out, "rb") as f:
@@ -154,12 +185,18 @@ def test_mcap_of_a_sigkilled_daemon_is_recovered(tmp_path, procs):  # noqa: F811
 
 
 # -- remote reference of a profile that enables it ------------------------------------------------------
-REMOTE = {"enabled": True, "min": -60.0, "max": 60.0, "max_rate": 50.0, "deadman_ms": 200,
-          "max_msgs_per_s": 200}
+REMOTE = {
+    "enabled": True,
+    "min": -60.0,
+    "max": 60.0,
+    "max_rate": 50.0,
+    "deadman_ms": 200,
+    "max_msgs_per_s": 200,
+}
 
 
 def test_remote_reference_drives_the_wheel_and_garbage_never_moves_it(tmp_path, procs):  # noqa: F811
-    from grc_hil.telemetry import query_status
+    from grc_hil.telemetry.zenoh import query_status
 
     prof = wheel_profile(tmp_path, remote=REMOTE)
     port = free_port(socket.SOCK_DGRAM)
@@ -174,9 +211,21 @@ def test_remote_reference_drives_the_wheel_and_garbage_never_moves_it(tmp_path, 
     try:
         pub = s.declare_publisher("grc/t/wheel/reference")
         time.sleep(0.5)
-        junk = [b"nan", b"NaN", b"Infinity", b'{"value": NaN}', b"\xff\xfe", b'"40"', b"true",
-                b'{"value": true}', b'{"schema": "other/1", "value": 40}', b"[40]", b"1e300",
-                b"-5000", b"4" * 300]
+        junk = [
+            b"nan",
+            b"NaN",
+            b"Infinity",
+            b'{"value": NaN}',
+            b"\xff\xfe",
+            b'"40"',
+            b"true",
+            b'{"value": true}',
+            b'{"schema": "other/1", "value": 40}',
+            b"[40]",
+            b"1e300",
+            b"-5000",
+            b"4" * 300,
+        ]
         for _ in range(20):
             for j in junk:
                 pub.put(j)
@@ -224,9 +273,9 @@ def test_remote_reference_drives_the_wheel_and_garbage_never_moves_it(tmp_path, 
     runs.append(cur)
     plateau = max(runs, key=len)
     assert len(plateau) >= 100, [len(r) for r in runs]
-    late = plateau[len(plateau) // 2:]
+    late = plateau[len(plateau) // 2 :]
     assert abs(sum(st["x"][1] for st in late) / len(late) - 40.0) < 6.0, [len(r) for r in runs]
-    assert vref[-1] == 0.0 and sum(1 for v in vref[vref.index(40.0):] if v == 0.0) >= 100
+    assert vref[-1] == 0.0 and sum(1 for v in vref[vref.index(40.0) :] if v == 0.0) >= 100
 
 
 # -- logger trouble becomes an event -------------------------------------------------------------------
@@ -241,9 +290,11 @@ def test_an_unwritable_mcap_log_is_an_event_not_a_crash(tmp_path, procs):  # noq
     s = zenoh_session(zport)
     events = []
     try:
-        from grc_hil.telemetry import query_status
+        from grc_hil.telemetry.zenoh import query_status
 
-        sub = s.declare_subscriber("grc/t/events", lambda smp: events.append(json.loads(smp.payload.to_bytes())))
+        sub = s.declare_subscriber(
+            "grc/t/events", lambda smp: events.append(json.loads(smp.payload.to_bytes()))
+        )
         body = {}
         for _ in range(20):
             body = query_status(s, "t", timeout=3.0).get("t", {})

@@ -8,11 +8,12 @@ import os
 import signal
 
 import pytest
-
-from grc_hil.loop import FakeClock, ListSink, Loop, LoopConfig, install_signal_handlers
-from grc_hil.safety import AxisState, SafetyConfig
-
 from test_loop_core import FakeBus, FakeController, make_axis
+
+from grc_hil.runtime.clock import FakeClock
+from grc_hil.runtime.handoff import ListSink
+from grc_hil.runtime.loop import Loop, LoopConfig, install_signal_handlers
+from grc_hil.runtime.safety import AxisState, SafetyConfig
 
 SAFE = 0.5
 
@@ -24,8 +25,13 @@ class Driver:
         self.clock = FakeClock(start=100.0)
         self.sink = ListSink()
         self.hooks = {}
-        self.loop = Loop(axes, LoopConfig(rate_hz=1000.0, spin_s=0.0, **cfg), clock=self.clock,
-                         sinks=[self.sink], idle_hooks=[self._hook])
+        self.loop = Loop(
+            axes,
+            LoopConfig(rate_hz=1000.0, spin_s=0.0, **cfg),
+            clock=self.clock,
+            sinks=[self.sink],
+            idle_hooks=[self._hook],
+        )
         self.n = 0
 
     def _hook(self, next_deadline):
@@ -51,55 +57,114 @@ def _first(seq, value):
 def _inject(name, bus, ctl):
     """Turn on trigger `name` on this bus/controller; return the function that heals it."""
     if name == "stale":
-        def on(): bus.stale.add("position")
-        def off(): bus.stale.discard("position")
+
+        def on():
+            bus.stale.add("position")
+
+        def off():
+            bus.stale.discard("position")
     elif name == "no_data":
-        def on(): bus.missing.add("velocity")
-        def off(): bus.missing.discard("velocity")
+
+        def on():
+            bus.missing.add("velocity")
+
+        def off():
+            bus.missing.discard("velocity")
     elif name == "nonfinite_sensor":
-        def on(): bus.values.__setitem__("position", math.nan)
-        def off(): bus.values.__setitem__("position", 0.0)
+
+        def on():
+            bus.values.__setitem__("position", math.nan)
+
+        def off():
+            bus.values.__setitem__("position", 0.0)
     elif name == "bus_errors":
-        def on(): bus.__setattr__("errors_per_read", 11)   # > error_burst=10 in one cycle
-        def off(): bus.__setattr__("errors_per_read", 0)   # then the window decays
+
+        def on():
+            bus.__setattr__("errors_per_read", 11)  # > error_burst=10 in one cycle
+
+        def off():
+            bus.__setattr__("errors_per_read", 0)  # then the window decays
     elif name == "lost_cycles":
-        def on(): bus.__setattr__("lost_per_read", 1)
-        def off(): bus.__setattr__("lost_per_read", 0)
+
+        def on():
+            bus.__setattr__("lost_per_read", 1)
+
+        def off():
+            bus.__setattr__("lost_per_read", 0)
     elif name == "device_fault":
-        def on(): bus.health.extra["drive_fault"] = "overcurrent"
-        def off(): bus.health.extra["drive_fault"] = 0
+
+        def on():
+            bus.health.extra["drive_fault"] = "overcurrent"
+
+        def off():
+            bus.health.extra["drive_fault"] = 0
     elif name == "bus_read":
-        def on(): bus.read_raises = OSError("network down")
-        def off(): bus.read_raises = None
+
+        def on():
+            bus.read_raises = OSError("network down")
+
+        def off():
+            bus.read_raises = None
     elif name == "bus_write":
-        def on(): bus.write_raises = OSError("no buffer space")
-        def off(): bus.write_raises = None
+
+        def on():
+            bus.write_raises = OSError("no buffer space")
+
+        def off():
+            bus.write_raises = None
     elif name == "controller_error":
-        def on(): ctl.__setattr__("raises", ZeroDivisionError("boom"))
-        def off(): ctl.__setattr__("raises", None)
+
+        def on():
+            ctl.__setattr__("raises", ZeroDivisionError("boom"))
+
+        def off():
+            ctl.__setattr__("raises", None)
     elif name == "nonfinite_command":
-        def on(): ctl.__setattr__("output", [math.inf])
-        def off(): ctl.__setattr__("output", None)
+
+        def on():
+            ctl.__setattr__("output", [math.inf])
+
+        def off():
+            ctl.__setattr__("output", None)
     elif name == "state_error":
-        def on(): bus.values.__setitem__("position", "garbage")
-        def off(): bus.values.__setitem__("position", 0.0)
+
+        def on():
+            bus.values.__setitem__("position", "garbage")
+
+        def off():
+            bus.values.__setitem__("position", 0.0)
     else:
         raise AssertionError(name)
     return on, off
 
 
-TRIGGERS = ["stale", "no_data", "nonfinite_sensor", "bus_errors", "lost_cycles",
-            "device_fault", "bus_read", "bus_write", "controller_error", "nonfinite_command"]
+TRIGGERS = [
+    "stale",
+    "no_data",
+    "nonfinite_sensor",
+    "bus_errors",
+    "lost_cycles",
+    "device_fault",
+    "bus_read",
+    "bus_write",
+    "controller_error",
+    "nonfinite_command",
+]
 
 
 @pytest.mark.parametrize("trigger", TRIGGERS)
 def test_trigger_faults_within_one_cycle_and_reset_when_healthy(trigger):
     bus, ctl = FakeBus(), FakeController()
-    d = Driver([make_axis(bus=bus, controller=ctl,
-                          safety=SafetyConfig(error_burst=10, error_window=20, lost_streak=3))])
+    d = Driver(
+        [
+            make_axis(
+                bus=bus, controller=ctl, safety=SafetyConfig(error_burst=10, error_window=20, lost_streak=3)
+            )
+        ]
+    )
     on, off = _inject(trigger, bus, ctl)
     futures = {}
-    d.hooks[10] = on                                     # takes effect in cycle index 10
+    d.hooks[10] = on  # takes effect in cycle index 10
     d.hooks[30] = lambda: futures.__setitem__("early", d.loop.request_reset("a"))
     d.hooks[40] = off
     d.hooks[70] = lambda: futures.__setitem__("late", d.loop.request_reset("a"))
@@ -140,7 +205,9 @@ def test_trigger_faults_within_one_cycle_and_reset_when_healthy(trigger):
     assert st[70] == "READY" and st[71:] == ["RUNNING"] * (len(st) - 71)
     assert d.loop.axis_fault("a") is None
     # the controller is reset on every entry to RUNNING
-    assert d.loop.supervisor.axes[0].entered_running == (3 if trigger in ("controller_error", "nonfinite_command") else 2)
+    assert d.loop.supervisor.axes[0].entered_running == (
+        3 if trigger in ("controller_error", "nonfinite_command") else 2
+    )
     assert ctl.resets == d.loop.supervisor.axes[0].entered_running
 
 
@@ -250,9 +317,13 @@ def test_multi_axis_isolation():
 
 def test_group_faults_together_and_resets_together():
     buses = [FakeBus() for _ in range(3)]
-    d = Driver([make_axis("x", bus=buses[0], group="gantry"),
-                make_axis("y", bus=buses[1], group="gantry"),
-                make_axis("z", bus=buses[2])])
+    d = Driver(
+        [
+            make_axis("x", bus=buses[0], group="gantry"),
+            make_axis("y", bus=buses[1], group="gantry"),
+            make_axis("z", bus=buses[2]),
+        ]
+    )
     fut = {}
     d.hooks[10] = lambda: buses[0].health.extra.__setitem__("drive_fault", "overtemp")
     d.hooks[20] = lambda: fut.__setitem__("y_early", d.loop.request_reset("y"))
@@ -263,7 +334,7 @@ def test_group_faults_together_and_resets_together():
     assert d.faults("y")[10]["code"] == "group" and "axis x" in d.faults("y")[10]["text"]
     assert set(d.states("z")[2:]) == {"RUNNING"}
     ok, text = fut["y_early"].result(timeout=0)
-    assert not ok and "x: device_fault" in text      # refused: a member is still unhealthy
+    assert not ok and "x: device_fault" in text  # refused: a member is still unhealthy
     assert fut["y"].result(timeout=0)[0]
     assert d.states("x")[40:42] == ["READY", "RUNNING"]
     assert d.states("y")[40:42] == ["READY", "RUNNING"]

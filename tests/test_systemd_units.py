@@ -18,9 +18,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from grc_hil.loop import LoopConfig
-from grc_hil.rt import RTConfig
-from grc_hil.safety import SafetyConfig
+from grc_hil.runtime.loop import LoopConfig
+from grc_hil.runtime.rt import RTConfig
+from grc_hil.runtime.safety import SafetyConfig
 
 UNITS = Path(__file__).resolve().parent.parent / "systemd"
 INSTALLED = "/usr/local/bin/grc-hil"
@@ -37,25 +37,33 @@ def _binary(tmp_path: Path) -> str:
     return str(stub)
 
 
-@pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze not installed "
-                    "(Debian: apt-get install systemd)")
+@pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze not installed (Debian: apt-get install systemd)")
 @pytest.mark.parametrize("unit", ["grc-hil.service", "grc-hil-emulator.service"])
 def test_unit_verifies_clean(tmp_path, unit):
     text = (UNITS / unit).read_text()
     assert INSTALLED in text
     (tmp_path / unit).write_text(text.replace(INSTALLED, _binary(tmp_path)))
     env = dict(os.environ, SYSTEMD_LOG_COLOR="0", SYSTEMD_PAGER="")
-    out = subprocess.run([ANALYZE, "verify", "--man=no", str(tmp_path / unit)],
-                         capture_output=True, text=True, env=env, timeout=120, cwd=tmp_path)
+    out = subprocess.run(
+        [ANALYZE, "verify", "--man=no", str(tmp_path / unit)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        cwd=tmp_path,
+    )
     assert out.stdout == "" and out.stderr == "", out.stdout + out.stderr
     assert out.returncode == 0
 
 
 @pytest.mark.skipif(shutil.which("systemd-sysusers") is None, reason="systemd-sysusers missing")
 def test_sysusers_creates_the_service_user(tmp_path):
-    out = subprocess.run(["systemd-sysusers", "--dry-run", f"--root={tmp_path}",
-                          str(UNITS / "grc-hil.sysusers.conf")],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        ["systemd-sysusers", "--dry-run", f"--root={tmp_path}", str(UNITS / "grc-hil.sysusers.conf")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 0, out.stderr
     assert "Creating user 'grc-hil'" in out.stdout + out.stderr
 
@@ -86,7 +94,7 @@ def test_service_contract():
 
 
 def test_example_config_loads_with_the_daemon_loader():
-    from grc_hil.config import load_config
+    from grc_hil.config.daemon import load_config
 
     cfg = load_config(str(UNITS / "grc-hil.yaml"))
     assert cfg.node == "rig1" and [a.name for a in cfg.axes] == ["x", "y", "wheel"]

@@ -9,8 +9,9 @@ import pytest
 
 pytest.importorskip("foxglove")
 
-from grc_hil.foxglove_ws import FoxgloveLive  # noqa: E402
-from wsclient import ws_connect, ws_frames  # noqa: E402
+from wsclient import ws_connect, ws_frames
+
+from grc_hil.telemetry.foxglove import FoxgloveLive
 
 
 def test_live_view_advertises_channels_with_schemas():
@@ -45,7 +46,17 @@ def test_records_are_forwarded_and_new_axes_appear():
     live = FoxgloveLive("n1", port=0)
     try:
         for i in range(10):
-            live.offer({"kind": "state", "axis": "b", "t": i * 1e-3, "cycle": i, "x": [1.0], "x_d": [0.0], "e": [1.0]})
+            live.offer(
+                {
+                    "kind": "state",
+                    "axis": "b",
+                    "t": i * 1e-3,
+                    "cycle": i,
+                    "x": [1.0],
+                    "x_d": [0.0],
+                    "e": [1.0],
+                }
+            )
         live.offer({"kind": "event", "t": 0.0, "level": "info", "message": "hello", "code": "c"})
         for _ in range(200):
             if live.counters["forwarded"] == 11:

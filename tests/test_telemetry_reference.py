@@ -7,11 +7,12 @@ import threading
 import time
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from grc_hil.errors import ConfigError
-from grc_hil.handoff import Fanout, Ring
-from grc_hil.telemetry import RemoteReference, RemoteReferenceConfig
+from grc_hil.runtime.handoff import Fanout, Ring
+from grc_hil.telemetry.zenoh import RemoteReference, RemoteReferenceConfig
 
 CFG = dict(enabled=True, min=-1.0, max=1.0, max_rate=2.0, deadman_ms=200, safe=0.0, max_msgs_per_s=100)
 
@@ -30,7 +31,7 @@ def test_disabled_by_default_ignores_everything():
 
 
 def test_accepts_number_and_object_and_slews():
-    ref, clock = make(deadman_ms=1000)
+    ref, _clock = make(deadman_ms=1000)
     assert ref.value(0.0) == 0.0
     assert ref.feed(b"0.5", now=0.0)
     assert ref.value(0.1) == pytest.approx(0.2)  # 2 units/s for 0.1 s
@@ -41,14 +42,25 @@ def test_accepts_number_and_object_and_slews():
     assert ref.counters["accepted"] == 2 and ref.active
 
 
-@pytest.mark.parametrize("payload, counter", [
-    (b"not json", "garbage"), (b"true", "garbage"), (b'"0.3"', "garbage"), (b"[1]", "garbage"),
-    (b'{"schema": "other/1", "value": 0.1}', "garbage"), (b'{"val": 0.1}', "garbage"),
-    (b"\xff\xfe", "garbage"), (b"1" * 300, "garbage"), (b"NaN", "nonfinite"), (b"Infinity", "nonfinite"),
-    (b"1e308", "huge"), (b"-3.5", "huge"),
-])
+@pytest.mark.parametrize(
+    "payload, counter",
+    [
+        (b"not json", "garbage"),
+        (b"true", "garbage"),
+        (b'"0.3"', "garbage"),
+        (b"[1]", "garbage"),
+        (b'{"schema": "other/1", "value": 0.1}', "garbage"),
+        (b'{"val": 0.1}', "garbage"),
+        (b"\xff\xfe", "garbage"),
+        (b"1" * 300, "garbage"),
+        (b"NaN", "nonfinite"),
+        (b"Infinity", "nonfinite"),
+        (b"1e308", "huge"),
+        (b"-3.5", "huge"),
+    ],
+)
 def test_bad_payloads_are_counted_and_ignored(payload, counter):
-    ref, clock = make()
+    ref, _clock = make()
     ref.feed(b"0.25", now=0.0)
     assert ref.feed(payload, now=0.01) is False
     assert ref.counters[counter] == 1 and ref.counters["accepted"] == 1
@@ -56,14 +68,14 @@ def test_bad_payloads_are_counted_and_ignored(payload, counter):
 
 
 def test_out_of_range_values_are_clamped():
-    ref, clock = make(max_rate=1e9)
+    ref, _clock = make(max_rate=1e9)
     assert ref.feed(b"1.5", now=0.0)
     ref.value(0.0)
     assert ref.value(0.001) == 1.0 and ref.counters["clamped"] == 1
 
 
 def test_deadman_returns_to_safe_slew_limited():
-    ref, clock = make()
+    ref, _clock = make()
     ref.feed(b"1.0", now=0.0)
     ref.value(0.0)
     assert ref.value(0.2) == pytest.approx(0.4)
@@ -77,18 +89,26 @@ def test_deadman_returns_to_safe_slew_limited():
 
 
 def test_flood_is_limited():
-    ref, clock = make(max_msgs_per_s=100)
+    ref, _clock = make(max_msgs_per_s=100)
     ok = sum(ref.feed(b"0.1", now=0.0) for _ in range(1000))  # a burst at one instant
     assert ok == 10 and ref.counters["flood"] == 990
     assert sum(ref.feed(b"0.1", now=1.0) for _ in range(1000)) == 10  # bucket refilled (burst cap)
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.binary(max_size=40),
-                          st.text(max_size=20).map(str.encode)), max_size=40),
-       st.floats(min_value=1e-4, max_value=0.5))
+@given(
+    st.lists(
+        st.one_of(
+            st.floats(allow_nan=True, allow_infinity=True),
+            st.binary(max_size=40),
+            st.text(max_size=20).map(str.encode),
+        ),
+        max_size=40,
+    ),
+    st.floats(min_value=1e-4, max_value=0.5),
+)
 def test_output_always_within_limits_and_rate(payloads, dt):
-    ref, clock = make(max_msgs_per_s=1e6)
+    ref, _clock = make(max_msgs_per_s=1e6)
     t, prev = 0.0, ref.value(0.0)
     for p in payloads:
         ref.feed(p if isinstance(p, bytes) else repr(p).encode(), now=t)
@@ -99,12 +119,18 @@ def test_output_always_within_limits_and_rate(payloads, dt):
         prev = v
 
 
-@pytest.mark.parametrize("cfg, key", [
-    ({"enabled": True}, "reference.remote"), ({"enabled": True, "min": 1, "max": 0}, "reference.remote"),
-    ({"enabled": True, "min": 0, "max": 1, "safe": 2}, "reference.remote.safe"),
-    ({"enabled": "yes"}, "reference.remote.enabled"), ({"max_rate": 0}, "reference.remote.max_rate"),
-    ({"bogus": 1}, "reference.remote.bogus"), ({"deadman_ms": float("nan")}, "reference.remote.deadman_ms"),
-])
+@pytest.mark.parametrize(
+    "cfg, key",
+    [
+        ({"enabled": True}, "reference.remote"),
+        ({"enabled": True, "min": 1, "max": 0}, "reference.remote"),
+        ({"enabled": True, "min": 0, "max": 1, "safe": 2}, "reference.remote.safe"),
+        ({"enabled": "yes"}, "reference.remote.enabled"),
+        ({"max_rate": 0}, "reference.remote.max_rate"),
+        ({"bogus": 1}, "reference.remote.bogus"),
+        ({"deadman_ms": float("nan")}, "reference.remote.deadman_ms"),
+    ],
+)
 def test_bad_config_names_the_key(cfg, key):
     with pytest.raises(ConfigError) as ei:
         RemoteReferenceConfig.from_dict(cfg, source="eda.yaml")

@@ -13,13 +13,13 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from grc_hil.telemetry import query_status, zenoh_config_text
+from grc_hil.telemetry.zenoh import query_status, zenoh_config_text
 
 ROUTER = Path(__file__).resolve().parents[1] / "tools" / "zenoh" / "router.py"
 
 PUBLISHER = textwrap.dedent("""
     import sys, time
-    from grc_hil.telemetry import ZenohTelemetry, zenoh_config_text
+    from grc_hil.telemetry.zenoh import ZenohTelemetry, zenoh_config_text
     node, ep = sys.argv[1], sys.argv[2]
     tel = ZenohTelemetry(node, zenoh_config_text("client", connect=[ep]),
                          status=lambda: {"profile": "profile-" + node, "state": "RUNNING", "faults": []}).start()
@@ -45,7 +45,9 @@ def free_port() -> int:
 
 
 def spawn(args):
-    return subprocess.Popen([sys.executable, *args], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    return subprocess.Popen(
+        [sys.executable, *args], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
 
 
 def wait_ready(proc, timeout=20.0):
@@ -108,7 +110,9 @@ def test_observer_sees_both_nodes_through_the_router(plant):
             status = query_status(obs, "*", timeout=2.0)
         assert set(status) == {"pc1", "pc2"}
         assert status["pc1"]["profile"] == "profile-pc1" and status["pc2"]["profile"] == "profile-pc2"
-        assert all(s["schema"] == "grc_hil.status/1" and s["telemetry"]["dropped"] == 0 for s in status.values())
+        assert all(
+            s["schema"] == "grc_hil.status/1" and s["telemetry"]["dropped"] == 0 for s in status.values()
+        )
         alive = sorted(str(r.ok.key_expr) for r in obs.liveliness().get("grc/*/alive") if r.ok)
         assert alive == ["grc/pc1/alive", "grc/pc2/alive"]
         procs[1].kill()  # pc1 dies: its token goes away, pc2's stays

@@ -6,6 +6,7 @@ Tests marked ``vcan`` need a real SocketCAN ``vcan0`` and run through the rig:
 
 The unmarked tests check the rig's host-side logic without booting anything.
 """
+
 from __future__ import annotations
 
 import importlib.machinery
@@ -87,11 +88,14 @@ def test_parse_candump_line_classic_fd_remote():
 # --------------------------------------------------------------------------
 # host-side logic of the rig (no boot)
 
+
 def test_split_argv_stops_at_double_dash_or_first_word():
     assert rig.split_argv(["--", "python", "-m", "pytest"]) == ([], ["python", "-m", "pytest"])
     assert rig.split_argv(["--timeout", "5", "false"]) == (["--timeout", "5"], ["false"])
     assert rig.split_argv(["-v", "--timeout", "5", "--", "ls", "--", "-l"]) == (
-        ["-v", "--timeout", "5"], ["ls", "--", "-l"])
+        ["-v", "--timeout", "5"],
+        ["ls", "--", "-l"],
+    )
     # the command's own options are not the rig's
     assert rig.split_argv(["python", "-v"]) == ([], ["python", "-v"])
 
@@ -101,8 +105,7 @@ def test_parse_args_defaults_and_errors(capsys):
     assert cmd == ["true"] and args.timeout == rig.DEFAULT_TIMEOUT and args.mem == "1G"
     args, cmd = rig.parse_args(["--prepare"])
     assert args.prepare and cmd == []
-    for bad in ([], ["--timeout", "0", "true"], ["--mem", "lots", "true"],
-                ["--mode", "qemu", "true"]):
+    for bad in ([], ["--timeout", "0", "true"], ["--mem", "lots", "true"], ["--mode", "qemu", "true"]):
         with pytest.raises(SystemExit) as e:
             rig.parse_args(bad)
         assert e.value.code == 2
@@ -145,10 +148,11 @@ def test_native_vcan_detection():
 
 def test_missing_packages_maps_tools_to_debian_packages():
     have = {"ip", "dpkg"}
-    found = lambda tool: f"/usr/bin/{tool}" if tool in have else None  # noqa: E731
-    assert rig.missing_packages({"ip": "iproute2", "insmod": "kmod", "patchelf": "patchelf",
-                                 "dpkg": "dpkg", "modprobe": "kmod"}, finder=found) == [
-        "kmod", "patchelf"]
+    found = lambda tool: f"/usr/bin/{tool}" if tool in have else None
+    assert rig.missing_packages(
+        {"ip": "iproute2", "insmod": "kmod", "patchelf": "patchelf", "dpkg": "dpkg", "modprobe": "kmod"},
+        finder=found,
+    ) == ["kmod", "patchelf"]
 
 
 def test_apt_is_confined_to_the_cache(tmp_path):
@@ -174,9 +178,15 @@ def test_an_unprepared_cache_has_no_stamp(tmp_path):
 
 
 def test_guest_environment_keeps_the_callers_python_and_quotes_safely(tmp_path):
-    environ = {"PATH": "/usr/bin:/bin", "HOME": "/root", "PYTHONPATH": "/src/a:/src/b",
-               "TRICKY": "it's \"quoted\" $HOME `x` \n two lines", "BASH_FUNC_f%%": "() { :; }",
-               "TMPDIR": "/somewhere", "SHLVL": "3"}
+    environ = {
+        "PATH": "/usr/bin:/bin",
+        "HOME": "/root",
+        "PYTHONPATH": "/src/a:/src/b",
+        "TRICKY": 'it\'s "quoted" $HOME `x` \n two lines',
+        "BASH_FUNC_f%%": "() { :; }",
+        "TMPDIR": "/somewhere",
+        "SHLVL": "3",
+    }
     env = rig.guest_environ(environ, "/opt/venv/bin")
     assert env["PATH"].split(":")[0] == "/opt/venv/bin"
     assert "/usr/sbin" in env["PATH"].split(":")
@@ -184,8 +194,13 @@ def test_guest_environment_keeps_the_callers_python_and_quotes_safely(tmp_path):
     assert "BASH_FUNC_f%%" not in env and "SHLVL" not in env
     script = tmp_path / "env.sh"
     script.write_text(rig.env_script(env))
-    out = subprocess.run(["sh", "-c", '. "$0"; printf %s "$TRICKY"; printf "|%s" "$PYTHONPATH"',
-                          str(script)], capture_output=True, text=True, env={}, check=True)
+    out = subprocess.run(
+        ["sh", "-c", '. "$0"; printf %s "$TRICKY"; printf "|%s" "$PYTHONPATH"', str(script)],
+        capture_output=True,
+        text=True,
+        env={},
+        check=True,
+    )
     assert out.stdout == environ["TRICKY"] + "|" + environ["PYTHONPATH"]
 
 
@@ -197,8 +212,9 @@ def test_guest_python_prefers_explicit_then_virtualenv(tmp_path):
     assert rig.guest_python_bin(None, {}, running) == "/opt/py/bin"
     assert rig.guest_python_bin(None, {"VIRTUAL_ENV": str(venv)}, running) == str(venv / "bin")
     assert rig.guest_python_bin(None, {"VIRTUAL_ENV": str(tmp_path / "gone")}, running) == "/opt/py/bin"
-    assert rig.guest_python_bin(sys.executable, {"VIRTUAL_ENV": str(venv)}, running) == \
-        os.path.dirname(os.path.abspath(sys.executable))
+    assert rig.guest_python_bin(sys.executable, {"VIRTUAL_ENV": str(venv)}, running) == os.path.dirname(
+        os.path.abspath(sys.executable)
+    )
     with pytest.raises(rig.RigError):
         rig.guest_python_bin(str(tmp_path / "nope"), {}, running)
 
@@ -210,16 +226,31 @@ def test_guest_init_loads_modules_in_order_and_records_exit_code(tmp_path):
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_bytes(b"")
     script = rig.guest_init_script(
-        run_dir="/cache/runs/run-x", cwd="/work/my repo", command=["python", "-c", "print('a b')"],
-        modules=str(tree), hostname="host", stdout_tty=False, stderr_tty=True)
+        run_dir="/cache/runs/run-x",
+        cwd="/work/my repo",
+        command=["python", "-c", "print('a b')"],
+        modules=str(tree),
+        hostname="host",
+        stdout_tty=False,
+        stderr_tty=True,
+    )
     assert script.startswith("#!/bin/sh\n")
     order = [script.index(os.path.basename(m)) for m in rig.REQUIRED_MODULES]
     assert order == sorted(order)
     names = [os.path.basename(m) for m in rig.REQUIRED_MODULES]
     assert names[:2] == ["can.ko", "can-raw.ko"] and names[-2:] == ["can-dev.ko", "vcan.ko"]
-    for needle in ("mount -t proc proc /proc", "mount -t sysfs sysfs /sys", "ip link set lo up",
-                   "ip link add dev vcan0 type vcan", "mtu 72", "ip link set dev vcan0 up",
-                   "cd '/work/my repo'", "poweroff -f", '> "$RUN/rc.tmp"', "sync"):
+    for needle in (
+        "mount -t proc proc /proc",
+        "mount -t sysfs sysfs /sys",
+        "ip link set lo up",
+        "ip link add dev vcan0 type vcan",
+        "mtu 72",
+        "ip link set dev vcan0 up",
+        "cd '/work/my repo'",
+        "poweroff -f",
+        '> "$RUN/rc.tmp"',
+        "sync",
+    ):
         assert needle in script, needle
     assert shlex.join(["python", "-c", "print('a b')"]) in script
     # stdout is no terminal -> a fifo; stderr is a terminal -> ttyS1 directly
@@ -230,19 +261,41 @@ def test_guest_init_loads_modules_in_order_and_records_exit_code(tmp_path):
 
 def test_uml_command_line_boots_hostfs_root():
     argv = rig.uml_command_line("/c/linux", "/c/runs/r/init", "/c/runs/r", "1G", 5, 6)
-    for token in ("root=/dev/root", "rootfstype=hostfs", "rootflags=/", "rw",
-                  "init=/c/runs/r/init", "seccomp=on", "mem=1G", "ssl0=null,fd:5",
-                  "ssl1=null,fd:6", "con0=null,fd:1"):
+    for token in (
+        "root=/dev/root",
+        "rootfstype=hostfs",
+        "rootflags=/",
+        "rw",
+        "init=/c/runs/r/init",
+        "seccomp=on",
+        "mem=1G",
+        "ssl0=null,fd:5",
+        "ssl1=null,fd:6",
+        "con0=null,fd:1",
+    ):
         assert token in argv
     assert argv[0] == "/c/linux"
 
 
 def test_native_mode_never_passes_without_vcan(tmp_path):
     """--mode native on a kernel without vcan fails with 97, not the command's 0."""
-    r = subprocess.run([sys.executable, str(RIG), "--mode", "native", "--no-install", "--",
-                        sys.executable, "-c", "raise SystemExit(5)"],
-                       capture_output=True, text=True, timeout=120,
-                       env=dict(os.environ, GRC_HIL_RIG_CACHE=str(tmp_path)))
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(RIG),
+            "--mode",
+            "native",
+            "--no-install",
+            "--",
+            sys.executable,
+            "-c",
+            "raise SystemExit(5)",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=dict(os.environ, GRC_HIL_RIG_CACHE=str(tmp_path)),
+    )
     if r.returncode == 5:
         assert (Path("/sys/class/net") / CHANNEL).exists()
     else:
@@ -252,6 +305,7 @@ def test_native_mode_never_passes_without_vcan(tmp_path):
 
 # --------------------------------------------------------------------------
 # inside the rig: a real vcan0
+
 
 @pytest.fixture
 def vcan0():
@@ -304,7 +358,10 @@ def test_socketcan_classic_frames_between_two_buses(bus_pair):
     assert len(got) == len(sent)
     for s, g in zip(sent, got):
         assert (g.arbitration_id, g.is_extended_id, g.is_remote_frame) == (
-            s.arbitration_id, s.is_extended_id, s.is_remote_frame)
+            s.arbitration_id,
+            s.is_extended_id,
+            s.is_remote_frame,
+        )
         assert g.dlc == s.dlc and bytes(g.data) == bytes(s.data)
         assert not g.is_fd and g.channel == CHANNEL
     # the sender does not hear itself unless asked to
@@ -319,10 +376,10 @@ def test_socketcan_fd_frames(bus_pair):
         pytest.skip("vcan0 MTU is not 72: no CAN FD")
     tx, rx = bus_pair
     payload = bytes(range(64))
-    tx.send(can.Message(arbitration_id=0x321, data=payload, is_fd=True, bitrate_switch=True,
-                        is_extended_id=False))
-    tx.send(can.Message(arbitration_id=0x18FF0001, data=payload[:12], is_fd=True,
-                        is_extended_id=True))
+    tx.send(
+        can.Message(arbitration_id=0x321, data=payload, is_fd=True, bitrate_switch=True, is_extended_id=False)
+    )
+    tx.send(can.Message(arbitration_id=0x18FF0001, data=payload[:12], is_fd=True, is_extended_id=True))
     a, b = recv_all(rx, 2)
     assert a.is_fd and a.bitrate_switch and a.arbitration_id == 0x321 and bytes(a.data) == payload
     assert b.is_fd and not b.bitrate_switch and b.is_extended_id and bytes(b.data) == payload[:12]
@@ -332,9 +389,14 @@ def test_socketcan_fd_frames(bus_pair):
 def test_socketcan_kernel_filters(vcan0):
     import can
 
-    with can.Bus(interface="socketcan", channel=vcan0) as tx, \
-         can.Bus(interface="socketcan", channel=vcan0,
-                 can_filters=[{"can_id": 0x200, "can_mask": 0x7F0, "extended": False}]) as rx:
+    with (
+        can.Bus(interface="socketcan", channel=vcan0) as tx,
+        can.Bus(
+            interface="socketcan",
+            channel=vcan0,
+            can_filters=[{"can_id": 0x200, "can_mask": 0x7F0, "extended": False}],
+        ) as rx,
+    ):
         for i in range(0x1F8, 0x218):
             tx.send(can.Message(arbitration_id=i, data=[i & 0xFF], is_extended_id=False))
         tx.send(can.Message(arbitration_id=0x7FF, data=b"end", is_extended_id=False))
@@ -346,16 +408,19 @@ def test_socketcan_kernel_filters(vcan0):
 def test_socketcan_periodic_send_through_bcm(vcan0):
     import can
 
-    with can.Bus(interface="socketcan", channel=vcan0) as tx, \
-         can.Bus(interface="socketcan", channel=vcan0) as rx:
-        task = tx.send_periodic(can.Message(arbitration_id=0x0C0, data=b"\xAA\x55",
-                                            is_extended_id=False), period=0.01)
+    with (
+        can.Bus(interface="socketcan", channel=vcan0) as tx,
+        can.Bus(interface="socketcan", channel=vcan0) as rx,
+    ):
+        task = tx.send_periodic(
+            can.Message(arbitration_id=0x0C0, data=b"\xaa\x55", is_extended_id=False), period=0.01
+        )
         try:
             got = recv_all(rx, 10)
         finally:
             task.stop()
     assert len(got) == 10
-    assert all(m.arbitration_id == 0x0C0 and bytes(m.data) == b"\xAA\x55" for m in got)
+    assert all(m.arbitration_id == 0x0C0 and bytes(m.data) == b"\xaa\x55" for m in got)
 
 
 class LineReader:
@@ -396,13 +461,21 @@ def test_candump_records_python_can_traffic(vcan0):
                     break
             else:
                 pytest.fail("candump printed nothing for the probe frames")
-            sent = [can.Message(arbitration_id=0x100 + i, data=bytes([i] * (i % 9)),
-                                is_extended_id=False) for i in range(20)]
-            sent.append(can.Message(arbitration_id=0x0CFE6CEE, data=b"\x11\x22",
-                                    is_extended_id=True))
+            sent = [
+                can.Message(arbitration_id=0x100 + i, data=bytes([i] * (i % 9)), is_extended_id=False)
+                for i in range(20)
+            ]
+            sent.append(can.Message(arbitration_id=0x0CFE6CEE, data=b"\x11\x22", is_extended_id=True))
             if fd_capable(vcan0):
-                sent.append(can.Message(arbitration_id=0x400, data=bytes(range(48)), is_fd=True,
-                                        bitrate_switch=True, is_extended_id=False))
+                sent.append(
+                    can.Message(
+                        arbitration_id=0x400,
+                        data=bytes(range(48)),
+                        is_fd=True,
+                        bitrate_switch=True,
+                        is_extended_id=False,
+                    )
+                )
             for m in sent:
                 tx.send(m)
             tx.send(can.Message(arbitration_id=END, is_extended_id=False))
@@ -422,7 +495,10 @@ def test_candump_records_python_can_traffic(vcan0):
     for s, r in zip(sent, logged):
         assert r["channel"] == vcan0
         assert (r["arbitration_id"], r["is_extended_id"], r["is_fd"]) == (
-            s.arbitration_id, s.is_extended_id, s.is_fd)
+            s.arbitration_id,
+            s.is_extended_id,
+            s.is_fd,
+        )
         assert r["data"] == bytes(s.data)
     assert logged[-1]["bitrate_switch"] == fd_capable(vcan0)
     stamps = [r["timestamp"] for r in logged]
@@ -447,16 +523,19 @@ def test_cross_process_echo_over_vcan0(vcan0):
     """The daemon/emulator pattern: two processes talking over vcan0."""
     import can
 
-    child = subprocess.Popen([sys.executable, "-c", ECHO, vcan0], stdout=subprocess.PIPE,
-                             text=True)
+    child = subprocess.Popen([sys.executable, "-c", ECHO, vcan0], stdout=subprocess.PIPE, text=True)
     try:
-        with can.Bus(interface="socketcan", channel=vcan0,
-                     can_filters=[{"can_id": 0x101, "can_mask": 0x7FF, "extended": False}]) as bus:
+        with can.Bus(
+            interface="socketcan",
+            channel=vcan0,
+            can_filters=[{"can_id": 0x101, "can_mask": 0x7FF, "extended": False}],
+        ) as bus:
             assert child.stdout.readline().strip() == "ready"
             replies = []
             for i in range(25):
-                bus.send(can.Message(arbitration_id=0x100, data=i.to_bytes(2, "little"),
-                                     is_extended_id=False))
+                bus.send(
+                    can.Message(arbitration_id=0x100, data=i.to_bytes(2, "little"), is_extended_id=False)
+                )
                 r = bus.recv(timeout=10)
                 assert r is not None, f"no echo for frame {i}"
                 replies.append(int.from_bytes(r.data, "little"))
@@ -479,8 +558,12 @@ def test_guest_has_loopback_tcp_and_the_callers_python():
                 c.sendall(b"ping")
                 assert conn.recv(4) == b"ping"
     # the repository's package imports from the same interpreter in a subprocess
-    out = subprocess.run([sys.executable, "-c", "import grc_hil, can, sys; print(sys.prefix)"],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", "import grc_hil, can, sys; print(sys.prefix)"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == sys.prefix
 
@@ -488,9 +571,21 @@ def test_guest_has_loopback_tcp_and_the_callers_python():
 @pytest.mark.vcan
 def test_roundtrip_benchmark_runs(vcan0):
     """tools/vcan_rig/roundtrip.py: every probe gets its echo (counts, not times)."""
-    out = subprocess.run([sys.executable, str(REPO / "tools" / "vcan_rig" / "roundtrip.py"),
-                          "--channel", vcan0, "--count", "40", "--warmup", "5"],
-                         capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "tools" / "vcan_rig" / "roundtrip.py"),
+            "--channel",
+            vcan0,
+            "--count",
+            "40",
+            "--warmup",
+            "5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
     assert res["count"] == 40 and res["lost"] == 0

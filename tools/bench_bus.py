@@ -29,15 +29,24 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-import can  # noqa: E402
+import can
 
-from grc_hil.bus import drivers_dir  # noqa: E402
-from grc_hil.bus.can import CanBus, CanDevice, load_dbc  # noqa: E402
-from grc_hil.bus.ecat import EcatUdpBus, EcatUdpSlave  # noqa: E402
-from grc_hil.bus.image import load_image  # noqa: E402
+from grc_hil.bus import drivers_dir
+from grc_hil.bus.can import CanBus, CanDevice, load_dbc
+from grc_hil.bus.ecat import EcatUdpBus, EcatUdpSlave
+from grc_hil.bus.image import load_image
 
-SENSORS = {"position": 0.1234567, "velocity": -1.234567, "torque": 12.345, "i_a": 31.25,
-           "i_b": -15.125, "i_c": -16.125, "theta_e": 1.2345, "i_d": -0.5, "i_q": 41.0}
+SENSORS = {
+    "position": 0.1234567,
+    "velocity": -1.234567,
+    "torque": 12.345,
+    "i_a": 31.25,
+    "i_b": -15.125,
+    "i_c": -16.125,
+    "theta_e": 1.2345,
+    "i_d": -0.5,
+    "i_q": 41.0,
+}
 COMMANDS = {"u_d": -1.25, "u_q": 48.5}
 
 
@@ -59,8 +68,12 @@ class _Pipe(can.BusABC):
 def _stats(ns: list[int]) -> dict:
     us = sorted(x / 1000.0 for x in ns)
     n = len(us)
-    return {"p50_us": round(us[n // 2], 2), "p99_us": round(us[min(n - 1, int(n * 0.99))], 2),
-            "mean_us": round(statistics.fmean(us), 2), "n": n}
+    return {
+        "p50_us": round(us[n // 2], 2),
+        "p99_us": round(us[min(n - 1, int(n * 0.99))], 2),
+        "mean_us": round(statistics.fmean(us), 2),
+        "n": n,
+    }
 
 
 def bench_codec(cycles: int) -> tuple[dict, dict, int]:
@@ -79,11 +92,20 @@ def bench_codec(cycles: int) -> tuple[dict, dict, int]:
         if k >= 200:
             out.append(clock() - t0)
     nframes = bus.health.frames_out // (cycles + 200) + dev.health.frames_out // (cycles + 200)
-    bus.close(); dev.close()
+    bus.close()
+    dev.close()
     # cantools alone on the same frames
-    msgs = [db.get_message_by_name(n) for n in ("CMD_DQ", "DRIVE_POSITION", "DRIVE_VELOCITY",
-                                                  "DRIVE_PHASE_CURRENTS", "DRIVE_DQ_CURRENTS",
-                                                  "DRIVE_STATUS")]
+    msgs = [
+        db.get_message_by_name(n)
+        for n in (
+            "CMD_DQ",
+            "DRIVE_POSITION",
+            "DRIVE_VELOCITY",
+            "DRIVE_PHASE_CURRENTS",
+            "DRIVE_DQ_CURRENTS",
+            "DRIVE_STATUS",
+        )
+    ]
     vals = {**SENSORS, **COMMANDS, "current": 0.0, "drive_state": 2, "fault_code": 0}
     payload = [{s.name: vals.get(s.name, 0) for s in m.signals} for m in msgs]
     ref = []
@@ -95,6 +117,7 @@ def bench_codec(cycles: int) -> tuple[dict, dict, int]:
             ref.append(clock() - t0)
     # the drivers' compiled codecs alone (what the DBC costs, without python-can objects)
     from grc_hil.bus.can import _Msg
+
     mm = [_Msg(m, 0, False) for m in msgs]
     fast = []
     for k in range(cycles + 200):
@@ -110,12 +133,22 @@ def bench_virtual(cycles: int) -> dict:
     db = load_dbc(os.path.join(drivers_dir(), "electric_drive.dbc"))
     frames = []
     vals = {**SENSORS, **COMMANDS, "current": 0.0, "drive_state": 2, "fault_code": 0}
-    for n in ("CMD_DQ", "DRIVE_POSITION", "DRIVE_VELOCITY", "DRIVE_PHASE_CURRENTS",
-              "DRIVE_DQ_CURRENTS", "DRIVE_STATUS"):
+    for n in (
+        "CMD_DQ",
+        "DRIVE_POSITION",
+        "DRIVE_VELOCITY",
+        "DRIVE_PHASE_CURRENTS",
+        "DRIVE_DQ_CURRENTS",
+        "DRIVE_STATUS",
+    ):
         m = db.get_message_by_name(n)
-        frames.append(can.Message(arbitration_id=m.frame_id, is_extended_id=False,
-                                  data=m.encode({s.name: vals.get(s.name, 0) for s in m.signals},
-                                                strict=False)))
+        frames.append(
+            can.Message(
+                arbitration_id=m.frame_id,
+                is_extended_id=False,
+                data=m.encode({s.name: vals.get(s.name, 0) for s in m.signals}, strict=False),
+            )
+        )
     ch = f"bench-{os.getpid()}"
     tx = can.Bus(interface="virtual", channel=ch)
     rx = can.Bus(interface="virtual", channel=ch)
@@ -131,7 +164,8 @@ def bench_virtual(cycles: int) -> dict:
             if k >= 200:
                 out.append(clock() - t0)
     finally:
-        tx.shutdown(); rx.shutdown()
+        tx.shutdown()
+        rx.shutdown()
     return _stats(out)
 
 
@@ -153,7 +187,7 @@ def _echo_proc(port_q, stop):
     while not stop.is_set():
         try:
             buf, addr = s.recvfrom(2048)
-        except socket.timeout:
+        except TimeoutError:
             continue
         s.sendto(buf, addr)
     s.close()
@@ -166,8 +200,10 @@ def bench_ecat(cycles: int) -> tuple[dict, dict, dict, int]:
     clock = time.perf_counter_ns
     q = ctx.Queue()
     stop = ctx.Event()
-    ps = [ctx.Process(target=_slave_proc, args=(q, stop), daemon=True),
-          ctx.Process(target=_echo_proc, args=(q, stop), daemon=True)]
+    ps = [
+        ctx.Process(target=_slave_proc, args=(q, stop), daemon=True),
+        ctx.Process(target=_echo_proc, args=(q, stop), daemon=True),
+    ]
     ps[0].start()
     slave_port = q.get(timeout=30)
     ps[1].start()
@@ -189,14 +225,15 @@ def bench_ecat(cycles: int) -> tuple[dict, dict, dict, int]:
             s.sendto(payload, ("127.0.0.1", echo_port))
             try:
                 s.recvfrom(2048)
-            except socket.timeout:
+            except TimeoutError:
                 pass
             t2 = clock()
             if k >= 200:
                 ecat.append(t1 - t0)
                 echo.append(t2 - t1)
         lost = bus.health.lost_cycles
-        bus.close(); s.close()
+        bus.close()
+        s.close()
     finally:
         stop.set()
         for p in ps:
@@ -217,7 +254,8 @@ def bench_ecat(cycles: int) -> tuple[dict, dict, dict, int]:
         if k >= 200:
             lock.append(clock() - t0)
     lost += bus.health.lost_cycles
-    bus.close(); dev.close()
+    bus.close()
+    dev.close()
     return _stats(ecat), _stats(echo), _stats(lock), lost, size
 
 
@@ -232,8 +270,12 @@ def main(argv=None) -> int:
     res = {
         "schema": "grc-hil/bench-bus/1",
         "cycles": a.cycles,
-        "can_codec_cycle": {**codec, "frames": nframes, "target_us": 30.0,
-                            "meets_target": codec["p50_us"] <= 30.0},
+        "can_codec_cycle": {
+            **codec,
+            "frames": nframes,
+            "target_us": 30.0,
+            "meets_target": codec["p50_us"] <= 30.0,
+        },
         "codec_only_cycle": {**fast, "frames": 6},
         "cantools_only_cycle": {**ref, "frames": 6},
         "python_can_virtual_cycle": {**virt, "frames": 6},
@@ -246,18 +288,22 @@ def main(argv=None) -> int:
     if a.json:
         print(json.dumps(res))
         return 0
-    rows = [("CAN codec, one PMSM cycle (both drivers)", codec, f"{nframes} frames"),
-            ("  of which DBC codec alone (encode+decode)", fast, "6 frames"),
-            ("cantools encode+decode, same frames", ref, "6 frames"),
-            ("python-can virtual send+recv, same frames", virt, "6 frames"),
-            ("ecat-udp exchange (slave in another process)", ecat, f"{size} B"),
-            ("bare UDP echo, same size, same layout", echo, f"{size} B"),
-            ("ecat-udp lockstep cycle (one thread)", lock, f"{size} B")]
+    rows = [
+        ("CAN codec, one PMSM cycle (both drivers)", codec, f"{nframes} frames"),
+        ("  of which DBC codec alone (encode+decode)", fast, "6 frames"),
+        ("cantools encode+decode, same frames", ref, "6 frames"),
+        ("python-can virtual send+recv, same frames", virt, "6 frames"),
+        ("ecat-udp exchange (slave in another process)", ecat, f"{size} B"),
+        ("bare UDP echo, same size, same layout", echo, f"{size} B"),
+        ("ecat-udp lockstep cycle (one thread)", lock, f"{size} B"),
+    ]
     print(f"{'what':<48} {'p50 µs':>9} {'p99 µs':>9}  note")
     for name, s, note in rows:
         print(f"{name:<48} {s['p50_us']:>9.1f} {s['p99_us']:>9.1f}  {note}")
-    print(f"ecat-udp / UDP echo: p50 x{res['ecat_over_echo_p50']}, p99 x{res['ecat_over_echo_p99']}; "
-          f"lost cycles {lost}; codec target 30 µs: {'met' if codec['p50_us'] <= 30 else 'NOT met'}")
+    print(
+        f"ecat-udp / UDP echo: p50 x{res['ecat_over_echo_p50']}, p99 x{res['ecat_over_echo_p99']}; "
+        f"lost cycles {lost}; codec target 30 µs: {'met' if codec['p50_us'] <= 30 else 'NOT met'}"
+    )
     return 0
 
 

@@ -45,11 +45,22 @@ AXES = (1, 2, 4, 8)
 def _pcts(values, scale=1e6) -> dict:
     a = np.asarray(values, dtype=float)
     if not len(a):
-        return {"p50": math.nan, "p90": math.nan, "p99": math.nan, "max": math.nan, "n": 0,
-                "late_50us": math.nan}
-    return {"p50": float(np.percentile(a, 50)) * scale, "p90": float(np.percentile(a, 90)) * scale,
-            "p99": float(np.percentile(a, 99)) * scale, "max": float(a.max()) * scale,
-            "n": int(len(a)), "late_50us": float(np.mean(a > 50e-6))}
+        return {
+            "p50": math.nan,
+            "p90": math.nan,
+            "p99": math.nan,
+            "max": math.nan,
+            "n": 0,
+            "late_50us": math.nan,
+        }
+    return {
+        "p50": float(np.percentile(a, 50)) * scale,
+        "p90": float(np.percentile(a, 90)) * scale,
+        "p99": float(np.percentile(a, 99)) * scale,
+        "max": float(a.max()) * scale,
+        "n": len(a),
+        "late_50us": float(np.mean(a > 50e-6)),
+    }
 
 
 class _Rig:
@@ -60,9 +71,9 @@ class _Rig:
 
     def __init__(self, n: int, profile_name: str):
         from grc_hil.bus import open_lockstep_pair
-        from grc_hil.loop import axis_from_profile
-        from grc_hil.plants import build_plant
-        from grc_hil.profile import load_profile
+        from grc_hil.config.profile import load_profile
+        from grc_hil.emulation.plants import build_plant
+        from grc_hil.runtime.axis import axis_from_profile
 
         self.profile = load_profile(profile_name)
         p = self.profile
@@ -151,7 +162,7 @@ def _paced(rate: float, seconds: float, spin_s: float, body=None, idle=None):
         k += 1
         end = now()
         nxt = start + k * period
-        if end > nxt:       # skip like the loop, so both see the same deadlines
+        if end > nxt:  # skip like the loop, so both see the same deadlines
             k += int((end - nxt) // period) + 1
     return wake, cost
 
@@ -161,15 +172,26 @@ def _spin(rate: float) -> float:
 
 
 def _run_loop(rig: _Rig, rate: float, seconds: float, gc_mode: str = "idle"):
-    from grc_hil.loop import Loop, LoopConfig, ThreadedSink
-    from grc_hil.rt import GCControl
+    from grc_hil.runtime.handoff import ThreadedSink
+    from grc_hil.runtime.loop import Loop, LoopConfig
+    from grc_hil.runtime.rt import GCControl
 
     n = max(1, int(seconds * rate))
     sink = ThreadedSink(lambda r: None, capacity=1 << 16, poll_s=0.01, name="bench-sink")
     rig.device_step()
-    loop = Loop(rig.axes, LoopConfig(rate_hz=rate, spin_s=_spin(rate), stats_window=n + 16,
-                                     status_interval_s=3600.0, start_delay_s=0.001),
-                sinks=[sink], gc=GCControl(gc_mode), idle_hooks=[rig.device_step])
+    loop = Loop(
+        rig.axes,
+        LoopConfig(
+            rate_hz=rate,
+            spin_s=_spin(rate),
+            stats_window=n + 16,
+            status_interval_s=3600.0,
+            start_delay_s=0.001,
+        ),
+        sinks=[sink],
+        gc=GCControl(gc_mode),
+        idle_hooks=[rig.device_step],
+    )
     loop.run(max_cycles=n)
     return loop
 
@@ -186,11 +208,10 @@ def measure_axes(n: int, rate: float, seconds: float, profile: str, rounds: int 
         # raw python-can: the same frames per axis, each axis on its own channel
         for i in range(n):
             ch = f"bench-raw-{os.getpid()}-{i}-{time.monotonic_ns()}"
-            pairs.append((can.Bus(interface="virtual", channel=ch),
-                          can.Bus(interface="virtual", channel=ch)))
+            pairs.append((can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)))
 
         def device():
-            for ctl, dev in pairs:
+            for _ctl, dev in pairs:
                 while dev.recv(timeout=0) is not None:
                     pass
                 for m in sensor_frames:
@@ -203,7 +224,7 @@ def measure_axes(n: int, rate: float, seconds: float, profile: str, rounds: int 
                 for m in command_frames:
                     ctl.send(m)
 
-        _run_loop(rig, rate, min(0.3, seconds))           # warm-up (imports, caches)
+        _run_loop(rig, rate, min(0.3, seconds))  # warm-up (imports, caches)
         device()
         _paced(rate, min(0.3, seconds), _spin(rate), io, device)
         totals, raws, overruns, states = [], [], 0, set()
@@ -220,21 +241,29 @@ def measure_axes(n: int, rate: float, seconds: float, profile: str, rounds: int 
             x.shutdown()
             y.shutdown()
     cyc, raw = _pcts(np.concatenate(totals)), _pcts(np.concatenate(raws))
-    return {"n": n, "cycle_p50_us": round(cyc["p50"], 1), "cycle_p99_us": round(cyc["p99"], 1),
-            "cycle_max_us": round(cyc["max"], 1), "raw_io_p50_us": round(raw["p50"], 1),
-            "raw_io_p99_us": round(raw["p99"], 1),
-            "cost_ratio": round(cyc["p50"] / raw["p50"], 2) if raw["p50"] > 0 else None,
-            "frames_in_per_cycle": n * len(sensor_frames),
-            "frames_out_per_cycle": n * len(command_frames),
-            "frame_bytes": sorted({len(m.data) for m in sensor_frames + command_frames}),
-            "cycles": int(cyc["n"]), "overruns": overruns, "axis_states": sorted(states)}
+    return {
+        "n": n,
+        "cycle_p50_us": round(cyc["p50"], 1),
+        "cycle_p99_us": round(cyc["p99"], 1),
+        "cycle_max_us": round(cyc["max"], 1),
+        "raw_io_p50_us": round(raw["p50"], 1),
+        "raw_io_p99_us": round(raw["p99"], 1),
+        "cost_ratio": round(cyc["p50"] / raw["p50"], 2) if raw["p50"] > 0 else None,
+        "frames_in_per_cycle": n * len(sensor_frames),
+        "frames_out_per_cycle": n * len(command_frames),
+        "frame_bytes": sorted({len(m.data) for m in sensor_frames + command_frames}),
+        "cycles": int(cyc["n"]),
+        "overruns": overruns,
+        "axis_states": sorted(states),
+    }
 
 
 LADDER = (250, 500, 1000, 2000, 4000, 8000, 16000, 32000)
 
 
-def max_rate(n: int, profile: str, seconds: float, tolerance: float, ladder=LADDER,
-             attempts: int = 3) -> tuple[float | None, list]:
+def max_rate(
+    n: int, profile: str, seconds: float, tolerance: float, ladder=LADDER, attempts: int = 3
+) -> tuple[float | None, list]:
     """Highest ladder rate whose overruns stay within `tolerance` of the deadlines in at
     least one of `attempts` runs (a run spoiled by another process' burst is retried; a rate
     the loop cannot carry fails every time)."""
@@ -249,8 +278,9 @@ def max_rate(n: int, profile: str, seconds: float, tolerance: float, ladder=LADD
                 loop = _run_loop(rig, rate, seconds)
                 t = loop.timing
                 frac = t.overruns / max(1, t.cycles + t.missed)
-                tried.append({"rate_hz": rate, "cycles": t.cycles, "overruns": t.overruns,
-                              "missed": t.missed})
+                tried.append(
+                    {"rate_hz": rate, "cycles": t.cycles, "overruns": t.overruns, "missed": t.missed}
+                )
                 if frac <= tolerance:
                     ok = True
                     break
@@ -276,51 +306,75 @@ def measure_wake(rate: float, seconds: float, rounds: int, profile: str) -> dict
     finally:
         rig.close()
     lw, bw = _pcts(np.concatenate(loop_w)), _pcts(np.concatenate(bare_w))
-    return {"wake_p50_us": round(lw["p50"], 1), "wake_p90_us": round(lw["p90"], 1),
-            "wake_p99_us": round(lw["p99"], 1), "bare_wake_p90_us": round(bw["p90"], 1),
-            "wake_late_fraction": round(lw["late_50us"], 4),
-            "bare_wake_late_fraction": round(bw["late_50us"], 4),
-            "wake_max_us": round(lw["max"], 1), "bare_wake_p50_us": round(bw["p50"], 1),
-            "bare_wake_p99_us": round(bw["p99"], 1), "bare_wake_max_us": round(bw["max"], 1),
-            "wake_p99_ratio": round(lw["p99"] / bw["p99"], 2) if bw["p99"] > 0 else None,
-            "wake_rounds": rounds, "wake_samples": lw["n"]}
+    return {
+        "wake_p50_us": round(lw["p50"], 1),
+        "wake_p90_us": round(lw["p90"], 1),
+        "wake_p99_us": round(lw["p99"], 1),
+        "bare_wake_p90_us": round(bw["p90"], 1),
+        "wake_late_fraction": round(lw["late_50us"], 4),
+        "bare_wake_late_fraction": round(bw["late_50us"], 4),
+        "wake_max_us": round(lw["max"], 1),
+        "bare_wake_p50_us": round(bw["p50"], 1),
+        "bare_wake_p99_us": round(bw["p99"], 1),
+        "bare_wake_max_us": round(bw["max"], 1),
+        "wake_p99_ratio": round(lw["p99"] / bw["p99"], 2) if bw["p99"] > 0 else None,
+        "wake_rounds": rounds,
+        "wake_samples": lw["n"],
+    }
 
 
-def run_bench(axes=AXES, rate: float = 1000.0, seconds: float = 2.0, rate_seconds: float = 0.5,
-              rounds: int = 20, profile: str = "universal_motor_eda",
-              overrun_tolerance: float = 0.01) -> dict:
+def run_bench(
+    axes=AXES,
+    rate: float = 1000.0,
+    seconds: float = 2.0,
+    rate_seconds: float = 0.5,
+    rounds: int = 20,
+    profile: str = "universal_motor_eda",
+    overrun_tolerance: float = 0.01,
+) -> dict:
     import logging
 
     # overrun warnings would go to stderr for every ladder step; the figures carry the counts
-    logging.getLogger("grc_hil.loop").setLevel(logging.ERROR)
-    out = {"profile": profile, "bus": "python-can virtual (CAN driver + DBC)", "rate_hz": rate,
-           "seconds": seconds, "overrun_tolerance": overrun_tolerance,
-           "spin_us": _spin(rate) * 1e6, "load_avg_1min": os.getloadavg()[0],
-           "python": sys.version.split()[0], "axes": []}
+    logging.getLogger("grc_hil.runtime.loop").setLevel(logging.ERROR)
+    out = {
+        "profile": profile,
+        "bus": "python-can virtual (CAN driver + DBC)",
+        "rate_hz": rate,
+        "seconds": seconds,
+        "overrun_tolerance": overrun_tolerance,
+        "spin_us": _spin(rate) * 1e6,
+        "load_avg_1min": os.getloadavg()[0],
+        "python": sys.version.split()[0],
+        "axes": [],
+    }
     for n in axes:
         row = measure_axes(n, rate, seconds, profile, rounds=max(1, rounds // 2))
-        row["max_rate_hz"], row["rate_ladder"] = max_rate(n, profile, rate_seconds,
-                                                          overrun_tolerance)
+        row["max_rate_hz"], row["rate_ladder"] = max_rate(n, profile, rate_seconds, overrun_tolerance)
         out["axes"].append(row)
     out.update(measure_wake(rate, seconds, rounds, profile))
     return out
 
 
 def table(res: dict) -> str:
-    lines = [f"loop benchmark: {res['profile']} on {res['bus']}, {res['rate_hz']:g} Hz, "
-             f"{res['seconds']:g} s per figure (load {res['load_avg_1min']:.1f})",
-             f"{'axes':>4} {'cycle p50':>10} {'cycle p99':>10} {'raw I/O p50':>12} "
-             f"{'ratio':>6} {'max rate':>9}"]
+    lines = [
+        f"loop benchmark: {res['profile']} on {res['bus']}, {res['rate_hz']:g} Hz, "
+        f"{res['seconds']:g} s per figure (load {res['load_avg_1min']:.1f})",
+        f"{'axes':>4} {'cycle p50':>10} {'cycle p99':>10} {'raw I/O p50':>12} {'ratio':>6} {'max rate':>9}",
+    ]
     for r in res["axes"]:
         mr = f"{r['max_rate_hz']:g} Hz" if r["max_rate_hz"] else "-"
-        lines.append(f"{r['n']:>4} {r['cycle_p50_us']:>8.1f}µs {r['cycle_p99_us']:>8.1f}µs "
-                     f"{r['raw_io_p50_us']:>10.1f}µs {r['cost_ratio']:>5.2f}x {mr:>9}")
-    lines.append(f"wake-up latency: loop p50/p99/max {res['wake_p50_us']:.1f}/"
-                 f"{res['wake_p99_us']:.1f}/{res['wake_max_us']:.0f} µs, bare sleep-and-spin "
-                 f"{res['bare_wake_p50_us']:.1f}/{res['bare_wake_p99_us']:.1f}/"
-                 f"{res['bare_wake_max_us']:.0f} µs, p99 ratio {res['wake_p99_ratio']:.2f}; "
-                 f"woken > 50 µs late: loop {res['wake_late_fraction'] * 100:.1f} %, bare "
-                 f"{res['bare_wake_late_fraction'] * 100:.1f} %")
+        lines.append(
+            f"{r['n']:>4} {r['cycle_p50_us']:>8.1f}µs {r['cycle_p99_us']:>8.1f}µs "
+            f"{r['raw_io_p50_us']:>10.1f}µs {r['cost_ratio']:>5.2f}x {mr:>9}"
+        )
+    lines.append(
+        f"wake-up latency: loop p50/p99/max {res['wake_p50_us']:.1f}/"
+        f"{res['wake_p99_us']:.1f}/{res['wake_max_us']:.0f} µs, bare sleep-and-spin "
+        f"{res['bare_wake_p50_us']:.1f}/{res['bare_wake_p99_us']:.1f}/"
+        f"{res['bare_wake_max_us']:.0f} µs, p99 ratio {res['wake_p99_ratio']:.2f}; "
+        f"woken > 50 µs late: loop {res['wake_late_fraction'] * 100:.1f} %, bare "
+        f"{res['bare_wake_late_fraction'] * 100:.1f} %"
+    )
     return "\n".join(lines)
 
 
@@ -331,15 +385,25 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=2.0)
     ap.add_argument("--axes", default="1,2,4,8")
     ap.add_argument("--profile", default="universal_motor_eda")
-    ap.add_argument("--tolerance", type=float, default=0.01,
-                    help="max_rate: largest fraction of deadlines that may overrun (default 0.01)")
+    ap.add_argument(
+        "--tolerance",
+        type=float,
+        default=0.01,
+        help="max_rate: largest fraction of deadlines that may overrun (default 0.01)",
+    )
     ap.add_argument("--quick", action="store_true", help="short runs")
-    ap.add_argument("--fifo", type=int, metavar="PRIO", default=None,
-                    help="run the benchmark under SCHED_FIFO with this priority (needs "
-                         "CAP_SYS_NICE); default: the normal scheduler")
+    ap.add_argument(
+        "--fifo",
+        type=int,
+        metavar="PRIO",
+        default=None,
+        help="run the benchmark under SCHED_FIFO with this priority (needs "
+        "CAP_SYS_NICE); default: the normal scheduler",
+    )
     a = ap.parse_args(argv)
     if a.fifo is not None:
-        from grc_hil.rt import RTConfig, RTError, apply
+        from grc_hil.runtime.rt import RTConfig, RTError, apply
+
         try:
             apply(RTConfig(policy="fifo", priority=a.fifo, required=True))
         except RTError as exc:
@@ -350,11 +414,12 @@ def main(argv=None) -> int:
         if not axes or min(axes) < 1:
             raise ValueError
     except ValueError:
-        print(f"bench_loop: error: --axes must be a comma-separated list of counts >= 1, "
-              f"got {a.axes!r}", file=sys.stderr)
+        print(
+            f"bench_loop: error: --axes must be a comma-separated list of counts >= 1, got {a.axes!r}",
+            file=sys.stderr,
+        )
         return 2
-    kw = dict(axes=axes, rate=a.rate, seconds=a.seconds, profile=a.profile,
-              overrun_tolerance=a.tolerance)
+    kw = dict(axes=axes, rate=a.rate, seconds=a.seconds, profile=a.profile, overrun_tolerance=a.tolerance)
     if a.quick:
         kw.update(seconds=0.5, rate_seconds=0.25, rounds=4)
     res = run_bench(**kw)

@@ -17,7 +17,7 @@ import json
 import math
 import time
 
-from grc_hil.plants import build_plant, presets
+from grc_hil.emulation.plants import build_plant, presets
 
 
 def _command(plant, k: int) -> dict:
@@ -44,9 +44,14 @@ def bench(name: str, seconds: float, repeat: int) -> dict:
             step(c, 1e-3)
             measure()
         best = min(best, time.perf_counter() - t0)
-    return {"preset": name, "model": plant.model, "step_s": plant.step_s,
-            "substeps": int(round(1e-3 / plant.step_s)),
-            "us_per_period": best / periods * 1e6, "realtime_factor": periods * 1e-3 / best}
+    return {
+        "preset": name,
+        "model": plant.model,
+        "step_s": plant.step_s,
+        "substeps": int(round(1e-3 / plant.step_s)),
+        "us_per_period": best / periods * 1e6,
+        "realtime_factor": periods * 1e-3 / best,
+    }
 
 
 def main() -> int:
@@ -61,8 +66,10 @@ def main() -> int:
         return 0
     print(f"{'preset':22s} {'model':26s} {'substeps':>8s} {'µs/period':>10s} {'RT factor':>10s}")
     for r in rows:
-        print(f"{r['preset']:22s} {r['model']:26s} {r['substeps']:8d} {r['us_per_period']:10.2f} "
-              f"{r['realtime_factor']:10.0f}")
+        print(
+            f"{r['preset']:22s} {r['model']:26s} {r['substeps']:8d} {r['us_per_period']:10.2f} "
+            f"{r['realtime_factor']:10.0f}"
+        )
     return 0
 
 

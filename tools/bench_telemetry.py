@@ -39,7 +39,7 @@ def free_port() -> int:
 def subscriber(ep: str, timeout: float) -> int:
     import zenoh
 
-    from grc_hil.telemetry import zenoh_config_text
+    from grc_hil.telemetry.zenoh import zenoh_config_text
 
     counts: Counter = Counter()
     done = []
@@ -85,17 +85,20 @@ def main() -> int:
 
     from mcap.reader import make_reader
 
-    from grc_hil.handoff import Fanout
-    from grc_hil.mcaplog import McapLogger
-    from grc_hil.telemetry import ZenohTelemetry, zenoh_config_text
+    from grc_hil.runtime.handoff import Fanout
+    from grc_hil.telemetry.mcap import McapLogger
+    from grc_hil.telemetry.zenoh import ZenohTelemetry, zenoh_config_text
 
     sys.setswitchinterval(0.0005)  # as the loop daemon should: consumer threads yield the GIL often
     out = Path(a.out or tempfile.mkdtemp(prefix="bench_telemetry_"))
     out.mkdir(parents=True, exist_ok=True)
     ep = f"tcp/127.0.0.1:{free_port()}"
     tel = ZenohTelemetry("bench", zenoh_config_text("peer", listen=[ep]), ring_size=1 << 18).start()
-    sub = subprocess.Popen([sys.executable, __file__, "--subscriber", ep, "--timeout", str(a.duration * 3 + 120)],
-                           stdout=subprocess.PIPE, text=True)
+    sub = subprocess.Popen(
+        [sys.executable, __file__, "--subscriber", ep, "--timeout", str(a.duration * 3 + 120)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert sub.stdout.readline().strip() == "ready"
         time.sleep(1.0)  # subscription propagates
@@ -127,22 +130,57 @@ def main() -> int:
             for axis in axes:
                 b0 = ns()
                 x = [0.001 * cyc, 0.1, 0.2, 0.0]
-                rs = {"kind": "state", "axis": axis, "t": t, "wall": wall, "cycle": cyc, "mode": "RUNNING",
-                      "x": x, "x_d": [0.0, 0.1, 0.2, 0.0], "e": [0.001, 0.0, 0.0, 0.0], "z": [0.001, 0.0, 0.0, 0.0],
-                      "chi_hat": [0.1, 0.2, 0.3, 0.4], "u": [0.0, 0.1, 1.0, 0.0], "u_sat": [0.0, 0.1, 1.0, 0.0],
-                      "saturated": [False, False, False, False], "state_names": names, "units": units}
-                rc = {"kind": "command", "axis": axis, "t": t, "wall": wall, "cycle": cyc,
-                      "commands": {"u_q": 1.0, "u_d": 0.0}, "limits": limits,
-                      "saturated": {"u_q": False, "u_d": False}}
+                rs = {
+                    "kind": "state",
+                    "axis": axis,
+                    "t": t,
+                    "wall": wall,
+                    "cycle": cyc,
+                    "mode": "RUNNING",
+                    "x": x,
+                    "x_d": [0.0, 0.1, 0.2, 0.0],
+                    "e": [0.001, 0.0, 0.0, 0.0],
+                    "z": [0.001, 0.0, 0.0, 0.0],
+                    "chi_hat": [0.1, 0.2, 0.3, 0.4],
+                    "u": [0.0, 0.1, 1.0, 0.0],
+                    "u_sat": [0.0, 0.1, 1.0, 0.0],
+                    "saturated": [False, False, False, False],
+                    "state_names": names,
+                    "units": units,
+                }
+                rc = {
+                    "kind": "command",
+                    "axis": axis,
+                    "t": t,
+                    "wall": wall,
+                    "cycle": cyc,
+                    "commands": {"u_q": 1.0, "u_d": 0.0},
+                    "limits": limits,
+                    "saturated": {"u_q": False, "u_d": False},
+                }
                 b1 = ns()
                 offer(rs)
                 offer(rc)
                 b2 = ns()
                 build_ns.append(b1 - b0)
                 offer_ns.append(b2 - b1)
-            offer({"kind": "loop", "t": t, "wall": wall, "cycle": cyc, "read_us": 1.0, "update_us": 1.0,
-                   "write_us": 1.0, "publish_us": 1.0, "total_us": 4.0, "wake_us": 0.0, "overruns": 0,
-                   "missed": late, "drops": fan.drops})
+            offer(
+                {
+                    "kind": "loop",
+                    "t": t,
+                    "wall": wall,
+                    "cycle": cyc,
+                    "read_us": 1.0,
+                    "update_us": 1.0,
+                    "write_us": 1.0,
+                    "publish_us": 1.0,
+                    "total_us": 4.0,
+                    "wake_us": 0.0,
+                    "overruns": 0,
+                    "missed": late,
+                    "drops": fan.drops,
+                }
+            )
         run_s = pc() - t_start
         offered = cycles * (2 * a.axes + 1)
         log.close()
@@ -164,19 +202,31 @@ def main() -> int:
                         contiguous = False
                     last[ch.id] = m.sequence
         c = log.counters
-        print(f"telemetry benchmark: {a.axes} axes at {a.rate:g} Hz for {run_s:.1f} s "
-              f"({cycles} cycles, {late} late wake-ups), python {sys.version.split()[0]}, {os.cpu_count()} cpus")
-        print(f"loop-side offer (state+command record, 2 sinks) per axis: p50 {pct(offer_ns, 50) / 1e3:.2f} µs, "
-              f"p99 {pct(offer_ns, 99) / 1e3:.2f} µs, max {max(offer_ns) / 1e3:.1f} µs")
-        print(f"building the two records per axis (loop's own cost): p50 {pct(build_ns, 50) / 1e3:.2f} µs, "
-              f"p99 {pct(build_ns, 99) / 1e3:.2f} µs")
-        print(f"records offered {offered}; hand-off drops mcap {c['dropped']} zenoh {tel.counters['dropped']}")
-        print(f"MCAP: {sum(per_topic.values())} messages in {len(log.paths)} file(s) "
-              f"({c['bytes'] / 1e6:.1f} MB, {c['chunks']} chunks, {c['fsyncs']} fsyncs), lost {c['lost']}, "
-              f"per-channel sequences contiguous: {contiguous}; "
-              f"{'no sample lost' if sum(per_topic.values()) == offered and contiguous else 'SAMPLES LOST'}")
-        print(f"Zenoh: published {published}, subscriber received {got['received']}; "
-              f"{'none lost' if got['received'] == offered else 'LOST ' + str(offered - got['received'])}")
+        print(
+            f"telemetry benchmark: {a.axes} axes at {a.rate:g} Hz for {run_s:.1f} s "
+            f"({cycles} cycles, {late} late wake-ups), python {sys.version.split()[0]}, {os.cpu_count()} cpus"
+        )
+        print(
+            f"loop-side offer (state+command record, 2 sinks) per axis: p50 {pct(offer_ns, 50) / 1e3:.2f} µs, "
+            f"p99 {pct(offer_ns, 99) / 1e3:.2f} µs, max {max(offer_ns) / 1e3:.1f} µs"
+        )
+        print(
+            f"building the two records per axis (loop's own cost): p50 {pct(build_ns, 50) / 1e3:.2f} µs, "
+            f"p99 {pct(build_ns, 99) / 1e3:.2f} µs"
+        )
+        print(
+            f"records offered {offered}; hand-off drops mcap {c['dropped']} zenoh {tel.counters['dropped']}"
+        )
+        print(
+            f"MCAP: {sum(per_topic.values())} messages in {len(log.paths)} file(s) "
+            f"({c['bytes'] / 1e6:.1f} MB, {c['chunks']} chunks, {c['fsyncs']} fsyncs), lost {c['lost']}, "
+            f"per-channel sequences contiguous: {contiguous}; "
+            f"{'no sample lost' if sum(per_topic.values()) == offered and contiguous else 'SAMPLES LOST'}"
+        )
+        print(
+            f"Zenoh: published {published}, subscriber received {got['received']}; "
+            f"{'none lost' if got['received'] == offered else 'LOST ' + str(offered - got['received'])}"
+        )
         print(f"MCAP file: {log.paths[0]}")
         return 0
     finally:

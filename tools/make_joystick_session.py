@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from grc_hil.inputs.jsdev import JS_EVENT_AXIS, JS_EVENT_BUTTON, JS_EVENT_INIT, encode  # noqa: E402
-from grc_hil.inputs.session import Snapshot, header, write_jsonl  # noqa: E402
+from grc_hil.inputs.jsdev import JS_EVENT_AXIS, JS_EVENT_BUTTON, JS_EVENT_INIT, encode
+from grc_hil.inputs.session import Snapshot, header, write_jsonl
 
 RATE = 50.0  # Hz, snapshot rate of the JSON lines session
 # (t_start, t_end, kind, args): intended position of the commanded axis, before inversion
@@ -38,18 +38,18 @@ SCRIPT = [
     (6.0, 8.0, "step", 0.0),
     (8.0, 11.0, "ramp", (0.0, -0.8)),
     (11.0, 14.0, "hold", -0.8),
-    (14.0, 14.3, "ramp", (-0.8, 0.8)),      # fast reversal
+    (14.0, 14.3, "ramp", (-0.8, 0.8)),  # fast reversal
     (14.3, 18.0, "hold", 0.8),
     (18.0, 22.0, "step", 0.4),
     (22.0, 24.0, "step", 0.0),
-    (24.0, 27.0, "hold", 0.0),              # enable released from 24 s to 32 s ...
-    (27.0, 29.0, "step", 0.7),              # ... while the stick is pushed anyway
+    (24.0, 27.0, "hold", 0.0),  # enable released from 24 s to 32 s ...
+    (27.0, 29.0, "step", 0.7),  # ... while the stick is pushed anyway
     (29.0, 33.0, "step", 0.0),
     (33.0, 40.0, "chirp", (0.5, 0.2, 1.0)),  # amplitude, f0, f1
     (40.0, 43.0, "steps", (0.08, -0.12, 0.15, -0.1, 0.2, 0.0)),  # around the dead band
     (43.0, 46.0, "hold", 0.0),
     (46.0, 49.0, "step", 1.0),
-    (49.0, 52.0, "step", -1.0),             # full-stroke reversal
+    (49.0, 52.0, "step", -1.0),  # full-stroke reversal
     (52.0, 53.0, "step", 0.0),
     (53.0, 58.0, "steps", (0.25, 0.5, 0.75, 0.5, 0.0)),
     (58.0, 62.0, "hold", 0.0),
@@ -95,7 +95,7 @@ def generate(seed: int):
     rng = np.random.default_rng(seed)
     dt_sim = 0.002
     n = int(DURATION / dt_sim) + 1
-    wn, zeta = 2 * math.pi * 2.2, 0.75   # hand response: ~0.1 s rise, small overshoot
+    wn, zeta = 2 * math.pi * 2.2, 0.75  # hand response: ~0.1 s rise, small overshoot
     pos = vel = 0.0
     tremor = 0.0
     snaps = []
@@ -110,10 +110,10 @@ def generate(seed: int):
         if k % every:
             continue
         rest = 0.004 * math.sin(0.7 * t + 0.3)  # centring spring never quite returns to 0
-        amp = 0.006 + 0.01 * abs(pos)           # tremor grows with deflection
+        amp = 0.006 + 0.01 * abs(pos)  # tremor grows with deflection
         x1 = max(-1.0, min(1.0, pos + rest + amp * tremor))
         x0 = max(-1.0, min(1.0, 0.05 * pos + 0.003 * tremor))  # cross-talk on the other axis
-        q = lambda v: round(v * 32767) / 32767  # noqa: E731 - 16-bit device resolution
+        q = lambda v: round(v * 32767) / 32767
         enable = not any(a <= t < b for a, b in ENABLE_OFF)
         snaps.append(Snapshot(round(t, 4), (q(x0), q(-x1)), (enable, False, False, False)))
     return snaps
@@ -150,10 +150,19 @@ def main() -> int:
     ap.add_argument("--raw", default=str(here / "sample_js_events.bin"))
     a = ap.parse_args()
     snaps = generate(a.seed)
-    write_jsonl(a.out, header(2, 4, rate_hz=RATE, device="synthetic gamepad (tools/make_joystick_session.py)",
-                              seed=a.seed, note="axis 1 commands the wheel (invert), button 0 = enable",
-                              mapping={"axis": 1, "invert": True, "enable_button": 0}),
-                snaps)
+    write_jsonl(
+        a.out,
+        header(
+            2,
+            4,
+            rate_hz=RATE,
+            device="synthetic gamepad (tools/make_joystick_session.py)",
+            seed=a.seed,
+            note="axis 1 commands the wheel (invert), button 0 = enable",
+            mapping={"axis": 1, "invert": True, "enable_button": 0},
+        ),
+        snaps,
+    )
     Path(a.raw).write_bytes(to_js_events(snaps, 8.0))
     print(f"{a.out}: {len(snaps)} snapshots, {snaps[-1].t:.1f} s; {a.raw}")
     return 0

@@ -35,7 +35,7 @@ def free_udp_port() -> int:
 
 
 def profile_copy(name: str, rate: float, max_age_ms: float | None, out: str) -> str:
-    from grc_hil.profile import read_yaml, resolve
+    from grc_hil.config.profile import read_yaml, resolve
 
     _, raw = read_yaml(resolve(name))
     raw["rate_hz"] = rate
@@ -50,15 +50,23 @@ def profile_copy(name: str, rate: float, max_age_ms: float | None, out: str) -> 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--profiles", default="hda_wheel_motor,pmsm_rotary_eda",
-                    help="comma-separated shipped profiles, one axis each")
+    ap.add_argument(
+        "--profiles",
+        default="hda_wheel_motor,pmsm_rotary_eda",
+        help="comma-separated shipped profiles, one axis each",
+    )
     ap.add_argument("--duration", type=float, default=180.0)
     ap.add_argument("--rate", type=float, default=1000.0, help="loop rate, Hz")
-    ap.add_argument("--max-age-ms", type=float, default=None,
-                    help="override every sensor's max age (default: the profiles')")
+    ap.add_argument(
+        "--max-age-ms",
+        type=float,
+        default=None,
+        help="override every sensor's max age (default: the profiles')",
+    )
     ap.add_argument("--timeout-ms", type=float, default=2.0, help="ecat-udp reply timeout")
-    ap.add_argument("--fifo", type=int, default=None,
-                    help="daemon SCHED_FIFO priority (emulators 10 lower, through chrt)")
+    ap.add_argument(
+        "--fifo", type=int, default=None, help="daemon SCHED_FIFO priority (emulators 10 lower, through chrt)"
+    )
     ap.add_argument("--out", default=None, help="keep config, profiles and MCAP here")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
@@ -73,9 +81,12 @@ def main(argv=None) -> int:
             prof = profile_copy(name, args.rate, args.max_age_ms, out)
             port = free_udp_port()
             bus = f"ecat-udp:host=127.0.0.1,port={port}"
-            emu = subprocess.Popen(chrt + CLI + ["emulate", prof, "--bus", bus, "--duration",
-                                                 str(args.duration + 30)],
-                                   cwd=ROOT, stdout=subprocess.PIPE, text=True)
+            emu = subprocess.Popen(
+                chrt + CLI + ["emulate", prof, "--bus", bus, "--duration", str(args.duration + 30)],
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                text=True,
+            )
             emus.append(emu)
             if not emu.stdout.readline().startswith("emulating"):
                 print(f"soak: the emulator of {name} did not start", file=sys.stderr)
@@ -88,9 +99,13 @@ def main(argv=None) -> int:
         with open(cfg_path, "w") as f:
             yaml.safe_dump(cfg, f)
         mcap = os.path.join(out, "soak.mcap")
-        run = subprocess.run(CLI + ["run", cfg_path, "--duration", str(args.duration), "--mcap",
-                                    mcap, "--json"], cwd=ROOT, capture_output=True, text=True,
-                             timeout=args.duration + 120)
+        run = subprocess.run(
+            CLI + ["run", cfg_path, "--duration", str(args.duration), "--mcap", mcap, "--json"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=args.duration + 120,
+        )
     finally:
         for e in emus:
             e.terminate()
@@ -107,28 +122,40 @@ def main(argv=None) -> int:
         if m and m.group(1) not in first_fault:
             first_fault[m.group(1)] = m.group(2)
     res = {
-        "axes": names, "rate_hz": args.rate, "duration_s": args.duration,
-        "max_age_ms": args.max_age_ms, "fifo": args.fifo,
-        "cycles": t["cycles"], "missed": t["missed"],
+        "axes": names,
+        "rate_hz": args.rate,
+        "duration_s": args.duration,
+        "max_age_ms": args.max_age_ms,
+        "fifo": args.fifo,
+        "cycles": t["cycles"],
+        "missed": t["missed"],
         "missed_fraction": t["missed"] / max(1, t["cycles"] + t["missed"]),
         "total_us": {k: t["total"]["since_start"][k] for k in ("p50", "p99", "max")},
         "wake_us": {k: t["wake"]["since_start"][k] for k in ("p50", "p99", "max")},
-        "faults": s["faults"], "first_fault": first_fault,
-        "sink_drops": s["sink_drops"], "mcap_mb": os.path.getsize(mcap) / 1e6, "out": out,
+        "faults": s["faults"],
+        "first_fault": first_fault,
+        "sink_drops": s["sink_drops"],
+        "mcap_mb": os.path.getsize(mcap) / 1e6,
+        "out": out,
     }
     if args.json:
         print(json.dumps(res))
         return 0
-    print(f"{len(names)} axes ({', '.join(names)}) at {args.rate:g} Hz for {args.duration:g} s "
-          f"over ecat-udp{f', SCHED_FIFO {args.fifo}' if args.fifo else ''}")
-    print(f"cycles {res['cycles']}, missed deadlines {res['missed']} "
-          f"({100 * res['missed_fraction']:.1f} %)")
+    print(
+        f"{len(names)} axes ({', '.join(names)}) at {args.rate:g} Hz for {args.duration:g} s "
+        f"over ecat-udp{f', SCHED_FIFO {args.fifo}' if args.fifo else ''}"
+    )
+    print(f"cycles {res['cycles']}, missed deadlines {res['missed']} ({100 * res['missed_fraction']:.1f} %)")
     tt, w = res["total_us"], res["wake_us"]
-    print(f"cycle time p50 {tt['p50']:.0f} µs, p99 {tt['p99']:.0f} µs, max {tt['max'] / 1e3:.1f} ms; "
-          f"wake-up p99 {w['p99']:.0f} µs, max {w['max'] / 1e3:.1f} ms")
+    print(
+        f"cycle time p50 {tt['p50']:.0f} µs, p99 {tt['p99']:.0f} µs, max {tt['max'] / 1e3:.1f} ms; "
+        f"wake-up p99 {w['p99']:.0f} µs, max {w['max'] / 1e3:.1f} ms"
+    )
     for n in names:
-        print(f"axis {n}: {s['faults'][n]} fault(s)"
-              + (f"; first: {first_fault[n]}" if n in first_fault else ""))
+        print(
+            f"axis {n}: {s['faults'][n]} fault(s)"
+            + (f"; first: {first_fault[n]}" if n in first_fault else "")
+        )
     print(f"sink drops {res['sink_drops']}, MCAP {res['mcap_mb']:.0f} MB in {out}")
     return 0
 

@@ -12,16 +12,36 @@ from __future__ import annotations
 import itertools
 import os
 
-from ..errors import ConfigError, InputError
-from .base import Bus, DeviceBus, Health, Sample
-from .spec import BusSpec, device_files, drivers_dir, parse_spec
+from grc_hil.bus.base import Bus, DeviceBus, Health, Sample
+from grc_hil.bus.spec import BusSpec, device_files, drivers_dir, parse_spec
+from grc_hil.errors import ConfigError, InputError
 
-__all__ = ["Bus", "DeviceBus", "Health", "Sample", "BusSpec", "parse_spec", "open_bus",
-           "open_lockstep_pair", "drivers_dir"]
+__all__ = [
+    "Bus",
+    "BusSpec",
+    "DeviceBus",
+    "Health",
+    "Sample",
+    "drivers_dir",
+    "open_bus",
+    "open_lockstep_pair",
+    "parse_spec",
+]
 
 _SIDES = ("controller", "device")
-_ECAT_MASTER_KEYS = {"host", "port", "bind", "timeout_ms", "image", "logical_address",
-                     "expected_wkc", "auto_enable", "watchdog_ms", "enable_timeout_s", "serve"}
+_ECAT_MASTER_KEYS = {
+    "host",
+    "port",
+    "bind",
+    "timeout_ms",
+    "image",
+    "logical_address",
+    "expected_wkc",
+    "auto_enable",
+    "watchdog_ms",
+    "enable_timeout_s",
+    "serve",
+}
 _INPROC_KEYS = {"name"}
 _SOEM_KEYS = {"ifname", "image", "timeout_ms", "expected_wkc", "slave", "auto_enable"}
 
@@ -29,8 +49,9 @@ _SOEM_KEYS = {"ifname", "image", "timeout_ms", "expected_wkc", "slave", "auto_en
 def _check_keys(spec: BusSpec, allowed: set, src: str) -> None:
     unknown = set(spec.options) - allowed
     if unknown:
-        raise ConfigError(src, sorted(unknown)[0],
-                          f"unknown key for {spec.kind} (known: {', '.join(sorted(allowed))})")
+        raise ConfigError(
+            src, sorted(unknown)[0], f"unknown key for {spec.kind} (known: {', '.join(sorted(allowed))})"
+        )
 
 
 def open_bus(spec, device_kind_or_map=None, side: str = "controller", *, source: str | None = None):
@@ -42,7 +63,7 @@ def open_bus(spec, device_kind_or_map=None, side: str = "controller", *, source:
     o = spec.options
     if spec.kind == "inproc":
         _check_keys(spec, _INPROC_KEYS, src)
-        from .inproc import InprocBus, InprocDevice, link
+        from grc_hil.bus.inproc import InprocBus, InprocDevice, link
 
         ln = link(str(o.get("name", "default")))
         return InprocBus(ln) if side == "controller" else InprocDevice(ln)
@@ -50,40 +71,51 @@ def open_bus(spec, device_kind_or_map=None, side: str = "controller", *, source:
     if spec.kind == "can":
         if "dbc" not in files:
             raise ConfigError(src, "dbc", "a CAN bus needs a DBC file: give a device kind or dbc=PATH")
-        from .can import open_can
+        from grc_hil.bus.can import open_can
 
         return open_can(o, files["dbc"], side, src)
     if "image" not in files:
-        raise ConfigError(src, "image", f"{spec.kind} needs a process image: give a device kind "
-                                        "or image=PATH (drivers/*.yaml)")
-    from .image import load_image
+        raise ConfigError(
+            src,
+            "image",
+            f"{spec.kind} needs a process image: give a device kind or image=PATH (drivers/*.yaml)",
+        )
+    from grc_hil.bus.image import load_image
 
     image = load_image(files["image"])
     if spec.kind == "ecat-udp":
         _check_keys(spec, _ECAT_MASTER_KEYS, src)
-        from .ecat import PORT, EcatUdpBus, EcatUdpSlave
+        from grc_hil.bus.ecat import PORT, EcatUdpBus, EcatUdpSlave
 
         host = str(o.get("host", "127.0.0.1"))
         port = int(o.get("port", PORT))
         if side == "controller":
-            return EcatUdpBus(image, host, port, timeout_ms=o.get("timeout_ms", 5),
-                              bind=o.get("bind"), auto_enable=o.get("auto_enable", True),
-                              expected_wkc=o.get("expected_wkc"),
-                              logical_address=o.get("logical_address"))
+            return EcatUdpBus(
+                image,
+                host,
+                port,
+                timeout_ms=o.get("timeout_ms", 5),
+                bind=o.get("bind"),
+                auto_enable=o.get("auto_enable", True),
+                expected_wkc=o.get("expected_wkc"),
+                logical_address=o.get("logical_address"),
+            )
         serve = o.get("serve", "thread")
         if serve not in ("thread", "poll"):
             raise ConfigError(src, "serve", f"must be thread or poll, got {serve!r}")
-        slave = EcatUdpSlave(image, host, port, watchdog_ms=o.get("watchdog_ms", 100),
-                             logical_address=o.get("logical_address"))
+        slave = EcatUdpSlave(
+            image, host, port, watchdog_ms=o.get("watchdog_ms", 100), logical_address=o.get("logical_address")
+        )
         if serve == "thread":
-            slave.start()   # answers each frame at once, whatever the caller's pacing
+            slave.start()  # answers each frame at once, whatever the caller's pacing
         return slave
     if spec.kind == "pysoem":
         _check_keys(spec, _SOEM_KEYS, src)
         if side == "device":
-            raise ConfigError(src, "kind", "pysoem is a master (controller side) only; emulate "
-                                           "a slave with ecat-udp")
-        from .soem import open_soem
+            raise ConfigError(
+                src, "kind", "pysoem is a master (controller side) only; emulate a slave with ecat-udp"
+            )
+        from grc_hil.bus.soem import open_soem
 
         return open_soem(o, image, src)
     raise ConfigError(src, "kind", f"unknown bus kind {spec.kind!r}")  # pragma: no cover
@@ -124,12 +156,15 @@ def open_lockstep_pair(profile, bus_spec, device_kind_or_map=None):
     if spec.kind == "ecat-udp":
         o.setdefault("host", "127.0.0.1")
         o.setdefault("port", 0)
-        o["serve"] = "poll"                 # the lockstep loop polls the slave itself
+        o["serve"] = "poll"  # the lockstep loop polls the slave itself
         dev = open_bus(BusSpec("ecat-udp", o, spec.text), kind, "device")
         o["port"] = dev.address[1]
         try:
-            bus = open_bus(BusSpec("ecat-udp", {k: v for k, v in o.items() if k != "serve"},
-                                   spec.text), kind, "controller")
+            bus = open_bus(
+                BusSpec("ecat-udp", {k: v for k, v in o.items() if k != "serve"}, spec.text),
+                kind,
+                "controller",
+            )
             bus.service = dev.serve_and_flush
             bus.enable(timeout_s=float(o.get("enable_timeout_s", 2.0)))
             # from now on each reply waits for the sensors written after the step; one
@@ -141,5 +176,6 @@ def open_lockstep_pair(profile, bus_spec, device_kind_or_map=None):
             dev.close()
             raise
         return bus, dev, dev.serve_pending
-    raise ConfigError(spec.source, "kind", f"{spec.kind} cannot run in lockstep (use ecat-udp "
-                                           "with the emulated slave)")
+    raise ConfigError(
+        spec.source, "kind", f"{spec.kind} cannot run in lockstep (use ecat-udp with the emulated slave)"
+    )

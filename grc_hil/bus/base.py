@@ -50,8 +50,14 @@ class Health:
     @property
     def errors(self) -> int:
         """Everything that counts toward a burst of bus errors."""
-        return (self.decode_errors + self.error_frames + self.timeouts + self.lost_cycles
-                + self.wkc_errors + self.send_errors)
+        return (
+            self.decode_errors
+            + self.error_frames
+            + self.timeouts
+            + self.lost_cycles
+            + self.wkc_errors
+            + self.send_errors
+        )
 
 
 class _Endpoint(ABC):
@@ -106,7 +112,7 @@ class MultiTurn:
     quarter (or back) is a wrap, not motion, so the value stays continuous for any number
     of turns; a corrupt value anywhere else moves it by less than a span, as without wraps."""
 
-    __slots__ = ("span", "low_q", "high_q", "base", "last")
+    __slots__ = ("base", "high_q", "last", "low_q", "span")
 
     def __init__(self, lo: float, span: float):
         self.span = span

@@ -27,14 +27,17 @@ DLC, undecodable data, unknown IDs, out-of-range values and error frames are cou
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 
 import can
 import cantools
 
-from ..errors import ConfigError, InputError
-from .base import Bus, DeviceBus, Health, MultiTurn, Sample, wrap
+from grc_hil.bus.base import Bus, DeviceBus, Health, MultiTurn, Sample, wrap
+from grc_hil.errors import ConfigError, InputError
+
+log = logging.getLogger(__name__)
 
 #: keys of a CAN bus spec this driver consumes; every other key goes to ``can.Bus``
 OWN_KEYS = ("dbc", "id_offset", "node", "max_frames", "send_timeout", "brs", "kind", "interface")
@@ -45,8 +48,7 @@ _FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 class _Sig:
     """One DBC signal, compiled for the hot path."""
 
-    __slots__ = ("name", "lo", "hi", "tol", "counter", "modulo", "period", "na", "initial",
-                 "unwrap", "fault")
+    __slots__ = ("counter", "fault", "hi", "initial", "lo", "modulo", "na", "name", "period", "tol", "unwrap")
 
     def __init__(self, s):
         self.name = s.name
@@ -93,7 +95,7 @@ class _FastCodec:
     messages (big-endian, float or multiplexed signals) go through cantools.
     """
 
-    __slots__ = ("length", "names", "fields")
+    __slots__ = ("fields", "length", "names")
 
     def __init__(self, m):
         self.length = m.length
@@ -108,9 +110,10 @@ class _FastCodec:
 
     @staticmethod
     def eligible(m) -> bool:
-        return (not m.is_multiplexed() and all(
+        return not m.is_multiplexed() and all(
             s.byte_order == "little_endian" and not s.is_float and s.start + s.length <= 8 * m.length
-            for s in m.signals))
+            for s in m.signals
+        )
 
     def decode(self, data) -> dict:
         raw = int.from_bytes(data, "little")
@@ -135,9 +138,28 @@ class _FastCodec:
 
 
 class _Msg:
-    __slots__ = ("m", "name", "length", "wire_id", "extended", "fd", "sigs", "values",
-                 "counters", "counter", "last_counter", "heartbeat", "decode", "encode",
-                 "names", "vfast", "cname", "cmod", "frame", "faults")
+    __slots__ = (
+        "cmod",
+        "cname",
+        "counter",
+        "counters",
+        "decode",
+        "encode",
+        "extended",
+        "faults",
+        "fd",
+        "frame",
+        "heartbeat",
+        "last_counter",
+        "length",
+        "m",
+        "name",
+        "names",
+        "sigs",
+        "values",
+        "vfast",
+        "wire_id",
+    )
 
     def __init__(self, m, offset: int, fd: bool):
         self.m = m
@@ -184,12 +206,29 @@ class _CanEndpoint:
 
     role = "controller"
 
-    def __init__(self, bus: can.BusABC, db, *, source: str = "dbc", id_offset: int = 0,
-                 node: str = "CONTROLLER", fd: bool = False, brs: bool = True,
-                 max_frames: int = 256, send_timeout: float = 0.0, own_bus: bool = True):
+    def __init__(
+        self,
+        bus: can.BusABC,
+        db,
+        *,
+        source: str = "dbc",
+        id_offset: int = 0,
+        node: str = "CONTROLLER",
+        fd: bool = False,
+        brs: bool = True,
+        max_frames: int = 256,
+        send_timeout: float = 0.0,
+        own_bus: bool = True,
+    ):
         self.health = Health()
-        self.health.extra.update(counter_skips=0, counter_repeats=0, not_available=0,
-                                 remote_frames=0, refused_commands=0, drain_limit_hits=0)
+        self.health.extra.update(
+            counter_skips=0,
+            counter_repeats=0,
+            not_available=0,
+            remote_frames=0,
+            refused_commands=0,
+            drain_limit_hits=0,
+        )
         self._bus = bus
         self._own_bus = own_bus
         self._brs = brs
@@ -198,21 +237,26 @@ class _CanEndpoint:
         self._send_timeout = send_timeout
         nodes = {n.name.lower(): n.name for n in db.nodes}
         if node.lower() not in nodes:
-            raise ConfigError(source, "node", f"controller node {node!r} is not a node of the "
-                                              f"DBC (nodes: {sorted(nodes.values())})")
-        node = nodes[node.lower()]              # DBC node names are matched case-insensitively
+            raise ConfigError(
+                source,
+                "node",
+                f"controller node {node!r} is not a node of the DBC (nodes: {sorted(nodes.values())})",
+            )
+        node = nodes[node.lower()]  # DBC node names are matched case-insensitively
         commands, sensors = [], []
         for m in db.messages:
             (commands if node in m.senders else sensors).append(m)
             if m.is_fd and not fd:
-                raise ConfigError(source, m.name, "the DBC has CAN FD messages; open the bus "
-                                                  "with fd=true")
+                raise ConfigError(source, m.name, "the DBC has CAN FD messages; open the bus with fd=true")
             if m.length > 8 and not (fd or m.is_fd):
                 raise ConfigError(source, m.name, f"{m.length}-byte message needs CAN FD")
             limit = 0x1FFFFFFF if m.is_extended_frame else 0x7FF
             if not 0 <= m.frame_id + id_offset <= limit:
-                raise ConfigError(source, "id_offset", f"id_offset {id_offset:#x} moves "
-                                  f"{m.name} ({m.frame_id:#x}) outside the CAN ID range")
+                raise ConfigError(
+                    source,
+                    "id_offset",
+                    f"id_offset {id_offset:#x} moves {m.name} ({m.frame_id:#x}) outside the CAN ID range",
+                )
         tx, rx = (commands, sensors) if self.role == "controller" else (sensors, commands)
         self._tx = [_Msg(m, id_offset, fd) for m in tx]
         self._rx = {(mm.wire_id, mm.extended): mm for mm in (_Msg(m, id_offset, fd) for m in rx)}
@@ -319,7 +363,7 @@ class _CanEndpoint:
             data = {}
             for name, lo, hi, sig in mm.vfast:
                 v = values.get(name)
-                if v is not None and lo <= v <= hi:      # the common case; NaN fails here
+                if v is not None and lo <= v <= hi:  # the common case; NaN fails here
                     data[name] = v
                     continue
                 v = self._encode_value(sig, v)
@@ -339,8 +383,13 @@ class _CanEndpoint:
                 frame = mm.frame
                 if frame is None:
                     frame = mm.frame = can.Message(
-                        arbitration_id=mm.wire_id, is_extended_id=mm.extended, data=payload,
-                        is_fd=mm.fd, bitrate_switch=mm.fd and self._brs, check=False)
+                        arbitration_id=mm.wire_id,
+                        is_extended_id=mm.extended,
+                        data=payload,
+                        is_fd=mm.fd,
+                        bitrate_switch=mm.fd and self._brs,
+                        check=False,
+                    )
                 # immutable bytes: interfaces only read them, and the virtual bus's per-frame
                 # deepcopy takes bytes as they are (a bytearray costs it a full reconstruct)
                 frame.data = payload
@@ -358,8 +407,8 @@ class _CanEndpoint:
         if self._own_bus and self._bus is not None:
             try:
                 self._bus.shutdown()
-            except Exception:
-                pass
+            except Exception as exc:
+                log.warning("self._bus.shutdown() failed: %s", exc)
             self._bus = None
 
 
@@ -410,7 +459,7 @@ class CanDevice(_CanEndpoint, DeviceBus):
                 return v
             self.health.extra["sensor_not_available"] += 1
         elif sig.fault:
-            return 0.0                  # a device with nothing to report has no fault
+            return 0.0  # a device with nothing to report has no fault
         if sig.na is not None:
             return sig.na
         if sig.initial is not None:
@@ -438,11 +487,17 @@ def open_can(opts: dict, dbc_path: str, side: str, source: str = "bus spec"):
     """Open a python-can bus from spec options and wrap it in CanBus or CanDevice."""
     interface = opts.get("interface")
     if not interface:
-        raise ConfigError(source, "interface", "a CAN bus needs a python-can interface name "
-                                               "(virtual, socketcan, pcan, kvaser, ...)")
+        raise ConfigError(
+            source,
+            "interface",
+            "a CAN bus needs a python-can interface name (virtual, socketcan, pcan, kvaser, ...)",
+        )
     if interface == "udp_multicast":
-        raise ConfigError(source, "interface", "udp_multicast is not supported (it leaves the "
-                                               "host); use virtual for in-process buses")
+        raise ConfigError(
+            source,
+            "interface",
+            "udp_multicast is not supported (it leaves the host); use virtual for in-process buses",
+        )
     db = load_dbc(dbc_path)
     fd = bool(opts.get("fd", False)) or any(m.is_fd for m in db.messages)
     kwargs = {k: v for k, v in opts.items() if k not in OWN_KEYS}
@@ -456,14 +511,24 @@ def open_can(opts: dict, dbc_path: str, side: str, source: str = "bus spec"):
         raw = can.Bus(interface=interface, **kwargs)
     except (can.CanError, OSError, ValueError, TypeError, ImportError, NotImplementedError) as exc:
         ch = kwargs.get("channel")
-        raise InputError(f"cannot open CAN interface {interface!r}"
-                         + (f" channel {ch!r}" if ch is not None else "") + f": {exc}") from None
+        raise InputError(
+            f"cannot open CAN interface {interface!r}"
+            + (f" channel {ch!r}" if ch is not None else "")
+            + f": {exc}"
+        ) from None
     cls = CanBus if side == "controller" else CanDevice
     try:
-        return cls(raw, db, source=dbc_path, id_offset=offset,
-                   node=str(opts.get("node", "CONTROLLER")), fd=fd,
-                   brs=bool(opts.get("brs", True)), max_frames=int(opts.get("max_frames", 256)),
-                   send_timeout=float(opts.get("send_timeout", 0.0)))
+        return cls(
+            raw,
+            db,
+            source=dbc_path,
+            id_offset=offset,
+            node=str(opts.get("node", "CONTROLLER")),
+            fd=fd,
+            brs=bool(opts.get("brs", True)),
+            max_frames=int(opts.get("max_frames", 256)),
+            send_timeout=float(opts.get("send_timeout", 0.0)),
+        )
     except BaseException:
         raw.shutdown()
         raise

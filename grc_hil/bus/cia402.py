@@ -42,7 +42,7 @@ _STATE_BITS = {
 }
 
 ERR_NONE = 0x0000
-ERR_FIELDBUS = 0x8130   # EMCY: life guard / heartbeat (fieldbus) error
+ERR_FIELDBUS = 0x8130  # EMCY: life guard / heartbeat (fieldbus) error
 ERR_GENERIC = 0x1000
 
 
@@ -76,7 +76,7 @@ def _command(cw: int) -> str:
     if cw & 0x07 == 0x06:
         return "shutdown"
     if cw & 0x0F == 0x07:
-        return "switch_on"          # also "disable operation" from Operation enabled
+        return "switch_on"  # also "disable operation" from Operation enabled
     if cw & 0x0F == 0x0F:
         return "enable_operation"
     return "none"
@@ -111,9 +111,9 @@ class DriveStateMachine:
     def step(self) -> None:
         """Internal progress without a controlword: 0/1 after power-on, 14 after a fault."""
         if self.state == NOT_READY:
-            self._go(SWITCH_ON_DISABLED)             # transition 1: self-test done
+            self._go(SWITCH_ON_DISABLED)  # transition 1: self-test done
         elif self.state == FAULT_REACTION:
-            self._go(FAULT)                           # transition 14: reaction complete
+            self._go(FAULT)  # transition 14: reaction complete
 
     def process(self, cw: int) -> None:
         rising_reset = bool(cw & CW_FAULT_RESET) and not (self._last_cw & CW_FAULT_RESET)
@@ -125,42 +125,42 @@ class DriveStateMachine:
             # an edge seen while the fault reaction was still running does not count
             if rising_reset and before == FAULT:
                 self.error_code = ERR_NONE
-                self._go(SWITCH_ON_DISABLED)          # transition 15
+                self._go(SWITCH_ON_DISABLED)  # transition 15
             return
         if s == FAULT_REACTION or s == NOT_READY:
             return
         c = _command(cw)
         if s == SWITCH_ON_DISABLED:
             if c == "shutdown":
-                self._go(READY)                       # 2
+                self._go(READY)  # 2
         elif s == READY:
             if c == "switch_on":
-                self._go(SWITCHED_ON)                 # 3
+                self._go(SWITCHED_ON)  # 3
             elif c == "enable_operation":
-                self._go(SWITCHED_ON)                 # 3, then 4 on the next frame
+                self._go(SWITCHED_ON)  # 3, then 4 on the next frame
             elif c in ("disable_voltage", "quick_stop"):
-                self._go(SWITCH_ON_DISABLED)          # 7
+                self._go(SWITCH_ON_DISABLED)  # 7
         elif s == SWITCHED_ON:
             if c == "enable_operation":
-                self._go(OPERATION_ENABLED)           # 4
+                self._go(OPERATION_ENABLED)  # 4
             elif c == "shutdown":
-                self._go(READY)                       # 6
+                self._go(READY)  # 6
             elif c in ("disable_voltage", "quick_stop"):
-                self._go(SWITCH_ON_DISABLED)          # 10
+                self._go(SWITCH_ON_DISABLED)  # 10
         elif s == OPERATION_ENABLED:
             if c == "switch_on":
-                self._go(SWITCHED_ON)                 # 5: disable operation
+                self._go(SWITCHED_ON)  # 5: disable operation
             elif c == "shutdown":
-                self._go(READY)                       # 8
+                self._go(READY)  # 8
             elif c == "disable_voltage":
-                self._go(SWITCH_ON_DISABLED)          # 9
+                self._go(SWITCH_ON_DISABLED)  # 9
             elif c == "quick_stop":
-                self._go(QUICK_STOP)                  # 11
+                self._go(QUICK_STOP)  # 11
         elif s == QUICK_STOP:
             if c == "disable_voltage":
-                self._go(SWITCH_ON_DISABLED)          # 12
+                self._go(SWITCH_ON_DISABLED)  # 12
             elif c == "enable_operation":
-                self._go(OPERATION_ENABLED)           # 16 (quick stop option codes 5..8)
+                self._go(OPERATION_ENABLED)  # 16 (quick stop option codes 5..8)
 
     def statusword(self) -> int:
         sw = _STATE_BITS[self.state] | SW_REMOTE
@@ -207,13 +207,13 @@ class MasterSequencer:
         if s in (FAULT, FAULT_REACTION):
             if self._reset_phase == 1:
                 self._reset_phase = 2
-                return CW_DISABLE_VOLTAGE           # bit 7 low first: the reset needs an edge
+                return CW_DISABLE_VOLTAGE  # bit 7 low first: the reset needs an edge
             if self._reset_phase == 2:
                 self._reset_phase = 0
                 return CW_FAULT_RESET
             return CW_DISABLE_VOLTAGE
         if s != "unknown":
-            self._reset_phase = 0                   # no fault (any more): nothing to reset
+            self._reset_phase = 0  # no fault (any more): nothing to reset
         if not self.want_enabled:
             return CW_SHUTDOWN if s in (READY, SWITCHED_ON, OPERATION_ENABLED) else CW_DISABLE_VOLTAGE
         if s in (SWITCH_ON_DISABLED, NOT_READY, "unknown"):
@@ -223,5 +223,5 @@ class MasterSequencer:
         if s in (SWITCHED_ON, OPERATION_ENABLED):
             return CW_ENABLE_OPERATION
         if s == QUICK_STOP:
-            return CW_QUICK_STOP                    # stay until someone disables voltage
+            return CW_QUICK_STOP  # stay until someone disables voltage
         return CW_SHUTDOWN

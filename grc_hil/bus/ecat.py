@@ -31,17 +31,32 @@ import threading
 import time
 from dataclasses import dataclass
 
-from ..errors import InputError
-from . import cia402
-from .base import Bus, DeviceBus, Health, MultiTurn, Sample, wrap
-from .image import ProcessImage
+from grc_hil.bus import cia402
+from grc_hil.bus.base import Bus, DeviceBus, Health, MultiTurn, Sample, wrap
+from grc_hil.bus.image import ProcessImage
+from grc_hil.errors import InputError
 
-PORT = 0x88A4            # 34980
+PORT = 0x88A4  # 34980
 FRAME_TYPE_PDU = 1
 MAX_DATAGRAMS_LEN = 1498  # Ethernet payload 1500 minus the 2-byte frame header
 
-CMD = {"NOP": 0, "APRD": 1, "APWR": 2, "APRW": 3, "FPRD": 4, "FPWR": 5, "FPRW": 6, "BRD": 7,
-       "BWR": 8, "BRW": 9, "LRD": 10, "LWR": 11, "LRW": 12, "ARMW": 13, "FRMW": 14}
+CMD = {
+    "NOP": 0,
+    "APRD": 1,
+    "APWR": 2,
+    "APRW": 3,
+    "FPRD": 4,
+    "FPWR": 5,
+    "FPRW": 6,
+    "BRD": 7,
+    "BWR": 8,
+    "BRW": 9,
+    "LRD": 10,
+    "LWR": 11,
+    "LRW": 12,
+    "ARMW": 13,
+    "FRMW": 14,
+}
 LRW = CMD["LRW"]
 
 _DG_HDR = struct.Struct("<BBIHH")
@@ -109,7 +124,7 @@ def decode_frame(buf: bytes) -> list[Datagram]:
         dlen = lenf & 0x7FF
         if pos + 12 + dlen > end:
             raise FrameError("truncated", f"datagram of {dlen} data bytes cut short")
-        data = bytes(buf[pos + 10:pos + 10 + dlen])
+        data = bytes(buf[pos + 10 : pos + 10 + dlen])
         (wkc,) = _U16.unpack_from(buf, pos + 10 + dlen)
         out.append(Datagram(cmd, idx, adr, data, irq, wkc, bool(lenf & 0x4000)))
         pos += 12 + dlen
@@ -164,7 +179,7 @@ class MasterCodec:
                 continue
             v = float(v)
             if not math.isfinite(v) or not e.in_range(v):
-                h.extra["refused_commands"] += 1   # never encoded: the safe value goes instead
+                h.extra["refused_commands"] += 1  # never encoded: the safe value goes instead
                 raw[i] = e.to_raw(e.safe)
                 continue
             raw[i] = e.to_raw(v)
@@ -184,8 +199,11 @@ class MasterCodec:
             x["drive_state"] = st
             x["enabled"] = st == cia402.OPERATION_ENABLED
             # the safety supervisor's device_fault trigger (safety.SafetyConfig.fault_keys)
-            x["drive_fault"] = (f"{st} (error code {x.get('error_code') or 0:#06x})"
-                                if st in (cia402.FAULT, cia402.FAULT_REACTION) else 0)
+            x["drive_fault"] = (
+                f"{st} (error code {x.get('error_code') or 0:#06x})"
+                if st in (cia402.FAULT, cia402.FAULT_REACTION)
+                else 0
+            )
         samples = self.samples
         for i, e in self._ins:
             r = raw[i]
@@ -202,8 +220,16 @@ class MasterCodec:
 
 
 def master_extra() -> dict:
-    return dict(drive_state="unknown", statusword=None, error_code=0, enabled=False,
-                drive_fault=0, refused_commands=0, not_available=0, foreign_frames=0)
+    return dict(
+        drive_state="unknown",
+        statusword=None,
+        error_code=0,
+        enabled=False,
+        drive_fault=0,
+        refused_commands=0,
+        not_available=0,
+        foreign_frames=0,
+    )
 
 
 class Cia402Master:
@@ -250,10 +276,11 @@ class Cia402Master:
         finally:
             self.service = old
         ec = self.health.extra.get("error_code") or 0
-        raise InputError(f"{self.describe()}: the drive did not reach "
-                         f"Operation enabled within {timeout_s:g} s (state {self.seq.state}, "
-                         f"error code {ec:#06x}, {self.health.lost_cycles} lost cycles)")
-
+        raise InputError(
+            f"{self.describe()}: the drive did not reach "
+            f"Operation enabled within {timeout_s:g} s (state {self.seq.state}, "
+            f"error code {ec:#06x}, {self.health.lost_cycles} lost cycles)"
+        )
 
 
 class EcatUdpBus(Cia402Master, Bus):
@@ -269,10 +296,19 @@ class EcatUdpBus(Cia402Master, Bus):
     ``['error_code']``, ``['enabled']``, ``['drive_fault']``.
     """
 
-    def __init__(self, image: ProcessImage, host: str = "127.0.0.1", port: int = PORT, *,
-                 timeout_ms: float = 5.0, bind: str | None = None, auto_enable: bool = True,
-                 expected_wkc: int | None = None, logical_address: int | None = None,
-                 service=None):
+    def __init__(
+        self,
+        image: ProcessImage,
+        host: str = "127.0.0.1",
+        port: int = PORT,
+        *,
+        timeout_ms: float = 5.0,
+        bind: str | None = None,
+        auto_enable: bool = True,
+        expected_wkc: int | None = None,
+        logical_address: int | None = None,
+        service=None,
+    ):
         self.image = image
         self.health = Health()
         self.health.extra.update(master_extra())
@@ -284,8 +320,9 @@ class EcatUdpBus(Cia402Master, Bus):
         self.seq = cia402.MasterSequencer(auto_enable=auto_enable)
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            self._sock.bind((bind if bind is not None else
-                             ("127.0.0.1" if self.peer[0].startswith("127.") else ""), 0))
+            self._sock.bind(
+                (bind if bind is not None else ("127.0.0.1" if self.peer[0].startswith("127.") else ""), 0)
+            )
         except OSError as exc:
             self._sock.close()
             raise InputError(f"ecat-udp: cannot bind the master socket: {exc.strerror}") from None
@@ -302,13 +339,20 @@ class EcatUdpBus(Cia402Master, Bus):
 
     # -- cycle -------------------------------------------------------------------------
     def _frame(self, idx: int, outputs: bytes) -> bytes:
-        return b"".join((self._hdr, _DG_HDR.pack(LRW, idx, self.la, self.image.size, 0),
-                         outputs, self._in_pad, b"\x00\x00"))
+        return b"".join(
+            (
+                self._hdr,
+                _DG_HDR.pack(LRW, idx, self.la, self.image.size, 0),
+                outputs,
+                self._in_pad,
+                b"\x00\x00",
+            )
+        )
 
     def write(self, commands: dict[str, float], now: float) -> None:
         h = self.health
         if self._pending is not None:
-            h.lost_cycles += 1           # the previous cycle's reply was never read
+            h.lost_cycles += 1  # the previous cycle's reply was never read
             self._pending = None
         self._last_commands = commands
         raw = self._codec.outputs(commands)
@@ -374,7 +418,7 @@ class EcatUdpBus(Cia402Master, Bus):
             return
         self._pending = None
         if dg.wkc != self.expected_wkc:
-            h.wkc_errors += 1             # the slave did not process it: inputs not valid
+            h.wkc_errors += 1  # the slave did not process it: inputs not valid
             return
         # stamped with the request's send time: the slave answered at or after it, and a
         # reply that waited in the socket while this process stalled is that old
@@ -401,9 +445,16 @@ class EcatUdpSlave(DeviceBus):
     Fault (error code 0x8130) with safe outputs until a fault reset.
     """
 
-    def __init__(self, image: ProcessImage, host: str = "127.0.0.1", port: int = PORT, *,
-                 watchdog_ms: float = 100.0, logical_address: int | None = None,
-                 defer: bool = False):
+    def __init__(
+        self,
+        image: ProcessImage,
+        host: str = "127.0.0.1",
+        port: int = PORT,
+        *,
+        watchdog_ms: float = 100.0,
+        logical_address: int | None = None,
+        defer: bool = False,
+    ):
         self.image = image
         #: poll mode only: hold each reply until the next write_sensors() fills in fresh
         #: inputs (lockstep simulation: the reply carries the values measured after the
@@ -411,8 +462,13 @@ class EcatUdpSlave(DeviceBus):
         self.defer = defer
         self._held = None
         self.health = Health()
-        self.health.extra.update(drive_state=cia402.NOT_READY, watchdog_trips=0,
-                                 unaddressed=0, mode_mismatch=0, sensor_not_available=0)
+        self.health.extra.update(
+            drive_state=cia402.NOT_READY,
+            watchdog_trips=0,
+            unaddressed=0,
+            mode_mismatch=0,
+            sensor_not_available=0,
+        )
         self.la = image.logical_address if logical_address is None else int(logical_address)
         self.watchdog = float(watchdog_ms) / 1000.0
         self.sm = cia402.DriveStateMachine()
@@ -455,7 +511,7 @@ class EcatUdpSlave(DeviceBus):
             dgs = decode_frame(buf)
         except FrameError as exc:
             _count_frame_error(h, exc)
-            return                          # a real slave drops a broken frame
+            return  # a real slave drops a broken frame
         img = self.image
         mine = []
         for d in dgs:
@@ -465,10 +521,10 @@ class EcatUdpSlave(DeviceBus):
             with self._lock:
                 self._take_outputs(img.unpack_outputs(d.data))
                 self._valid += 1
-            d.wkc = (d.wkc + 3) & 0xFFFF     # +1 inputs written, +2 outputs read
+            d.wkc = (d.wkc + 3) & 0xFFFF  # +1 inputs written, +2 outputs read
             mine.append(d)
         if self.defer and mine:
-            self._flush()                   # at most one frame waits for its inputs
+            self._flush()  # at most one frame waits for its inputs
             self._held = (dgs, mine, addr)
             return
         self._reply(dgs, mine, addr)
@@ -485,7 +541,7 @@ class EcatUdpSlave(DeviceBus):
                 raw[self._md_i] = self._mode if self._mode is not None else 0
             inputs = img.pack_inputs(raw)
         for d in mine:
-            d.data = d.data[:img.out_size] + inputs
+            d.data = d.data[: img.out_size] + inputs
         try:
             self._sock.sendto(encode_frame(dgs), addr)
             self.health.frames_out += 1
@@ -510,7 +566,7 @@ class EcatUdpSlave(DeviceBus):
                 h.out_of_range += 1
                 continue
             if not e.in_range(v):
-                h.out_of_range += 1          # never applied as is: clamped to the image range
+                h.out_of_range += 1  # never applied as is: clamped to the image range
                 v = min(max(v, e.lo), e.hi)
             self._received[e.name] = v
 
@@ -553,7 +609,7 @@ class EcatUdpSlave(DeviceBus):
                 self._wd_count = self._valid
                 self._wd_since = now
             elif self._wd_since is not None and now - self._wd_since > self.watchdog:
-                self._wd_since = None       # re-armed by the next valid frame
+                self._wd_since = None  # re-armed by the next valid frame
                 if self.sm.state not in (cia402.FAULT, cia402.FAULT_REACTION):
                     self.sm.fault(cia402.ERR_FIELDBUS)
                     self.health.timeouts += 1
@@ -583,7 +639,7 @@ class EcatUdpSlave(DeviceBus):
                 if active and e.name in self._received:
                     out[e.name] = Sample(self._received[e.name], self._stamp)
                 else:
-                    out[e.name] = Sample(e.safe, now)   # safe outputs are always current
+                    out[e.name] = Sample(e.safe, now)  # safe outputs are always current
             return out
 
     def write_sensors(self, values: dict[str, float], now: float) -> None:
@@ -608,10 +664,9 @@ class EcatUdpSlave(DeviceBus):
         """Serve frames and run the watchdog from a daemon thread (separate-process emulator)."""
         if self._thread is not None:
             return
-        self.defer = False                  # a thread answers at once
+        self.defer = False  # a thread answers at once
         self._stop.clear()
-        self._thread = threading.Thread(target=self.serve_forever, name="ecat-udp-slave",
-                                        daemon=True)
+        self._thread = threading.Thread(target=self.serve_forever, name="ecat-udp-slave", daemon=True)
         self._thread.start()
 
     def serve_forever(self) -> None:

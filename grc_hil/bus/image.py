@@ -19,12 +19,15 @@ from dataclasses import dataclass
 
 import yaml
 
-from ..errors import ConfigError
+from grc_hil.errors import ConfigError
 
 TYPES = {  # name: (struct code, bits, raw min, raw max)
-    "u8": ("B", 8, 0, 0xFF), "i8": ("b", 8, -0x80, 0x7F),
-    "u16": ("H", 16, 0, 0xFFFF), "i16": ("h", 16, -0x8000, 0x7FFF),
-    "u32": ("I", 32, 0, 0xFFFFFFFF), "i32": ("i", 32, -0x80000000, 0x7FFFFFFF),
+    "u8": ("B", 8, 0, 0xFF),
+    "i8": ("b", 8, -0x80, 0x7F),
+    "u16": ("H", 16, 0, 0xFFFF),
+    "i16": ("h", 16, -0x8000, 0x7FFF),
+    "u32": ("I", 32, 0, 0xFFFFFFFF),
+    "i32": ("i", 32, -0x80000000, 0x7FFFFFFF),
     "f32": ("f", 32, -math.inf, math.inf),
 }
 
@@ -71,9 +74,18 @@ class Entry:
 class ProcessImage:
     """Codec of one slave's process image (outputs then inputs, packed little-endian)."""
 
-    def __init__(self, outputs: list[Entry], inputs: list[Entry], *, name: str = "image",
-                 logical_address: int = 0x10000, expected_wkc: int = 3, mode: int = 0,
-                 source: str = "image", device_kinds: tuple = ()):
+    def __init__(
+        self,
+        outputs: list[Entry],
+        inputs: list[Entry],
+        *,
+        name: str = "image",
+        logical_address: int = 0x10000,
+        expected_wkc: int = 3,
+        mode: int = 0,
+        source: str = "image",
+        device_kinds: tuple = (),
+    ):
         self.name = name
         self.source = source
         self.outputs = outputs
@@ -123,8 +135,22 @@ class ProcessImage:
 def _entry(d, where: str, source: str, direction: str) -> Entry:
     if not isinstance(d, dict):
         raise ConfigError(source, where, "each entry must be a mapping {object, type, name|signal, ...}")
-    unknown = set(d) - {"object", "subindex", "name", "signal", "type", "scale", "offset", "min",
-                        "max", "unit", "safe", "period", "value", "multiturn"}
+    unknown = set(d) - {
+        "object",
+        "subindex",
+        "name",
+        "signal",
+        "type",
+        "scale",
+        "offset",
+        "min",
+        "max",
+        "unit",
+        "safe",
+        "period",
+        "value",
+        "multiturn",
+    }
     if unknown:
         raise ConfigError(source, where, f"unknown keys {sorted(unknown)}")
     if "object" not in d or not isinstance(d["object"], int) or not 0 <= d["object"] <= 0xFFFF:
@@ -133,7 +159,9 @@ def _entry(d, where: str, source: str, direction: str) -> Entry:
     if t not in TYPES:
         raise ConfigError(source, where + ".type", f"unknown type {t!r}; expected one of {sorted(TYPES)}")
     if ("name" in d) == ("signal" in d):
-        raise ConfigError(source, where, "give exactly one of name (an object) or signal (a canonical signal)")
+        raise ConfigError(
+            source, where, "give exactly one of name (an object) or signal (a canonical signal)"
+        )
     sig = "signal" in d
     nm = d["signal"] if sig else d["name"]
     if not isinstance(nm, str) or not nm:
@@ -145,7 +173,7 @@ def _entry(d, where: str, source: str, direction: str) -> Entry:
         raise ConfigError(source, where, "scale and offset must be numbers") from None
     if not math.isfinite(scale) or scale == 0 or not math.isfinite(offset):
         raise ConfigError(source, where + ".scale", "must be finite and non-zero")
-    code, bits, rmin, rmax = TYPES[t]
+    code, _bits, rmin, rmax = TYPES[t]
     na = None
     if code != "f":
         na = rmin if rmin < 0 else rmax
@@ -171,8 +199,21 @@ def _entry(d, where: str, source: str, direction: str) -> Entry:
         if direction != "in" or not math.isfinite(hi - lo):
             raise ConfigError(source, where + ".multiturn", "only for bounded integer inputs")
         period = hi - lo
-    return Entry(int(d["object"]), int(d.get("subindex", 0)), nm, t, sig, scale, offset, lo, hi,
-                 safe, period, na, multiturn)
+    return Entry(
+        int(d["object"]),
+        int(d.get("subindex", 0)),
+        nm,
+        t,
+        sig,
+        scale,
+        offset,
+        lo,
+        hi,
+        safe,
+        period,
+        na,
+        multiturn,
+    )
 
 
 def image_from_dict(raw: dict, source: str = "image") -> ProcessImage:
@@ -195,13 +236,23 @@ def image_from_dict(raw: dict, source: str = "image") -> ProcessImage:
     la = raw.get("logical_address", 0x10000)
     wkc = raw.get("expected_wkc", 3)
     mode = raw.get("mode_of_operation", 0)
-    for key, v, lim in (("logical_address", la, 0xFFFFFFFF), ("expected_wkc", wkc, 0xFFFF),
-                        ("mode_of_operation", mode, 127)):
+    for key, v, lim in (
+        ("logical_address", la, 0xFFFFFFFF),
+        ("expected_wkc", wkc, 0xFFFF),
+        ("mode_of_operation", mode, 127),
+    ):
         if isinstance(v, bool) or not isinstance(v, int) or not -128 <= v <= lim:
             raise ConfigError(source, key, f"must be an integer, got {v!r}")
-    img = ProcessImage(outs, ins, name=str(raw.get("name", source)), logical_address=la,
-                       expected_wkc=wkc, mode=mode, source=source,
-                       device_kinds=tuple(raw.get("device_kinds", ())))
+    img = ProcessImage(
+        outs,
+        ins,
+        name=str(raw.get("name", source)),
+        logical_address=la,
+        expected_wkc=wkc,
+        mode=mode,
+        source=source,
+        device_kinds=tuple(raw.get("device_kinds", ())),
+    )
     if img.size + 12 > 1498:
         raise ConfigError(source, "", f"image of {img.size} bytes does not fit one EtherCAT frame")
     return img

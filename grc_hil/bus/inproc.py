@@ -6,7 +6,7 @@ No frames, no codec: the reference the real drivers are compared against, and th
 
 from __future__ import annotations
 
-from .base import Bus, DeviceBus, Health, Sample
+from grc_hil.bus.base import Bus, DeviceBus, Health, Sample
 
 
 class _Link:

@@ -8,13 +8,16 @@ and raw-socket rights (root or CAP_NET_RAW).
 
 from __future__ import annotations
 
+import logging
 import struct
 
-from ..errors import InputError
-from . import cia402
-from .base import Bus, Health, Sample
-from .ecat import Cia402Master, MasterCodec, master_extra
-from .image import ProcessImage
+from grc_hil.bus import cia402
+from grc_hil.bus.base import Bus, Health, Sample
+from grc_hil.bus.ecat import Cia402Master, MasterCodec, master_extra
+from grc_hil.bus.image import ProcessImage
+from grc_hil.errors import InputError
+
+log = logging.getLogger(__name__)
 
 RXPDO, TXPDO = 0x1600, 0x1A00
 SM2_ASSIGN, SM3_ASSIGN = 0x1C12, 0x1C13
@@ -22,7 +25,7 @@ SM2_ASSIGN, SM3_ASSIGN = 0x1C12, 0x1C13
 
 def _import_pysoem():
     try:
-        import pysoem  # noqa: F401
+        import pysoem
     except ImportError:
         raise InputError("the pysoem bus needs the pysoem package: pip install grc-hil[ethercat]") from None
     return pysoem
@@ -47,8 +50,17 @@ def pdo_mapping_sdos(image: ProcessImage) -> list[tuple[int, int, bytes]]:
 class SoemBus(Cia402Master, Bus):
     """Master on a NIC: one slave (``slave`` index) carrying the image; CiA 402 sequencing."""
 
-    def __init__(self, image: ProcessImage, ifname: str, *, slave: int = 0, timeout_ms: float = 2.0,
-                 auto_enable: bool = True, expected_wkc: int | None = None, master=None):
+    def __init__(
+        self,
+        image: ProcessImage,
+        ifname: str,
+        *,
+        slave: int = 0,
+        timeout_ms: float = 2.0,
+        auto_enable: bool = True,
+        expected_wkc: int | None = None,
+        master=None,
+    ):
         pysoem = _import_pysoem() if master is None else None
         self.image = image
         self.ifname = ifname
@@ -144,8 +156,8 @@ class SoemBus(Cia402Master, Bus):
         if m is not None:
             try:
                 m.close()
-            except Exception:
-                pass
+            except Exception as exc:
+                log.warning("m.close() failed: %s", exc)
             self._m = None
 
 
@@ -154,8 +166,12 @@ def open_soem(opts: dict, image: ProcessImage, source: str) -> SoemBus:
     ifname = opts.get("ifname")
     if not ifname:
         raise InputError(f"{source}: pysoem needs ifname=NIC (e.g. pysoem:ifname=eth0)")
-    bus = SoemBus(image, str(ifname), slave=int(opts.get("slave", 0)),
-                  timeout_ms=float(opts.get("timeout_ms", 2.0)),
-                  auto_enable=bool(opts.get("auto_enable", True)),
-                  expected_wkc=opts.get("expected_wkc"))
+    bus = SoemBus(
+        image,
+        str(ifname),
+        slave=int(opts.get("slave", 0)),
+        timeout_ms=float(opts.get("timeout_ms", 2.0)),
+        auto_enable=bool(opts.get("auto_enable", True)),
+        expected_wkc=opts.get("expected_wkc"),
+    )
     return bus

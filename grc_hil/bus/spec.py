@@ -28,20 +28,15 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from ..errors import ConfigError
+from grc_hil.data import data_dir
+from grc_hil.errors import ConfigError
 
 CAN_KINDS_EXTRA = ("can",)
 OTHER_KINDS = ("inproc", "ecat-udp", "pysoem")
 
 
 def drivers_dir() -> str:
-    here = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-                        "drivers")
-    if os.path.isdir(here):
-        return here
-    import sys
-
-    return os.path.join(sys.prefix, "share", "grc-hil", "drivers")
+    return data_dir("drivers")
 
 
 def _can_interfaces() -> frozenset[str]:
@@ -136,30 +131,50 @@ def _normalise(kind: str, opts: dict, text: str, src: str) -> BusSpec:
     elif kind == "can":
         iface = opts.get("interface")
         if not isinstance(iface, str) or not iface:
-            raise ConfigError(src, "interface", "a can bus needs interface=NAME (virtual, socketcan, "
-                                                "pcan, kvaser, ...)")
+            raise ConfigError(
+                src, "interface", "a can bus needs interface=NAME (virtual, socketcan, pcan, kvaser, ...)"
+            )
         if iface not in ifaces:
-            raise ConfigError(src, "interface", f"unknown python-can interface {iface!r}; "
-                                                f"known: {', '.join(sorted(ifaces))}")
+            raise ConfigError(
+                src,
+                "interface",
+                f"unknown python-can interface {iface!r}; known: {', '.join(sorted(ifaces))}",
+            )
     elif kind in ifaces:
         if "interface" in opts and opts["interface"] != kind:
             raise ConfigError(src, "interface", f"conflicts with the kind {kind!r}")
         opts["interface"] = kind
         kind = "can"
     else:
-        raise ConfigError(src, "kind", f"unknown bus kind {kind!r}; expected inproc, ecat-udp, "
-                                       f"pysoem, can or a python-can interface "
-                                       f"({', '.join(sorted(ifaces))})")
+        raise ConfigError(
+            src,
+            "kind",
+            f"unknown bus kind {kind!r}; expected inproc, ecat-udp, "
+            f"pysoem, can or a python-can interface "
+            f"({', '.join(sorted(ifaces))})",
+        )
     if kind == "can" and opts.get("interface") == "udp_multicast":
-        raise ConfigError(src, "interface", "udp_multicast is not supported (it leaves the host); "
-                                            "use virtual for in-process buses")
+        raise ConfigError(
+            src,
+            "interface",
+            "udp_multicast is not supported (it leaves the host); use virtual for in-process buses",
+        )
     spec = BusSpec(kind, opts, text)
     _check_types(spec, src)
     return spec
 
 
-_INT_KEYS = {"id_offset", "max_frames", "port", "timeout_ms", "watchdog_ms", "logical_address",
-             "expected_wkc", "bitrate", "data_bitrate"}
+_INT_KEYS = {
+    "id_offset",
+    "max_frames",
+    "port",
+    "timeout_ms",
+    "watchdog_ms",
+    "logical_address",
+    "expected_wkc",
+    "bitrate",
+    "data_bitrate",
+}
 _FLOAT_KEYS = {"send_timeout", "enable_timeout_s"}
 _BOOL_KEYS = {"fd", "brs", "auto_enable", "receive_own_messages"}
 
@@ -184,6 +199,7 @@ def _check_types(spec: BusSpec, src: str) -> None:
 
 
 # -- device descriptions --------------------------------------------------------------
+
 
 def load_devices() -> dict:
     path = os.path.join(drivers_dir(), "devices.yaml")
@@ -210,13 +226,17 @@ def device_files(kind_or_map, spec: BusSpec, src: str) -> dict:
         devices = load_devices()
         entry = devices.get(kind_or_map)
         if entry is None:
-            for name, e in devices.items():
+            for _name, e in devices.items():
                 if kind_or_map in (e or {}).get("aliases", ()):
                     entry = e
                     break
         if entry is None:
-            raise ConfigError(src, "device", f"unknown device kind {kind_or_map!r}; known: "
-                                             f"{', '.join(sorted(devices))} (or give dbc=/image=)")
+            raise ConfigError(
+                src,
+                "device",
+                f"unknown device kind {kind_or_map!r}; known: "
+                f"{', '.join(sorted(devices))} (or give dbc=/image=)",
+            )
         out.update({k: v for k, v in entry.items() if k in ("dbc", "dbc_fd", "image")})
     elif kind_or_map is not None:
         raise ConfigError(src, "device", f"expected a device kind or a file, got {kind_or_map!r}")

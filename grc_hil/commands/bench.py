@@ -7,13 +7,13 @@ import json
 import os
 import runpy
 
-from ..errors import InputError
+from grc_hil.data import data_dir
+from grc_hil.errors import InputError
 
 NAME = "bench"
 HELP = "measure GRC update cost, emulator speed and the loop's cost and wake-up latency"
 
-_TOOLS = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-                      "tools")
+_TOOLS = data_dir("tools")
 
 
 def add_arguments(p):
@@ -23,7 +23,7 @@ def add_arguments(p):
 
 
 def run(args):
-    from ..bench import core, core_table
+    from grc_hil.analysis.bench import core, core_table
 
     out = {}
     if args.only in (None, "core"):
@@ -31,8 +31,10 @@ def run(args):
     if args.only in (None, "loop"):
         path = os.path.join(_TOOLS, "bench_loop.py")
         if not os.path.exists(path):
-            raise InputError("the loop benchmark is tools/bench_loop.py of a checkout; "
-                             "run `grc-hil bench` from one (pip install -e .)")
+            raise InputError(
+                "the loop benchmark is tools/bench_loop.py of a checkout; "
+                "run `grc-hil bench` from one (pip install -e .)"
+            )
         mod = runpy.run_path(path)
         res = mod["run_bench"](seconds=1.0 if args.quick else 2.0)
         out.update(res)

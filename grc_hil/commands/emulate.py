@@ -6,8 +6,8 @@ import json
 import signal
 import sys
 
-from ..errors import InputError
-from ..profile import load_profile
+from grc_hil.config.profile import load_profile
+from grc_hil.errors import InputError
 
 NAME = "emulate"
 HELP = "serve a profile's plant emulator on a bus in real time (the far side of the daemon)"
@@ -15,23 +15,30 @@ HELP = "serve a profile's plant emulator on a bus in real time (the far side of 
 
 def add_arguments(p):
     p.add_argument("profile", help="profile file or shipped profile name")
-    p.add_argument("--bus", required=True,
-                   help="device-side bus spec, e.g. socketcan:channel=vcan0 or "
-                        "ecat-udp:host=127.0.0.1,port=34980")
+    p.add_argument(
+        "--bus",
+        required=True,
+        help="device-side bus spec, e.g. socketcan:channel=vcan0 or ecat-udp:host=127.0.0.1,port=34980",
+    )
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--rate", type=float, default=None,
-                   help="device cycle rate in Hz (default: the profile's loop rate)")
-    p.add_argument("--watchdog-ms", type=float, default=50.0,
-                   help="no fresh command for this long → safe outputs (default 50)")
+    p.add_argument(
+        "--rate", type=float, default=None, help="device cycle rate in Hz (default: the profile's loop rate)"
+    )
+    p.add_argument(
+        "--watchdog-ms",
+        type=float,
+        default=50.0,
+        help="no fresh command for this long → safe outputs (default 50)",
+    )
     p.add_argument("--quiet", action="store_true", help="no periodic status lines")
     p.add_argument("--json", action="store_true", help="print one JSON summary at the end")
 
 
 def run(args):
-    from ..bus import open_bus
-    from ..emulator import Emulator
-    from ..plants import build_plant
+    from grc_hil.bus import open_bus
+    from grc_hil.emulation.emulator import Emulator
+    from grc_hil.emulation.plants import build_plant
 
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
@@ -43,8 +50,9 @@ def run(args):
         raise InputError(f"--rate must be > 0, got {rate:g}")
     plant = build_plant(dict(profile.plant), profile.source, seed=args.seed)
     device = open_bus(args.bus, profile.control.kind, "device", source="--bus")
-    emu = Emulator(plant, device, profile.control.safe_command, 1.0 / rate,
-                   watchdog_s=args.watchdog_ms / 1000.0)
+    emu = Emulator(
+        plant, device, profile.control.safe_command, 1.0 / rate, watchdog_s=args.watchdog_ms / 1000.0
+    )
     stop = {"flag": False}
 
     def _stop(signum, frame):
@@ -61,20 +69,34 @@ def run(args):
         cmds = ", ".join(f"{k}={v:.3g}" for k, v in e.applied.items())
         wd = " WATCHDOG (safe outputs)" if e.stats.in_watchdog else ""
         h = device.health
-        print(f"[{elapsed:7.1f} s] {profile.name}: {shown} | applied {cmds}{wd} | "
-              f"frames in {h.frames_in} out {h.frames_out} errors {h.errors}", flush=True)
+        print(
+            f"[{elapsed:7.1f} s] {profile.name}: {shown} | applied {cmds}{wd} | "
+            f"frames in {h.frames_in} out {h.frames_out} errors {h.errors}",
+            flush=True,
+        )
 
     if not (args.quiet or args.json):
-        print(f"emulating {profile.name} ({plant.model}) at {rate:g} Hz on {args.bus}; "
-              f"serves {list(plant.outputs)}, takes {list(plant.inputs)}", flush=True)
+        print(
+            f"emulating {profile.name} ({plant.model}) at {rate:g} Hz on {args.bus}; "
+            f"serves {list(plant.outputs)}, takes {list(plant.inputs)}",
+            flush=True,
+        )
     try:
         emu.serve(duration=args.duration, report=report, stop=lambda: stop["flag"])
     finally:
         device.close()
     if args.json:
-        print(json.dumps({"profile": profile.name, "cycles": emu.stats.cycles,
-                          "watchdog_trips": emu.stats.watchdog_trips,
-                          "late_cycles": emu.stats.late_cycles,
-                          "health": device.health.as_dict(), "truth": plant.truth()}))
+        print(
+            json.dumps(
+                {
+                    "profile": profile.name,
+                    "cycles": emu.stats.cycles,
+                    "watchdog_trips": emu.stats.watchdog_trips,
+                    "late_cycles": emu.stats.late_cycles,
+                    "health": device.health.as_dict(),
+                    "truth": plant.truth(),
+                }
+            )
+        )
     sys.stdout.flush()
     return 0

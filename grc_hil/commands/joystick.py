@@ -1,9 +1,9 @@
 """`grc-hil joystick`: record a joystick session from a device, inspect or replay a file.
 
-    grc-hil joystick record /dev/input/js0 --out run1.jsonl [--duration 60] [--rate 100]
-    grc-hil joystick record /dev/input/js0 --out run1.js --format raw
-    grc-hil joystick record j1939:socketcan:channel=can0 --out run1.jsonl [--source-address 0x13]
-    grc-hil joystick show run1.jsonl [--axis 1 --invert --v-max 2 --a-max 8 --enable-button 0] [--json]
+grc-hil joystick record /dev/input/js0 --out run1.jsonl [--duration 60] [--rate 100]
+grc-hil joystick record /dev/input/js0 --out run1.js --format raw
+grc-hil joystick record j1939:socketcan:channel=can0 --out run1.jsonl [--source-address 0x13]
+grc-hil joystick show run1.jsonl [--axis 1 --invert --v-max 2 --a-max 8 --enable-button 0] [--json]
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import select
 import sys
 import time
 
-from ..errors import InputError
+from grc_hil.errors import InputError
 
 NAME = "joystick"
 HELP = "record a joystick session from a device, or show / replay a recorded session"
@@ -23,20 +23,30 @@ HELP = "record a joystick session from a device, or show / replay a recorded ses
 
 def add_arguments(p) -> None:
     sub = p.add_subparsers(dest="joystick_command", metavar="ACTION", required=True)
-    r = sub.add_parser("record", help="record a session from a js/evdev device or a J1939 bus",
-                       description="Record until --duration or Ctrl-C. DEVICE: /dev/input/jsN, "
-                                   "/dev/input/eventN, or j1939:<interface>:channel=<name>")
+    r = sub.add_parser(
+        "record",
+        help="record a session from a js/evdev device or a J1939 bus",
+        description="Record until --duration or Ctrl-C. DEVICE: /dev/input/jsN, "
+        "/dev/input/eventN, or j1939:<interface>:channel=<name>",
+    )
     r.add_argument("device")
     r.add_argument("--out", required=True, help="output file (.jsonl session, or raw js_event records)")
-    r.add_argument("--format", choices=("jsonl", "raw"), default=None,
-                   help="jsonl (default) or raw js_event records (js devices only); default from "
-                        "the file name: .jsonl/.json → jsonl, else raw for js devices")
+    r.add_argument(
+        "--format",
+        choices=("jsonl", "raw"),
+        default=None,
+        help="jsonl (default) or raw js_event records (js devices only); default from "
+        "the file name: .jsonl/.json → jsonl, else raw for js devices",
+    )
     r.add_argument("--duration", type=float, default=None, help="seconds (default: until Ctrl-C)")
     r.add_argument("--rate", type=float, default=100.0, help="poll rate for jsonl, Hz (default 100)")
     r.add_argument("--source-address", default=None, help="J1939 source address filter (e.g. 0x13)")
     r.add_argument("--json", action="store_true", help="print one JSON summary object")
-    s = sub.add_parser("show", help="summarise a session file; with shaping options, replay it "
-                                    "through the reference shaping and report the result")
+    s = sub.add_parser(
+        "show",
+        help="summarise a session file; with shaping options, replay it "
+        "through the reference shaping and report the result",
+    )
     s.add_argument("file")
     s.add_argument("--axis", type=int, default=None)
     s.add_argument("--invert", action="store_true")
@@ -60,33 +70,45 @@ def run(args) -> int:
 
 
 def _show(args) -> int:
-    from ..inputs.session import FileJoystickSource, load_session
+    from grc_hil.inputs.session import FileJoystickSource, load_session
 
     sess = load_session(args.file)
     ev = sess.events
-    out = {"file": sess.path, "format": sess.format, "axes": sess.n_axes, "buttons": sess.n_buttons,
-           "snapshots": len(ev), "duration_s": round(sess.duration, 6),
-           "axis_min": [min(e.axes[i] for e in ev) for i in range(sess.n_axes)],
-           "axis_max": [max(e.axes[i] for e in ev) for i in range(sess.n_axes)],
-           "button_pressed_fraction": _pressed(ev, sess.n_buttons, sess.duration),
-           "lost": sum(e.lost for e in ev),
-           "non_ok_status": sum(any(s != "ok" for s in e.status) for e in ev)}
+    out = {
+        "file": sess.path,
+        "format": sess.format,
+        "axes": sess.n_axes,
+        "buttons": sess.n_buttons,
+        "snapshots": len(ev),
+        "duration_s": round(sess.duration, 6),
+        "axis_min": [min(e.axes[i] for e in ev) for i in range(sess.n_axes)],
+        "axis_max": [max(e.axes[i] for e in ev) for i in range(sess.n_axes)],
+        "button_pressed_fraction": _pressed(ev, sess.n_buttons, sess.duration),
+        "lost": sum(e.lost for e in ev),
+        "non_ok_status": sum(any(s != "ok" for s in e.status) for e in ev),
+    }
     for k in ("rate_hz", "device", "note", "seed"):
         if k in sess.header:
             out[k] = sess.header[k]
     if args.v_max is not None:
-        from ..inputs.config import parse_joystick_config
-        from ..inputs.reference import JoystickReference
+        from grc_hil.inputs.config import parse_joystick_config
+        from grc_hil.inputs.reference import JoystickReference
 
         if args.rate <= 0:
             raise InputError("--rate must be > 0")
         eb = args.enable_button
         eb = None if str(eb).lower() == "none" else _int(eb, "--enable-button")
-        cfg = {"axis": args.axis if args.axis is not None else 0, "invert": args.invert,
-               "dead_band": args.dead_band, "expo": args.expo, "v_max": args.v_max,
-               "a_max": args.a_max if args.a_max is not None else 4 * args.v_max,
-               "deadman_ms": args.deadman_ms, "enable_button": eb,
-               "source": {"kind": "file", "path": sess.path}}
+        cfg = {
+            "axis": args.axis if args.axis is not None else 0,
+            "invert": args.invert,
+            "dead_band": args.dead_band,
+            "expo": args.expo,
+            "v_max": args.v_max,
+            "a_max": args.a_max if args.a_max is not None else 4 * args.v_max,
+            "deadman_ms": args.deadman_ms,
+            "enable_button": eb,
+            "source": {"kind": "file", "path": sess.path},
+        }
         jc = parse_joystick_config(cfg, "command line", "joystick")
         ref = JoystickReference(FileJoystickSource(sess, t0=0.0), jc.params)
         dt = 1.0 / args.rate
@@ -101,9 +123,15 @@ def _show(args) -> int:
             r = ref.deadman
             if r:
                 deadman_cycles[r] = deadman_cycles.get(r, 0) + 1
-        out["replay"] = {"rate_hz": args.rate, "cycles": n, "x_d_end": x, "peak_xd_dot": v_pk,
-                         "peak_xd_ddot": a_pk, "deadman_s": {k: c * dt for k, c in deadman_cycles.items()},
-                         "deadman_trips": ref.shaper.diagnostics()["deadman_trips"]}
+        out["replay"] = {
+            "rate_hz": args.rate,
+            "cycles": n,
+            "x_d_end": x,
+            "peak_xd_dot": v_pk,
+            "peak_xd_ddot": a_pk,
+            "deadman_s": {k: c * dt for k, c in deadman_cycles.items()},
+            "deadman_trips": ref.shaper.diagnostics()["deadman_trips"],
+        }
     if args.json:
         print(json.dumps(out))
     else:
@@ -150,14 +178,16 @@ def _record(args) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"recorded {summary['out']}: {summary.get('snapshots', summary.get('records'))} "
-              f"{'snapshots' if 'snapshots' in summary else 'records'}, {summary['duration_s']:.1f} s",
-              file=sys.stderr)
+        print(
+            f"recorded {summary['out']}: {summary.get('snapshots', summary.get('records'))} "
+            f"{'snapshots' if 'snapshots' in summary else 'records'}, {summary['duration_s']:.1f} s",
+            file=sys.stderr,
+        )
     return 0
 
 
 def _record_raw(dev: str, out: str, duration: float | None) -> dict:
-    from ..inputs.jsdev import RECORD
+    from grc_hil.inputs.jsdev import RECORD
 
     try:
         fd = os.open(dev, os.O_RDONLY | os.O_NONBLOCK)
@@ -195,13 +225,15 @@ def _record_raw(dev: str, out: str, duration: float | None) -> dict:
 
 
 def _record_jsonl(kind: str, dev: str, args) -> dict:
-    from ..inputs.config import make_source
-    from ..inputs.session import header, snapshot_line
+    from grc_hil.inputs.config import make_source
+    from grc_hil.inputs.session import header, snapshot_line
 
     if kind == "j1939":
-        src_cfg = {"kind": "j1939", "bus": dev[len("j1939:"):],
-                   "source_address": _int(args.source_address, "--source-address")
-                   if args.source_address else None}
+        src_cfg = {
+            "kind": "j1939",
+            "bus": dev[len("j1939:") :],
+            "source_address": _int(args.source_address, "--source-address") if args.source_address else None,
+        }
     else:
         src_cfg = {"kind": kind, "device": dev}
     source = make_source(src_cfg, origin="command line", keypath="device")
@@ -219,11 +251,24 @@ def _record_jsonl(kind: str, dev: str, args) -> dict:
                 if st is not None:
                     if n_axes is None:
                         n_axes, n_buttons = len(st.axes), len(st.buttons)
-                        f.write(json.dumps(header(n_axes, n_buttons, rate_hz=args.rate, device=dev,
-                                                  recorded=time.strftime("%Y-%m-%dT%H:%M:%S%z")),
-                                           separators=(",", ":")) + "\n")
-                    axes = _fit([a if isinstance(a, (int, float)) and math.isfinite(a) else 0.0
-                                 for a in st.axes], n_axes, 0.0)
+                        f.write(
+                            json.dumps(
+                                header(
+                                    n_axes,
+                                    n_buttons,
+                                    rate_hz=args.rate,
+                                    device=dev,
+                                    recorded=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                                ),
+                                separators=(",", ":"),
+                            )
+                            + "\n"
+                        )
+                    axes = _fit(
+                        [a if isinstance(a, (int, float)) and math.isfinite(a) else 0.0 for a in st.axes],
+                        n_axes,
+                        0.0,
+                    )
                     axes = [max(-1.0, min(1.0, a)) for a in axes]
                     buttons = _fit([b is True for b in st.buttons], n_buttons, False)
                     status = _fit(list(st.axis_status) or ["ok"] * n_axes, n_axes, "not_available")
@@ -248,8 +293,13 @@ def _record_jsonl(kind: str, dev: str, args) -> dict:
         except OSError:
             pass
         raise InputError(f"{dev}: no input received; nothing recorded in {args.out}")
-    return {"out": args.out, "format": "jsonl", "snapshots": n, "duration_s": time.monotonic() - t0,
-            "input": source.health.as_dict()}
+    return {
+        "out": args.out,
+        "format": "jsonl",
+        "snapshots": n,
+        "duration_s": time.monotonic() - t0,
+        "input": source.health.as_dict(),
+    }
 
 
 def _fit(lst, n, fill):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..errors import InputError
+from grc_hil.errors import InputError
 
 NAME = "recover"
 HELP = "rebuild a valid MCAP file (summary, footer) from the completed chunks of a truncated log"
@@ -18,7 +18,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..mcaplog import recover
+    from grc_hil.telemetry.mcap import recover
 
     src = Path(args.file)
     out = Path(args.out) if args.out else src.with_name(src.stem + ".recovered.mcap")
@@ -31,6 +31,8 @@ def run(args) -> int:
         print(json.dumps(res))
     else:
         state = "truncated" if res["truncated"] else ("complete" if res["complete"] else "no footer")
-        print(f"{src}: {state}; wrote {out}: {res['messages']} messages, {res['channels']} channels, "
-              f"{res['attachments']} attachments, {res['metadata']} metadata records")
+        print(
+            f"{src}: {state}; wrote {out}: {res['messages']} messages, {res['channels']} channels, "
+            f"{res['attachments']} attachments, {res['metadata']} metadata records"
+        )
     return 0

@@ -10,8 +10,12 @@ HELP = "plots (PNG) and a markdown summary of a run from its MCAP log"
 
 
 def add_arguments(p) -> None:
-    p.add_argument("files", nargs="+", metavar="FILE.mcap", help="MCAP log (several for rotated segments, in order)")
-    p.add_argument("--out", "-o", required=True, metavar="DIR", help="output directory for PNGs and summary.md")
+    p.add_argument(
+        "files", nargs="+", metavar="FILE.mcap", help="MCAP log (several for rotated segments, in order)"
+    )
+    p.add_argument(
+        "--out", "-o", required=True, metavar="DIR", help="output directory for PNGs and summary.md"
+    )
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
 
 
@@ -26,7 +30,7 @@ def _clean(v):
 
 
 def run(args) -> int:
-    from ..report import write_report
+    from grc_hil.analysis.report import write_report
 
     summ = write_report(args.files, args.out)
     if args.json:

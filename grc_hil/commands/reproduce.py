@@ -6,43 +6,53 @@ import json
 import os
 import sys
 
-from ..errors import InputError
+from grc_hil.errors import InputError
 
 NAME = "reproduce"
-HELP = ("run Experiment 1 (GRC vs PID, PMSM EDA) and Experiment 2 (GRC vs PID vs MFAC vs "
-        "BSMC, hydraulic wheel motor) with robustness runs; write results.md, results.json "
-        "and figures")
+HELP = (
+    "run Experiment 1 (GRC vs PID, PMSM EDA) and Experiment 2 (GRC vs PID vs MFAC vs "
+    "BSMC, hydraulic wheel motor) with robustness runs; write results.md, results.json "
+    "and figures"
+)
 
 
 def add_arguments(p):
     p.add_argument("--out", default="results", help="output folder (default ./results)")
-    p.add_argument("--quick", action="store_true",
-                   help="shortened runs and 2 robustness seeds (under a minute)")
-    p.add_argument("--seeds", type=int, default=None,
-                   help="robustness seeds (default 8, or 2 with --quick)")
-    p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
-                   help="simulations run in parallel (default: up to 2)")
+    p.add_argument(
+        "--quick", action="store_true", help="shortened runs and 2 robustness seeds (under a minute)"
+    )
+    p.add_argument("--seeds", type=int, default=None, help="robustness seeds (default 8, or 2 with --quick)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=min(2, os.cpu_count() or 1),
+        help="simulations run in parallel (default: up to 2)",
+    )
     p.add_argument("--only", choices=("exp1", "exp2"), help="run one experiment only")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def run(args):
-    from .. import reproduce as rp
+    from grc_hil.analysis import reproduce as rp
 
     if args.seeds is not None and args.seeds < 1:
         raise InputError(f"--seeds must be ≥ 1, got {args.seeds}")
     if args.jobs < 1:
         raise InputError(f"--jobs must be ≥ 1, got {args.jobs}")
     exps = tuple(e for e in rp.EXPERIMENTS if args.only in (None, e.key))
-    command = "grc-hil reproduce" + (" --quick" if args.quick else "") + (
-        f" --seeds {args.seeds}" if args.seeds is not None else "") + (
-        f" --only {args.only}" if args.only else "")
+    command = (
+        "grc-hil reproduce"
+        + (" --quick" if args.quick else "")
+        + (f" --seeds {args.seeds}" if args.seeds is not None else "")
+        + (f" --only {args.only}" if args.only else "")
+    )
     try:
         os.makedirs(args.out, exist_ok=True)
     except OSError as exc:
         raise InputError(f"--out {args.out}: cannot create the directory: {exc.strerror}") from None
-    results = rp.run_all(quick=args.quick, seeds=args.seeds, jobs=args.jobs, experiments=exps,
-                         mcap_dir=args.out)
+    results = rp.run_all(
+        quick=args.quick, seeds=args.seeds, jobs=args.jobs, experiments=exps, mcap_dir=args.out
+    )
     files = rp.write_results(results, args.out, command)
     if args.json:
         view = rp.json_view(results)

@@ -8,7 +8,9 @@ import os
 import sys
 import time
 
-from ..errors import ConfigError, InputError
+from grc_hil.errors import ConfigError, InputError
+
+log = logging.getLogger(__name__)
 
 NAME = "run"
 HELP = "run the loop daemon: one or more axes, read → update → write → publish"
@@ -34,8 +36,8 @@ SWITCH_INTERVAL_S = 0.0005  # default sys.setswitchinterval in `run` (realtime.s
 
 def _axis_reference(cfg, a, references, log):
     """The reference object of one axis (or None: the profile's trajectory) and its tap."""
-    from ..inputs.axisref import LiveJoystickReference, RemoteAxisReference, RemoteFeed, StateTap
-    from ..telemetry import RemoteReference, RemoteReferenceConfig
+    from grc_hil.inputs.axisref import LiveJoystickReference, RemoteAxisReference, RemoteFeed, StateTap
+    from grc_hil.telemetry.zenoh import RemoteReference, RemoteReferenceConfig
 
     tap = StateTap(None)
     if a.reference is not None:
@@ -43,32 +45,51 @@ def _axis_reference(cfg, a, references, log):
         feed = None
         factory = None
         if jc.source["kind"] == "zenoh":
-            rc = RemoteReferenceConfig(enabled=True, min=-1.0, max=1.0, deadman_ms=jc.params.deadman_s * 1e3,
-                                       max_msgs_per_s=float(jc.source.get("max_msgs_per_s", 1000.0)))
+            rc = RemoteReferenceConfig(
+                enabled=True,
+                min=-1.0,
+                max=1.0,
+                deadman_ms=jc.params.deadman_s * 1e3,
+                max_msgs_per_s=float(jc.source.get("max_msgs_per_s", 1000.0)),
+            )
             remote = RemoteReference(rc)
             references[a.name] = remote
             feed = RemoteFeed(remote)
-            factory = lambda keys, feed=feed: feed  # noqa: E731
-        from ..inputs.reference import build_joystick_reference
+            factory = lambda keys, feed=feed: feed
+        from grc_hil.inputs.reference import build_joystick_reference
 
-        js = build_joystick_reference(jc, cfg.source, f"{a.keypath}.reference", feed_factory=factory,
-                                      base_dir=jc.extra.get("base_dir"))
-        log.info("axis %s: joystick reference from %s (v_max %g, a_max %g, deadman %g ms)", a.name,
-                 jc.source["kind"], jc.params.v_max, jc.params.a_max, jc.params.deadman_s * 1e3)
+        js = build_joystick_reference(
+            jc, cfg.source, f"{a.keypath}.reference", feed_factory=factory, base_dir=jc.extra.get("base_dir")
+        )
+        log.info(
+            "axis %s: joystick reference from %s (v_max %g, a_max %g, deadman %g ms)",
+            a.name,
+            jc.source["kind"],
+            jc.params.v_max,
+            jc.params.a_max,
+            jc.params.deadman_s * 1e3,
+        )
         return LiveJoystickReference(js, tap, feed), tap
     if a.remote is not None:
         remote = RemoteReference(a.remote)
         references[a.name] = remote
         es = a.profile.reference_section.get("error_state", "x1")
-        log.info("axis %s: remote reference on grc/%s/%s/reference (%s in [%g, %g], deadman %g ms)",
-                 a.name, cfg.node, a.name, "velocity" if es == "x2" else "position",
-                 a.remote.min, a.remote.max, a.remote.deadman_ms)
+        log.info(
+            "axis %s: remote reference on grc/%s/%s/reference (%s in [%g, %g], deadman %g ms)",
+            a.name,
+            cfg.node,
+            a.name,
+            "velocity" if es == "x2" else "position",
+            a.remote.min,
+            a.remote.max,
+            a.remote.deadman_ms,
+        )
         return RemoteAxisReference(remote, es, tap), tap
     return None, None
 
 
 def _zenoh_config(z, cfg):
-    from ..telemetry import zenoh_config_text
+    from grc_hil.telemetry.zenoh import zenoh_config_text
 
     if isinstance(z, dict) and "config" in z:
         z = z["config"]
@@ -83,27 +104,42 @@ def _zenoh_config(z, cfg):
 def _status(cfg, loop, adapter, refs, sinks):
     states = {a.name: str(loop.axis_state(a.name).value) for a in cfg.axes}
     kinds = sorted(set(states.values()))
-    overall = kinds[0] if len(kinds) == 1 else ", ".join(
-        f"{sum(1 for v in states.values() if v == k)} {k}" for k in kinds)
+    overall = (
+        kinds[0]
+        if len(kinds) == 1
+        else ", ".join(f"{sum(1 for v in states.values() if v == k)} {k}" for k in kinds)
+    )
     faults = []
     for a in cfg.axes:
         f = loop.axis_fault(a.name)
         if f is not None:
             faults.append({"axis": a.name, **f.as_dict()})
-    counters = {"sink_drops": loop.sink_drops, "adapter_drops": adapter.drops if adapter else 0,
-                "events_forwarded": adapter.forwarded if adapter else 0}
+    counters = {
+        "sink_drops": loop.sink_drops,
+        "adapter_drops": adapter.drops if adapter else 0,
+        "events_forwarded": adapter.forwarded if adapter else 0,
+    }
     for s in sinks:
         c = getattr(s, "counters", None)
         if isinstance(c, dict):
             counters[getattr(s, "sink_name", type(s).__name__)] = c
-    return {"node": cfg.node, "state": overall,
-            "profile": {a.name: a.profile.name for a in cfg.axes},
-            "faults": faults, "counters": counters,
-            "axes": {a.name: {"profile": a.profile.name, "state": states[a.name],
-                              "fault": (vars(f) if (f := loop.axis_fault(a.name)) else None),
-                              "reference": refs.get(a.name)}
-                     for a in cfg.axes},
-            "summary": loop.summary()}
+    return {
+        "node": cfg.node,
+        "state": overall,
+        "profile": {a.name: a.profile.name for a in cfg.axes},
+        "faults": faults,
+        "counters": counters,
+        "axes": {
+            a.name: {
+                "profile": a.profile.name,
+                "state": states[a.name],
+                "fault": (vars(f) if (f := loop.axis_fault(a.name)) else None),
+                "reference": refs.get(a.name),
+            }
+            for a in cfg.axes
+        },
+        "summary": loop.summary(),
+    }
 
 
 def build(cfg, mcap_override=None):
@@ -115,14 +151,15 @@ def build(cfg, mcap_override=None):
     LoopRecordAdapter. `loop.closers` holds what `run` closes after the loop (inputs)."""
     import collections
 
-    from ..bus import open_bus
-    from ..loop import Loop, LoopConfig, axis_from_profile
-    from ..records import AxisMeta, LoopRecordAdapter
-    from ..rt import GCControl, RTConfig
-    from ..safety import SafetyConfig
-    from ..sdnotify import Notifier
+    from grc_hil.bus import open_bus
+    from grc_hil.runtime.axis import axis_from_profile
+    from grc_hil.runtime.loop import Loop, LoopConfig
+    from grc_hil.runtime.rt import GCControl, RTConfig
+    from grc_hil.runtime.safety import SafetyConfig
+    from grc_hil.runtime.sdnotify import Notifier
+    from grc_hil.telemetry.records import AxisMeta, LoopRecordAdapter
 
-    log = logging.getLogger("grc_hil.run")
+    log = logging.getLogger(__name__)
     rt = RTConfig.from_dict(cfg.realtime, cfg.source)
     if rt.switch_interval_s is None:
         rt.switch_interval_s = SWITCH_INTERVAL_S
@@ -134,16 +171,22 @@ def build(cfg, mcap_override=None):
     sinks = []
     try:
         for i, a in enumerate(cfg.axes):
-            bus = open_bus(a.bus, a.profile.control.kind, "controller",
-                           source=f"{cfg.source}: axes[{i}].bus")
+            bus = open_bus(a.bus, a.profile.control.kind, "controller", source=f"{cfg.source}: axes[{i}].bus")
             buses.append(bus)
             ref, tap = _axis_reference(cfg, a, references, log)
             if ref is not None:
                 closers.append(ref.close)
                 refobjs[a.name] = ref
-            port = axis_from_profile(a.profile, bus, name=a.name, controller=a.controller,
-                                     group=a.group, autostart=a.autostart,
-                                     safety=SafetyConfig(**a.safety), reference=ref)
+            port = axis_from_profile(
+                a.profile,
+                bus,
+                name=a.name,
+                controller=a.controller,
+                group=a.group,
+                autostart=a.autostart,
+                safety=SafetyConfig(**a.safety),
+                reference=ref,
+            )
             if tap is not None:
                 tap._state, port.state = port.state, tap  # the reference sees the measured x
             ports.append(port)
@@ -151,7 +194,7 @@ def build(cfg, mcap_override=None):
         external = collections.deque(maxlen=1000)
         target = mcap_override or (cfg.logging or {}).get("mcap")
         if target:
-            from ..mcaplog import McapLogger
+            from grc_hil.telemetry.mcap import McapLogger
 
             def on_event(ev):
                 # MCAP writer thread: log it, and let the loop thread forward it to every sink
@@ -160,47 +203,65 @@ def build(cfg, mcap_override=None):
 
             lg = cfg.logging or {}
             rot = lg.get("rotate_mb")
-            sinks.append(McapLogger(_mcap_path(target, cfg.node), node=cfg.node,
-                                    config_text=cfg.text, config_name=os.path.basename(cfg.source),
-                                    profile_text="\n---\n".join(a.profile.text for a in cfg.axes),
-                                    rotate_bytes=int(rot * 1e6) if rot else None,
-                                    rotate_seconds=lg.get("rotate_s"), fsync=lg.get("fsync", "chunk"),
-                                    on_event=on_event))
+            sinks.append(
+                McapLogger(
+                    _mcap_path(target, cfg.node),
+                    node=cfg.node,
+                    config_text=cfg.text,
+                    config_name=os.path.basename(cfg.source),
+                    profile_text="\n---\n".join(a.profile.text for a in cfg.axes),
+                    rotate_bytes=int(rot * 1e6) if rot else None,
+                    rotate_seconds=lg.get("rotate_s"),
+                    fsync=lg.get("fsync", "chunk"),
+                    on_event=on_event,
+                )
+            )
         tel = cfg.telemetry or {}
         zen = None
         if tel.get("zenoh") is not None:
-            from ..telemetry import ZenohTelemetry
+            from grc_hil.telemetry.zenoh import ZenohTelemetry
 
             zen = ZenohTelemetry(cfg.node, _zenoh_config(tel["zenoh"], cfg), references=references).start()
             sinks.append(zen)
         fg = tel.get("foxglove") or {}
         if fg.get("enabled", False):
-            from ..foxglove_ws import FoxgloveLive
+            from grc_hil.telemetry.foxglove import FoxgloveLive
 
-            live = FoxgloveLive(cfg.node, host=fg.get("host", "127.0.0.1"), port=fg.get("port", 8765),
-                                axes=[a.name for a in cfg.axes])
+            live = FoxgloveLive(
+                cfg.node,
+                host=fg.get("host", "127.0.0.1"),
+                port=fg.get("port", 8765),
+                axes=[a.name for a in cfg.axes],
+            )
             log.info("foxglove live view on ws://%s:%d", fg.get("host", "127.0.0.1"), live.port)
             sinks.append(live)
     except BaseException:
         for s in sinks:
             try:
                 s.close()
-            except Exception:  # noqa: BLE001 - release what was opened, report the cause
-                pass
+            except Exception as exc:
+                log.warning("s.close() failed: %s", exc)
         for c in closers:
             try:
                 c()
-            except Exception:  # noqa: BLE001
-                pass
+            except Exception as exc:
+                log.warning("c() failed: %s", exc)
         for b in buses:
             b.close()
         raise
     adapter = LoopRecordAdapter(sinks, metas, cfg.node, external=external) if sinks else None
-    loop = Loop(ports, lcfg, sinks=[adapter] if adapter else [], notifier=Notifier(),
-                gc=GCControl(rt.gc), close_buses=True)
+    loop = Loop(
+        ports,
+        lcfg,
+        sinks=[adapter] if adapter else [],
+        notifier=Notifier(),
+        gc=GCControl(rt.gc),
+        close_buses=True,
+    )
     loop.closers = closers
     loop.references = references
     if zen is not None:
+
         def ref_status():
             out = {}
             for name, r in refobjs.items():
@@ -210,8 +271,9 @@ def build(cfg, mcap_override=None):
                 out[name] = d
             return out
 
-        zen.set_status_provider(lambda: {**_status(cfg, loop, adapter, {}, sinks),
-                                         "references": ref_status()})
+        zen.set_status_provider(
+            lambda: {**_status(cfg, loop, adapter, {}, sinks), "references": ref_status()}
+        )
     return loop, rt
 
 
@@ -220,17 +282,20 @@ def close_inputs(loop) -> None:
     for c in getattr(loop, "closers", ()):
         try:
             c()
-        except Exception as exc:  # noqa: BLE001 - closing is best effort at shutdown
-            logging.getLogger("grc_hil.run").warning("closing a reference input failed: %s", exc)
+        except Exception as exc:
+            logging.getLogger(__name__).warning("closing a reference input failed: %s", exc)
 
 
 def run(args):
-    from ..config import load_config
-    from ..loop import install_signal_handlers
-    from ..rt import apply
+    from grc_hil.config.daemon import load_config
+    from grc_hil.runtime.loop import install_signal_handlers
+    from grc_hil.runtime.rt import apply
 
-    logging.basicConfig(level=getattr(logging, args.log_level.upper()), stream=sys.stderr,
-                        format="grc-hil run: %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=getattr(logging, args.log_level.upper()),
+        stream=sys.stderr,
+        format="grc-hil run: %(levelname)s %(message)s",
+    )
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
     cfg = load_config(args.config)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..errors import InputError
+from grc_hil.errors import InputError
 
 NAME = "top"
 HELP = "terminal dashboard over Zenoh: per-axis state, errors, commands vs limits, chi_hat, loop timing"
@@ -10,18 +10,26 @@ HELP = "terminal dashboard over Zenoh: per-axis state, errors, commands vs limit
 
 def add_arguments(p) -> None:
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 config (e.g. tools/zenoh/client.json5)")
-    g.add_argument("--connect", metavar="ENDPOINT", action="append",
-                   help="connect as a peer to ENDPOINT (e.g. tcp/127.0.0.1:7447); no scouting")
+    g.add_argument(
+        "--zenoh-config", metavar="FILE", help="Zenoh JSON5 config (e.g. tools/zenoh/client.json5)"
+    )
+    g.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        action="append",
+        help="connect as a peer to ENDPOINT (e.g. tcp/127.0.0.1:7447); no scouting",
+    )
     p.add_argument("--node", default="*", help="only this node (default: all)")
     p.add_argument("--once", action="store_true", help="print one snapshot and exit (exit 1 if nothing seen)")
-    p.add_argument("--wait", type=float, default=3.0, help="with --once: seconds to wait for data (default 3)")
+    p.add_argument(
+        "--wait", type=float, default=3.0, help="with --once: seconds to wait for data (default 3)"
+    )
     p.add_argument("--interval", type=float, default=0.5, help="refresh period, s (default 0.5)")
 
 
 def run(args) -> int:
-    from ..telemetry import check_name, zenoh_config_text
-    from ..top import run_top
+    from grc_hil.analysis.top import run_top
+    from grc_hil.telemetry.zenoh import check_name, zenoh_config_text
 
     if args.node != "*":
         check_name(args.node, "node", "command line", "--node")

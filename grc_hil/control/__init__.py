@@ -8,19 +8,20 @@ from __future__ import annotations
 
 import importlib
 
-from .base import Controller
+from grc_hil.control.base import Controller
 
 CONTROLLER_NAMES = ("grc", "pid", "mfac", "bsmc")
 
 
-def make_controller(name: str, spec, tuning: dict | None = None,
-                    source: str | None = None) -> Controller:
+def make_controller(name: str, spec, tuning: dict | None = None, source: str | None = None) -> Controller:
     """`source` (the profile file) is named in tuning errors."""
-    from ..profile import ControlSpec  # local: profile imports control.reference
+    from grc_hil.control.spec import ControlSpec
 
     if not isinstance(spec, ControlSpec):
-        raise TypeError("a controller is built from a ControlSpec only "
-                        f"(got {type(spec).__name__}); it never sees plant parameters")
+        raise TypeError(
+            "a controller is built from a ControlSpec only "
+            f"(got {type(spec).__name__}); it never sees plant parameters"
+        )
     if name not in CONTROLLER_NAMES:
         raise ValueError(f"unknown controller {name!r}; expected one of {list(CONTROLLER_NAMES)}")
     mod = importlib.import_module(f"{__name__}.{name}")

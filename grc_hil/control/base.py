@@ -12,13 +12,13 @@ from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from ..profile import ControlSpec
+    from grc_hil.control.spec import ControlSpec
 
 
 class Controller(ABC):
     name: str = ""
 
-    def __init__(self, spec: "ControlSpec", tuning: dict | None = None):
+    def __init__(self, spec: ControlSpec, tuning: dict | None = None):
         self.spec = spec
         self.dt = 1.0 / spec.rate_hz
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..errors import ConfigError
+from grc_hil.errors import ConfigError
 
 
 class TuningError(ConfigError, ValueError):
@@ -34,7 +34,7 @@ class TuningError(ConfigError, ValueError):
         path = f"controllers.{controller}" + (f".{key}" if key else "")
         super().__init__(source, path, message)
 
-    def with_source(self, source: str) -> "TuningError":
+    def with_source(self, source: str) -> TuningError:
         return TuningError(self.controller, self.key, self.message, source)
 
 
@@ -44,11 +44,11 @@ class Param:
 
     default: object
     doc: str
-    kind: str = "float"      # float | int | bool | floats (a number or a list of numbers)
+    kind: str = "float"  # float | int | bool | floats (a number or a list of numbers)
     min: float | None = None  # inclusive
     max: float | None = None  # inclusive
-    positive: bool = False    # > 0
-    nullable: bool = False    # None (YAML null) allowed: "off" or "automatic"
+    positive: bool = False  # > 0
+    nullable: bool = False  # None (YAML null) allowed: "off" or "automatic"
     allow_inf: bool = False
 
 
@@ -105,10 +105,15 @@ def describe(params: dict[str, Param]) -> str:
 
 
 AUX_PARAMS = {
-    "aux_k": Param(1.0, "proportional gain of the PI on each constant-set-point state "
-                        "(PMSM i_d → 0), command unit per state unit", positive=True),
-    "aux_ti": Param(0.01, "integral time of that PI, s (null: P only)", positive=True,
-                    nullable=True, allow_inf=True),
+    "aux_k": Param(
+        1.0,
+        "proportional gain of the PI on each constant-set-point state "
+        "(PMSM i_d → 0), command unit per state unit",
+        positive=True,
+    ),
+    "aux_ti": Param(
+        0.01, "integral time of that PI, s (null: P only)", positive=True, nullable=True, allow_inf=True
+    ),
 }
 
 
@@ -195,9 +200,10 @@ class AuxPI:
     def __init__(self, st: Structure, p: dict, h: float):
         self.targets = {}
         for v in st.aux:
-            self.targets[v] = (float(st.spec.states[v].desired),
-                               PIDCore(p["aux_k"], p["aux_ti"], 0.0, 10.0, 1.0, 0.0, None, h,
-                                       st.lo[v], st.hi[v]))
+            self.targets[v] = (
+                float(st.spec.states[v].desired),
+                PIDCore(p["aux_k"], p["aux_ti"], 0.0, 10.0, 1.0, 0.0, None, h, st.lo[v], st.hi[v]),
+            )
 
     def reset(self):
         for _, core in self.targets.values():

@@ -30,21 +30,28 @@ from __future__ import annotations
 
 import math
 
-from .base import Controller
-from .baseline import AuxPI, Param, Structure, TuningError, check_tuning, clip, params_for
+from grc_hil.control.base import Controller
+from grc_hil.control.baseline import AuxPI, Param, Structure, TuningError, check_tuning, clip, params_for
 
 PARAMS = {
-    "c": Param(5.0, "backstepping gains c_a … c_m, 1/s (one value, or one per level; the last "
-                    "is the sliding-surface gain)", kind="floats", positive=True),
-    "c_ratio": Param(3.0, "when `c` is one value: c_i = c·c_ratio^(i−a), inner levels faster",
-                     positive=True),
-    "g": Param(1.0, "nominal chain gains ĝ_a … ĝ_m (one value, or one per level), state unit "
-                    "of x_{i+1} → rate of x_i; the last one is the input gain", kind="floats"),
+    "c": Param(
+        5.0,
+        "backstepping gains c_a … c_m, 1/s (one value, or one per level; the last "
+        "is the sliding-surface gain)",
+        kind="floats",
+        positive=True,
+    ),
+    "c_ratio": Param(3.0, "when `c` is one value: c_i = c·c_ratio^(i−a), inner levels faster", positive=True),
+    "g": Param(
+        1.0,
+        "nominal chain gains ĝ_a … ĝ_m (one value, or one per level), state unit "
+        "of x_{i+1} → rate of x_i; the last one is the input gain",
+        kind="floats",
+    ),
     "eta": Param(1.0, "switching gain η, in units of the last state per second", min=0.0),
     "phi": Param(1.0, "boundary-layer width Φ, unit of the last state", positive=True),
     "tau_f": Param(0.01, "command-filter time constant τ_f, s", positive=True),
-    "tde": Param(False, "estimate the last link's lumped uncertainty by time-delay estimation",
-                 kind="bool"),
+    "tde": Param(False, "estimate the last link's lumped uncertainty by time-delay estimation", kind="bool"),
     "tde_tau": Param(0.005, "low-pass time constant of the TDE estimate, s", positive=True),
 }
 
@@ -71,15 +78,18 @@ class BSMC(Controller):
     def _per_level(self, key, values, L, ratio=None):
         if len(values) == 1:
             r = ratio if ratio is not None else 1.0
-            return [values[0] * r ** i for i in range(L)]
+            return [values[0] * r**i for i in range(L)]
         if len(values) != L:
-            raise TuningError(self.name, key, f"expected one value or {L} (one per level "
-                                              f"x{self.a + 1}…x{self.m + 1}), got {len(values)}")
+            raise TuningError(
+                self.name,
+                key,
+                f"expected one value or {L} (one per level x{self.a + 1}…x{self.m + 1}), got {len(values)}",
+            )
         return list(values)
 
     def reset(self):
         L = self.levels
-        self.alpha_f = [None] * (L - 1)   # filtered virtual controls ᾱ
+        self.alpha_f = [None] * (L - 1)  # filtered virtual controls ᾱ
         self.e = [0.0] * L
         self.s = 0.0
         self.u = 0.0

@@ -21,12 +21,11 @@ from __future__ import annotations
 
 import math
 
-from .base import Controller
-from .saturation import sat
+from grc_hil.control.base import Controller
+from grc_hil.control.saturation import sat
 
 
-def chi_hat_step(chi_hat: float, z: float, eps: float, gamma: float, delta: float,
-                 dt: float) -> float:
+def chi_hat_step(chi_hat: float, z: float, eps: float, gamma: float, delta: float, dt: float) -> float:
     """Exact solution of eq. 22 over dt for z held constant.
 
     dχ̂/dt = −a χ̂ + b with a = γδ, b = ½εγz²  ⇒  χ̂(t+dt) = χ̂ e^{−a dt} + (b/a)(1 − e^{−a dt}).
@@ -110,6 +109,12 @@ class GRC(Controller):
         return [us[v] for v in self._real]
 
     def diagnostics(self):
-        return {"z": list(self.z), "chi_hat": list(self.chi_hat), "u": list(self.u),
-                "u_sat": list(self.u_sat)}
+        return {
+            "z": list(self.z),
+            "chi_hat": list(self.chi_hat),
+            "u": list(self.u),
+            "u_sat": list(self.u_sat),
+        }
+
+
 CONTROLLER = GRC

@@ -19,18 +19,24 @@ from __future__ import annotations
 
 import math
 
-from .base import Controller
-from .baseline import AuxPI, Param, Structure, check_tuning, clip, params_for
+from grc_hil.control.base import Controller
+from grc_hil.control.baseline import AuxPI, Param, Structure, check_tuning, clip, params_for
 
 PARAMS = {
     "eta": Param(0.5, "estimator step size η ∈ (0, 2]", positive=True, max=2.0),
-    "mu": Param(1.0, "estimator weight μ > 0 on the change of φ̂, command unit²",
-                positive=True),
+    "mu": Param(1.0, "estimator weight μ > 0 on the change of φ̂, command unit²", positive=True),
     "rho": Param(0.5, "control step size ρ ∈ (0, 1]", positive=True, max=1.0),
-    "lam": Param(1.0, "control weight λ > 0 on the command increment, "
-                      "(error-state unit per command unit)²", positive=True),
-    "phi0": Param(1.0, "initial and reset value φ̂(1), error-state unit per command unit "
-                       "per step; its sign is the control direction", allow_inf=False),
+    "lam": Param(
+        1.0,
+        "control weight λ > 0 on the command increment, (error-state unit per command unit)²",
+        positive=True,
+    ),
+    "phi0": Param(
+        1.0,
+        "initial and reset value φ̂(1), error-state unit per command unit "
+        "per step; its sign is the control direction",
+        allow_inf=False,
+    ),
     "eps_r": Param(1e-5, "reset threshold ε_r on |φ̂| and |Δu|", min=0.0),
     "decimation": Param(1, "run the law every N loop periods", kind="int", min=1, max=1000),
 }
@@ -44,7 +50,8 @@ class MFAC(Controller):
         self.params = params_for(spec, PARAMS)
         p = self.p = check_tuning(self.name, self.params, tuning)
         if p["phi0"] == 0.0:
-            from .baseline import TuningError
+            from grc_hil.control.baseline import TuningError
+
             raise TuningError(self.name, "phi0", "must not be 0 (its sign is the direction)")
         self.st = Structure(spec)
         self.lo, self.hi = self.st.lo[self.st.main], self.st.hi[self.st.main]
@@ -56,7 +63,7 @@ class MFAC(Controller):
         p = self.p
         self.phi_hat = p["phi0"]
         self.u = clip(0.0, self.lo, self.hi)
-        self.du = 0.0         # Δu(k−1)
+        self.du = 0.0  # Δu(k−1)
         self.y_prev = None
         self.resets = 0
         self._tick = 0

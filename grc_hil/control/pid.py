@@ -15,24 +15,34 @@ Gains act in profile units: `k` is (command unit) per (error-state unit), e.g. V
 
 from __future__ import annotations
 
-from .base import Controller
-from .baseline import AuxPI, Param, PIDCore, Structure, check_tuning, params_for
+from grc_hil.control.base import Controller
+from grc_hil.control.baseline import AuxPI, Param, PIDCore, Structure, check_tuning, params_for
 
 PARAMS = {
     "k": Param(1.0, "proportional gain K, command unit per error-state unit", positive=True),
-    "ti": Param(1.0, "integral time T_i, s (null or .inf: no integral action)", positive=True,
-                nullable=True, allow_inf=True),
+    "ti": Param(
+        1.0,
+        "integral time T_i, s (null or .inf: no integral action)",
+        positive=True,
+        nullable=True,
+        allow_inf=True,
+    ),
     "td": Param(0.0, "derivative time T_d, s (0: no derivative action)", min=0.0),
-    "n": Param(10.0, "derivative filter: the D part is limited to gain K·N (8–20 typical)",
-               positive=True),
+    "n": Param(10.0, "derivative filter: the D part is limited to gain K·N (8–20 typical)", positive=True),
     "b": Param(1.0, "set-point weight of the P part", min=0.0, max=1.0),
-    "c": Param(0.0, "set-point weight of the D part (0: derivative on the measurement only)",
-               min=0.0, max=1.0),
-    "tt": Param(None, "tracking time T_t of the back-calculation, s "
-                      "(null: √(T_i T_d), or T_i when T_d = 0)", positive=True, nullable=True),
+    "c": Param(
+        0.0, "set-point weight of the D part (0: derivative on the measurement only)", min=0.0, max=1.0
+    ),
+    "tt": Param(
+        None,
+        "tracking time T_t of the back-calculation, s (null: √(T_i T_d), or T_i when T_d = 0)",
+        positive=True,
+        nullable=True,
+    ),
     "anti_windup": Param(True, "back-calculation on (false only to show windup)", kind="bool"),
-    "direction": Param(1, "+1 if a larger command raises the error state, −1 otherwise",
-                       kind="int", min=-1, max=1),
+    "direction": Param(
+        1, "+1 if a larger command raises the error state, −1 otherwise", kind="int", min=-1, max=1
+    ),
 }
 
 
@@ -44,14 +54,16 @@ class PID(Controller):
         self.params = params_for(spec, PARAMS)
         p = self.p = check_tuning(self.name, self.params, tuning)
         if p["direction"] == 0:
-            from .baseline import TuningError
+            from grc_hil.control.baseline import TuningError
+
             raise TuningError(self.name, "direction", "must be +1 or −1")
         st = self.st = Structure(spec)
         self.sign = float(p["direction"])
         # PIDCore works on sign·y so that its positive K always corrects the error
         lo, hi = st.lo[st.main], st.hi[st.main]
-        self.core = PIDCore(p["k"], p["ti"], p["td"], p["n"], p["b"], p["c"], p["tt"],
-                            self.dt, lo, hi, p["anti_windup"])
+        self.core = PIDCore(
+            p["k"], p["ti"], p["td"], p["n"], p["b"], p["c"], p["tt"], self.dt, lo, hi, p["anti_windup"]
+        )
         if self.sign < 0:  # u = −PID(−r, −y): flip the output limits with the signs
             self.core.lo, self.core.hi = -hi, -lo
         self.aux = AuxPI(st, p, self.dt) if st.aux else None
@@ -71,8 +83,12 @@ class PID(Controller):
 
     def diagnostics(self):
         c = self.core
-        return {"integral": c.I * self.sign, "derivative": c.D * self.sign,
-                "u_unclipped": c.v * self.sign, "u": self.u}
+        return {
+            "integral": c.I * self.sign,
+            "derivative": c.D * self.sign,
+            "u_unclipped": c.v * self.sign,
+            "u": self.u,
+        }
 
 
 CONTROLLER = PID

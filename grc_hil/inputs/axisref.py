@@ -2,7 +2,7 @@
 remote reference topic `grc/<node>/<axis>/reference`.
 
 The loop calls `reference(t)` with t the control time since the axis entered RUNNING
-(restarting at 0 on every entry, see grc_hil.loop). Both wrappers here detect that restart
+(restarting at 0 on every entry, see grc_hil.runtime.loop). Both wrappers here detect that restart
 themselves (t going back) and begin again from the measured state, read through
 `StateTap` (the axis' state mapping, wrapped), so a re-entry never makes a reference step.
 
@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import time
 
-from .feed import FeedSample
+from grc_hil.inputs.feed import FeedSample
 
 
 class StateTap:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 # Per-axis status, as the J1939 2-bit status fields define it.
 OK = "ok"
-ERROR = "error"                  # J1939 "10" / position 0x3FE: the device detected a fault
+ERROR = "error"  # J1939 "10" / position 0x3FE: the device detected a fault
 NOT_AVAILABLE = "not_available"  # J1939 "11" / position 0x3FF: the axis is not fitted/reported
 STATUSES = (OK, ERROR, NOT_AVAILABLE)
 
@@ -60,16 +60,15 @@ class JoystickState:
 class InputHealth:
     """Counters a source keeps (monotonic while open)."""
 
-    events: int = 0          # records/messages/events accepted
-    garbage: int = 0         # bytes/records/frames that could not be parsed
-    unknown_types: int = 0   # js_event records with an unknown type
-    out_of_range: int = 0    # values outside the device's range (ignored)
-    errors: int = 0          # device read errors (unplugged, I/O error)
+    events: int = 0  # records/messages/events accepted
+    garbage: int = 0  # bytes/records/frames that could not be parsed
+    unknown_types: int = 0  # js_event records with an unknown type
+    out_of_range: int = 0  # values outside the device's range (ignored)
+    errors: int = 0  # device read errors (unplugged, I/O error)
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in ("events", "garbage", "unknown_types", "out_of_range",
-                                           "errors")}
+        d = {k: getattr(self, k) for k in ("events", "garbage", "unknown_types", "out_of_range", "errors")}
         d.update(self.extra)
         return d
 

@@ -6,7 +6,7 @@
         {kind: js, device: /dev/input/js0}
         {kind: evdev, device: /dev/input/event5}
         {kind: j1939, bus: "socketcan:channel=can0", source_address: 0x13, dbc: path?}
-        {kind: zenoh, ...}          # keys passed to the Zenoh feed (grc_hil.telemetry)
+        {kind: zenoh, ...}          # keys passed to the Zenoh feed (grc_hil.telemetry.zenoh)
         {kind: file, path: sessions/run1.jsonl}
       axis: 1                       # index (js/evdev/file), 0/1 or x/y (j1939), 0 (zenoh)
       invert: true                  # default false
@@ -29,15 +29,30 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import ConfigError
-from .shaping import ShaperParams
+from grc_hil.errors import ConfigError
+from grc_hil.inputs.shaping import ShaperParams
 
 SOURCE_KINDS = ("js", "evdev", "j1939", "zenoh", "file")
-_TOP_KEYS = {"kind", "source", "axis", "invert", "dead_band", "expo", "v_max", "a_max",
-             "deadman_ms", "enable_button", "rearm_at_neutral"}
-_SOURCE_KEYS = {"js": {"kind", "device"}, "evdev": {"kind", "device"},
-                "j1939": {"kind", "bus", "source_address", "dbc"},
-                "file": {"kind", "path"}, "zenoh": None}  # zenoh: passed through
+_TOP_KEYS = {
+    "kind",
+    "source",
+    "axis",
+    "invert",
+    "dead_band",
+    "expo",
+    "v_max",
+    "a_max",
+    "deadman_ms",
+    "enable_button",
+    "rearm_at_neutral",
+}
+_SOURCE_KEYS = {
+    "js": {"kind", "device"},
+    "evdev": {"kind", "device"},
+    "j1939": {"kind", "bus", "source_address", "dbc"},
+    "file": {"kind", "path"},
+    "zenoh": None,
+}  # zenoh: passed through
 
 
 @dataclass(slots=True)
@@ -49,9 +64,15 @@ class JoystickConfig:
     extra: dict = field(default_factory=dict)
 
 
-def parse_joystick_config(cfg, source: str = "config", keypath: str = "reference", *,
-                          v_max: float | None = None, a_max: float | None = None,
-                          source_override: dict | None = None) -> JoystickConfig:
+def parse_joystick_config(
+    cfg,
+    source: str = "config",
+    keypath: str = "reference",
+    *,
+    v_max: float | None = None,
+    a_max: float | None = None,
+    source_override: dict | None = None,
+) -> JoystickConfig:
     """Validate a joystick reference section. `v_max`/`a_max` are defaults from the
     profile; `source_override` replaces the source (e.g. `sim --joystick FILE`)."""
     if not isinstance(cfg, dict):
@@ -60,10 +81,12 @@ def parse_joystick_config(cfg, source: str = "config", keypath: str = "reference
         raise ConfigError(source, f"{keypath}.kind", f"expected 'joystick', got {cfg.get('kind')!r}")
     unknown = set(cfg) - _TOP_KEYS
     if unknown:
-        raise ConfigError(source, f"{keypath}.{sorted(unknown)[0]}",
-                          f"unknown key (known: {', '.join(sorted(_TOP_KEYS))})")
-    src = _source(source_override if source_override is not None else cfg.get("source"),
-                  source, f"{keypath}.source")
+        raise ConfigError(
+            source, f"{keypath}.{sorted(unknown)[0]}", f"unknown key (known: {', '.join(sorted(_TOP_KEYS))})"
+        )
+    src = _source(
+        source_override if source_override is not None else cfg.get("source"), source, f"{keypath}.source"
+    )
     kind = src["kind"]
 
     def kp(k):
@@ -96,30 +119,46 @@ def parse_joystick_config(cfg, source: str = "config", keypath: str = "reference
     if eb is None or (isinstance(eb, str) and eb.lower() == "none"):
         eb = None
     elif not _is_int(eb) or eb < 0:
-        raise ConfigError(source, kp("enable_button"), f"must be a button index >= 0 or \"none\", got {eb!r}")
+        raise ConfigError(source, kp("enable_button"), f'must be a button index >= 0 or "none", got {eb!r}')
     elif kind == "j1939" and eb > 11:
         raise ConfigError(source, kp("enable_button"), "BJM1 has buttons 0..11 (J1939 buttons 1..12)")
     elif kind == "zenoh" and eb != 0:
-        raise ConfigError(source, kp("enable_button"), "the Zenoh feed has one enable flag: 0 or \"none\"")
+        raise ConfigError(source, kp("enable_button"), 'the Zenoh feed has one enable flag: 0 or "none"')
     rearm = cfg.get("rearm_at_neutral", True)
     if not isinstance(rearm, bool):
         raise ConfigError(source, kp("rearm_at_neutral"), f"must be true or false, got {rearm!r}")
-    params = ShaperParams(axis=axis, invert=invert, dead_band=d, expo=e, v_max=vm, a_max=am,
-                          deadman_s=dm / 1000.0, enable_button=eb, rearm_at_neutral=rearm)
+    params = ShaperParams(
+        axis=axis,
+        invert=invert,
+        dead_band=d,
+        expo=e,
+        v_max=vm,
+        a_max=am,
+        deadman_s=dm / 1000.0,
+        enable_button=eb,
+        rearm_at_neutral=rearm,
+    )
     return JoystickConfig(src, params, source, keypath)
 
 
 def _source(src, source: str, keypath: str) -> dict:
     if not isinstance(src, dict):
-        raise ConfigError(source, keypath, "missing or not a mapping (e.g. {kind: js, device: /dev/input/js0})")
+        raise ConfigError(
+            source, keypath, "missing or not a mapping (e.g. {kind: js, device: /dev/input/js0})"
+        )
     kind = src.get("kind")
     if kind not in SOURCE_KINDS:
-        raise ConfigError(source, f"{keypath}.kind", f"must be one of {', '.join(SOURCE_KINDS)}, got {kind!r}")
+        raise ConfigError(
+            source, f"{keypath}.kind", f"must be one of {', '.join(SOURCE_KINDS)}, got {kind!r}"
+        )
     allowed = _SOURCE_KEYS[kind]
     if allowed is not None and set(src) - allowed:
         bad = sorted(set(src) - allowed)[0]
-        raise ConfigError(source, f"{keypath}.{bad}", f"unknown key for a {kind} source "
-                                                     f"(known: {', '.join(sorted(allowed))})")
+        raise ConfigError(
+            source,
+            f"{keypath}.{bad}",
+            f"unknown key for a {kind} source (known: {', '.join(sorted(allowed))})",
+        )
     out = dict(src)
     if kind in ("js", "evdev"):
         if not isinstance(src.get("device"), str) or not src["device"]:
@@ -128,7 +167,7 @@ def _source(src, source: str, keypath: str) -> dict:
         if not isinstance(src.get("path"), (str, os.PathLike)) or not str(src["path"]):
             raise ConfigError(source, f"{keypath}.path", "missing session file path")
     elif kind == "j1939":
-        from .j1939 import parse_bus_spec
+        from grc_hil.inputs.j1939 import parse_bus_spec
 
         parse_bus_spec(src.get("bus"), source, f"{keypath}.bus")
         sa = src.get("source_address")
@@ -143,28 +182,43 @@ def _source(src, source: str, keypath: str) -> dict:
     return out
 
 
-def make_source(src: dict, *, feed_factory=None, base_dir: str | os.PathLike | None = None,
-                origin: str = "config", keypath: str = "reference.source"):
+def make_source(
+    src: dict,
+    *,
+    feed_factory=None,
+    base_dir: str | os.PathLike | None = None,
+    origin: str = "config",
+    keypath: str = "reference.source",
+):
     """Open the source a validated `source` mapping names."""
     kind = src["kind"]
     if kind == "js":
-        from .jsdev import JsDeviceSource
+        from grc_hil.inputs.jsdev import JsDeviceSource
+
         return JsDeviceSource(src["device"])
     if kind == "evdev":
-        from .evdev_source import EvdevSource
+        from grc_hil.inputs.evdev_source import EvdevSource
+
         return EvdevSource(src["device"])
     if kind == "j1939":
-        from .j1939 import J1939JoystickSource
-        return J1939JoystickSource(src["bus"], source_address=src.get("source_address"),
-                                   dbc=_resolve(src.get("dbc"), base_dir))
+        from grc_hil.inputs.j1939 import J1939JoystickSource
+
+        return J1939JoystickSource(
+            src["bus"], source_address=src.get("source_address"), dbc=_resolve(src.get("dbc"), base_dir)
+        )
     if kind == "file":
-        from .session import FileJoystickSource
+        from grc_hil.inputs.session import FileJoystickSource
+
         return FileJoystickSource(_resolve(src["path"], base_dir))
     if kind == "zenoh":
-        from .feed import FeedSource
+        from grc_hil.inputs.feed import FeedSource
+
         if feed_factory is None:
-            raise ConfigError(origin, keypath, "a zenoh reference needs the telemetry session "
-                                               "(available in `grc-hil run`, not here)")
+            raise ConfigError(
+                origin,
+                keypath,
+                "a zenoh reference needs the telemetry session (available in `grc-hil run`, not here)",
+            )
         return FeedSource(feed_factory({k: v for k, v in src.items() if k != "kind"}))
     raise ConfigError(origin, f"{keypath}.kind", f"unknown source kind {kind!r}")
 

@@ -8,18 +8,20 @@ for both sources. Axis values are normalised with the device's absinfo range to 
 
 from __future__ import annotations
 
-from ..errors import InputError
-from .base import InputHealth, JoystickSource, JoystickState
+from grc_hil.errors import InputError
+from grc_hil.inputs.base import InputHealth, JoystickSource, JoystickState
 
 BTN_MISC = 0x100
 
 
 def _import_evdev():
     try:
-        import evdev  # noqa: PLC0415 - optional dependency
+        import evdev
     except ImportError:
-        raise InputError("the evdev joystick source needs python-evdev: "
-                         "pip install 'grc-hil[evdev]' (or use kind: js with /dev/input/jsN)") from None
+        raise InputError(
+            "the evdev joystick source needs python-evdev: "
+            "pip install 'grc-hil[evdev]' (or use kind: js with /dev/input/jsN)"
+        ) from None
     return evdev
 
 

@@ -19,7 +19,7 @@ import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from .base import OK, STATUSES, InputHealth, JoystickSource, JoystickState
+from grc_hil.inputs.base import OK, STATUSES, InputHealth, JoystickSource, JoystickState
 
 
 @dataclass(slots=True, frozen=True)

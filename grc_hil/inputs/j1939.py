@@ -13,12 +13,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import ConfigError, InputError
-from .base import ERROR, NOT_AVAILABLE, OK, InputHealth, JoystickSource, JoystickState
+from grc_hil.data import data_dir
+from grc_hil.errors import ConfigError, InputError
+from grc_hil.inputs.base import ERROR, NOT_AVAILABLE, OK, InputHealth, JoystickSource, JoystickState
 
 PGN_BJM1 = 0xFDD6
-DEFAULT_DBC = Path(__file__).resolve().parents[2] / "drivers" / "j1939_joystick.dbc"
-POS_FULL = 1000      # raw counts at 100 % travel
+DEFAULT_DBC = Path(data_dir("drivers")) / "j1939_joystick.dbc"
+POS_FULL = 1000  # raw counts at 100 % travel
 POS_ERROR = 0x3FE
 POS_NA = 0x3FF
 ST_OFF, ST_ON, ST_ERROR, ST_NA = 0, 1, 2, 3
@@ -75,16 +76,21 @@ class Bjm1Codec:
         raw = self.message.decode(bytes(data[:8]), decode_choices=False, scaling=False)
         axes, status, oor = [], [], 0
         for prefix, neg_name, pos_name in _AXES:
-            v, st, bad = _axis(raw[f"{prefix}_Axis_Neutral_Pos_Status"], raw[neg_name],
-                               raw[pos_name], raw[f"{prefix}_Axis_Position"])
+            v, st, bad = _axis(
+                raw[f"{prefix}_Axis_Neutral_Pos_Status"],
+                raw[neg_name],
+                raw[pos_name],
+                raw[f"{prefix}_Axis_Position"],
+            )
             axes.append(v)
             status.append(st)
             oor += bad
         buttons = tuple(_button(raw[f"Button_{i}_Pressed_Status"]) for i in range(1, N_BUTTONS + 1))
         return Bjm1((axes[0], axes[1]), (status[0], status[1]), buttons, oor)
 
-    def encode(self, x: float = 0.0, y: float = 0.0, buttons: tuple | list = (),
-               *, raw: dict | None = None) -> bytes:
+    def encode(
+        self, x: float = 0.0, y: float = 0.0, buttons: tuple | list = (), *, raw: dict | None = None
+    ) -> bytes:
         """Values → payload (for simulators and tests). Axes -1..1 (direction bits set from
         the sign); buttons True/False/None (None = not available); `raw` overrides any
         signal with a raw value (e.g. {"X_Axis_Position": 0x3FE})."""
@@ -117,7 +123,7 @@ def _axis(neutral: int, neg: int, pos: int, position: int) -> tuple[float, str, 
         return 0.0, ERROR, 1
     p = position / POS_FULL
     if neg == ST_ON and pos == ST_ON:
-        return 0.0, ERROR, 0          # both sides at once: the device is inconsistent
+        return 0.0, ERROR, 0  # both sides at once: the device is inconsistent
     if neutral == ST_ON and (neg == ST_ON or pos == ST_ON):
         return 0.0, ERROR, 0
     if neg == ST_ON:
@@ -125,8 +131,8 @@ def _axis(neutral: int, neg: int, pos: int, position: int) -> tuple[float, str, 
     if pos == ST_ON:
         return p, OK, 0
     if neutral == ST_ON or position == 0:
-        return 0.0, OK, 0             # neutral wins: a small reported travel stays zero
-    return 0.0, ERROR, 0              # deflected but no side given: direction unknown
+        return 0.0, OK, 0  # neutral wins: a small reported travel stays zero
+    return 0.0, ERROR, 0  # deflected but no side given: direction unknown
 
 
 def _button(code: int) -> bool | None:
@@ -134,7 +140,7 @@ def _button(code: int) -> bool | None:
 
 
 def parse_bus_spec(spec, source: str = "config", keypath: str = "bus") -> dict:
-    """"virtual:channel=joy,bitrate=250000" or {"interface": ..., ...} → can.Bus kwargs."""
+    """ "virtual:channel=joy,bitrate=250000" or {"interface": ..., ...} → can.Bus kwargs."""
     if isinstance(spec, dict):
         kw = dict(spec)
     elif isinstance(spec, str) and spec:
@@ -170,8 +176,7 @@ class J1939JoystickSource(JoystickSource):
 
     name = "j1939"
 
-    def __init__(self, bus=None, *, source_address: int | None = None, dbc=None,
-                 max_frames: int = 256):
+    def __init__(self, bus=None, *, source_address: int | None = None, dbc=None, max_frames: int = 256):
         import can
 
         self.codec = Bjm1Codec(dbc)
@@ -181,8 +186,7 @@ class J1939JoystickSource(JoystickSource):
         self.max_frames = max_frames
         self._own = not isinstance(bus, can.BusABC)
         mask = 0x03FFFF00 if source_address is None else 0x03FFFFFF
-        filt = [{"can_id": can_id(PGN_BJM1, source_address or 0, 0), "can_mask": mask,
-                 "extended": True}]
+        filt = [{"can_id": can_id(PGN_BJM1, source_address or 0, 0), "can_mask": mask, "extended": True}]
         if self._own:
             kw = parse_bus_spec(bus)
             # Only kernel filters (SocketCAN) are safe here: python-can's software filter
@@ -238,5 +242,4 @@ class J1939JoystickSource(JoystickSource):
             self.bus.shutdown()
 
 
-__all__ = ["Bjm1", "Bjm1Codec", "J1939JoystickSource", "PGN_BJM1", "can_id", "pgn_of",
-           "parse_bus_spec", "OK"]
+__all__ = ["OK", "PGN_BJM1", "Bjm1", "Bjm1Codec", "J1939JoystickSource", "can_id", "parse_bus_spec", "pgn_of"]

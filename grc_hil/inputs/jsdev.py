@@ -17,8 +17,8 @@ import os
 import struct
 from dataclasses import dataclass
 
-from ..errors import InputError
-from .base import InputHealth, JoystickSource, JoystickState
+from grc_hil.errors import InputError
+from grc_hil.inputs.base import InputHealth, JoystickSource, JoystickState
 
 JS_EVENT_BUTTON = 0x01
 JS_EVENT_AXIS = 0x02
@@ -26,7 +26,7 @@ JS_EVENT_INIT = 0x80
 JS_EVENT = struct.Struct("<IhBB")
 RECORD = JS_EVENT.size  # 8
 AXIS_FULL_SCALE = 32767.0
-MAX_AXES = 64      # ABS_CNT in the kernel: no joystick has more
+MAX_AXES = 64  # ABS_CNT in the kernel: no joystick has more
 MAX_BUTTONS = 256  # the record's number field is one byte
 
 
@@ -130,8 +130,9 @@ class JsDeviceSource(JoystickSource):
 
     name = "js"
 
-    def __init__(self, device: str | None = None, *, fd: int | None = None,
-                 reopen_s: float = 0.5, max_reads: int = 64):
+    def __init__(
+        self, device: str | None = None, *, fd: int | None = None, reopen_s: float = 0.5, max_reads: int = 64
+    ):
         if (device is None) == (fd is None):
             raise ValueError("give exactly one of device or fd")
         self.device = device
@@ -150,8 +151,9 @@ class JsDeviceSource(JoystickSource):
             try:
                 self._fd = os.open(device, os.O_RDONLY | os.O_NONBLOCK)
             except OSError as exc:
-                raise InputError(f"{device}: cannot open joystick device: {exc.strerror}"
-                                 f"{_permission_hint(exc)}") from None
+                raise InputError(
+                    f"{device}: cannot open joystick device: {exc.strerror}{_permission_hint(exc)}"
+                ) from None
 
     def poll(self, now: float) -> JoystickState | None:
         if self._fd is None:

@@ -7,9 +7,9 @@ shaper to t. Call it once per control cycle with the loop's clock (or simulated 
 
 from __future__ import annotations
 
-from .base import JoystickSource
-from .config import JoystickConfig, make_source, parse_joystick_config
-from .shaping import Shaper, ShaperParams
+from grc_hil.inputs.base import JoystickSource
+from grc_hil.inputs.config import JoystickConfig, make_source, parse_joystick_config
+from grc_hil.inputs.shaping import Shaper, ShaperParams
 
 
 class JoystickReference:
@@ -58,20 +58,34 @@ class JoystickReference:
         self.close()
 
 
-def build_joystick_reference(cfg: dict | JoystickConfig, source: str = "config",
-                             keypath: str = "reference", *, v_max: float | None = None,
-                             a_max: float | None = None, source_override: dict | None = None,
-                             feed_factory=None, base_dir=None, x0: float = 0.0) -> JoystickReference:
+def build_joystick_reference(
+    cfg: dict | JoystickConfig,
+    source: str = "config",
+    keypath: str = "reference",
+    *,
+    v_max: float | None = None,
+    a_max: float | None = None,
+    source_override: dict | None = None,
+    feed_factory=None,
+    base_dir=None,
+    x0: float = 0.0,
+) -> JoystickReference:
     """Validate `cfg` (a `reference: {kind: joystick}` mapping) and open its source.
 
     `v_max`/`a_max`: defaults from the profile's limits; `source_override`: e.g.
     {"kind": "file", "path": FILE} for `sim --joystick FILE`; `feed_factory(keys)`: builds
-    the Zenoh feed (grc_hil.telemetry) for `source: {kind: zenoh}`; `base_dir`: relative
+    the Zenoh feed (grc_hil.telemetry.zenoh) for `source: {kind: zenoh}`; `base_dir`: relative
     file paths resolve against it (the profile's folder)."""
-    jc = cfg if isinstance(cfg, JoystickConfig) else parse_joystick_config(
-        cfg, source, keypath, v_max=v_max, a_max=a_max, source_override=source_override)
-    src = make_source(jc.source, feed_factory=feed_factory, base_dir=base_dir, origin=source,
-                      keypath=f"{keypath}.source")
+    jc = (
+        cfg
+        if isinstance(cfg, JoystickConfig)
+        else parse_joystick_config(
+            cfg, source, keypath, v_max=v_max, a_max=a_max, source_override=source_override
+        )
+    )
+    src = make_source(
+        jc.source, feed_factory=feed_factory, base_dir=base_dir, origin=source, keypath=f"{keypath}.source"
+    )
     return JoystickReference(src, jc.params, x0)
 
 
@@ -90,7 +104,7 @@ def session_reference(path, profile, *, x0: float = 0.0, **overrides) -> Joystic
     [lo, hi]) when the joystick mapping does not give them."""
     import os
 
-    from ..errors import ConfigError
+    from grc_hil.errors import ConfigError
 
     section = dict(getattr(profile, "reference_section", None) or {})
     src_name = getattr(profile, "source", "profile")
@@ -107,7 +121,7 @@ def session_reference(path, profile, *, x0: float = 0.0, **overrides) -> Joystic
         jcfg = dict(jcfg)
     if keypath == "reference.joystick":
         # the recording's own wiring (header "mapping") where the profile says nothing
-        from .session import load_session
+        from grc_hil.inputs.session import load_session
 
         mapping = load_session(path).header.get("mapping") or {}
         for k, v in mapping.items():
@@ -120,9 +134,15 @@ def session_reference(path, profile, *, x0: float = 0.0, **overrides) -> Joystic
         v_max = _limit(limits, ("v_max", "velocity"))
         a_max = _limit(limits, ("a_max", "acceleration"))
     # the --joystick path is relative to the working directory, like any argument
-    return build_joystick_reference(jcfg, src_name, keypath, v_max=v_max, a_max=a_max,
-                                    source_override={"kind": "file", "path": os.fspath(path)},
-                                    x0=x0)
+    return build_joystick_reference(
+        jcfg,
+        src_name,
+        keypath,
+        v_max=v_max,
+        a_max=a_max,
+        source_override={"kind": "file", "path": os.fspath(path)},
+        x0=x0,
+    )
 
 
 def _limit(limits: dict, names) -> float | None:

@@ -30,10 +30,17 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import ConfigError
-from .base import OK, STATUSES, InputHealth, JoystickSource, JoystickState
-from .jsdev import (AXIS_FULL_SCALE, JS_EVENT, JS_EVENT_AXIS, JS_EVENT_BUTTON, JS_EVENT_INIT,
-                    MAX_AXES, RECORD)
+from grc_hil.errors import ConfigError
+from grc_hil.inputs.base import OK, STATUSES, InputHealth, JoystickSource, JoystickState
+from grc_hil.inputs.jsdev import (
+    AXIS_FULL_SCALE,
+    JS_EVENT,
+    JS_EVENT_AXIS,
+    JS_EVENT_BUTTON,
+    JS_EVENT_INIT,
+    MAX_AXES,
+    RECORD,
+)
 
 SCHEMA = "grc_hil.joystick_session/1"
 _HEADER_KEYS = {"schema", "axes", "buttons", "rate_hz", "device", "note", "recorded", "seed", "mapping"}
@@ -55,7 +62,7 @@ class Snapshot:
 @dataclass(slots=True)
 class Session:
     path: str
-    format: str                      # "jsonl" or "js_event"
+    format: str  # "jsonl" or "js_event"
     n_axes: int
     n_buttons: int
     events: list[Snapshot]
@@ -108,15 +115,19 @@ def _load_jsonl(p: str, data: bytes) -> Session:
         if header is None:
             header = obj
             if obj.get("schema") != SCHEMA:
-                raise ConfigError(p, where, f"the header needs \"schema\": \"{SCHEMA}\", "
-                                            f"got {obj.get('schema')!r}")
+                raise ConfigError(
+                    p, where, f'the header needs "schema": "{SCHEMA}", got {obj.get("schema")!r}'
+                )
             unknown = set(obj) - _HEADER_KEYS
             if unknown:
                 raise ConfigError(p, where, f"unknown header key(s): {', '.join(sorted(unknown))}")
             mp = obj.get("mapping")
             if mp is not None and (not isinstance(mp, dict) or set(mp) - _MAPPING_KEYS):
-                raise ConfigError(p, f"{where}.mapping", f"expected a mapping with keys from "
-                                                         f"{', '.join(sorted(_MAPPING_KEYS))}, got {mp!r}")
+                raise ConfigError(
+                    p,
+                    f"{where}.mapping",
+                    f"expected a mapping with keys from {', '.join(sorted(_MAPPING_KEYS))}, got {mp!r}",
+                )
             n_axes = _count(p, where, obj, "axes", MAX_AXES)
             n_buttons = _count(p, where, obj, "buttons", 256)
             if "rate_hz" in obj and not (_is_num(obj["rate_hz"]) and obj["rate_hz"] > 0):
@@ -135,7 +146,7 @@ def _load_jsonl(p: str, data: bytes) -> Session:
         if not isinstance(lost, bool):
             raise ConfigError(p, where, "lost must be true or false")
         if lost and not events:
-            raise ConfigError(p, where, "a session cannot start with \"lost\"")
+            raise ConfigError(p, where, 'a session cannot start with "lost"')
         if lost and set(obj) == {"t", "lost"}:
             prev = events[-1]
             events.append(Snapshot(float(t), prev.axes, prev.buttons, prev.status, True))
@@ -156,10 +167,14 @@ def _load_jsonl(p: str, data: bytes) -> Session:
         if isinstance(status, str):
             status = [status] * n_axes
         if not isinstance(status, list) or len(status) != n_axes or any(s not in STATUSES for s in status):
-            raise ConfigError(p, where, f"status must be one of {', '.join(STATUSES)} "
-                                        f"or a list of {n_axes} of them")
-        events.append(Snapshot(float(t), tuple(float(a) for a in axes),
-                               tuple(bool(b) for b in buttons), tuple(status), lost))
+            raise ConfigError(
+                p, where, f"status must be one of {', '.join(STATUSES)} or a list of {n_axes} of them"
+            )
+        events.append(
+            Snapshot(
+                float(t), tuple(float(a) for a in axes), tuple(bool(b) for b in buttons), tuple(status), lost
+            )
+        )
     if header is None:
         raise ConfigError(p, "line 1", "no header line")
     if not events:
@@ -181,9 +196,13 @@ def _is_num(v) -> bool:
 def _load_raw(p: str, data: bytes) -> Session:
     if len(data) % RECORD:
         n = len(data) // RECORD + 1
-        raise ConfigError(p, f"record {n}", f"incomplete js_event record: {len(data) % RECORD} of "
-                                            f"{RECORD} bytes (file length {len(data)} is not a "
-                                            f"multiple of {RECORD}; not a JSON lines session either)")
+        raise ConfigError(
+            p,
+            f"record {n}",
+            f"incomplete js_event record: {len(data) % RECORD} of "
+            f"{RECORD} bytes (file length {len(data)} is not a "
+            f"multiple of {RECORD}; not a JSON lines session either)",
+        )
     axes: list[float] = []
     buttons: list[bool] = []
     events: list[Snapshot] = []
@@ -205,8 +224,7 @@ def _load_raw(p: str, data: bytes) -> Session:
                 buttons.extend([False] * (number + 1 - len(buttons)))
             buttons[number] = bool(value)
         else:
-            raise ConfigError(p, where, f"unknown js_event type 0x{type_:02x} (not a js_event "
-                                        f"record file?)")
+            raise ConfigError(p, where, f"unknown js_event type 0x{type_:02x} (not a js_event record file?)")
         if t0 is None:
             t0 = prev = time_ms
         d = (time_ms - prev) & 0xFFFFFFFF
@@ -217,8 +235,10 @@ def _load_raw(p: str, data: bytes) -> Session:
         events.append(Snapshot(elapsed / 1000.0, tuple(axes), tuple(buttons)))
     n_a, n_b = len(axes), len(buttons)
     # pad early snapshots (before the init events named every axis) to full width
-    events = [Snapshot(e.t, e.axes + (0.0,) * (n_a - len(e.axes)),
-                       e.buttons + (False,) * (n_b - len(e.buttons))) for e in events]
+    events = [
+        Snapshot(e.t, e.axes + (0.0,) * (n_a - len(e.axes)), e.buttons + (False,) * (n_b - len(e.buttons)))
+        for e in events
+    ]
     return Session(p, "js_event", n_a, n_b, events, {"format": "js_event"})
 
 
@@ -251,7 +271,7 @@ class FileJoystickSource(JoystickSource):
             self.health.events += max(0, i - self._index)
             self._index = i
         ev = self.session.events[i]
-        if ev.lost or i == len(self._times) - 1 and s > ev.t:
+        if ev.lost or (i == len(self._times) - 1 and s > ev.t):
             stamp = self.t0 + ev.t
         else:
             stamp = now
@@ -265,8 +285,11 @@ def header(n_axes: int, n_buttons: int, **extra) -> dict:
 
 
 def snapshot_line(t: float, axes, buttons, status=None, lost: bool = False) -> str:
-    obj = {"t": round(t, 6), "axes": [round(float(a), 5) for a in axes],
-           "buttons": [1 if b else 0 for b in buttons]}
+    obj = {
+        "t": round(t, 6),
+        "axes": [round(float(a), 5) for a in axes],
+        "buttons": [1 if b else 0 for b in buttons],
+    }
     if status and any(s != OK for s in status):
         obj["status"] = list(status) if len(set(status)) > 1 else status[0]
     if lost:

@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .base import JoystickState
+from grc_hil.inputs.base import JoystickState
 
 # deadman reasons (diagnostics / events)
 NO_INPUT = "no_input"
@@ -153,6 +153,13 @@ class Shaper:
         return (self.x, self.v, self.a)
 
     def diagnostics(self) -> dict:
-        return {"x_d": self.x, "xd_dot": self.v, "xd_ddot": self.a, "target": self.target,
-                "raw": self.raw, "armed": self.armed, "deadman": self.reason,
-                "deadman_trips": {k: v for k, v in self.trips.items() if v}}
+        return {
+            "x_d": self.x,
+            "xd_dot": self.v,
+            "xd_ddot": self.a,
+            "target": self.target,
+            "raw": self.raw,
+            "armed": self.armed,
+            "deadman": self.reason,
+            "deadman_trips": {k: v for k, v in self.trips.items() if v},
+        }

@@ -6,6 +6,7 @@ object with the percentiles in microseconds.  Run it where vcan0 exists:
 
     tools/vcan-rig -- python tools/vcan_rig/roundtrip.py --count 2000
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,13 +41,15 @@ def main() -> int:
     ap.add_argument("--count", type=int, default=2000)
     ap.add_argument("--warmup", type=int, default=50)
     a = ap.parse_args()
-    child = subprocess.Popen([sys.executable, "-c", ECHO, a.channel], stdout=subprocess.PIPE,
-                             text=True)
+    child = subprocess.Popen([sys.executable, "-c", ECHO, a.channel], stdout=subprocess.PIPE, text=True)
     rtts = []
     lost = 0
     try:
-        with can.Bus(interface="socketcan", channel=a.channel,
-                     can_filters=[{"can_id": 0x101, "can_mask": 0x7FF, "extended": False}]) as bus:
+        with can.Bus(
+            interface="socketcan",
+            channel=a.channel,
+            can_filters=[{"can_id": 0x101, "can_mask": 0x7FF, "extended": False}],
+        ) as bus:
             if child.stdout.readline().strip() != "ready":
                 print("echo process failed to start", file=sys.stderr)
                 return 1
@@ -68,13 +71,19 @@ def main() -> int:
             child.kill()
             child.wait()
     rtts.sort()
-    print(json.dumps({
-        "channel": a.channel,
-        "count": len(rtts),
-        "lost": lost,
-        "rtt_us": {k: round(percentile(rtts, q), 1) for k, q in
-                   (("p50", 0.5), ("p90", 0.9), ("p99", 0.99))} | {"max": round(rtts[-1], 1)},
-    }))
+    print(
+        json.dumps(
+            {
+                "channel": a.channel,
+                "count": len(rtts),
+                "lost": lost,
+                "rtt_us": {
+                    k: round(percentile(rtts, q), 1) for k, q in (("p50", 0.5), ("p90", 0.9), ("p99", 0.99))
+                }
+                | {"max": round(rtts[-1], 1)},
+            }
+        )
+    )
     return 0 if rtts and lost == 0 else 1
 
 

@@ -1,0 +1,257 @@
+"""The daemon's config (`grc-hil run CONFIG`), validated with the same clear-error
+standard as profiles: one line naming the file, the key path and what is wrong.
+
+    node: rig1
+    loop: {rate_hz, spin_s, overrun: skip|catch_up, catch_up_max, stats_window,
+           status_interval_s, reset_wait_s}
+    realtime: {policy: other|fifo|rr, priority, cpus, mlockall, gc: auto|freeze|idle,
+               switch_interval_s (default in `run`: 0.0005, sys.setswitchinterval), timer_slack_ns,
+               required}
+    axes:
+      - {name, profile, bus, controller: grc, group, autostart, safety: {error_burst,
+         error_window, lost_streak},
+         reference: {kind: joystick, source: {...}, axis, invert, dead_band, expo, v_max,
+                     a_max, deadman_ms, enable_button, rearm_at_neutral}}   # optional
+    telemetry: {zenoh: {config: FILE} | {mode, listen, connect},          # optional
+                foxglove: {enabled, host, port}}                          # optional
+    logging: {mcap: FILE or DIR, rotate_mb, rotate_s, fsync: chunk|interval|none}  # optional
+
+`axes[i].reference` (a joystick, grc_hil.inputs.config) replaces the profile's reference;
+without it, a profile whose `reference.remote.enabled` is true is driven from
+`grc/<node>/<axis>/reference` (grc_hil.telemetry.zenoh.RemoteReference); both need
+`telemetry.zenoh` when they use Zenoh. systemd/grc-hil.yaml documents every key.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+from grc_hil.config.profile import Profile, load_profile, read_yaml
+from grc_hil.control import CONTROLLER_NAMES
+from grc_hil.errors import ConfigError
+
+
+@dataclass
+class AxisConfig:
+    name: str
+    profile: Profile
+    bus: str
+    controller: str = "grc"
+    group: str | None = None
+    autostart: bool = True
+    safety: dict = field(default_factory=dict)
+    reference: object = None  # JoystickConfig from axes[i].reference, or None
+    remote: object = None  # RemoteReferenceConfig of the profile (enabled), or None
+    keypath: str = ""  # axes[i], for messages
+
+
+@dataclass
+class DaemonConfig:
+    source: str
+    text: str
+    node: str
+    loop: dict
+    realtime: dict
+    axes: list[AxisConfig]
+    telemetry: dict | None
+    logging: dict | None
+
+
+_TOP = {"node", "loop", "realtime", "axes", "telemetry", "logging"}
+_AXIS = {"name", "profile", "bus", "controller", "group", "autostart", "safety", "reference"}
+_TELEMETRY = {"zenoh", "foxglove"}
+_FOXGLOVE = {"enabled", "host", "port"}
+_SAFETY = {"error_burst", "error_window", "lost_streak"}
+_LOGGING = {"mcap", "rotate_mb", "rotate_s", "fsync", "chunk_kb"}
+
+
+def load_config(path: str) -> DaemonConfig:
+    text, raw = read_yaml(path)
+    if not isinstance(raw, dict):
+        raise ConfigError(path, "", "expected a mapping at the top")
+    for k in raw:
+        if k not in _TOP:
+            raise ConfigError(path, str(k), f"unknown key; expected one of {sorted(_TOP)}")
+    for k in ("node", "axes"):
+        if k not in raw:
+            raise ConfigError(path, k, "missing required key")
+    node = raw["node"]
+    if not isinstance(node, str) or not node or any(c in node for c in "/*?$# "):
+        raise ConfigError(path, "node", f"expected a plain name (no / * ? $ # or spaces), got {node!r}")
+    axes_raw = raw["axes"]
+    if not isinstance(axes_raw, list) or not axes_raw:
+        raise ConfigError(path, "axes", "expected a non-empty list of axes")
+    base = os.path.dirname(os.path.abspath(path))
+    axes, names = [], set()
+    for i, a in enumerate(axes_raw):
+        p = f"axes[{i}]"
+        if not isinstance(a, dict):
+            raise ConfigError(path, p, "expected a mapping")
+        for k in a:
+            if k not in _AXIS:
+                raise ConfigError(path, f"{p}.{k}", f"unknown key; expected one of {sorted(_AXIS)}")
+        for k in ("name", "profile", "bus"):
+            if k not in a:
+                raise ConfigError(path, f"{p}.{k}", "missing required key")
+            if not isinstance(a[k], str) or not a[k]:
+                raise ConfigError(path, f"{p}.{k}", f"expected a non-empty string, got {a[k]!r}")
+        if a["name"] in names:
+            raise ConfigError(path, f"{p}.name", f"axis name {a['name']!r} used twice")
+        names.add(a["name"])
+        ctrl = a.get("controller", "grc")
+        if ctrl not in CONTROLLER_NAMES:
+            raise ConfigError(
+                path,
+                f"{p}.controller",
+                f"unknown controller {ctrl!r}; expected one of {list(CONTROLLER_NAMES)}",
+            )
+        prof_path = a["profile"]
+        cand = os.path.join(base, prof_path)
+        prof = load_profile(cand if os.path.exists(cand) else prof_path)
+        safety = a.get("safety", {}) or {}
+        if not isinstance(safety, dict):
+            raise ConfigError(path, f"{p}.safety", "expected a mapping")
+        for k, v in safety.items():
+            if k not in _SAFETY:
+                raise ConfigError(path, f"{p}.safety.{k}", f"unknown key; expected one of {sorted(_SAFETY)}")
+            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if k == "error_burst" else 1):
+                raise ConfigError(path, f"{p}.safety.{k}", f"expected a positive integer, got {v!r}")
+        auto = a.get("autostart", True)
+        if not isinstance(auto, bool):
+            raise ConfigError(path, f"{p}.autostart", f"expected true or false, got {auto!r}")
+        grp = a.get("group")
+        if grp is not None and not isinstance(grp, str):
+            raise ConfigError(path, f"{p}.group", f"expected a name, got {grp!r}")
+        axes.append(AxisConfig(a["name"], prof, a["bus"], ctrl, grp, auto, safety, keypath=p))
+        axes[-1].reference, axes[-1].remote = _axis_reference(a.get("reference"), prof, path, p)
+    for key in ("loop", "realtime", "telemetry", "logging"):
+        v = raw.get(key)
+        if v is not None and not isinstance(v, dict):
+            raise ConfigError(path, key, "expected a mapping")
+    tel = raw.get("telemetry") or {}
+    for k in tel:
+        if k not in _TELEMETRY:
+            raise ConfigError(path, f"telemetry.{k}", f"unknown key; expected one of {sorted(_TELEMETRY)}")
+    _check_foxglove(tel.get("foxglove"), path)
+    if tel.get("zenoh") is None:
+        for ax in axes:
+            if ax.reference is not None and ax.reference.source["kind"] == "zenoh":
+                raise ConfigError(
+                    path,
+                    f"{ax.keypath}.reference.source",
+                    "a zenoh reference source needs telemetry.zenoh (the session "
+                    "that subscribes to grc/<node>/<axis>/reference)",
+                )
+            if ax.remote is not None:
+                raise ConfigError(
+                    path,
+                    f"{ax.keypath}.profile",
+                    f"profile {ax.profile.name!r} enables reference.remote, which "
+                    "needs telemetry.zenoh in this config",
+                )
+    logging_ = raw.get("logging")
+    if logging_:
+        for k in logging_:
+            if k not in _LOGGING:
+                raise ConfigError(path, f"logging.{k}", f"unknown key; expected one of {sorted(_LOGGING)}")
+    return DaemonConfig(
+        path,
+        text,
+        node,
+        dict(raw.get("loop") or {}),
+        dict(raw.get("realtime") or {}),
+        axes,
+        raw.get("telemetry"),
+        logging_,
+    )
+
+
+def _axis_reference(ref, prof, path: str, p: str):
+    """(JoystickConfig or None, RemoteReferenceConfig or None) of one axis.
+
+    `axes[i].reference` (a joystick) replaces the profile's reference, its remote input
+    included; otherwise the profile's `reference.remote`, when enabled, drives the axis."""
+    from grc_hil.inputs.config import parse_joystick_config
+    from grc_hil.inputs.reference import _limit
+    from grc_hil.telemetry.zenoh import RemoteReferenceConfig
+
+    section = dict(prof.reference_section or {})
+    if ref is not None:
+        if not isinstance(ref, dict):
+            raise ConfigError(
+                path,
+                f"{p}.reference",
+                "expected a mapping, e.g. {kind: joystick, source: {kind: js, device: /dev/input/js0}}",
+            )
+        if ref.get("kind") != "joystick":
+            raise ConfigError(
+                path,
+                f"{p}.reference.kind",
+                f"expected 'joystick' (trajectories belong in the profile), got {ref.get('kind')!r}",
+            )
+        if section.get("error_state", "x1") != "x2":
+            raise ConfigError(
+                path,
+                f"{p}.reference",
+                f"a joystick gives a velocity reference, but profile "
+                f"{prof.name!r} tracks error_state x1 (position)",
+            )
+        limits = section.get("limits") if isinstance(section.get("limits"), dict) else {}
+        jc = parse_joystick_config(
+            ref,
+            path,
+            f"{p}.reference",
+            v_max=_limit(limits, ("v_max", "velocity")),
+            a_max=_limit(limits, ("a_max", "acceleration")),
+        )
+        if jc.source["kind"] == "zenoh":
+            for k in set(jc.source) - {"kind", "max_msgs_per_s"}:
+                raise ConfigError(
+                    path,
+                    f"{p}.reference.source.{k}",
+                    "unknown key for a zenoh source (known: kind, max_msgs_per_s; the "
+                    "deadman is reference.deadman_ms)",
+                )
+            RemoteReferenceConfig.from_dict(
+                {
+                    "enabled": True,
+                    "min": -1.0,
+                    "max": 1.0,
+                    **(
+                        {"max_msgs_per_s": jc.source["max_msgs_per_s"]}
+                        if "max_msgs_per_s" in jc.source
+                        else {}
+                    ),
+                },
+                path,
+                f"{p}.reference.source",
+            )
+        jc.extra["base_dir"] = os.path.dirname(os.path.abspath(path))
+        return jc, None
+    remote = RemoteReferenceConfig.from_dict(section.get("remote"), prof.source, "reference.remote")
+    return None, (remote if remote.enabled else None)
+
+
+def _check_foxglove(fg, path: str) -> None:
+    if fg is None:
+        return
+    if not isinstance(fg, dict):
+        raise ConfigError(path, "telemetry.foxglove", "expected a mapping {enabled, host, port}")
+    for k in fg:
+        if k not in _FOXGLOVE:
+            raise ConfigError(
+                path, f"telemetry.foxglove.{k}", f"unknown key; expected one of {sorted(_FOXGLOVE)}"
+            )
+    if not isinstance(fg.get("enabled", False), bool):
+        raise ConfigError(
+            path, "telemetry.foxglove.enabled", f"expected true or false, got {fg['enabled']!r}"
+        )
+    host = fg.get("host", "127.0.0.1")
+    if not isinstance(host, str) or not host:
+        raise ConfigError(path, "telemetry.foxglove.host", f"expected an address, got {host!r}")
+    port = fg.get("port", 8765)
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise ConfigError(
+            path, "telemetry.foxglove.port", f"expected a TCP port 0..65535 (0: any free), got {port!r}"
+        )

@@ -1,0 +1,354 @@
+"""Actuator profiles: Table 1 of the paper as data, loaded and validated with clear errors.
+
+A profile YAML has a model-free part, which becomes a frozen `ControlSpec` (states with
+units and scaling, the signal feeding each state, limits and gains per subsystem, loop
+rate, safe command), and a separate `plant:` section that only the emulator reads.
+Controllers are built from a ControlSpec alone (see grc_hil/control/__init__.py), so
+they cannot reach the plant parameters: the object they get has no path to them.
+
+State units: x_j = scale_j · (signal − offset_j). Gains act in these units: for
+u_0 = −½(k_0 + ε_0 χ̂_0) z_1, k_0 is (unit of x_2) per (unit of x_1), and so on down
+the chain; the real inputs are in the command's physical unit (V).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import yaml
+
+from grc_hil.control.spec import KINDS, ControlLaw, ControlSpec, SignalMap, StateSpec
+from grc_hil.data import data_dir
+from grc_hil.errors import ConfigError
+from grc_hil.inputs.trajectory import Reference, build_reference
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    unit: str
+    max_age_s: float
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    description: str
+    source: str
+    control: ControlSpec
+    signals: MappingProxyType
+    reference: Reference
+    reference_section: MappingProxyType
+    tuning: MappingProxyType  # controller name → its tuning (baselines)
+    bus: Any
+    plant: MappingProxyType = field(repr=False)  # emulator only
+    text: str = field(default="", repr=False)
+
+
+# --- validation helpers -----------------------------------------------------------------
+
+
+class _V:
+    def __init__(self, source: str):
+        self.source = source
+
+    def err(self, path, msg):
+        raise ConfigError(self.source, path, msg)
+
+    def mapping(self, d, path, required=(), optional=()):
+        if not isinstance(d, dict):
+            self.err(path, f"expected a mapping, got {type(d).__name__}")
+        for k in required:
+            if k not in d:
+                self.err(f"{path}.{k}" if path else k, "missing required key")
+        allowed = set(required) | set(optional)
+        for k in d:
+            if k not in allowed:
+                hint = f"; expected one of {sorted(allowed)}" if allowed else ""
+                self.err(f"{path}.{k}" if path else str(k), f"unknown key{hint}")
+        return d
+
+    def num(self, d, key, path, default=None, minimum=None, positive=False):
+        p = f"{path}.{key}" if path else key
+        if key not in d:
+            if default is None:
+                self.err(p, "missing required key")
+            return float(default)
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.err(p, f"expected a number, got {type(v).__name__} {v!r}")
+        if not math.isfinite(v):
+            self.err(p, f"must be finite, got {v!r}")
+        if positive and not v > 0:
+            self.err(p, f"must be > 0, got {v!r}")
+        if minimum is not None and v < minimum:
+            self.err(p, f"must be ≥ {minimum}, got {v!r}")
+        return float(v)
+
+    def text(self, d, key, path, default=None):
+        p = f"{path}.{key}" if path else key
+        if key not in d:
+            if default is None:
+                self.err(p, "missing required key")
+            return default
+        v = d[key]
+        if not isinstance(v, str) or not v:
+            self.err(p, f"expected a non-empty string, got {v!r}")
+        return v
+
+
+def _reference_file(v: _V, section: dict) -> tuple[dict, str]:
+    """`reference: {kind: file, path: traj.yaml}`: the trajectory from a separate file
+    (relative to the profile), so several profiles can share one. Returns (section, file)."""
+    v.mapping(
+        section,
+        "reference",
+        required=("kind", "path"),
+        optional=("error_state", "limits", "remote", "joystick"),
+    )
+    path = section["path"]
+    if not isinstance(path, str) or not path:
+        v.err("reference.path", "expected the trajectory file's path")
+    full = path if os.path.isabs(path) else os.path.join(os.path.dirname(os.path.abspath(v.source)), path)
+    _, raw = read_yaml(full)
+    if isinstance(raw, dict) and set(raw) == {"reference"}:
+        raw = raw["reference"]
+    if not isinstance(raw, dict) or raw.get("kind") == "file":
+        raise ConfigError(
+            full, "", "expected one reference mapping (quintic, via_points, trapezoid or velocity)"
+        )
+    return raw, full
+
+
+_TOP_REQUIRED = ("name", "kind", "rate_hz", "signals", "states", "controls", "reference")
+_TOP_OPTIONAL = ("description", "motion", "controllers", "bus", "plant")
+
+
+def _signal_map(v: _V, raw, path, signals) -> SignalMap:
+    if raw is None:
+        v.err(path, "state is mapped to no signal")
+    if isinstance(raw, str):
+        m = SignalMap("direct", (raw,))
+    elif isinstance(raw, dict) and "difference" in raw:
+        v.mapping(raw, path, required=("difference",))
+        pair = raw["difference"]
+        if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(s, str) for s in pair)):
+            v.err(f"{path}.difference", "expected two signal names [a, b] (state = a − b)")
+        m = SignalMap("difference", tuple(pair))
+    elif isinstance(raw, dict) and "park" in raw:
+        v.mapping(raw, path, required=("park", "a", "b", "angle"))
+        axis = raw["park"]
+        if axis not in ("d", "q"):
+            v.err(f"{path}.park", f"expected 'd' or 'q', got {axis!r}")
+        names = tuple(raw[k] for k in ("a", "b", "angle"))
+        for k, s in zip(("a", "b", "angle"), names):
+            if not isinstance(s, str):
+                v.err(f"{path}.{k}", f"expected a signal name, got {s!r}")
+        m = SignalMap(f"park_{axis}", names)
+    else:
+        v.err(path, "expected a signal name, {difference: [a, b]} or {park: d|q, a, b, angle}")
+    for s in m.sources:
+        if s not in signals:
+            v.err(path, f"signal {s!r} is not declared under 'signals' (declared: {sorted(signals)})")
+    return m
+
+
+def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
+    v = _V(source)
+    v.mapping(raw, "", required=_TOP_REQUIRED, optional=_TOP_OPTIONAL)
+    name = v.text(raw, "name", "")
+    kind_name = raw["kind"]
+    if kind_name not in KINDS:
+        v.err("kind", f"unknown actuator kind {kind_name!r}; expected one of {sorted(KINDS)}")
+    kind = KINDS[kind_name]
+    rate = v.num(raw, "rate_hz", "", positive=True)
+
+    # measured signals
+    sig_raw = raw["signals"]
+    v.mapping(sig_raw, "signals", optional=tuple(sig_raw) if isinstance(sig_raw, dict) else ())
+    if not sig_raw:
+        v.err("signals", "declare at least one measured signal")
+    signals = {}
+    for sname, sdef in sig_raw.items():
+        p = f"signals.{sname}"
+        v.mapping(sdef, p, required=("unit", "max_age_ms"))
+        signals[sname] = SignalSpec(
+            v.text(sdef, "unit", p), v.num(sdef, "max_age_ms", p, positive=True) / 1000.0
+        )
+
+    # states x1..xn
+    st_raw = raw["states"]
+    want = [f"x{j}" for j in range(1, kind.n + 1)]
+    v.mapping(st_raw, "states", required=want)
+    states = []
+    for j, key in enumerate(want):
+        p = f"states.{key}"
+        sd = st_raw[key]
+        v.mapping(sd, p, required=("name", "unit", "signal"), optional=("scale", "offset"))
+        scale = v.num(sd, "scale", p, default=1.0)
+        if scale == 0:
+            v.err(f"{p}.scale", "must not be 0")
+        states.append(
+            StateSpec(
+                v.text(sd, "name", p),
+                v.text(sd, "unit", p),
+                _signal_map(v, sd.get("signal"), f"{p}.signal", signals),
+                scale,
+                v.num(sd, "offset", p, default=0.0),
+                kind.desired[j],
+            )
+        )
+
+    # controls u0..u_{n-1}
+    ct_raw = raw["controls"]
+    wantu = [f"u{i}" for i in range(kind.n)]
+    v.mapping(ct_raw, "controls", required=wantu)
+    controls = []
+    for i, key in enumerate(wantu):
+        p = f"controls.{key}"
+        cd = ct_raw[key]
+        real = i in kind.real
+        req = ("u_min", "u_max", "k", "eps", "gamma", "delta", "unit")
+        req += ("command", "safe") if real else ()
+        v.mapping(cd, p, required=req, optional=("chi_hat0",) + (("neutral",) if real else ()))
+        u_min, u_max = v.num(cd, "u_min", p), v.num(cd, "u_max", p)
+        if not u_min < u_max:
+            v.err(p, f"u_min ({u_min:g}) must be < u_max ({u_max:g})")
+        gains = {g: v.num(cd, g, p, positive=True) for g in ("k", "eps", "gamma", "delta")}
+        safe = command = None
+        neutral = 0.0
+        if real:
+            command = v.text(cd, "command", p)
+            safe = v.num(cd, "safe", p)
+            if not u_min <= safe <= u_max:
+                v.err(f"{p}.safe", f"safe command {safe:g} is outside [{u_min:g}, {u_max:g}]")
+            neutral = v.num(cd, "neutral", p, default=0.0)
+            if not u_min < neutral < u_max:
+                v.err(f"{p}.neutral", f"neutral {neutral:g} is not inside ({u_min:g}, {u_max:g})")
+        # stored centred on the neutral: what the controller's u_v is clipped to
+        controls.append(
+            ControlLaw(
+                i,
+                u_min - neutral,
+                u_max - neutral,
+                gains["k"],
+                gains["eps"],
+                gains["gamma"],
+                gains["delta"],
+                v.num(cd, "chi_hat0", p, default=0.0, minimum=0.0),
+                v.text(cd, "unit", p),
+                command,
+                safe,
+                neutral,
+            )
+        )
+    names = [c.command for c in controls if c.command]
+    if len(set(names)) != len(names):
+        v.err("controls", f"two real inputs write the same command: {names}")
+
+    # reference
+    ref_raw = raw["reference"]
+    if not isinstance(ref_raw, dict):
+        v.err("reference", "expected a mapping")
+    err_key = ref_raw.get("error_state", "x1")
+    if err_key not in want[:2]:
+        v.err("reference.error_state", f"expected 'x1' or 'x2', got {err_key!r}")
+    if ref_raw.get("kind") == "file":
+        reference = build_reference(*_reference_file(v, ref_raw))
+    else:
+        reference = build_reference(ref_raw, source)
+
+    # baseline tunings: one mapping per controller name, checked by the controller itself
+    tuning = raw.get("controllers", {}) or {}
+    v.mapping(tuning, "controllers", optional=tuple(tuning) if isinstance(tuning, dict) else ())
+    known = ("pid", "mfac", "bsmc", "tuning_reference")  # GRC's gains are in `controls`
+    for cname, t in tuning.items():
+        if cname not in known:
+            v.err(f"controllers.{cname}", f"unknown controller; expected one of {list(known)}")
+        if not isinstance(t, dict):
+            v.err(f"controllers.{cname}", "expected a mapping of tuning values")
+
+    plant = raw.get("plant", {}) or {}
+    if not isinstance(plant, dict):
+        v.err("plant", "expected a mapping")
+
+    spec = ControlSpec(kind_name, rate, tuple(states), tuple(controls), kind.real, want.index(err_key))
+    return Profile(
+        name=name,
+        description=str(raw.get("description", "")),
+        source=source,
+        control=spec,
+        signals=MappingProxyType(signals),
+        reference=reference,
+        reference_section=MappingProxyType(dict(ref_raw)),
+        tuning=MappingProxyType({k: MappingProxyType(dict(t)) for k, t in tuning.items()}),
+        bus=raw.get("bus"),
+        plant=MappingProxyType(plant),
+        text=text,
+    )
+
+
+PROFILE_DIR = data_dir("profiles")
+
+
+class Loader(yaml.SafeLoader):
+    """Safe YAML with YAML 1.2 floats: `2.0e4` and `1e-3` are numbers, not strings."""
+
+
+Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    __import__("re").compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""",
+        __import__("re").X,
+    ),
+    list("-+0123456789."),
+)
+
+
+def load_yaml(text: str):
+    return yaml.load(text, Loader=Loader)
+
+
+def resolve(path_or_name: str) -> str:
+    """A profile path, or the name of a shipped profile (`pmsm_linear_eda`)."""
+    if os.path.exists(path_or_name):
+        return path_or_name
+    cand = os.path.join(PROFILE_DIR, path_or_name + ("" if path_or_name.endswith(".yaml") else ".yaml"))
+    if os.path.exists(cand):
+        return cand
+    raise ConfigError(path_or_name, "", "no such profile file (nor a shipped profile of that name)")
+
+
+def read_yaml(path: str):
+    """(text, parsed) of a YAML file; unreadable, invalid or empty → ConfigError naming it."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except OSError as exc:
+        raise ConfigError(path, "", f"cannot read: {exc.strerror}") from None
+    try:
+        raw = load_yaml(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark else ""
+        raise ConfigError(path, where, f"not valid YAML: {getattr(exc, 'problem', exc)}") from None
+    if raw is None:
+        raise ConfigError(path, "", "empty file")
+    return text, raw
+
+
+def load_profile(path_or_name: str) -> Profile:
+    path = resolve(path_or_name)
+    text, raw = read_yaml(path)
+    return parse_profile(raw, path, text)
+
+
+def shipped_profiles() -> list[str]:
+    return sorted(os.path.join(PROFILE_DIR, f) for f in os.listdir(PROFILE_DIR) if f.endswith(".yaml"))

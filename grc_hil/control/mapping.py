@@ -1,0 +1,90 @@
+"""State mapping: measured signals (SI) → the controller's state vector x, per the profile.
+
+x_j = scale_j · (signal − offset_j), where the signal may be a difference of two signals
+(P_l = p_a − p_b) or a Park transform of phase currents. This is the only place where
+sensor values become states; the loop and `sim` both use it.
+"""
+
+from __future__ import annotations
+
+import math
+
+_TWO_THIRDS = 2.0 / 3.0
+_SHIFT = 2.0 * math.pi / 3.0
+
+
+def park(i_a: float, i_b: float, theta_e: float) -> tuple[float, float]:
+    """Amplitude-invariant Park transform with i_c = −i_a − i_b: (i_d, i_q).
+
+    Inverse: i_a = i_d cos θ − i_q sin θ, i_b = i_d cos(θ − 2π/3) − i_q sin(θ − 2π/3)."""
+    i_c = -i_a - i_b
+    ca, cb, cc = math.cos(theta_e), math.cos(theta_e - _SHIFT), math.cos(theta_e + _SHIFT)
+    sa, sb, sc = math.sin(theta_e), math.sin(theta_e - _SHIFT), math.sin(theta_e + _SHIFT)
+    i_d = _TWO_THIRDS * (i_a * ca + i_b * cb + i_c * cc)
+    i_q = -_TWO_THIRDS * (i_a * sa + i_b * sb + i_c * sc)
+    return i_d, i_q
+
+
+class StateMap:
+    """Compiled from a ControlSpec once; `states(values)` runs every cycle."""
+
+    def __init__(self, spec):
+        self._plan = []
+        for s in spec.states:
+            self._plan.append((s.signal.kind, s.signal.sources, s.scale, s.offset))
+        self.signals = spec.signals_used
+
+    def states(self, values: dict[str, float]) -> list[float]:
+        """values: signal name → latest value (floats). Missing signals raise KeyError."""
+        out = []
+        dq = None  # i_d and i_q share one transform
+        for kind, src, scale, offset in self._plan:
+            if kind == "direct":
+                raw = values[src[0]]
+            elif kind == "difference":
+                raw = values[src[0]] - values[src[1]]
+            else:
+                if dq is None or dq[0] != src:
+                    dq = (src, park(values[src[0]], values[src[1]], values[src[2]]))
+                raw = dq[1][0] if kind == "park_d" else dq[1][1]
+            out.append(scale * (raw - offset))
+        return out
+
+
+def limit_commands(spec, u: list[float]) -> tuple[dict[str, float], int]:
+    """The last line before write: clip each real input to [u_min, u_max] and add its
+    neutral (the physical command at u = 0); a non-finite value becomes the safe command.
+    Returns the commands and how many were replaced."""
+    out = {}
+    bad = 0
+    for v, value in zip(spec.real_inputs, u):
+        c = spec.controls[v]
+        if not math.isfinite(value):
+            out[c.command] = c.safe
+            bad += 1
+        else:
+            out[c.command] = c.neutral + (
+                c.u_min if value < c.u_min else c.u_max if value > c.u_max else value
+            )
+    return out, bad
+
+
+class Neutral:
+    """Controller adapter for a loop that limits physical commands: adds each real input's
+    neutral to the controller's centred output (see ControlLaw.neutral)."""
+
+    def __init__(self, controller, neutrals):
+        self.controller = controller
+        self.neutrals = tuple(neutrals)
+
+    def update(self, x, ref):
+        return [u + n for u, n in zip(self.controller.update(x, ref), self.neutrals)]
+
+    def reset(self):
+        self.controller.reset()
+
+    def diagnostics(self):
+        return self.controller.diagnostics()
+
+    def __getattr__(self, name):  # u_sat, chi_hat, ... of the wrapped controller
+        return getattr(self.controller, name)

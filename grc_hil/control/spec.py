@@ -1,0 +1,150 @@
+"""The model-free part of a profile (Table 1 of the paper as data): everything a controller
+may know. Nothing here refers to a plant; controllers are built from a `ControlSpec` alone.
+
+State units: x_j = scale_j · (signal − offset_j). Gains act in these units: for
+u_0 = −½(k_0 + ε_0 χ̂_0) z_1, k_0 is (unit of x_2) per (unit of x_1), and so on down
+the chain; the real inputs are in the command's physical unit (V).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+REF = "reference"
+
+
+@dataclass(frozen=True)
+class Kind:
+    """One row group of Table 1."""
+
+    n: int
+    #: desired value of each state: REF (x_d or ẋ_d), an int v (Sat(u_v), a chained
+    #: virtual control) or a float constant
+    desired: tuple
+    #: indices v of the real inputs u_v
+    real: tuple
+    states: str
+
+
+KINDS: dict[str, Kind] = {
+    "universal_motor": Kind(
+        3, (REF, REF, 1), (2,), "x1 = θ or x_L, x2 = ω or ẋ_L, x3 = i (x3d = u1); u2 = V"
+    ),
+    "pmsm_linear": Kind(
+        4,
+        (REF, REF, 1, 0.0),
+        (2, 3),
+        "x1 = x_L, x2 = ẋ_L, x3 = i_q (x3d = u1), x4 = i_d (x4d = 0); u2 = u_q, u3 = u_d",
+    ),
+    "pmsm_rotary": Kind(
+        4,
+        (REF, REF, 1, 0.0),
+        (2, 3),
+        "x1 = θ, x2 = ω, x3 = i_q (x3d = u1), x4 = i_d (x4d = 0); u2 = u_q, u3 = u_d",
+    ),
+    "hda_cylinder": Kind(3, (REF, REF, 1), (2,), "x1 = x_L, x2 = ẋ_L, x3 = P_l (x3d = u1); u2 = valve u"),
+    "hda_motor_valve": Kind(
+        4, (REF, REF, 1, 2), (3,), "x1 = θ, x2 = ω, x3 = P_l (x3d = u1), x4 = W·x_v (x4d = u2); u3 = valve u"
+    ),
+    "pda": Kind(3, (REF, REF, 1), (2,), "x1 = x_L, x2 = ẋ_L, x3 = ẍ_L (x3d = u1); u2 = valve u"),
+    "pda_valve": Kind(
+        4,
+        (REF, REF, 1, 2),
+        (3,),
+        "x1 = x_L, x2 = ẋ_L, x3 = ẍ_L (x3d = u1), x4 = W·x_v (x4d = u2); u3 = valve u",
+    ),
+}
+
+
+@dataclass(frozen=True)
+class SignalMap:
+    """How a state is computed from measured signals.
+
+    kind: "direct" (one signal), "difference" (a − b, e.g. P_l = p_a − p_b), or
+    "park_d"/"park_q" (amplitude-invariant Park transform of phase currents a, b with
+    c = −a − b, at the electrical angle)."""
+
+    kind: str
+    sources: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class StateSpec:
+    name: str
+    unit: str
+    signal: SignalMap
+    scale: float
+    offset: float
+    desired: Any  # REF, int or float (see Kind.desired)
+
+
+@dataclass(frozen=True)
+class ControlLaw:
+    """Limits and gains of one control signal u_v (eqs. 19, 21, 22).
+
+    u_min/u_max are the limits of u_v itself. A real input may have a `neutral`: the
+    physical command at u_v = 0 (5 V for a 0–10 V proportional valve); the command written
+    is neutral + u_v, so the profile's physical limits [u_min + neutral, u_max + neutral]
+    and the controller's centred ones are the same bounds."""
+
+    v: int
+    u_min: float
+    u_max: float
+    k: float
+    eps: float
+    gamma: float
+    delta: float
+    chi_hat0: float
+    unit: str
+    command: str | None  # the command signal name when u_v is a real input
+    safe: float | None  # physical command
+    neutral: float = 0.0
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """Everything a controller may know: measurements, references, limits, gains, rate."""
+
+    kind: str
+    rate_hz: float
+    states: tuple[StateSpec, ...]
+    controls: tuple[ControlLaw, ...]
+    real_inputs: tuple[int, ...]
+    error_state: int  # index of the state whose error the metrics report
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @property
+    def commands(self) -> tuple[str, ...]:
+        return tuple(self.controls[v].command for v in self.real_inputs)
+
+    @property
+    def command_limits(self) -> tuple[tuple[float, float], ...]:
+        """Physical limits of the commands (neutral included)."""
+        return tuple(
+            (
+                self.controls[v].u_min + self.controls[v].neutral,
+                self.controls[v].u_max + self.controls[v].neutral,
+            )
+            for v in self.real_inputs
+        )
+
+    @property
+    def command_neutral(self) -> tuple[float, ...]:
+        return tuple(self.controls[v].neutral for v in self.real_inputs)
+
+    @property
+    def safe_command(self) -> dict[str, float]:
+        return {self.controls[v].command: self.controls[v].safe for v in self.real_inputs}
+
+    @property
+    def signals_used(self) -> tuple[str, ...]:
+        seen: list[str] = []
+        for s in self.states:
+            for name in s.signal.sources:
+                if name not in seen:
+                    seen.append(name)
+        return tuple(seen)

@@ -1,0 +1,81 @@
+"""Sensor models: additive Gaussian noise (std) then quantisation (quantum) per signal.
+
+y = quantum·round((x + noise_std·n) / quantum),  n ~ N(0, 1), half-way values round up.
+Noise is drawn from a seeded generator in blocks (one numpy call per 4096 samples), so a
+seed gives the same sequence and measure() stays cheap.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from grc_hil.emulation.plants.params import as_number
+from grc_hil.errors import ConfigError
+
+_KEYS = {"noise_std", "quantum", "bias"}
+
+
+class Sensors:
+    def __init__(
+        self,
+        raw: Any,
+        outputs: tuple[str, ...],
+        source: str,
+        rng: np.random.Generator,
+        path: str = "plant.sensors",
+    ):
+        raw = raw or {}
+        if not isinstance(raw, dict):
+            raise ConfigError(source, path, "expected a mapping signal -> {noise_std, quantum}")
+        self.spec: list[tuple[str, float, float, float]] = []
+        for name, cfg in raw.items():
+            p = f"{path}.{name}"
+            if name not in outputs:
+                raise ConfigError(
+                    source, p, f"this plant has no output {name!r}; outputs: {', '.join(outputs)}"
+                )
+            if not isinstance(cfg, dict):
+                raise ConfigError(source, p, "expected a mapping {noise_std: ..., quantum: ...}")
+            vals = {}
+            for k, v in cfg.items():
+                if k not in _KEYS:
+                    raise ConfigError(source, f"{p}.{k}", f"unknown key; known: {sorted(_KEYS)}")
+                x = as_number(v)
+                if x is None:
+                    raise ConfigError(source, f"{p}.{k}", f"expected a finite number, got {v!r}")
+                if k != "bias" and x < 0:
+                    raise ConfigError(source, f"{p}.{k}", f"must be >= 0, got {v!r}")
+                vals[k] = x
+            self.spec.append(
+                (name, vals.get("noise_std", 0.0), vals.get("quantum", 0.0), vals.get("bias", 0.0))
+            )
+        self._rng = rng
+        self._buf: list[float] = []
+        self._i = 0
+
+    def _normal(self) -> float:
+        if self._i >= len(self._buf):
+            self._buf = self._rng.standard_normal(4096).tolist()
+            self._i = 0
+        v = self._buf[self._i]
+        self._i += 1
+        return v
+
+    def apply(self, values: dict[str, float]) -> dict[str, float]:
+        floor = math.floor
+        for name, std, q, bias in self.spec:
+            v = values[name] + bias
+            if std:
+                i = self._i
+                if i >= len(self._buf):
+                    self._buf = self._rng.standard_normal(4096).tolist()
+                    i = 0
+                v += std * self._buf[i]
+                self._i = i + 1
+            if q:
+                v = q * floor(v / q + 0.5)
+            values[name] = v
+        return values

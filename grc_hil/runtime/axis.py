@@ -1,0 +1,205 @@
+"""One axis as the loop sees it: its ports (bus, state mapping, controller, reference,
+limits, safe command) and its loop-side runtime state; the last command limiter."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from grc_hil.errors import ConfigError
+from grc_hil.runtime.safety import AxisSafety, Fault, SafetyConfig
+
+
+class ControllerLike(Protocol):
+    def update(self, x: Sequence[float], ref: tuple[float, float, float]) -> Sequence[float]: ...
+    def reset(self) -> None: ...
+
+
+@dataclass
+class AxisPorts:
+    """Everything the loop needs of one axis; the daemon fills it from a profile + bus spec.
+
+    state(samples) → x builds the controller's state vector from the latest samples;
+    reference(t) → (x_d, ẋ_d, ẍ_d) with t the control time since the axis entered RUNNING;
+    controller.update(x, ref) → one value per `commands`, in order; controller.reset();
+    u_min/u_max per command (the profile's limits, enforced again before every write);
+    safe: the profile's safe command for every command name; max_age: signal → seconds.
+    """
+
+    name: str
+    bus: Any
+    state: Callable[[Mapping[str, Any]], Sequence[float]]
+    controller: ControllerLike
+    reference: Callable[[float], tuple[float, float, float]]
+    commands: Sequence[str]
+    u_min: Sequence[float]
+    u_max: Sequence[float]
+    safe: Mapping[str, float]
+    max_age: Mapping[str, float]
+    group: str | None = None
+    autostart: bool = True
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    diagnostics: bool = True  # include controller.diagnostics() in cycle records
+    source: str = ""  # where it came from, for error messages
+
+    def __post_init__(self):
+        src = self.source or f"axis {self.name}"
+        self.commands = tuple(self.commands)
+        if not self.commands:
+            raise ConfigError(src, "commands", "an axis needs at least one command")
+        if len(self.u_min) != len(self.commands) or len(self.u_max) != len(self.commands):
+            raise ConfigError(
+                src,
+                "limits",
+                f"{len(self.commands)} commands but {len(self.u_min)} u_min and {len(self.u_max)} u_max",
+            )
+        self.u_min = tuple(float(v) for v in self.u_min)
+        self.u_max = tuple(float(v) for v in self.u_max)
+        for c, lo, hi in zip(self.commands, self.u_min, self.u_max):
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ConfigError(src, f"limits.{c}", f"need finite u_min < u_max, got [{lo}, {hi}]")
+        for c, lo, hi in zip(self.commands, self.u_min, self.u_max):
+            if c not in self.safe:
+                raise ConfigError(src, f"safe.{c}", "no safe command given")
+            v = self.safe[c]
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise ConfigError(src, f"safe.{c}", f"{v!r} is not within [{lo}, {hi}]")
+        extra = set(self.safe) - set(self.commands)
+        if extra:
+            raise ConfigError(src, "safe", f"not commands of this axis: {', '.join(sorted(extra))}")
+        if not self.max_age:
+            raise ConfigError(src, "signals", "no signals with a max age: freshness cannot be checked")
+        for s, a in self.max_age.items():
+            if not (isinstance(a, (int, float)) and a > 0 and math.isfinite(a)):
+                raise ConfigError(src, f"signals.{s}.max_age", f"must be > 0 s, got {a!r}")
+
+
+def axis_from_profile(
+    profile,
+    bus,
+    *,
+    name: str | None = None,
+    controller: str = "grc",
+    tuning: dict | None = None,
+    reference=None,
+    group: str | None = None,
+    autostart: bool = True,
+    safety: SafetyConfig | None = None,
+    diagnostics: bool = True,
+) -> AxisPorts:
+    """AxisPorts from a loaded profile (grc_hil.config.profile.Profile) and an open controller-side
+    bus: the profile's state mapping, controller, reference, limits, safe command and
+    per-signal max ages. `reference` overrides the profile's (an object with
+    `sample(t)` or a callable t → (x_d, ẋ_d, ẍ_d))."""
+    from grc_hil.control import make_controller
+    from grc_hil.control.mapping import StateMap
+
+    spec = profile.control
+    smap = StateMap(spec)
+    states = smap.states
+    ctl = make_controller(
+        controller,
+        spec,
+        tuning if tuning is not None else dict(profile.tuning.get(controller, {})),
+        source=profile.source,
+    )
+    if any(spec.command_neutral):  # limits below are physical: neutral + centred u
+        from grc_hil.control.mapping import Neutral
+
+        ctl = Neutral(ctl, spec.command_neutral)
+    ref = reference if reference is not None else profile.reference
+    ref_fn = ref.sample if hasattr(ref, "sample") else ref
+    max_age = {}
+    for sig in spec.signals_used:
+        if sig not in profile.signals:
+            raise ConfigError(profile.source, f"signals.{sig}", "used by a state but not declared")
+        max_age[sig] = profile.signals[sig].max_age_s
+    return AxisPorts(
+        name=name or profile.name,
+        bus=bus,
+        state=lambda samples: states({k: v.value for k, v in samples.items()}),
+        controller=ctl,
+        reference=ref_fn,
+        commands=spec.commands,
+        u_min=[lo for lo, _ in spec.command_limits],
+        u_max=[hi for _, hi in spec.command_limits],
+        safe=spec.safe_command,
+        max_age=max_age,
+        group=group,
+        autostart=autostart,
+        safety=safety or SafetyConfig(),
+        diagnostics=diagnostics,
+        source=profile.source,
+    )
+
+
+def limit(
+    u: Sequence[float], u_min: Sequence[float], u_max: Sequence[float], safe: Sequence[float]
+) -> tuple[list[float], int, int]:
+    """Confine u to [u_min, u_max] (the hard clip of eq. 19); a non-finite element becomes the
+    safe command. Returns (values, number clipped, number non-finite)."""
+    out = []
+    clipped = bad = 0
+    for v, lo, hi, s in zip(u, u_min, u_max, safe):
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            v = math.nan
+        if not math.isfinite(v):
+            bad += 1
+            v = s
+        elif v > hi:
+            clipped += 1
+            v = hi
+        elif v < lo:
+            clipped += 1
+            v = lo
+        out.append(v)
+    return out, clipped, bad
+
+
+class AxisRuntime:
+    """Loop-side runtime state of one axis."""
+
+    __slots__ = (
+        "clipped",
+        "k_run",
+        "names",
+        "nonfinite",
+        "p",
+        "read_error",
+        "ref",
+        "safe",
+        "safe_cmd",
+        "safety",
+        "samples",
+        "u",
+        "u_max",
+        "u_min",
+        "u_raw",
+        "verdict",
+        "write_errors",
+        "x",
+    )
+
+    def __init__(self, p: AxisPorts):
+        self.p = p
+        self.safety = AxisSafety(p.name, p.max_age, p.safety, p.group, p.autostart)
+        self.names = p.commands
+        self.u_min = p.u_min
+        self.u_max = p.u_max
+        self.safe = tuple(float(p.safe[c]) for c in p.commands)
+        self.safe_cmd = dict(zip(p.commands, self.safe))
+        self.k_run = 0
+        self.samples: Mapping = {}
+        self.x = None
+        self.ref = None
+        self.u_raw = None
+        self.u = list(self.safe)
+        self.read_error: str | None = None
+        self.write_errors = 0
+        self.clipped = 0
+        self.nonfinite = 0
+        self.verdict: Fault | None = None

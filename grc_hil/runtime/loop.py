@@ -1,0 +1,623 @@
+"""The cyclic executive: read → update → write → publish for every axis, once per period.
+
+Deadlines are absolute on the monotonic clock: cycle k is due at ``start + k·period``
+(never ``now + period``), so wake-up jitter never accumulates into drift, however long the
+loop runs. The loop sleeps until `spin_s` before the deadline and busy-waits the rest.
+
+One cycle, for all axes in one pass:
+
+* **read** — `Bus.read(now)` of every axis;
+* **update** — health checks and state transitions (grc_hil/safety.py), then for RUNNING axes
+  the state vector x from the samples, the reference (x_d, ẋ_d, ẍ_d) at the axis' control time,
+  and `Controller.update(x, ref)`;
+* **write** — every command confined to the profile's [u_min, u_max] (independent of the
+  controller's own saturation), a non-finite value replaced by the safe command, and the safe
+  command whenever the axis is not RUNNING; then `Bus.write`;
+* **publish** — one record offered to every `Sink` (never blocks; refused records are
+  counted as drops).
+
+Overrun: a cycle that ends after the next deadline. Policy ``skip`` moves on to the first
+deadline still in the future and counts the skipped ones as missed; ``catch_up`` runs the
+late cycles at once, up to `catch_up_max` behind, then skips the rest.
+
+The clock is injectable (`MonotonicClock` for service, `FakeClock` for tests and
+simulations). Timing statistics: grc_hil/timing.py. Safety: grc_hil/safety.py.
+Real-time settings: grc_hil/rt.py. Service manager: grc_hil/sdnotify.py.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from grc_hil.errors import ConfigError
+from grc_hil.runtime.axis import AxisPorts, AxisRuntime, limit
+from grc_hil.runtime.clock import Clock, MonotonicClock
+from grc_hil.runtime.handoff import LoopSink as Sink
+from grc_hil.runtime.rt import GCControl
+from grc_hil.runtime.safety import AxisState, Fault, Supervisor
+from grc_hil.runtime.sdnotify import Notifier
+from grc_hil.runtime.timing import STAGES, LoopTiming
+
+log = logging.getLogger(__name__)
+
+RUNNING = AxisState.RUNNING
+CYCLE_SCHEMA = "grc.loop.cycle/1"
+EVENT_SCHEMA = "grc.loop.event/1"
+TIMING_SCHEMA = "grc.loop.timing/1"
+
+
+# ---------------------------------------------------------------------------------------
+# configuration
+OVERRUN_POLICIES = ("skip", "catch_up")
+
+
+@dataclass
+class LoopConfig:
+    rate_hz: float = 1000.0
+    spin_s: float = 200e-6  # busy-wait this long before each deadline
+    overrun: str = "skip"  # skip | catch_up
+    catch_up_max: int = 10  # catch_up: beyond this many late cycles, skip the rest
+    stats_window: int = 10000  # cycles in the sliding statistics window
+    status_interval_s: float = 1.0  # STATUS= and timing records this often
+    overrun_log_interval_s: float = 1.0  # at most one overrun log line per interval
+    start_delay_s: float = 0.0  # first deadline this long after run() starts
+    reset_wait_s: float = 1.0  # a reset waits this long for a faulted drive to recover
+    node: str = "grc"
+
+    def __post_init__(self):
+        if not (isinstance(self.rate_hz, (int, float)) and math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ConfigError("loop", "rate_hz", f"must be > 0, got {self.rate_hz!r}")
+        if self.overrun not in OVERRUN_POLICIES:
+            raise ConfigError(
+                "loop", "overrun", f"{self.overrun!r} is not one of {', '.join(OVERRUN_POLICIES)}"
+            )
+        if self.spin_s < 0 or self.spin_s > 1.0 / self.rate_hz:
+            raise ConfigError(
+                "loop",
+                "spin_s",
+                f"must be within 0..period ({1e6 / self.rate_hz:.0f} µs), got {self.spin_s!r}",
+            )
+        if self.catch_up_max < 0:
+            raise ConfigError("loop", "catch_up_max", "must be >= 0")
+        if self.stats_window < 1:
+            raise ConfigError("loop", "stats_window", "must be >= 1")
+        if not (
+            isinstance(self.reset_wait_s, (int, float))
+            and not isinstance(self.reset_wait_s, bool)
+            and 0 <= self.reset_wait_s <= 60
+        ):
+            raise ConfigError("loop", "reset_wait_s", f"must be within 0..60 s, got {self.reset_wait_s!r}")
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+class _RateLimitedLog:
+    """At most one message per interval; the next one says how many were suppressed."""
+
+    def __init__(self, logger: logging.Logger, interval_s: float):
+        self.logger = logger
+        self.interval = interval_s
+        self.last = -math.inf
+        self.suppressed = 0
+
+    def __call__(self, now: float, level: int, msg: str) -> bool:
+        if now - self.last < self.interval:
+            self.suppressed += 1
+            return False
+        if self.suppressed:
+            msg = f"{msg} ({self.suppressed} similar messages suppressed)"
+            self.suppressed = 0
+        self.last = now
+        self.logger.log(level, msg)
+        return True
+
+
+# ---------------------------------------------------------------------------------------
+# the loop
+class Loop:
+    """The cyclic executive for one or more axes.
+
+    Records offered to sinks (plain dicts, JSON-ready):
+
+    * cycle, every cycle: ``{"schema": "grc.loop.cycle/1", "kind": "cycle", "node", "k",
+      "t" (nominal s since start = k·period), "stamp" (monotonic wake time), "wake_latency",
+      "timing": {"read", "update", "write"} (s, this cycle), "axes": {name: {"state",
+      "t_ctrl", "sensors": {signal: value}, "x", "ref", "u_raw", "u": {command: value},
+      "clipped", "fault": {code, text, t} | None, "diagnostics"}}}``
+    * event, on every transition, fault, reset and rate-limited overrun: ``{"schema":
+      "grc.loop.event/1", "kind": "event", "node", "stamp", "level", "axis", "code", "text"}``
+    * timing, every `status_interval_s`: ``{"schema": "grc.loop.timing/1", "kind": "timing",
+      "node", "stamp", "rate_hz", "status", "summary": LoopTiming.summary(), "states",
+      "sink_drops"}``
+    """
+
+    def __init__(
+        self,
+        axes: Sequence[AxisPorts],
+        config: LoopConfig | None = None,
+        *,
+        clock: Clock | None = None,
+        sinks: Sequence[Sink] = (),
+        notifier: Notifier | None = None,
+        gc: GCControl | None = None,
+        idle_hooks: Sequence[Callable[[float], None]] = (),
+        close_buses: bool = False,
+        logger: logging.Logger | None = None,
+    ):
+        if not axes:
+            raise ConfigError("loop", "axes", "no axes configured")
+        self.config = cfg = config or LoopConfig()
+        self.clock = clock or MonotonicClock()
+        self.sinks = list(sinks)
+        self.notifier = notifier if notifier is not None else Notifier({})
+        self.gc = gc or GCControl("auto")
+        if self.gc.min_slack_s <= 0:
+            self.gc.min_slack_s = 0.5 * cfg.period
+        self.idle_hooks = list(idle_hooks)
+        self.close_buses = close_buses
+        self.log = logger or log
+        self._axes = [AxisRuntime(p) for p in axes]
+        self.supervisor = Supervisor(
+            [a.safety for a in self._axes],
+            on_event=self._event,
+            on_running=self._on_running,
+            on_reset=self._on_reset,
+            reset_wait_s=cfg.reset_wait_s,
+        )
+        self.timing = LoopTiming(cfg.stats_window)
+        self.sink_drops = 0
+        self._sink_drops_by = [0] * len(self.sinks)
+        self._overrun_log = _RateLimitedLog(self.log, cfg.overrun_log_interval_s)
+        self._stop = False
+        self._stop_reason = ""
+        self._sig_reset = False
+        self._k = 0
+        self._start: float | None = None
+        self._ready_sent = False
+        self.ready_at_cycle: int | None = None
+        self.watchdog_pings = 0
+        wd = self.notifier.watchdog_interval()
+        self._wd_every = None if wd is None else wd / 2.0
+        self._wd_last = -math.inf
+        self._status_last = -math.inf
+        self._status_phase: int | None = None
+        self._status_parts: dict = {}
+        self._now_event = 0.0
+        self.exit_code = 0
+
+    # -- requests (thread-safe) ---------------------------------------------------------------
+    def request_stop(self, reason: str = "stop requested") -> None:
+        """Stop at the end of the current cycle (safe from signal handlers and other threads)."""
+        self._stop_reason = self._stop_reason or reason
+        self._stop = True
+
+    def signal_reset(self) -> None:
+        """Reset every faulted axis at the next cycle; safe to call from a signal handler
+        (sets a flag only, takes no lock)."""
+        self._sig_reset = True
+
+    def request_reset(self, axis: str | None = None):
+        """Clear a latched FAULT when healthy; returns a Future of (accepted, text)."""
+        return self.supervisor.request_reset(axis)
+
+    def request_start(self, axis: str | None = None):
+        return self.supervisor.request_start(axis)
+
+    @property
+    def axis_names(self) -> list[str]:
+        return [a.p.name for a in self._axes]
+
+    def axis_state(self, name: str) -> AxisState:
+        return self._axes[self.supervisor.index[name]].safety.state
+
+    def axis_fault(self, name: str) -> Fault | None:
+        return self._axes[self.supervisor.index[name]].safety.fault
+
+    # -- callbacks ------------------------------------------------------------------------------
+    def _event(self, level: str, axis: str | None, code: str, text: str) -> None:
+        lvl = {"info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}[level]
+        self.log.log(lvl, "%s%s", f"axis {axis}: " if axis else "", text)
+        self._offer(
+            {
+                "schema": EVENT_SCHEMA,
+                "kind": "event",
+                "node": self.config.node,
+                "stamp": self._now_event,
+                "level": level,
+                "axis": axis,
+                "code": code,
+                "text": text,
+            }
+        )
+
+    def _on_running(self, i: int) -> None:
+        a = self._axes[i]
+        a.k_run = self._k  # reference time restarts at 0 on every entry to RUNNING
+        a.p.controller.reset()  # no stale integrators / adaptive gains
+
+    def _on_reset(self, i: int) -> bool:
+        """A reset request found axis i's device faulted: ask the bus to reset it (CiA 402
+        fault reset), if it can."""
+        reset = getattr(self._axes[i].p.bus, "fault_reset", None)
+        if reset is None:
+            return False
+        reset()
+        return True
+
+    def _offer(self, rec: dict) -> None:
+        for j, s in enumerate(self.sinks):
+            try:
+                ok = s.offer(rec)
+            except Exception:
+                ok = False
+            if not ok:
+                self.sink_drops += 1
+                self._sink_drops_by[j] += 1
+
+    # -- one cycle ------------------------------------------------------------------------------
+    def _cycle(self, k: int, t_nom: float, wake: float) -> None:
+        clock = self.clock
+        axes = self._axes
+        sup = self.supervisor
+        self._now_event = wake
+        if self._sig_reset:
+            self._sig_reset = False
+            sup.request_reset(None)
+        # read
+        for a in axes:
+            try:
+                a.samples = a.p.bus.read(wake)
+                a.read_error = None
+            except Exception as exc:
+                a.samples = {}
+                a.read_error = f"{type(exc).__name__}: {exc}"
+        t1 = clock.now()
+        # update: health verdicts, transitions, control
+        verdicts = []
+        for a in axes:
+            s = a.safety
+            v = None
+            if a.read_error is not None:
+                v = Fault("bus_read", f"read failed: {a.read_error}", t1)
+            else:
+                try:
+                    v = s.check_bus(a.p.bus.health, t1)
+                except Exception as exc:
+                    v = Fault("bus_read", f"health unavailable: {exc}", t1)
+            if v is None:
+                v = s.check_samples(a.samples, t1)
+            a.x = None
+            if v is None:
+                try:
+                    x = a.p.state(a.samples)
+                    a.x = x
+                    v = s.check_state(x, t1)
+                except Exception as exc:
+                    v = Fault("state_error", f"state mapping failed: {type(exc).__name__}: {exc}", t1)
+            a.verdict = v
+            verdicts.append(v)
+        sup.take_requests()
+        sup.transition(verdicts, t1)
+        period = self.config.period
+        for i, a in enumerate(axes):
+            a.u_raw = None
+            a.ref = None
+            if a.safety.state is not RUNNING:
+                continue
+            try:
+                ref = a.p.reference((k - a.k_run) * period)
+                a.ref = ref
+                u = a.p.controller.update(a.x, ref)
+                if len(u) != len(a.names):
+                    raise ValueError(f"returned {len(u)} values for {len(a.names)} commands")
+                a.u_raw = u
+            except Exception as exc:
+                sup.fault(i, Fault("controller_error", f"{type(exc).__name__}: {exc}", t1))
+        t2 = clock.now()
+        # write: limits enforced here, whatever the controller did
+        for i, a in enumerate(axes):
+            if a.safety.state is RUNNING and a.u_raw is not None:
+                u, nclip, nbad = limit(a.u_raw, a.u_min, a.u_max, a.safe)
+                a.clipped = nclip
+                if nbad:
+                    a.nonfinite += nbad
+                    sup.fault(
+                        i,
+                        Fault(
+                            "nonfinite_command",
+                            f"controller returned {list(a.u_raw)!r}; safe command written",
+                            t2,
+                        ),
+                    )
+                    u = list(a.safe)
+            else:
+                u = list(a.safe)
+                a.clipped = 0
+            a.u = u
+            try:
+                a.p.bus.write(dict(zip(a.names, u)), t2)
+            except Exception as exc:
+                a.write_errors += 1
+                sup.fault(i, Fault("bus_write", f"write failed: {type(exc).__name__}: {exc}", t2))
+        t3 = clock.now()
+        # publish
+        if self.sinks:
+            self._offer(self._cycle_record(k, t_nom, wake, t1 - wake, t2 - t1, t3 - t2))
+        t4 = clock.now()
+        tm = self.timing
+        tm.read.add(t1 - wake)
+        tm.update.add(t2 - t1)
+        tm.write.add(t3 - t2)
+        tm.publish.add(t4 - t3)
+        tm.total.add(t4 - wake)
+        tm.cycles += 1
+
+    def _cycle_record(self, k, t_nom, wake, d_read, d_update, d_write) -> dict:
+        period = self.config.period
+        axes = {}
+        for a in self._axes:
+            s = a.safety
+            running = s.state is RUNNING
+            diag = {}
+            if running and a.p.diagnostics:
+                try:
+                    diag = a.p.controller.diagnostics()
+                except Exception:
+                    diag = {}
+            axes[a.p.name] = {
+                "state": s.state.value,
+                "t_ctrl": (k - a.k_run) * period if running else None,
+                "sensors": {n: smp.value for n, smp in a.samples.items()},
+                "x": list(a.x) if a.x is not None else None,
+                "ref": list(a.ref) if a.ref is not None else None,
+                "u_raw": list(a.u_raw) if a.u_raw is not None else None,
+                "u": dict(zip(a.names, a.u)),
+                "clipped": a.clipped,
+                "fault": s.fault.as_dict() if s.fault else None,
+                "diagnostics": diag,
+            }
+        return {
+            "schema": CYCLE_SCHEMA,
+            "kind": "cycle",
+            "node": self.config.node,
+            "k": k,
+            "t": t_nom,
+            "stamp": wake,
+            "wake_latency": wake - (self._start + k * period),
+            "timing": {"read": d_read, "update": d_update, "write": d_write},
+            "axes": axes,
+        }
+
+    # -- reporting ------------------------------------------------------------------------------
+    def status_line(self, wake_p99: float | None = None, cycle_p99: float | None = None) -> str:
+        """One line for `systemctl status` (sd_notify STATUS=); p99s in s over the window
+        (computed here when not given)."""
+        n = len(self._axes)
+        c = self.supervisor.counts()
+        w_p99 = self.timing.wake.window_summary()["p99"] if wake_p99 is None else wake_p99
+        c_p99 = self.timing.total.window_summary()["p99"] if cycle_p99 is None else cycle_p99
+        faults = sum(a.safety.faults for a in self._axes)
+        axes = "axis" if n == 1 else "axes"
+        if c["STOPPING"]:
+            head = f"stopping {n} {axes}"
+        elif c["INIT"] == n:
+            waits = [f"{a.p.name}: {a.safety.waiting.text}" for a in self._axes if a.safety.waiting]
+            head = "waiting for sensors" + (f" ({'; '.join(waits)})" if waits else "")
+        else:
+            if c["RUNNING"] == n:
+                head = f"running {n} {axes}"
+            else:
+                parts = [f"{v} {k.lower() if k != 'FAULT' else 'faulted'}" for k, v in c.items() if v]
+                head = f"{n} {axes}: {', '.join(parts)}"
+        fmt = lambda v: "-" if not math.isfinite(v) else f"{v * 1e6:.0f}"
+        line = (
+            f"{head} at {self.config.rate_hz:g} Hz, p99 wake {fmt(w_p99)} µs, "
+            f"p99 cycle {fmt(c_p99)} µs, {self.timing.overruns} overruns, "
+            f"{self.timing.missed} missed, {faults} faults"
+        )
+        faulted = [f"{a.p.name}: {a.safety.fault.code}" for a in self._axes if a.safety.fault]
+        if faulted:
+            line += f" [FAULT {', '.join(faulted)}]"
+        return line
+
+    def summary(self) -> dict:
+        return {
+            "node": self.config.node,
+            "rate_hz": self.config.rate_hz,
+            "overrun_policy": self.config.overrun,
+            "timing": self.timing.summary(),
+            "states": {a.p.name: a.safety.state.value for a in self._axes},
+            "faults": {a.p.name: a.safety.faults for a in self._axes},
+            "sink_drops": self.sink_drops,
+            "watchdog_pings": self.watchdog_pings,
+            "gc": {
+                "mode": self.gc.mode,
+                "collections": self.gc.collections,
+                "deferred": self.gc.deferred,
+                "max_pending": self.gc.max_pending,
+            },
+        }
+
+    def _after_cycle(self, now: float, next_deadline: float) -> None:
+        """Bookkeeping outside the timed cycle: service manager, status, GC, idle hooks."""
+        if not self._ready_sent and self.supervisor.all_healthy():
+            self._ready_sent = True
+            self.ready_at_cycle = self.timing.cycles
+            self.notifier.ready(self.status_line())
+            self.log.info("ready: %s", self.status_line())
+        # watchdog only from here: a loop stuck inside a cycle sends nothing
+        if self._wd_every is not None and now - self._wd_last >= self._wd_every:
+            self._wd_last = now
+            if self.notifier.watchdog():
+                self.watchdog_pings += 1
+        # status and timing record: one stage's statistics per cycle (≈50 µs each), so the
+        # summary never takes a whole cycle's slack at once
+        if self._status_phase is None and now - self._status_last >= self.config.status_interval_s:
+            self._status_last = now
+            self._status_phase = 0
+            self._status_parts = {"unit": "us"}
+        if self._status_phase is not None:
+            if self.sinks or STAGES[self._status_phase] in ("wake", "total"):
+                name = STAGES[self._status_phase]
+                self._status_parts[name] = self.timing.stage_summary(name)
+            self._status_phase += 1
+            if self._status_phase == len(STAGES):
+                self._status_phase = None
+                parts = self._status_parts
+                line = self.status_line(
+                    parts["wake"]["window"]["p99"] * 1e-6, parts["total"]["window"]["p99"] * 1e-6
+                )
+                self.notifier.status(line)
+                if self.sinks:
+                    parts.update(self.timing.counters())
+                    self._offer(
+                        {
+                            "schema": TIMING_SCHEMA,
+                            "kind": "timing",
+                            "node": self.config.node,
+                            "stamp": now,
+                            "rate_hz": self.config.rate_hz,
+                            "status": line,
+                            "summary": parts,
+                            "states": {a.p.name: a.safety.state.value for a in self._axes},
+                            "sink_drops": self.sink_drops,
+                        }
+                    )
+        for h in self.idle_hooks:
+            h(next_deadline)
+        if self.gc.mode == "idle":
+            slack = next_deadline - self.clock.now()
+            if self.gc.idle(slack):
+                self.timing.gc_collections += 1
+            self.timing.gc_deferred = self.gc.deferred
+
+    # -- run ----------------------------------------------------------------------------------------
+    def run(self, *, max_cycles: int | None = None, duration_s: float | None = None) -> int:
+        """Run until `request_stop` (or a signal, see `install_signal_handlers`), or
+        `max_cycles` executed cycles, or `duration_s` of nominal time. Then every axis goes to
+        STOPPING, the safe command is written, sinks are closed (flushed) and 0 is returned."""
+        cfg = self.config
+        clock = self.clock
+        period = cfg.period
+        tm = self.timing
+        self.gc.start()
+        start = clock.now() + cfg.start_delay_s
+        self._start = start
+        k = 0
+        try:
+            while not self._stop:
+                if max_cycles is not None and tm.cycles >= max_cycles:
+                    break
+                if duration_s is not None and k * period >= duration_s:
+                    break
+                deadline = start + k * period
+                now = clock.now()
+                if deadline - now > cfg.spin_s:
+                    clock.sleep(deadline - now - cfg.spin_s)
+                clock.spin_until(deadline)
+                wake = clock.now()
+                tm.wake.add(wake - deadline)
+                if wake - deadline >= period:
+                    tm.late += 1
+                self._k = k
+                self._cycle(k, k * period, wake)
+                end = clock.now()
+                k += 1
+                nxt = start + k * period
+                if end > nxt:
+                    tm.overruns += 1
+                    behind = int((end - nxt) // period) + 1  # deadlines already passed
+                    if cfg.overrun == "skip":
+                        skip = behind
+                    else:
+                        skip = max(0, behind - cfg.catch_up_max)
+                    k += skip
+                    tm.missed += skip
+                    msg = (
+                        f"overrun: cycle {k - skip - 1} ended "
+                        f"{(end - (nxt - period)) * 1e6:.0f} µs after its deadline "
+                        f"(period {period * 1e6:.0f} µs), {behind} deadline(s) passed, "
+                        f"{skip} skipped ({cfg.overrun}); {tm.overruns} overruns so far"
+                    )
+                    if self._overrun_log(end, logging.WARNING, msg) and self.sinks:
+                        self._offer(
+                            {
+                                "schema": EVENT_SCHEMA,
+                                "kind": "event",
+                                "node": cfg.node,
+                                "stamp": end,
+                                "level": "warning",
+                                "axis": None,
+                                "code": "overrun",
+                                "text": msg,
+                            }
+                        )
+                    nxt = start + k * period
+                self._after_cycle(end, nxt)
+        finally:
+            self._shutdown()
+        return self.exit_code
+
+    def _shutdown(self) -> None:
+        reason = self._stop_reason or "loop finished"
+        now = self.clock.now()
+        self._now_event = now
+        self.notifier.stopping(f"stopping: {reason}")
+        self.supervisor.stop_all(reason)
+        for _i, a in enumerate(self._axes):
+            a.u = list(a.safe)
+            try:
+                a.p.bus.write(dict(a.safe_cmd), now)
+            except Exception as exc:
+                a.write_errors += 1
+                self.log.error("axis %s: safe command not written on stop: %s", a.p.name, exc)
+        self.gc.stop()
+        self._offer(
+            {
+                "schema": TIMING_SCHEMA,
+                "kind": "timing",
+                "node": self.config.node,
+                "stamp": now,
+                "rate_hz": self.config.rate_hz,
+                "status": self.status_line(),
+                "summary": self.timing.summary(),
+                "states": {a.p.name: a.safety.state.value for a in self._axes},
+                "sink_drops": self.sink_drops,
+            }
+        )
+        for s in self.sinks:
+            try:
+                s.close()
+            except Exception as exc:
+                self.log.error("sink %r did not close cleanly: %s", s, exc)
+        if self.close_buses:
+            for a in self._axes:
+                try:
+                    a.p.bus.close()
+                except Exception as exc:
+                    self.log.error("axis %s: bus close failed: %s", a.p.name, exc)
+        self.log.info("stopped: %s", reason)
+
+
+def install_signal_handlers(loop: Loop) -> dict:
+    """SIGTERM/SIGINT → stop (safe command, flush, exit 0); SIGUSR1 → reset every faulted
+    axis (accepted only where healthy). Main thread only. Returns the previous handlers."""
+    prev = {}
+
+    def _stop(signum, frame):
+        loop.request_stop(f"{signal.Signals(signum).name} received")
+
+    def _reset(signum, frame):
+        # handlers run between bytecodes of the main thread, possibly inside the loop: set a
+        # flag, take no lock
+        loop.signal_reset()
+
+    for sig, h in ((signal.SIGTERM, _stop), (signal.SIGINT, _stop), (signal.SIGUSR1, _reset)):
+        prev[sig] = signal.signal(sig, h)
+    return prev

@@ -1,0 +1,135 @@
+"""Opt-in live view: a Foxglove WebSocket server (foxglove-sdk) serving the MCAP channels.
+
+Same topics, schemas and messages as the MCAP log (`/grc/<axis>/state`, `/grc/<axis>/command`,
+`/grc/loop`, `/grc/events` as foxglove.Log), so a layout made on a recorded file works live.
+Open Foxglove, "Open connection", `ws://127.0.0.1:8765`. Needs the optional extra:
+`pip install 'grc-hil[foxglove]'`. The server binds 127.0.0.1 unless told otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Iterable
+from typing import Any
+
+from grc_hil.errors import InputError
+from grc_hil.runtime.handoff import RingSink
+from grc_hil.telemetry.mcap import LOG_SCHEMA_NAME, topic_of
+from grc_hil.telemetry.zenoh import (
+    COMMAND,
+    FOXGLOVE_LOG_SCHEMA,
+    LOOP,
+    SCHEMAS,
+    STATE,
+    WallClock,
+    dumps,
+    to_foxglove_log,
+    to_payload,
+)
+
+log = logging.getLogger(__name__)
+
+
+def _import_foxglove():
+    try:
+        import foxglove
+    except ImportError:
+        raise InputError(
+            "the live Foxglove view needs the optional extra: pip install 'grc-hil[foxglove]' "
+            "(package foxglove-sdk)"
+        ) from None
+    return foxglove
+
+
+def _schema_for(topic: str) -> tuple[str, dict]:
+    if topic == "/grc/events":
+        return LOG_SCHEMA_NAME, FOXGLOVE_LOG_SCHEMA
+    if topic == "/grc/loop":
+        return LOOP, SCHEMAS[LOOP]
+    if topic.endswith("/state"):
+        return STATE, SCHEMAS[STATE]
+    return COMMAND, SCHEMAS[COMMAND]
+
+
+class FoxgloveLive(RingSink):
+    """A sink that forwards records to a Foxglove WebSocket server from its own thread.
+
+    `axes` pre-declares the per-axis channels so clients see them before the first message;
+    channels of other axes appear when their first record arrives.
+    """
+
+    sink_name = "foxglove"
+
+    def __init__(
+        self,
+        node: str = "local",
+        host: str = "127.0.0.1",
+        port: int = 8765,
+        axes: Iterable[str] = (),
+        ring_size: int = 1 << 15,
+    ):
+        fg = _import_foxglove()
+        super().__init__(ring_size, name=f"foxglove-{node}")
+        self._fg = fg
+        self.node = node
+        self._ctx = fg.Context()
+        self._wall = WallClock()
+        self._channels: dict[str, Any] = {}
+        self.forwarded = 0
+        try:
+            self.server = fg.start_server(name=f"grc-hil {node}", host=host, port=port, context=self._ctx)
+        except Exception as exc:
+            raise InputError(f"cannot start the Foxglove WebSocket server on {host}:{port}: {exc}") from None
+        for topic in ["/grc/loop", "/grc/events"] + [
+            f"/grc/{a}/{k}" for a in axes for k in ("state", "command")
+        ]:
+            self._channel(topic)
+        self._start_thread()
+
+    @property
+    def port(self) -> int:
+        return int(self.server.port)
+
+    def _channel(self, topic: str):
+        ch = self._channels.get(topic)
+        if ch is None:
+            name, schema = _schema_for(topic)
+            ch = self._fg.Channel(
+                topic,
+                schema=self._fg.Schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode()),
+                message_encoding="json",
+                context=self._ctx,
+            )
+            self._channels[topic] = ch
+        return ch
+
+    def _handle(self, batch: list[dict]) -> None:
+        for rec in batch:
+            topic = topic_of(rec)
+            if topic is None:
+                continue
+            wall = self._wall(rec)
+            data = (
+                to_foxglove_log(rec, self.node, wall)
+                if rec.get("kind") == "event"
+                else to_payload(rec, self.node)
+            )
+            self._channel(topic).log(dumps(data), log_time=int(wall * 1e9))
+            self.forwarded += 1
+
+    @property
+    def counters(self) -> dict[str, Any]:
+        return {
+            "forwarded": self.forwarded,
+            "dropped": self._ring.drops,
+            "queued": len(self._ring),
+            "errors": self.handler_errors,
+        }
+
+    def close(self) -> None:
+        self._join()
+        try:
+            self.server.stop()
+        except Exception as exc:
+            log.warning("self.server.stop() failed: %s", exc)
