@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from grc_hil.errors import ConfigError
+from grc_hil.inputs.remote import RemoteReference, RemoteReferenceConfig
 from grc_hil.runtime.handoff import Fanout, Ring
-from grc_hil.telemetry.zenoh import RemoteReference, RemoteReferenceConfig
 
 CFG = dict(enabled=True, min=-1.0, max=1.0, max_rate=2.0, deadman_ms=200, safe=0.0, max_msgs_per_s=100)
 

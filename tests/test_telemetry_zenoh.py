@@ -10,9 +10,8 @@ import pytest
 import zenoh
 
 from grc_hil.cli import main
+from grc_hil.inputs.remote import RemoteReference, RemoteReferenceConfig
 from grc_hil.telemetry.zenoh import (
-    RemoteReference,
-    RemoteReferenceConfig,
     ZenohTelemetry,
     query_status,
     zenoh_config_text,

@@ -37,7 +37,7 @@ SWITCH_INTERVAL_S = 0.0005  # default sys.setswitchinterval in `run` (realtime.s
 def _axis_reference(cfg, a, references, log):
     """The reference object of one axis (or None: the profile's trajectory) and its tap."""
     from grc_hil.inputs.axisref import LiveJoystickReference, RemoteAxisReference, RemoteFeed, StateTap
-    from grc_hil.telemetry.zenoh import RemoteReference, RemoteReferenceConfig
+    from grc_hil.inputs.remote import RemoteReference, RemoteReferenceConfig
 
     tap = StateTap(None)
     if a.reference is not None:

@@ -174,7 +174,7 @@ def _axis_reference(ref, prof, path: str, p: str):
     included; otherwise the profile's `reference.remote`, when enabled, drives the axis."""
     from grc_hil.inputs.config import parse_joystick_config
     from grc_hil.inputs.reference import _limit
-    from grc_hil.telemetry.zenoh import RemoteReferenceConfig
+    from grc_hil.inputs.remote import RemoteReferenceConfig
 
     section = dict(prof.reference_section or {})
     if ref is not None:
