@@ -186,7 +186,7 @@ class MasterSequencer:
         self.want_enabled = auto_enable
         self._reset_phase = 0
         self.state = "unknown"
-        self.statusword = None
+        self.statusword: int | None = None
 
     def request_fault_reset(self) -> None:
         self._reset_phase = 1

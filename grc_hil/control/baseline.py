@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from grc_hil.errors import ConfigError
 
@@ -70,7 +71,7 @@ def _check_number(ctrl, key, value, p: Param):
 def check_tuning(ctrl: str, params: dict[str, Param], tuning: dict | None) -> dict:
     """Validated tuning: defaults filled in, every key checked against `params`."""
     tuning = dict(tuning or {})
-    out = {}
+    out: dict[str, Any] = {}
     for key in tuning:
         if key not in params:
             raise TuningError(ctrl, str(key), f"unknown key; expected one of {sorted(params)}")

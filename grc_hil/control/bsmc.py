@@ -89,7 +89,7 @@ class BSMC(Controller):
 
     def reset(self):
         L = self.levels
-        self.alpha_f = [None] * (L - 1)  # filtered virtual controls ᾱ
+        self.alpha_f: list[float | None] = [None] * (L - 1)  # filtered virtual controls ᾱ
         self.e = [0.0] * L
         self.s = 0.0
         self.u = 0.0

@@ -117,9 +117,16 @@ class ControlSpec:
     def n(self) -> int:
         return len(self.states)
 
+    def command_of(self, v: int) -> str:
+        """The command signal of real input u_v (every real input has one)."""
+        c = self.controls[v].command
+        if c is None:
+            raise ValueError(f"u{v} is not a real input")
+        return c
+
     @property
     def commands(self) -> tuple[str, ...]:
-        return tuple(self.controls[v].command for v in self.real_inputs)
+        return tuple(self.command_of(v) for v in self.real_inputs)
 
     @property
     def command_limits(self) -> tuple[tuple[float, float], ...]:
@@ -138,7 +145,7 @@ class ControlSpec:
 
     @property
     def safe_command(self) -> dict[str, float]:
-        return {self.controls[v].command: self.controls[v].safe for v in self.real_inputs}
+        return {self.command_of(v): _safe(self.controls[v]) for v in self.real_inputs}
 
     @property
     def signals_used(self) -> tuple[str, ...]:
@@ -148,3 +155,9 @@ class ControlSpec:
                 if name not in seen:
                     seen.append(name)
         return tuple(seen)
+
+
+def _safe(c: ControlLaw) -> float:
+    if c.safe is None:
+        raise ValueError(f"u{c.v} has no safe command")
+    return c.safe

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 
 from grc_hil.inputs.feed import FeedSample
 
@@ -30,7 +31,7 @@ class StateTap:
 
     def __init__(self, state):
         self._state = state
-        self.x = None
+        self.x: Sequence[float] | None = None
 
     def __call__(self, samples):
         x = self._state(samples)
@@ -39,6 +40,8 @@ class StateTap:
 
     def get(self, j: int, default: float = 0.0) -> float:
         x = self.x
+        if x is None:
+            return default
         try:
             v = float(x[j])
         except (TypeError, IndexError, ValueError):

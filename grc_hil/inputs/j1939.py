@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 from grc_hil.data import data_dir
 from grc_hil.errors import ConfigError, InputError
@@ -60,6 +61,8 @@ class Bjm1Codec:
         path = Path(dbc) if dbc else DEFAULT_DBC
         try:
             db = cantools.database.load_file(str(path))
+            if not isinstance(db, cantools.database.can.Database):
+                raise ConfigError(str(path), "", "not a CAN database")
             self.message = db.get_message_by_name("BJM1")
         except FileNotFoundError:
             raise ConfigError(str(path), "", "DBC file not found") from None
@@ -73,7 +76,9 @@ class Bjm1Codec:
         """Eight payload bytes → Bjm1. Raises ValueError on a short payload."""
         if len(data) < 8:
             raise ValueError(f"BJM1 needs 8 bytes, got {len(data)}")
-        raw = self.message.decode(bytes(data[:8]), decode_choices=False, scaling=False)
+        raw = cast(
+            "dict[str, int]", self.message.decode(bytes(data[:8]), decode_choices=False, scaling=False)
+        )
         axes, status, oor = [], [], 0
         for prefix, neg_name, pos_name in _AXES:
             v, st, bad = _axis(

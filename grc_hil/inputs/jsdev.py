@@ -147,7 +147,7 @@ class JsDeviceSource(JoystickSource):
         self._seen = False
         if fd is not None:
             os.set_blocking(fd, False)
-        else:
+        elif device is not None:
             try:
                 self._fd = os.open(device, os.O_RDONLY | os.O_NONBLOCK)
             except OSError as exc:
@@ -166,16 +166,19 @@ class JsDeviceSource(JoystickSource):
 
     def _drain(self) -> bool:
         """Read what is there; False if the device is gone."""
+        fd = self._fd
+        if fd is None:
+            return False
         for _ in range(self.max_reads):
             try:
-                data = os.read(self._fd, RECORD * 64)
+                data = os.read(fd, RECORD * 64)
             except BlockingIOError:
                 return True
             except InterruptedError:
                 continue
             except OSError as exc:
                 self.health.errors += 1
-                self._lost(exc.errno)
+                self._lost(exc.errno or 0)
                 return False
             if not data:  # EOF: the writer of a pipe closed, a file ended
                 self._lost(0)
@@ -192,7 +195,7 @@ class JsDeviceSource(JoystickSource):
         self._fd = None  # a borrowed fd (pipe) is left to its owner to close
 
     def _try_reopen(self, now: float) -> None:
-        if not self._owns_fd or now < self._next_open:
+        if not self._owns_fd or self.device is None or now < self._next_open:
             return
         self._next_open = now + self.reopen_s
         try:

@@ -112,13 +112,13 @@ def session_reference(path, profile, *, x0: float = 0.0, **overrides) -> Joystic
         jcfg = {k: v for k, v in section.items() if k not in _PROFILE_COMMON}
         keypath = "reference"
     else:
-        jcfg = section.get("joystick")
+        given = section.get("joystick")
         keypath = "reference.joystick"
-        if jcfg is None:
-            jcfg = {}
-        if not isinstance(jcfg, dict):
+        if given is None:
+            given = {}
+        if not isinstance(given, dict):
             raise ConfigError(src_name, keypath, "expected a mapping of joystick shaping settings")
-        jcfg = dict(jcfg)
+        jcfg = dict(given)
     if keypath == "reference.joystick":
         # the recording's own wiring (header "mapping") where the profile says nothing
         from grc_hil.inputs.session import load_session

@@ -29,6 +29,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeGuard
 
 from grc_hil.errors import ConfigError
 from grc_hil.inputs.base import OK, STATUSES, InputHealth, JoystickSource, JoystickState
@@ -189,7 +190,7 @@ def _count(p, where, obj, key, limit) -> int:
     return v
 
 
-def _is_num(v) -> bool:
+def _is_num(v: object) -> TypeGuard[float]:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 

@@ -129,7 +129,7 @@ class Shaper:
         reason = self.deadman(state, t)
         self.raw = None if state is None else state.axis(p.axis)
         y = 0.0
-        if reason is None:
+        if reason is None and self.raw is not None:
             y = shape_axis(self.raw, invert=p.invert, d=p.dead_band, e=p.expo)
             if not self.armed:
                 if y == 0.0:

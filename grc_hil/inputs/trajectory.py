@@ -259,5 +259,5 @@ def build_reference(section: dict, source: str, where: str = "reference") -> Ref
             raise ConfigError(source, f"{where}.points[{i}]", f"expected [t, v] numbers, got {p!r}")
         if parsed and not p[0] >= parsed[-1][0]:
             raise ConfigError(source, f"{where}.points[{i}]", "times must not decrease")
-        parsed.append((float(p[0]), float(p[1])))
+        parsed.append([float(p[0]), float(p[1])])
     return VelocityProgram(parsed, x0=_num(s, "x0", where, source, 0.0), repeat=bool(s.get("repeat", False)))

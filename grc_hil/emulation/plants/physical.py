@@ -80,7 +80,8 @@ class PhysicalPlant(Plant):
         self.load = Load(load, source, "plant.load", scale.get("load", 1.0))
         self._t = 0.0
         self.load_now = self.load.value(0.0)
-        self._dt_last, self._n_last = None, 1
+        self._dt_last: float | None = None
+        self._n_last = 1
         self.bad_commands = 0
         self.steps = 0
         self._setup()

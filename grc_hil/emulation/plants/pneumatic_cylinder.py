@@ -77,10 +77,13 @@ class PneumaticCylinder(PhysicalPlant):
     SUMMARY = "pneumatic cylinder with a proportional valve, no valve dynamics (eqs. 15-16)"
     LOAD_UNIT = "N against positive motion"
     inputs = ("valve",)
-    outputs = ("position", "velocity", "acceleration", "p_a", "p_b", "p_s")
+    outputs: tuple[str, ...] = ("position", "velocity", "acceleration", "p_a", "p_b", "p_s")
     DEFAULT_STEP = 2.5e-4
     VALVE = False
-    PARAMS = (
+    # spool state; only the valve variant moves it
+    _xss = 0.0
+    xv = 0.0
+    PARAMS: tuple[ParamSpec, ...] = (
         P("bore", "m", "piston diameter (A1 = π bore²/4)"),
         P("rod", "m", "rod diameter (A2 = A1 − π rod²/4)", 0.0, "nonneg"),
         P("stroke", "m", "stroke L; x in ±L/2 about mid-stroke"),
@@ -110,7 +113,7 @@ class PneumaticCylinder(PhysicalPlant):
         P("v_s", "m/s", "Coulomb smoothing speed (tanh(v/v_s))", 1e-3),
         P("p_floor", "Pa", "lowest chamber pressure the model allows (numerical floor)", 1e3),
     )
-    INITIAL = (
+    INITIAL: tuple[ParamSpec, ...] = (
         P("position", "m", "piston position from mid-stroke", 0.0, "any"),
         P("velocity", "m/s", "piston velocity", 0.0, "any"),
         P("p_a", "Pa", "chamber 1 pressure (0 = balanced at the initial position)", 0.0, "nonneg"),
