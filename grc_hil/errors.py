@@ -27,3 +27,16 @@ class InputError(GrcHilError):
 
 class BusOpenError(InputError):
     """A bus or device could not be opened (no such interface, no rights, no peer)."""
+
+
+def did_you_mean(word: object, choices) -> str:
+    """`; did you mean 'x'?` for the choice nearest to `word` (difflib), or `` when none is near."""
+    import difflib
+
+    near = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.6)
+    return f"; did you mean {near[0]!r}?" if near else ""
+
+
+def unknown_key(key: object, known) -> str:
+    """The message of an unknown config key: the known keys and the nearest one."""
+    return f"unknown key {str(key)!r}; expected one of {sorted(known)}{did_you_mean(key, known)}"

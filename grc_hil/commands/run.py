@@ -8,7 +8,7 @@ import os
 import sys
 import time
 
-from grc_hil.errors import ConfigError, InputError
+from grc_hil.errors import ConfigError, InputError, unknown_key
 
 log = logging.getLogger(__name__)
 
@@ -150,6 +150,7 @@ def build(cfg, mcap_override=None):
     sinks: MCAP, Zenoh, Foxglove live view, all fed the same records through one
     LoopRecordAdapter. `loop.closers` holds what `run` closes after the loop (inputs)."""
     import collections
+    import dataclasses
 
     from grc_hil.bus import open_bus
     from grc_hil.runtime.axis import axis_from_profile
@@ -163,10 +164,11 @@ def build(cfg, mcap_override=None):
     rt = RTConfig.from_dict(cfg.realtime, cfg.source)
     if rt.switch_interval_s is None:
         rt.switch_interval_s = SWITCH_INTERVAL_S
-    try:
-        lcfg = LoopConfig(**cfg.loop, node=cfg.node)
-    except TypeError as exc:
-        raise ConfigError(cfg.source, "loop", f"unknown key ({exc})") from None
+    known = {f.name for f in dataclasses.fields(LoopConfig)} - {"node"}  # node is the config's own key
+    for k in cfg.loop:
+        if k not in known:
+            raise ConfigError(cfg.source, f"loop.{k}", unknown_key(k, known))
+    lcfg = LoopConfig(**cfg.loop, node=cfg.node)
     buses, ports, metas, closers, references, refobjs = [], [], {}, [], {}, {}
     sinks = []
     try:

@@ -58,11 +58,27 @@ def human(s: dict, res) -> str:
     return "\n".join(lines)
 
 
+def check_plot_path(path: str) -> None:
+    """Refuse a plot file that cannot be written before the run, not after it."""
+    import os
+
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise InputError(f"--plot {path}: no such directory {folder}")
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"--plot {path}: directory {folder} is not writable")
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".png", ".svg", ".pdf"):
+        raise InputError(f"--plot {path}: expected a .png, .svg or .pdf file name")
+
+
 def run(args):
     from grc_hil.analysis import sim
 
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
+    if args.plot:
+        check_plot_path(args.plot)
     profile = load_profile(args.profile)
     reference = None
     if args.joystick:

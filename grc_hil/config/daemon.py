@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 from grc_hil.config.profile import Profile, load_profile, read_yaml
 from grc_hil.control import CONTROLLER_NAMES
-from grc_hil.errors import ConfigError
+from grc_hil.errors import ConfigError, unknown_key
 
 
 @dataclass
@@ -72,7 +72,7 @@ def load_config(path: str) -> DaemonConfig:
         raise ConfigError(path, "", "expected a mapping at the top")
     for k in raw:
         if k not in _TOP:
-            raise ConfigError(path, str(k), f"unknown key; expected one of {sorted(_TOP)}")
+            raise ConfigError(path, str(k), unknown_key(k, _TOP))
     for k in ("node", "axes"):
         if k not in raw:
             raise ConfigError(path, k, "missing required key")
@@ -90,7 +90,7 @@ def load_config(path: str) -> DaemonConfig:
             raise ConfigError(path, p, "expected a mapping")
         for k in a:
             if k not in _AXIS:
-                raise ConfigError(path, f"{p}.{k}", f"unknown key; expected one of {sorted(_AXIS)}")
+                raise ConfigError(path, f"{p}.{k}", unknown_key(k, _AXIS))
         for k in ("name", "profile", "bus"):
             if k not in a:
                 raise ConfigError(path, f"{p}.{k}", "missing required key")
@@ -108,13 +108,16 @@ def load_config(path: str) -> DaemonConfig:
             )
         prof_path = a["profile"]
         cand = os.path.join(base, prof_path)
-        prof = load_profile(cand if os.path.exists(cand) else prof_path)
+        try:
+            prof = load_profile(cand if os.path.exists(cand) else prof_path)
+        except ConfigError as exc:  # name the config's key too, not only the profile's
+            raise ConfigError(path, f"{p}.profile", str(exc)) from None
         safety = a.get("safety", {}) or {}
         if not isinstance(safety, dict):
             raise ConfigError(path, f"{p}.safety", "expected a mapping")
         for k, v in safety.items():
             if k not in _SAFETY:
-                raise ConfigError(path, f"{p}.safety.{k}", f"unknown key; expected one of {sorted(_SAFETY)}")
+                raise ConfigError(path, f"{p}.safety.{k}", unknown_key(k, _SAFETY))
             if isinstance(v, bool) or not isinstance(v, int) or v < (0 if k == "error_burst" else 1):
                 raise ConfigError(path, f"{p}.safety.{k}", f"expected a positive integer, got {v!r}")
         auto = a.get("autostart", True)
@@ -132,7 +135,7 @@ def load_config(path: str) -> DaemonConfig:
     tel = raw.get("telemetry") or {}
     for k in tel:
         if k not in _TELEMETRY:
-            raise ConfigError(path, f"telemetry.{k}", f"unknown key; expected one of {sorted(_TELEMETRY)}")
+            raise ConfigError(path, f"telemetry.{k}", unknown_key(k, _TELEMETRY))
     _check_foxglove(tel.get("foxglove"), path)
     if tel.get("zenoh") is None:
         for ax in axes:
@@ -154,7 +157,7 @@ def load_config(path: str) -> DaemonConfig:
     if logging_:
         for k in logging_:
             if k not in _LOGGING:
-                raise ConfigError(path, f"logging.{k}", f"unknown key; expected one of {sorted(_LOGGING)}")
+                raise ConfigError(path, f"logging.{k}", unknown_key(k, _LOGGING))
     return DaemonConfig(
         path,
         text,
@@ -240,9 +243,7 @@ def _check_foxglove(fg, path: str) -> None:
         raise ConfigError(path, "telemetry.foxglove", "expected a mapping {enabled, host, port}")
     for k in fg:
         if k not in _FOXGLOVE:
-            raise ConfigError(
-                path, f"telemetry.foxglove.{k}", f"unknown key; expected one of {sorted(_FOXGLOVE)}"
-            )
+            raise ConfigError(path, f"telemetry.foxglove.{k}", unknown_key(k, _FOXGLOVE))
     if not isinstance(fg.get("enabled", False), bool):
         raise ConfigError(
             path, "telemetry.foxglove.enabled", f"expected true or false, got {fg['enabled']!r}"

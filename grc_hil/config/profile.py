@@ -23,7 +23,7 @@ import yaml
 
 from grc_hil.control.spec import KINDS, ControlLaw, ControlSpec, SignalMap, StateSpec
 from grc_hil.data import data_dir
-from grc_hil.errors import ConfigError
+from grc_hil.errors import ConfigError, did_you_mean
 from grc_hil.inputs.trajectory import Reference, build_reference
 
 
@@ -67,7 +67,7 @@ class _V:
         allowed = set(required) | set(optional)
         for k in d:
             if k not in allowed:
-                hint = f"; expected one of {sorted(allowed)}" if allowed else ""
+                hint = f"; expected one of {sorted(allowed)}{did_you_mean(k, allowed)}" if allowed else ""
                 self.err(f"{path}.{k}" if path else str(k), f"unknown key{hint}")
         return d
 
@@ -323,7 +323,14 @@ def resolve(path_or_name: str) -> str:
     cand = os.path.join(PROFILE_DIR, path_or_name + ("" if path_or_name.endswith(".yaml") else ".yaml"))
     if os.path.exists(cand):
         return cand
-    raise ConfigError(path_or_name, "", "no such profile file (nor a shipped profile of that name)")
+    names = [os.path.basename(p)[: -len(".yaml")] for p in shipped_profiles()]
+    stem = os.path.basename(path_or_name)
+    stem = stem[: -len(".yaml")] if stem.endswith(".yaml") else stem
+    raise ConfigError(
+        path_or_name,
+        "",
+        f"no such profile file (nor a shipped profile of that name){did_you_mean(stem, names)}",
+    )
 
 
 def read_yaml(path: str):

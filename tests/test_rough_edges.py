@@ -1,0 +1,120 @@
+"""Bad input found early and said in one line: plot paths, config typos, profile typos."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import yaml
+
+from grc_hil.cli import main
+
+
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    assert len(err.splitlines()) == 1, err
+    return err
+
+
+def test_plot_into_a_missing_directory_is_refused_before_the_sim(tmp_path, capsys):
+    target = tmp_path / "missing" / "x.png"
+    t0 = time.perf_counter()
+    # a 60 s simulation would take seconds: the refusal must come before it runs
+    code = main(["sim", "pmsm_linear_eda", "--duration", "60", "--plot", str(target)])
+    wall = time.perf_counter() - t0
+    err = _one_line(capsys)
+    assert code == 2
+    assert str(target.parent) in err and "no such directory" in err
+    assert not target.parent.exists()
+    print(f"refused after {wall:.3f} s")
+
+
+def test_plot_with_an_unknown_suffix_is_refused(tmp_path, capsys):
+    assert main(["sim", "pmsm_linear_eda", "--plot", str(tmp_path / "x.txt")]) == 2
+    assert ".png" in _one_line(capsys)
+
+
+def test_plot_into_an_existing_directory_is_written(tmp_path, capsys):
+    target = tmp_path / "x.png"
+    assert main(["sim", "pmsm_linear_eda", "--duration", "0.2", "--plot", str(target)]) == 0
+    assert target.stat().st_size > 1000
+
+
+def _config(tmp_path, loop=None, axis=None) -> str:
+    raw = {
+        "node": "rig",
+        "loop": loop or {"rate_hz": 100},
+        "axes": [{"name": "a", "profile": "pmsm_linear_eda", "bus": "inproc", **(axis or {})}],
+    }
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return str(path)
+
+
+def test_loop_key_typo_names_the_key_the_known_keys_and_the_nearest(tmp_path, capsys):
+    path = _config(tmp_path, loop={"rate_hz": 100, "overun": "skip"})
+    assert main(["run", path, "--duration", "0.1"]) == 2
+    err = _one_line(capsys)
+    assert f"{path}: loop.overun: unknown key 'overun'" in err
+    assert "'rate_hz'" in err and "'catch_up_max'" in err  # the known keys
+    assert err.endswith("did you mean 'overrun'?")
+    assert "__init__" not in err
+
+
+def test_axis_key_typo_suggests_the_nearest(tmp_path, capsys):
+    path = _config(tmp_path, axis={"controler": "pid"})
+    assert main(["run", path, "--duration", "0.1"]) == 2
+    err = _one_line(capsys)
+    assert "axes[0].controler: unknown key" in err and err.endswith("did you mean 'controller'?")
+
+
+def test_far_typo_gets_no_suggestion(tmp_path, capsys):
+    path = _config(tmp_path, loop={"rate_hz": 100, "zzzz": 1})
+    assert main(["run", path, "--duration", "0.1"]) == 2
+    err = _one_line(capsys)
+    assert "loop.zzzz: unknown key" in err and "did you mean" not in err
+
+
+def test_profile_typo_suggests_the_nearest_shipped_name(capsys):
+    assert main(["sim", "pmsm_linera_eda"]) == 2
+    err = _one_line(capsys)
+    assert "no such profile" in err and err.endswith("did you mean 'pmsm_linear_eda'?")
+    assert main(["check", "hda_cylindre.yaml"]) == 2
+    assert _one_line(capsys).endswith("did you mean 'hda_cylinder'?")
+
+
+def test_profile_key_typo_in_a_profile_suggests_the_nearest(tmp_path, capsys):
+    from grc_hil.config.profile import resolve
+
+    raw = yaml.safe_load(open(resolve("pda_cylinder")).read())
+    raw["refrence"] = dict(raw["reference"])
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    assert main(["check", str(path)]) == 2
+    err = _one_line(capsys)
+    assert "refrence: unknown key" in err and "did you mean 'reference'?" in err
+
+
+@pytest.mark.parametrize(
+    "profile,expect",
+    [
+        ("pmsm_linear_ed", "did you mean 'pmsm_linear_eda'?"),
+        ("hda_cylinder_x.yaml", "did you mean 'hda_cylinder'?"),
+    ],
+)
+def test_bad_profile_in_a_config_names_the_config_key(tmp_path, capsys, profile, expect):
+    path = _config(tmp_path, axis={"profile": profile})
+    assert main(["run", path, "--duration", "0.1"]) == 2
+    err = _one_line(capsys)
+    assert err.startswith(f"grc-hil run: error: {path}: axes[0].profile: {profile}: no such profile")
+    assert err.endswith(expect)
+
+
+def test_invalid_profile_file_in_a_config_names_both_files(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nkind: hda_cylinder\n")
+    path = _config(tmp_path, axis={"profile": "bad.yaml"})
+    assert main(["run", path, "--duration", "0.1"]) == 2
+    err = _one_line(capsys)
+    assert f"{path}: axes[0].profile: " in err and str(bad) in err
