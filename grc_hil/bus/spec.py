@@ -8,7 +8,8 @@ mapping (``bus:`` section of a profile or config)::
     pcan:channel=PCAN_USBBUS1,bitrate=500000  ... with its keyword arguments
     can:interface=kvaser,channel=0            the same, interface as a key
     ecat-udp:host=127.0.0.1,port=34980,timeout_ms=5
-    pysoem:ifname=eth0
+    soem:ifname=eth0                          the SOEM master (pysoem) on a NIC
+    ecat-eth:ifname=veth1                     emulated slaves on raw Ethernet (device side)
     inproc:name=axis0                         the in-process seam (no frames)
 
     bus: {kind: can, interface: virtual, channel: grc0, dbc: drivers/electric_drive.dbc}
@@ -32,7 +33,7 @@ from grc_hil.data import data_dir
 from grc_hil.errors import ConfigError
 
 CAN_KINDS_EXTRA = ("can",)
-OTHER_KINDS = ("inproc", "ecat-udp", "pysoem")
+OTHER_KINDS = ("inproc", "ecat-udp", "pysoem", "ecat-eth")
 
 
 def drivers_dir() -> str:
@@ -126,6 +127,8 @@ def _normalise(kind: str, opts: dict, text: str, src: str) -> BusSpec:
         kind = "ecat-udp"
     if kind == "soem":
         kind = "pysoem"
+    if kind in ("ecat_eth", "ethercat"):
+        kind = "ecat-eth"
     if kind in OTHER_KINDS:
         pass
     elif kind == "can":
@@ -150,7 +153,7 @@ def _normalise(kind: str, opts: dict, text: str, src: str) -> BusSpec:
             src,
             "kind",
             f"unknown bus kind {kind!r}; expected inproc, ecat-udp, "
-            f"pysoem, can or a python-can interface "
+            f"ecat-eth, soem, can or a python-can interface "
             f"({', '.join(sorted(ifaces))})",
         )
     if kind == "can" and opts.get("interface") == "udp_multicast":
