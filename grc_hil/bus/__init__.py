@@ -43,8 +43,16 @@ _ECAT_MASTER_KEYS = {
     "serve",
 }
 _INPROC_KEYS = {"name"}
-_SOEM_KEYS = {"ifname", "image", "timeout_ms", "expected_wkc", "slave", "auto_enable", "dc",
-              "state_timeout_ms"}
+_SOEM_KEYS = {
+    "ifname",
+    "image",
+    "timeout_ms",
+    "expected_wkc",
+    "slave",
+    "auto_enable",
+    "dc",
+    "state_timeout_ms",
+}
 
 
 def _check_keys(spec: BusSpec, allowed: set, src: str) -> None:
@@ -69,12 +77,11 @@ def open_bus(spec, device_kind_or_map=None, side: str = "controller", *, source:
         ln = link(str(o.get("name", "default")))
         return InprocBus(ln) if side == "controller" else InprocDevice(ln)
     if spec.kind == "ecat-eth":
-        from .esc.segment import ECAT_ETH_KEYS, open_segment
-
-        _check_keys(spec, ECAT_ETH_KEYS - {"slaves"}, src)
         if side == "controller":
-            raise ConfigError(src, "kind", "ecat-eth is the slave (device) side; the master is soem")
-        return open_segment(o, [device_kind_or_map], src).devices[0]
+            raise ConfigError(src, "kind", "ecat-eth is the slave (device) side; its master is soem")
+        from grc_hil.bus.esc.segment import open_device_segment
+
+        return open_device_segment(spec, [device_kind_or_map], src)[0]
     files = device_files(device_kind_or_map, spec, src)
     if spec.kind == "can":
         if "dbc" not in files:

@@ -31,12 +31,18 @@ def add_arguments(p):
         default=50.0,
         help="no fresh command for this long → safe outputs (default 50)",
     )
+    p.add_argument(
+        "--slaves",
+        type=int,
+        default=1,
+        help="ecat-eth: this many slaves on the segment, one plant each (default 1)",
+    )
     p.add_argument("--quiet", action="store_true", help="no periodic status lines")
     p.add_argument("--json", action="store_true", help="print one JSON summary at the end")
 
 
 def run(args):
-    from grc_hil.bus import open_bus
+    from grc_hil.bus import open_bus, parse_spec
     from grc_hil.emulation.emulator import Emulator
     from grc_hil.emulation.plants import build_plant
 
@@ -48,11 +54,33 @@ def run(args):
     rate = args.rate or profile.control.rate_hz
     if not rate > 0:
         raise InputError(f"--rate must be > 0, got {rate:g}")
+    if args.slaves < 1:
+        raise InputError(f"--slaves must be >= 1, got {args.slaves}")
     plant = build_plant(dict(profile.plant), profile.source, seed=args.seed)
-    device = open_bus(args.bus, profile.control.kind, "device", source="--bus")
-    emu = Emulator(
-        plant, device, profile.control.safe_command, 1.0 / rate, watchdog_s=args.watchdog_ms / 1000.0
-    )
+    spec = parse_spec(args.bus, "--bus")
+    if spec.kind == "ecat-eth":
+        from grc_hil.bus.esc.segment import open_device_segment
+        from grc_hil.emulation.group import EmulatorGroup
+
+        devices = open_device_segment(spec, [profile.control.kind] * args.slaves, "--bus")
+        plants = [plant] + [
+            build_plant(dict(profile.plant), profile.source, seed=args.seed + k)
+            for k in range(1, args.slaves)
+        ]
+        members = [
+            Emulator(p, d, profile.control.safe_command, 1.0 / rate, watchdog_s=args.watchdog_ms / 1000.0)
+            for p, d in zip(plants, devices)
+        ]
+        emu: Emulator = EmulatorGroup(members)
+        device = devices[0]
+    elif args.slaves != 1:
+        raise InputError(f"--slaves {args.slaves}: only an ecat-eth segment has several slaves")
+    else:
+        device = open_bus(spec, profile.control.kind, "device", source="--bus")
+        emu = Emulator(
+            plant, device, profile.control.safe_command, 1.0 / rate, watchdog_s=args.watchdog_ms / 1000.0
+        )
+        members = [emu]
     stop = {"flag": False}
 
     def _stop(signum, frame):
@@ -84,7 +112,8 @@ def run(args):
     try:
         emu.serve(duration=args.duration, report=report, stop=lambda: stop["flag"])
     finally:
-        device.close()
+        for m in members:
+            m.device.close()
     if args.json:
         print(
             json.dumps(
@@ -94,6 +123,7 @@ def run(args):
                     "watchdog_trips": emu.stats.watchdog_trips,
                     "late_cycles": emu.stats.late_cycles,
                     "health": device.health.as_dict(),
+                    "slaves": [m.device.health.as_dict() for m in members],
                     "truth": plant.truth(),
                 }
             )

@@ -59,6 +59,10 @@ class Emulator:
         self.device.write_sensors(meas, now)
         self.stats.cycles += 1
 
+    def publish(self, now: float) -> None:
+        """The sensors as they are, before the first cycle."""
+        self.device.write_sensors(self.plant.measure(), now)
+
     def serve(
         self,
         duration: float | None = None,
@@ -69,7 +73,7 @@ class Emulator:
     ) -> None:
         """Run in real time on absolute deadlines until `duration` or `stop()`."""
         start = clock()
-        self.device.write_sensors(self.plant.measure(), start)
+        self.publish(start)
         k = 0
         next_report = start + report_every
         while True:

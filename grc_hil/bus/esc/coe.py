@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import struct
 
-from . import od as odm
+from grc_hil.bus.esc import od as odm
 
 log = logging.getLogger(__name__)
 
@@ -30,19 +30,31 @@ INFO_ERROR = 7
 
 
 class CoeServer:
-    def __init__(self, od: odm.ObjectDictionary, mbx_out_size: int, mbx_in_size: int,
-                 al_state=lambda: 2, on_download=None):
+    def __init__(
+        self,
+        od: odm.ObjectDictionary,
+        mbx_out_size: int,
+        mbx_in_size: int,
+        al_state=lambda: 2,
+        on_download=None,
+    ):
         self.od = od
-        self.out_size = mbx_out_size          # SM0: what the master may write
-        self.in_size = mbx_in_size            # SM1: what one response may hold
+        self.out_size = mbx_out_size  # SM0: what the master may write
+        self.in_size = mbx_in_size  # SM1: what one response may hold
         self.al_state = al_state
         #: called with (index, subindex) after a successful download
         self.on_download = on_download
         self._cnt = 0
-        self._up: dict | None = None          # segmented upload in progress
-        self._down: dict | None = None        # segmented download in progress
-        self.stats = {"sdo_uploads": 0, "sdo_downloads": 0, "sdo_aborts": 0, "sdo_info": 0,
-                      "mailbox_errors": 0, "segments": 0}
+        self._up: dict | None = None  # segmented upload in progress
+        self._down: dict | None = None  # segmented download in progress
+        self.stats = {
+            "sdo_uploads": 0,
+            "sdo_downloads": 0,
+            "sdo_aborts": 0,
+            "sdo_info": 0,
+            "mailbox_errors": 0,
+            "segments": 0,
+        }
 
     # -- mailbox framing ----------------------------------------------------------------
     def _next_cnt(self) -> int:
@@ -63,7 +75,8 @@ class CoeServer:
         self.stats["sdo_aborts"] += 1
         self._up = self._down = None
         log.debug("SDO abort %#06x:%02x code %#010x", index, sub, code)
-        return self._coe(COE_SDO_RES, struct.pack("<BHBI", 0x80, index, sub, code))
+        # an abort is an unconfirmed request: CoE service 2 (SDO request), ETG.1000.6 5.6.2.7
+        return self._coe(COE_SDO_REQ, struct.pack("<BHBI", 0x80, index, sub, code))
 
     # -- entry ------------------------------------------------------------------------
     def handle(self, mbx: bytes) -> list[bytes]:
@@ -74,7 +87,7 @@ class CoeServer:
             return [self._mbx_error(MBX_ERR_INVALID_HEADER)]
         if tc & 0x0F != MBX_TYPE_COE:
             return [self._mbx_error(MBX_ERR_UNSUPPORTED_PROTOCOL)]
-        data = mbx[6:6 + length]
+        data = mbx[6 : 6 + length]
         (hdr,) = struct.unpack_from("<H", data, 0)
         service = hdr >> 12
         if service == COE_SDO_REQ:
@@ -91,15 +104,15 @@ class CoeServer:
             return self._abort(0, 0, odm.ABORT_COMMAND)
         cmd = d[2]
         ccs = cmd >> 5
-        if ccs in (0, 3):                      # segments carry no index
+        if ccs in (0, 3):  # segments carry no index
             return self._download_segment(d, cmd) if ccs == 0 else self._upload_segment(cmd)
         if len(d) < 10:
             return self._abort(0, 0, odm.ABORT_COMMAND)
         index, sub = struct.unpack_from("<HB", d, 3)
-        if ccs == 4:                           # abort from the master
+        if ccs == 4:  # abort from the master
             self._up = self._down = None
             return b""
-        if cmd & 0x10:                         # complete access: not offered (General category)
+        if cmd & 0x10:  # complete access: not offered (General category)
             return self._abort(index, sub, odm.ABORT_UNSUPPORTED_ACCESS)
         if ccs == 2:
             return self._upload(index, sub)
@@ -115,7 +128,7 @@ class CoeServer:
         self.stats["sdo_uploads"] += 1
         n = len(v)
         if n <= 4:
-            cmd = 0x43 | ((4 - n) << 2)        # scs 2, expedited, size indicated
+            cmd = 0x43 | ((4 - n) << 2)  # scs 2, expedited, size indicated
             return self._coe(COE_SDO_RES, struct.pack("<BHB", cmd, index, sub) + v.ljust(4, b"\x00"))
         room = self.in_size - 6 - 10
         first, rest = v[:room], v[room:]
@@ -143,9 +156,9 @@ class CoeServer:
 
     def _download(self, d: bytes, cmd: int, index: int, sub: int) -> bytes:
         self._up = self._down = None
-        if cmd & 0x02:                         # expedited
+        if cmd & 0x02:  # expedited
             n = 4 - ((cmd >> 2) & 0x03) if cmd & 0x01 else 4
-            return self._finish_download(index, sub, bytes(d[6:6 + n]))
+            return self._finish_download(index, sub, bytes(d[6 : 6 + n]))
         if not cmd & 0x01:
             return self._abort(index, sub, odm.ABORT_COMMAND)
         (size,) = struct.unpack_from("<I", d, 6)
@@ -166,12 +179,12 @@ class CoeServer:
         if toggle != dn["toggle"]:
             return self._abort(dn["index"], dn["sub"], odm.ABORT_TOGGLE)
         seg = bytes(d[3:])
-        if len(d) == 10:                       # minimum segment: 7 bytes, `unused` of them padding
-            seg = seg[:7 - ((cmd >> 1) & 0x07)]
+        if len(d) == 10:  # minimum segment: 7 bytes, `unused` of them padding
+            seg = seg[: 7 - ((cmd >> 1) & 0x07)]
         dn["data"] += seg
         dn["toggle"] ^= 0x10
         self.stats["segments"] += 1
-        if cmd & 0x01:                         # last segment
+        if cmd & 0x01:  # last segment
             self._down = None
             if len(dn["data"]) != dn["size"]:
                 return self._abort(dn["index"], dn["sub"], odm.ABORT_TYPE_LENGTH)
@@ -196,8 +209,9 @@ class CoeServer:
 
     # -- SDO information ------------------------------------------------------------------
     def _info_mbx(self, opcode: int, frags: int, body: bytes, incomplete: bool = False) -> bytes:
-        return self._coe(COE_SDO_INFO, struct.pack("<BBH", opcode | (0x80 if incomplete else 0), 0,
-                                                    frags) + body)
+        return self._coe(
+            COE_SDO_INFO, struct.pack("<BBH", opcode | (0x80 if incomplete else 0), 0, frags) + body
+        )
 
     def _info_error(self, code: int) -> list[bytes]:
         self.stats["sdo_aborts"] += 1
@@ -213,27 +227,34 @@ class CoeServer:
             if lt == 0:
                 counts = [len(self.od.indices(t)) for t in (1, 2, 3, 4, 5)]
                 return [self._info_mbx(INFO_ODLIST_RES, 0, struct.pack("<6H", 0, *counts))]
-            payload = struct.pack("<H", lt) + b"".join(struct.pack("<H", i)
-                                                       for i in self.od.indices(lt))
+            payload = struct.pack("<H", lt) + b"".join(struct.pack("<H", i) for i in self.od.indices(lt))
             room = (self.in_size - 6 - 6) & ~1
-            chunks = [payload[i:i + room] for i in range(0, len(payload), room)] or [b""]
+            chunks = [payload[i : i + room] for i in range(0, len(payload), room)] or [b""]
             n = len(chunks)
-            return [self._info_mbx(INFO_ODLIST_RES, n - 1 - k, c, incomplete=k < n - 1)
-                    for k, c in enumerate(chunks)]
+            return [
+                self._info_mbx(INFO_ODLIST_RES, n - 1 - k, c, incomplete=k < n - 1)
+                for k, c in enumerate(chunks)
+            ]
         if opcode == INFO_OD_REQ and len(body) >= 2:
             (index,) = struct.unpack_from("<H", body, 0)
             o = self.od.objects.get(index)
             if o is None:
                 return self._info_error(odm.ABORT_NO_OBJECT)
             name = o.name.encode()[: self.in_size - 6 - 12]
-            return [self._info_mbx(INFO_OD_RES, 0, struct.pack("<HHBB", index, o.dtype,
-                                                               o.max_subindex, o.code) + name)]
+            return [
+                self._info_mbx(
+                    INFO_OD_RES, 0, struct.pack("<HHBB", index, o.dtype, o.max_subindex, o.code) + name
+                )
+            ]
         if opcode == INFO_OE_REQ and len(body) >= 4:
             index, sub, _vi = struct.unpack_from("<HBB", body, 0)
             e = self.od.entry(index, sub)
             if isinstance(e, int):
                 return self._info_error(e)
             name = e.name.encode()[: self.in_size - 6 - 16]
-            return [self._info_mbx(INFO_OE_RES, 0, struct.pack("<HBBHHH", index, sub, 0, e.dtype,
-                                                               e.bits, e.access) + name)]
+            return [
+                self._info_mbx(
+                    INFO_OE_RES, 0, struct.pack("<HBBHHH", index, sub, 0, e.dtype, e.bits, e.access) + name
+                )
+            ]
         return self._info_error(odm.ABORT_COMMAND)

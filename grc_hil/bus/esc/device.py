@@ -12,14 +12,18 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from ...errors import ConfigError
-from ..image import ProcessImage, load_image
-from ..spec import drivers_dir
+from grc_hil.bus.image import ProcessImage, load_image
+from grc_hil.bus.spec import drivers_dir
+from grc_hil.errors import ConfigError
 
 #: image type -> (CoE data type code, ETG.1000.6 table 64, bits, ESI type name)
 COE_TYPES = {
-    "i8": (0x0002, 8, "SINT"), "i16": (0x0003, 16, "INT"), "i32": (0x0004, 32, "DINT"),
-    "u8": (0x0005, 8, "USINT"), "u16": (0x0006, 16, "UINT"), "u32": (0x0007, 32, "UDINT"),
+    "i8": (0x0002, 8, "SINT"),
+    "i16": (0x0003, 16, "INT"),
+    "i32": (0x0004, 32, "DINT"),
+    "u8": (0x0005, 8, "USINT"),
+    "u16": (0x0006, 16, "UINT"),
+    "u32": (0x0007, 32, "UDINT"),
     "f32": (0x0008, 32, "REAL"),
 }
 DT_VISIBLE_STRING = 0x0009
@@ -33,9 +37,9 @@ class ObjectSpec:
 
     index: int
     name: str
-    type: str                    # image type: u8 .. f32
-    access: str                  # ro | rw
-    pdo: str | None              # rx (outputs) | tx (inputs) | None
+    type: str  # image type: u8 .. f32
+    access: str  # ro | rw
+    pdo: str | None  # rx (outputs) | tx (inputs) | None
     default: int | float = 0
     unit: str | None = None
 
@@ -52,7 +56,7 @@ class SlaveDescription:
     device_type: int
     image: ProcessImage
     esc: dict
-    mailbox_out: tuple[int, int]     # (start, size)
+    mailbox_out: tuple[int, int]  # (start, size)
     mailbox_in: tuple[int, int]
     sm2_start: int
     sm3_start: int
@@ -72,8 +76,9 @@ class SlaveDescription:
 def _int(d: dict, key: str, source: str, where: str, lo=0, hi=0xFFFFFFFF) -> int:
     v = d.get(key)
     if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-        raise ConfigError(source, f"{where}.{key}" if where else key,
-                          f"needs an integer in [{lo:#x}, {hi:#x}], got {v!r}")
+        raise ConfigError(
+            source, f"{where}.{key}" if where else key, f"needs an integer in [{lo:#x}, {hi:#x}], got {v!r}"
+        )
     return v
 
 
@@ -95,10 +100,14 @@ def load_descriptions(path: str | None = None) -> dict[str, SlaveDescription]:
     with open(os.path.join(drivers_dir(), "devices.yaml"), encoding="utf-8") as f:
         kinds = yaml.safe_load(f)
     mb = raw["mailbox"]
-    mbo = (_int(mb.get("out", {}), "start", path, "mailbox.out", 0x1000, 0xFFFF),
-           _int(mb.get("out", {}), "size", path, "mailbox.out", 0x20, 0x400))
-    mbi = (_int(mb.get("in", {}), "start", path, "mailbox.in", 0x1000, 0xFFFF),
-           _int(mb.get("in", {}), "size", path, "mailbox.in", 0x20, 0x400))
+    mbo = (
+        _int(mb.get("out", {}), "start", path, "mailbox.out", 0x1000, 0xFFFF),
+        _int(mb.get("out", {}), "size", path, "mailbox.out", 0x20, 0x400),
+    )
+    mbi = (
+        _int(mb.get("in", {}), "start", path, "mailbox.in", 0x1000, 0xFFFF),
+        _int(mb.get("in", {}), "size", path, "mailbox.in", 0x20, 0x400),
+    )
     pd = raw["process_data"]
     common = []
     for i, o in enumerate(raw.get("objects") or []):
@@ -107,8 +116,15 @@ def load_descriptions(path: str | None = None) -> dict[str, SlaveDescription]:
             raise ConfigError(path, where, f"needs type one of {sorted(COE_TYPES)}")
         if o.get("access") not in ("ro", "rw") or o.get("pdo") not in ("rx", "tx", None):
             raise ConfigError(path, where, "access is ro|rw, pdo is rx|tx")
-        common.append(ObjectSpec(_int(o, "object", path, where, 0x2000, 0x6FFF), str(o["name"]),
-                                 o["type"], o["access"], o.get("pdo")))
+        common.append(
+            ObjectSpec(
+                _int(o, "object", path, where, 0x2000, 0x6FFF),
+                str(o["name"]),
+                o["type"],
+                o["access"],
+                o.get("pdo"),
+            )
+        )
     out = {}
     for kind, d in raw["devices"].items():
         where = f"devices.{kind}"
@@ -117,25 +133,32 @@ def load_descriptions(path: str | None = None) -> dict[str, SlaveDescription]:
         image = load_image(os.path.join(drivers_dir(), kinds[kind]["image"]))
         named = {o.index: o.name for o in common}
         objs: dict[int, ObjectSpec] = {}
-        for e, pdo, acc in [(e, "rx", "rw") for e in image.outputs] + \
-                           [(e, "tx", "ro") for e in image.inputs]:
+        for e, pdo, acc in [(e, "rx", "rw") for e in image.outputs] + [(e, "tx", "ro") for e in image.inputs]:
             default = e.to_raw(e.safe) if e.signal else 0
-            objs[e.index] = ObjectSpec(e.index, named.get(e.index, e.name), e.type, acc, pdo,
-                                       default, e.name if e.signal else None)
+            objs[e.index] = ObjectSpec(
+                e.index, named.get(e.index, e.name), e.type, acc, pdo, default, e.name if e.signal else None
+            )
         for o in common:
             objs.setdefault(o.index, o)
         out[kind] = SlaveDescription(
-            kind=kind, vendor_id=_int(raw["vendor"], "id", path, "vendor"),
+            kind=kind,
+            vendor_id=_int(raw["vendor"], "id", path, "vendor"),
             vendor_name=str(raw["vendor"].get("name", "")),
             product_code=_int(d, "product_code", path, where),
-            revision=_int(d, "revision", path, where), name=str(d.get("name", kind)),
-            group=str(d.get("group", "Drives")), device_type=_int(d, "device_type", path, where),
-            image=image, esc=dict(raw["esc"]), mailbox_out=mbo, mailbox_in=mbi,
+            revision=_int(d, "revision", path, where),
+            name=str(d.get("name", kind)),
+            group=str(d.get("group", "Drives")),
+            device_type=_int(d, "device_type", path, where),
+            image=image,
+            esc=dict(raw["esc"]),
+            mailbox_out=mbo,
+            mailbox_in=mbi,
             sm2_start=_int(pd, "outputs", path, "process_data", 0x1000, 0xFFFF),
             sm3_start=_int(pd, "inputs", path, "process_data", 0x1000, 0xFFFF),
             wd_divider=_int(raw["watchdog"], "divider", path, "watchdog", 0, 0xFFFF),
             wd_process_data=_int(raw["watchdog"], "process_data", path, "watchdog", 0, 0xFFFF),
-            objects=[objs[k] for k in sorted(objs)])
+            objects=[objs[k] for k in sorted(objs)],
+        )
     return out
 
 
@@ -149,5 +172,8 @@ def description_for(kind_or_alias: str, path: str | None = None) -> SlaveDescrip
     for kind, d in kinds.items():
         if kind_or_alias in (d.get("aliases") or []) and kind in descs:
             return descs[kind]
-    raise ConfigError(path or DESCRIPTION_FILE, "devices",
-                      f"no EtherCAT slave description for device kind {kind_or_alias!r}")
+    raise ConfigError(
+        path or DESCRIPTION_FILE,
+        "devices",
+        f"no EtherCAT slave description for device kind {kind_or_alias!r}",
+    )

@@ -19,11 +19,17 @@ import math
 import struct
 import threading
 
-from .. import cia402
-from ..base import DeviceBus, Health, Sample, wrap
-from . import od as odm
-from .esc import (AL_OP, AL_SAFEOP, ALERR_INVALID_INPUT_CONFIG, ALERR_INVALID_OUTPUT_CONFIG,
-                  Application, Esc)
+from grc_hil.bus import cia402
+from grc_hil.bus.base import DeviceBus, Health, Sample, wrap
+from grc_hil.bus.esc import od as odm
+from grc_hil.bus.esc.esc import (
+    AL_OP,
+    AL_SAFEOP,
+    ALERR_INVALID_INPUT_CONFIG,
+    ALERR_INVALID_OUTPUT_CONFIG,
+    Application,
+    Esc,
+)
 
 
 class Cia402Application(Application):
@@ -31,16 +37,21 @@ class Cia402Application(Application):
         self.od = od
         self.image = od.desc.image
         self.health = health
-        self.lock = lock            # held by the segment while it processes a frame
+        self.lock = lock  # held by the segment while it processes a frame
         self.sm = cia402.DriveStateMachine()
         self._rx: tuple[struct.Struct, list] | None = None
         self._tx: tuple[struct.Struct, list] | None = None
-        self.valid = 0              # SM2 buffers taken in OP
+        self.valid = 0  # SM2 buffers taken in OP
         self.mode = None
         self.in_op = False
         h = health.extra
-        h.update(drive_state=self.sm.state, al_state="INIT", watchdog_trips=0, mode_mismatch=0,
-                 sensor_not_available=0)
+        h.update(
+            drive_state=self.sm.state,
+            al_state="INIT",
+            watchdog_trips=0,
+            mode_mismatch=0,
+            sensor_not_available=0,
+        )
 
     def _layout(self, layout) -> tuple[struct.Struct, list] | None:
         fmt, keys = "<", []
@@ -69,7 +80,7 @@ class Cia402Application(Application):
 
     def outputs(self, data: bytes, state: int) -> None:
         if state != AL_OP or self._rx is None:
-            return                  # SAFE-OP: outputs are not valid yet
+            return  # SAFE-OP: outputs are not valid yet
         st, keys = self._rx
         for e, v in zip(keys, st.unpack_from(data, 0)):
             e.value = v
@@ -98,7 +109,7 @@ class Cia402Application(Application):
         return st.pack(*[e.value for e in keys])
 
     def al_state_changed(self, old: int, new: int, code: int) -> None:
-        from .esc import AL_STATE_NAMES
+        from grc_hil.bus.esc.esc import AL_STATE_NAMES
 
         self.in_op = new == AL_OP
         self.health.extra["al_state"] = AL_STATE_NAMES.get(new, hex(new)) + (" + ERROR" if code else "")
@@ -140,8 +151,11 @@ class EscDevice(DeviceBus):
             if app.valid != self._stamp_count:
                 self._stamp_count = app.valid
                 self._stamp = now
-            active = app.in_op and app.sm.enabled and (
-                self.image.out_index("modes_of_operation") is None or app.mode == self.image.mode)
+            active = (
+                app.in_op
+                and app.sm.enabled
+                and (self.image.out_index("modes_of_operation") is None or app.mode == self.image.mode)
+            )
             if app.in_op and app.sm.enabled and not active:
                 self.health.extra["mode_mismatch"] += 1
             out = {}
@@ -153,11 +167,11 @@ class EscDevice(DeviceBus):
                         out[e.name] = Sample(e.safe, now)
                         continue
                     if not e.in_range(v):
-                        self.health.out_of_range += 1      # applied clamped to the image range
+                        self.health.out_of_range += 1  # applied clamped to the image range
                         v = min(max(v, e.lo), e.hi)
                     out[e.name] = Sample(v, self._stamp)
                 else:
-                    out[e.name] = Sample(e.safe, now)       # safe outputs are always current
+                    out[e.name] = Sample(e.safe, now)  # safe outputs are always current
             return out
 
     def write_sensors(self, values: dict[str, float], now: float) -> None:

@@ -42,16 +42,31 @@ import struct
 import time
 from dataclasses import dataclass
 
-from . import od as odm
-from .coe import CoeServer
-from .device import SlaveDescription
+from grc_hil.bus.esc import od as odm
+from grc_hil.bus.esc.coe import CoeServer
+from grc_hil.bus.esc.device import SlaveDescription
 
 log = logging.getLogger(__name__)
 
 # datagram commands (ETG.1000.4 table 11)
 NOP, APRD, APWR, APRW, FPRD, FPWR, FPRW, BRD, BWR, BRW, LRD, LWR, LRW, ARMW, FRMW = range(15)
-COMMAND_NAMES = ("NOP", "APRD", "APWR", "APRW", "FPRD", "FPWR", "FPRW", "BRD", "BWR", "BRW",
-                 "LRD", "LWR", "LRW", "ARMW", "FRMW")
+COMMAND_NAMES = (
+    "NOP",
+    "APRD",
+    "APWR",
+    "APRW",
+    "FPRD",
+    "FPWR",
+    "FPRW",
+    "BRD",
+    "BWR",
+    "BRW",
+    "LRD",
+    "LWR",
+    "LRW",
+    "ARMW",
+    "FRMW",
+)
 
 # registers
 REG_TYPE = 0x0000
@@ -91,8 +106,7 @@ N_FMMU, N_SM = 8, 8
 # AL states and status codes (ETG.1000.6 table 11)
 AL_INIT, AL_PREOP, AL_BOOT, AL_SAFEOP, AL_OP = 0x01, 0x02, 0x03, 0x04, 0x08
 AL_ERROR_FLAG, AL_ACK = 0x10, 0x10
-AL_STATE_NAMES = {AL_INIT: "INIT", AL_PREOP: "PRE-OP", AL_BOOT: "BOOT", AL_SAFEOP: "SAFE-OP",
-                  AL_OP: "OP"}
+AL_STATE_NAMES = {AL_INIT: "INIT", AL_PREOP: "PRE-OP", AL_BOOT: "BOOT", AL_SAFEOP: "SAFE-OP", AL_OP: "OP"}
 ALERR_NONE = 0x0000
 ALERR_INVALID_STATE_CHANGE = 0x0011
 ALERR_UNKNOWN_STATE = 0x0012
@@ -102,7 +116,8 @@ ALERR_SM_WATCHDOG = 0x001B
 ALERR_INVALID_OUTPUT_CONFIG = 0x001D
 ALERR_INVALID_INPUT_CONFIG = 0x001E
 AL_STATUS_CODES = {
-    ALERR_NONE: "no error", 0x0001: "unspecified error",
+    ALERR_NONE: "no error",
+    0x0001: "unspecified error",
     ALERR_INVALID_STATE_CHANGE: "invalid requested state change",
     ALERR_UNKNOWN_STATE: "unknown requested state",
     ALERR_BOOT_NOT_SUPPORTED: "bootstrap not supported",
@@ -169,9 +184,16 @@ class Esc:
     """One slave. The segment calls :meth:`begin_frame` then :meth:`datagram` for each
     datagram of a frame, and :meth:`check_watchdog` between frames."""
 
-    def __init__(self, desc: SlaveDescription, sii: bytes, od: odm.ObjectDictionary,
-                 app: Application | None = None, *, wd_process_data: int | None = None,
-                 clock_ns=time.monotonic_ns):
+    def __init__(
+        self,
+        desc: SlaveDescription,
+        sii: bytes,
+        od: odm.ObjectDictionary,
+        app: Application | None = None,
+        *,
+        wd_process_data: int | None = None,
+        clock_ns=time.monotonic_ns,
+    ):
         self.desc = desc
         self.sii = bytearray(sii)
         self.od = od
@@ -180,8 +202,15 @@ class Esc:
         self._t0 = clock_ns()
         self.mem = bytearray(MEM_SIZE)
         self._ro = bytearray(0x1000)
-        self.counters = {"datagrams": 0, "mailbox_in": 0, "mailbox_out": 0, "watchdog_trips": 0,
-                         "al_errors": 0, "outputs": 0, "refused_mailbox": 0}
+        self.counters = {
+            "datagrams": 0,
+            "mailbox_in": 0,
+            "mailbox_out": 0,
+            "watchdog_trips": 0,
+            "al_errors": 0,
+            "outputs": 0,
+            "refused_mailbox": 0,
+        }
         e = desc.esc
         mem = self.mem
         mem[0] = int(e.get("type", 0xE0)) & 0xFF
@@ -189,16 +218,23 @@ class Esc:
         _U16.pack_into(mem, 2, int(e.get("build", 1)))
         mem[4], mem[5] = int(e.get("fmmus", N_FMMU)), int(e.get("syncmanagers", N_SM))
         mem[6] = int(e.get("ram_kib", 8))
-        mem[7] = 0x0F                                   # ports 0 and 1: MII
+        mem[7] = 0x0F  # ports 0 and 1: MII
         _U16.pack_into(mem, 8, int(e.get("features", 0x000C)))
         mem[REG_PDICTL] = self.sii[0]
-        for a, n in ((REG_TYPE, 0x10), (REG_DLSTAT, 2), (REG_ALSTAT, 6), (REG_PDICTL, 2),
-                     (REG_WD_STAT_PD, 2), (REG_EEPCFG + 1, 1), (REG_DCSYSDIFF, 4),
-                     (REG_DCSOF, 8)):
-            self._ro[a:a + n] = b"\x01" * n
+        for a, n in (
+            (REG_TYPE, 0x10),
+            (REG_DLSTAT, 2),
+            (REG_ALSTAT, 6),
+            (REG_PDICTL, 2),
+            (REG_WD_STAT_PD, 2),
+            (REG_EEPCFG + 1, 1),
+            (REG_DCSYSDIFF, 4),
+            (REG_DCSOF, 8),
+        ):
+            self._ro[a : a + n] = b"\x01" * n
         for k in range(N_SM):
-            self._ro[REG_SM0 + 8 * k + 5] = 1           # status
-            self._ro[REG_SM0 + 8 * k + 7] = 1           # PDI control
+            self._ro[REG_SM0 + 8 * k + 5] = 1  # status
+            self._ro[REG_SM0 + 8 * k + 7] = 1  # PDI control
         _U16.pack_into(mem, REG_WD_DIV, desc.wd_divider)
         _U16.pack_into(mem, REG_WD_TIME_PDI, 1000)
         self._wd_default = desc.wd_process_data if wd_process_data is None else wd_process_data
@@ -212,11 +248,10 @@ class Esc:
         self.al_error = False
         self.al_code = 0
         self._put_al()
-        self.coe = CoeServer(od, desc.mailbox_out[1], desc.mailbox_in[1], lambda: self.al,
-                             on_download=None)
-        self._mbx_out: list[bytes] = []                 # responses waiting for SM1
-        self._mbx_last = b""                            # the last one the master read
-        self._mbx_current = b""                         # the one in SM1
+        self.coe = CoeServer(od, desc.mailbox_out[1], desc.mailbox_in[1], lambda: self.al, on_download=None)
+        self._mbx_out: list[bytes] = []  # responses waiting for SM1
+        self._mbx_last = b""  # the last one the master read
+        self._mbx_current = b""  # the one in SM1
         self._mbx_in_full = False
         self._sms: list[_SmArea] = []
         self._fmmus: list[tuple[int, int, int, int]] = []
@@ -311,19 +346,20 @@ class Esc:
                 _U16.pack_into(buf, pos + 2, (adp + 1) & 0xFFFF)
             else:
                 mine = adp == self.station_address or (
-                    self.mem[REG_DLALIAS] & 1 and adp == _U16.unpack_from(self.mem, REG_ALIAS)[0])
+                    self.mem[REG_DLALIAS] & 1 and adp == _U16.unpack_from(self.mem, REG_ALIAS)[0]
+                )
             if cmd in (ARMW, FRMW):
                 if mine:
                     inc = self._phys_read(ado, buf, d0, n, False)
                 else:
-                    inc = self._phys_write(ado, bytes(buf[d0:d0 + n]))
+                    inc = self._phys_write(ado, bytes(buf[d0 : d0 + n]))
             elif mine:
                 if cmd in (APRD, FPRD, BRD):
                     inc = self._phys_read(ado, buf, d0, n, cmd == BRD)
                 elif cmd in (APWR, FPWR, BWR):
-                    inc = self._phys_write(ado, bytes(buf[d0:d0 + n]))
+                    inc = self._phys_write(ado, bytes(buf[d0 : d0 + n]))
                 else:
-                    new = bytes(buf[d0:d0 + n])
+                    new = bytes(buf[d0 : d0 + n])
                     r = self._phys_read(ado, buf, d0, n, cmd == BRW)
                     w = self._phys_write(ado, new)
                     inc = r + 2 * w
@@ -337,9 +373,9 @@ class Esc:
         if data is None:
             return 0
         if orred:
-            buf[d0:d0 + n] = bytes(a | b for a, b in zip(buf[d0:d0 + n], data))
+            buf[d0 : d0 + n] = bytes(a | b for a, b in zip(buf[d0 : d0 + n], data))
         else:
-            buf[d0:d0 + n] = data
+            buf[d0 : d0 + n] = data
         return 1
 
     def _read(self, ado: int, n: int) -> bytes | None:
@@ -408,10 +444,10 @@ class Esc:
             if typ & 1 and cmd != LWR:
                 data = self._read(p0, cnt)
                 if data is not None:
-                    buf[f0:f0 + cnt] = data
+                    buf[f0 : f0 + cnt] = data
                     read = True
             if typ & 2 and cmd != LRD:
-                if self._phys_write(p0, bytes(buf[f0:f0 + cnt])):
+                if self._phys_write(p0, bytes(buf[f0 : f0 + cnt])):
                     write = True
         if cmd == LRW:
             return (1 if read else 0) + (2 if write else 0)
@@ -420,7 +456,7 @@ class Esc:
     def _load_inputs(self, sm: _SmArea) -> None:
         if not self._inputs_loaded:
             data = self.app.inputs()
-            self.mem[sm.start:sm.start + min(len(data), sm.end - sm.start)] = data[: sm.end - sm.start]
+            self.mem[sm.start : sm.start + min(len(data), sm.end - sm.start)] = data[: sm.end - sm.start]
             self._inputs_loaded = True
 
     def _outputs_written(self, sm: _SmArea) -> None:
@@ -429,7 +465,7 @@ class Esc:
             self._wd_last = self.clock_ns()
             if self.mem[REG_WD_STAT_PD] & 1 == 0 and self.al == AL_OP:
                 self.mem[REG_WD_STAT_PD] = 1
-        self.app.outputs(bytes(self.mem[sm.start:sm.end]), self.al)
+        self.app.outputs(bytes(self.mem[sm.start : sm.end]), self.al)
 
     # -- registers --------------------------------------------------------------------------
     def _write_regs(self, ado: int, data: bytes) -> None:
@@ -440,13 +476,16 @@ class Esc:
         touches_systime = ado < REG_DCSYSTIME + 8 and end > REG_DCSYSTIME
         for i, b in enumerate(data):
             a = ado + i
-            if not ro[a] and not (REG_DCTIME0 <= a < REG_DCTIME0 + 16) and not (
-                    REG_DCSYSTIME <= a < REG_DCSYSTIME + 8):
+            if (
+                not ro[a]
+                and not (REG_DCTIME0 <= a < REG_DCTIME0 + 16)
+                and not (REG_DCSYSTIME <= a < REG_DCSYSTIME + 8)
+            ):
                 mem[a] = b
         if touches_systime and ado <= REG_DCSYSTIME:
-            self._system_time_written(data[REG_DCSYSTIME - ado:REG_DCSYSTIME - ado + 8])
+            self._system_time_written(data[REG_DCSYSTIME - ado : REG_DCSYSTIME - ado + 8])
         if ado < REG_RXERR + 0x10 and end > REG_RXERR:
-            mem[REG_RXERR:REG_RXERR + 0x10] = bytes(0x10)
+            mem[REG_RXERR : REG_RXERR + 0x10] = bytes(0x10)
         if ado < REG_FMMU0 + 16 * N_FMMU and end > REG_FMMU0:
             self._fmmu_dirty = True
         if ado < REG_SM0 + 8 * N_SM and end > REG_SM0:
@@ -460,7 +499,7 @@ class Esc:
     def count_rx_error(self) -> None:
         """A frame the ESC could not parse (a real one counts CRC and framing errors)."""
         mem = self.mem
-        mem[REG_RXERR] = min(mem[REG_RXERR] + 1, 0xFF)      # invalid frame counter port 0
+        mem[REG_RXERR] = min(mem[REG_RXERR] + 1, 0xFF)  # invalid frame counter port 0
 
     def _system_time(self, t: int | None = None) -> int:
         (off,) = _U64.unpack_from(self.mem, REG_DCSYSOFFSET)
@@ -478,14 +517,15 @@ class Esc:
         if len(data) < 4:
             return
         mine = self._system_time(self.frame_time_ns)
-        got = _U32.unpack_from(data.ljust(8, b"\x00"), 0)[0] if len(data) < 8 else \
-            _U64.unpack_from(data, 0)[0]
+        got = (
+            _U32.unpack_from(data.ljust(8, b"\x00"), 0)[0] if len(data) < 8 else _U64.unpack_from(data, 0)[0]
+        )
         diff = (got - mine) if len(data) >= 8 else ((got - (mine & 0xFFFFFFFF) + 2**31) % 2**32 - 2**31)
         mag = min(abs(diff), 0x7FFFFFFF)
         _U32.pack_into(self.mem, REG_DCSYSDIFF, mag | (0x80000000 if diff < 0 else 0))
 
     def _check_repeat(self, ado: int, end: int) -> None:
-        a = REG_SM0 + 8 + 6                       # SM1 activate: bit 1 repeat request
+        a = REG_SM0 + 8 + 6  # SM1 activate: bit 1 repeat request
         if ado <= a < end:
             mem = self.mem
             req = mem[a] & 0x02
@@ -508,11 +548,11 @@ class Esc:
         (addr,) = _U32.unpack_from(mem, REG_EEPADR)
         if cmd == EEP_CMD_READ:
             b = 2 * addr
-            data = bytes(self.sii[b:b + 8]).ljust(8, b"\xff")
-            mem[REG_EEPDAT:REG_EEPDAT + 8] = data
+            data = bytes(self.sii[b : b + 8]).ljust(8, b"\xff")
+            mem[REG_EEPDAT : REG_EEPDAT + 8] = data
         elif cmd == EEP_CMD_WRITE:
             if ctl & 0x0001 and 2 * addr + 2 <= len(self.sii):
-                self.sii[2 * addr:2 * addr + 2] = mem[REG_EEPDAT:REG_EEPDAT + 2]
+                self.sii[2 * addr : 2 * addr + 2] = mem[REG_EEPDAT : REG_EEPDAT + 2]
             else:
                 status |= EEP_STAT_CMD_ERROR
         elif cmd not in (0, EEP_CMD_RELOAD):
@@ -530,9 +570,14 @@ class Esc:
             self.al_error = True
             self.al_code = code
             self.counters["al_errors"] += 1
-            log.info("slave %#06x: %s -> %s + ERROR, AL status code %#06x (%s)",
-                     self.station_address, AL_STATE_NAMES.get(old), AL_STATE_NAMES.get(new), code,
-                     al_status_text(code))
+            log.info(
+                "slave %#06x: %s -> %s + ERROR, AL status code %#06x (%s)",
+                self.station_address,
+                AL_STATE_NAMES.get(old),
+                AL_STATE_NAMES.get(new),
+                code,
+                al_status_text(code),
+            )
         self.al = new
         sm2 = REG_SM0 + 2 * 8 + 7
         # a slave in SAFE-OP with an error stops taking outputs: SM2 deactivated by the PDI
@@ -562,7 +607,7 @@ class Esc:
             self.al_code = 0
         elif self.al_error and req > cur:
             self._put_al()
-            return                      # an error must be acknowledged before going up
+            return  # an error must be acknowledged before going up
         if req not in AL_STATE_NAMES:
             return self._set_state(cur, ALERR_UNKNOWN_STATE)
         if req == AL_BOOT:
@@ -589,25 +634,31 @@ class Esc:
         return None
 
     def _mailbox_ok(self) -> bool:
-        for n, (start, size), writes in ((0, self.desc.mailbox_out, True),
-                                         (1, self.desc.mailbox_in, False)):
+        for n, (start, size), writes in ((0, self.desc.mailbox_out, True), (1, self.desc.mailbox_in, False)):
             s = self._sm(n)
-            if s is None or not s.enabled or not s.mailbox or s.ecat_writes != writes \
-                    or s.start != start or s.end - s.start != size:
+            if (
+                s is None
+                or not s.enabled
+                or not s.mailbox
+                or s.ecat_writes != writes
+                or s.start != start
+                or s.end - s.start != size
+            ):
                 return False
         return True
 
     def _process_data_config(self) -> int:
         rx = self.od.pdo_layout(odm.RXPDO, odm.SM2_ASSIGN)
         tx = self.od.pdo_layout(odm.TXPDO, odm.SM3_ASSIGN)
-        for n, layout, writes, err in ((2, rx, True, ALERR_INVALID_OUTPUT_CONFIG),
-                                       (3, tx, False, ALERR_INVALID_INPUT_CONFIG)):
+        for n, layout, writes, err in (
+            (2, rx, True, ALERR_INVALID_OUTPUT_CONFIG),
+            (3, tx, False, ALERR_INVALID_INPUT_CONFIG),
+        ):
             size = sum(b for _, _, b in layout) // 8
             s = self._sm(n)
             if size == 0:
                 continue
-            if s is None or not s.enabled or s.mailbox or s.ecat_writes != writes \
-                    or s.end - s.start != size:
+            if s is None or not s.enabled or s.mailbox or s.ecat_writes != writes or s.end - s.start != size:
                 return err
         return self.app.configure(rx, tx)
 
@@ -618,8 +669,8 @@ class Esc:
 
     def _mailbox_written(self, sm: _SmArea) -> None:
         self.counters["mailbox_in"] += 1
-        mbx = bytes(self.mem[sm.start:sm.end])
-        self._mbx_out.extend(self.coe.handle(mbx))   # the PDI reads SM0 at once: empty again
+        mbx = bytes(self.mem[sm.start : sm.end])
+        self._mbx_out.extend(self.coe.handle(mbx))  # the PDI reads SM0 at once: empty again
         if not self._mbx_in_full:
             self._load_mailbox()
 
@@ -628,7 +679,7 @@ class Esc:
         if not self._mbx_out or s is None:
             return
         m = self._mbx_out.pop(0)
-        self.mem[s.start:s.end] = m[: s.end - s.start].ljust(s.end - s.start, b"\x00")
+        self.mem[s.start : s.end] = m[: s.end - s.start].ljust(s.end - s.start, b"\x00")
         self._mbx_current = m
         self._mbx_in_full = True
         self._set_sm_status(1, True)

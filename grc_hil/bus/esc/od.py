@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
+from typing import Any
 
-from .device import COE_TYPES, DT_VISIBLE_STRING, SlaveDescription
+from grc_hil.bus.esc.device import COE_TYPES, DT_VISIBLE_STRING, SlaveDescription
 
 # SDO abort codes (ETG.1000.6 table 41)
 ABORT_TOGGLE = 0x05030000
@@ -40,13 +41,22 @@ DT_PDO_MAPPING, DT_IDENTITY = 0x0021, 0x0023
 OC_VAR, OC_ARRAY, OC_RECORD = 7, 8, 9
 
 #: object access bits of the SDO information entry description (ETG.1000.6 table 50)
-ACC_READ = 0x0007            # read in PRE-OP, SAFE-OP, OP
+ACC_READ = 0x0007  # read in PRE-OP, SAFE-OP, OP
 ACC_WRITE_PREOP = 0x0008
-ACC_WRITE = 0x0038           # write in PRE-OP, SAFE-OP, OP
+ACC_WRITE = 0x0038  # write in PRE-OP, SAFE-OP, OP
 ACC_RXPDO, ACC_TXPDO = 0x0040, 0x0080
 
-_STRUCT = {0x0001: "B", 0x0002: "b", 0x0003: "h", 0x0004: "i", 0x0005: "B", 0x0006: "H",
-           0x0007: "I", 0x0008: "f", 0x001B: "Q"}
+_STRUCT = {
+    0x0001: "B",
+    0x0002: "b",
+    0x0003: "h",
+    0x0004: "i",
+    0x0005: "B",
+    0x0006: "H",
+    0x0007: "I",
+    0x0008: "f",
+    0x001B: "Q",
+}
 
 MAX_PDO_ENTRIES = 32
 MAX_STRING = 512
@@ -61,7 +71,7 @@ class Entry:
     dtype: int
     bits: int
     access: int
-    value: object = 0
+    value: Any = 0
 
     @property
     def readable(self) -> bool:
@@ -72,12 +82,12 @@ class Entry:
 class Object:
     index: int
     name: str
-    code: int                       # OC_VAR, OC_ARRAY, OC_RECORD
+    code: int  # OC_VAR, OC_ARRAY, OC_RECORD
     dtype: int
     entries: dict[int, Entry] = field(default_factory=dict)
     #: where an image entry maps it: the canonical signal, if any
     signal: str | None = None
-    pdo: str | None = None          # rx | tx
+    pdo: str | None = None  # rx | tx
 
     @property
     def max_subindex(self) -> int:
@@ -85,8 +95,7 @@ class Object:
 
 
 def _var(index, name, dtype, bits, access, value, pdo=None, signal=None) -> Object:
-    return Object(index, name, OC_VAR, dtype, {0: Entry(0, name, dtype, bits, access, value)},
-                  signal, pdo)
+    return Object(index, name, OC_VAR, dtype, {0: Entry(0, name, dtype, bits, access, value)}, signal, pdo)
 
 
 class ObjectDictionary:
@@ -98,13 +107,19 @@ class ObjectDictionary:
         name = desc.name.encode()
         add(_var(0x1008, "Device name", DT_VISIBLE_STRING, 8 * len(name), ACC_READ, name))
         ident = Object(0x1018, "Identity", OC_RECORD, DT_IDENTITY)
-        for sub, nm, v in ((1, "Vendor ID", desc.vendor_id), (2, "Product code", desc.product_code),
-                           (3, "Revision", desc.revision), (4, "Serial number", serial)):
+        for sub, nm, v in (
+            (1, "Vendor ID", desc.vendor_id),
+            (2, "Product code", desc.product_code),
+            (3, "Revision", desc.revision),
+            (4, "Serial number", serial),
+        ):
             ident.entries[sub] = Entry(sub, nm, DT_UNSIGNED32, 32, ACC_READ, v)
         ident.entries[0] = Entry(0, "Number of entries", DT_UNSIGNED8, 8, ACC_READ, 4)
         add(ident)
-        for base, nm, entries in ((RXPDO, "RxPDO mapping", desc.rx_entries),
-                                  (TXPDO, "TxPDO mapping", desc.tx_entries)):
+        for base, nm, entries in (
+            (RXPDO, "RxPDO mapping", desc.rx_entries),
+            (TXPDO, "TxPDO mapping", desc.tx_entries),
+        ):
             o = Object(base, nm, OC_RECORD, DT_PDO_MAPPING)
             rw = ACC_READ | ACC_WRITE_PREOP
             o.entries[0] = Entry(0, "Number of entries", DT_UNSIGNED8, 8, rw, len(entries))
@@ -120,8 +135,10 @@ class ObjectDictionary:
         for sub, t in ((1, 1), (2, 2), (3, 3), (4, 4)):
             smt.entries[sub] = Entry(sub, f"SM{sub - 1} type", DT_UNSIGNED8, 8, ACC_READ, t)
         add(smt)
-        for idx, nm, pdo in ((SM2_ASSIGN, "SM2 PDO assignment", RXPDO),
-                             (SM3_ASSIGN, "SM3 PDO assignment", TXPDO)):
+        for idx, nm, pdo in (
+            (SM2_ASSIGN, "SM2 PDO assignment", RXPDO),
+            (SM3_ASSIGN, "SM3 PDO assignment", TXPDO),
+        ):
             o = Object(idx, nm, OC_ARRAY, DT_UNSIGNED16)
             rw = ACC_READ | ACC_WRITE_PREOP
             o.entries[0] = Entry(0, "Number of assigned PDOs", DT_UNSIGNED8, 8, rw, 1)
@@ -129,8 +146,9 @@ class ObjectDictionary:
             add(o)
         # manufacturer-specific strings longer than a mailbox (segmented SDO transfers):
         # what the process image maps, and a tag the operator may write (e.g. the axis name)
-        text = "; ".join(f"{e.index:#06x}:{e.subindex} {e.name} {e.type}"
-                         for e in desc.image.outputs + desc.image.inputs).encode()
+        text = "; ".join(
+            f"{e.index:#06x}:{e.subindex} {e.name} {e.type}" for e in desc.image.outputs + desc.image.inputs
+        ).encode()
         add(_var(0x2FFF, "Process image", DT_VISIBLE_STRING, 8 * len(text), ACC_READ, text))
         add(_var(0x2FFE, "Application tag", DT_VISIBLE_STRING, 0, ACC_READ | ACC_WRITE, b""))
         for spec in desc.objects:
@@ -217,14 +235,14 @@ class ObjectDictionary:
                 return ABORT_VALUE_RANGE
             return 0
         if o.entries[0].value != 0:
-            return ABORT_SUBINDEX0_NOT_ZERO      # ETG.1020: clear the count first
+            return ABORT_SUBINDEX0_NOT_ZERO  # ETG.1020: clear the count first
         if index in (SM2_ASSIGN, SM3_ASSIGN) and v != (RXPDO if index == SM2_ASSIGN else TXPDO):
-            return ABORT_VALUE_RANGE             # one fixed PDO per direction
+            return ABORT_VALUE_RANGE  # one fixed PDO per direction
         return 0
 
     def _check_mapping(self, pdo: int, m: int) -> int:
         idx, sub, bits = m >> 16, (m >> 8) & 0xFF, m & 0xFF
-        if idx == 0:                             # padding (a gap of `bits` bits)
+        if idx == 0:  # padding (a gap of `bits` bits)
             return 0
         e = self.entry(idx, sub)
         if isinstance(e, int):
@@ -236,7 +254,7 @@ class ObjectDictionary:
             return ABORT_PDO_LENGTH
         return 0
 
-    def pdo_layout(self, pdo: int, assign: int) -> list[tuple[int, int, int]] | None:
+    def pdo_layout(self, pdo: int, assign: int) -> list[tuple[int, int, int]]:
         """(index, subindex, bits) of the assigned PDO's entries; [] if unassigned."""
         if self.get(assign, 0) == 0:
             return []
@@ -256,8 +274,7 @@ class ObjectDictionary:
         bit = {2: ACC_RXPDO, 3: ACC_TXPDO}.get(list_type)
         if bit is None:
             return []
-        return sorted(i for i, o in self.objects.items()
-                      if any(e.access & bit for e in o.entries.values()))
+        return sorted(i for i, o in self.objects.items() if any(e.access & bit for e in o.entries.values()))
 
 
 def struct_code(dtype: int) -> str:

@@ -22,13 +22,13 @@ import struct
 import threading
 import time
 
-from ...errors import ConfigError, InputError
-from ..base import Health
-from .device import SlaveDescription, description_for
-from .drive import Cia402Application, EscDevice
-from .esc import Esc
-from .od import ObjectDictionary
-from .sii import build_sii
+from grc_hil.bus.base import Health
+from grc_hil.bus.esc.device import SlaveDescription, description_for
+from grc_hil.bus.esc.drive import Cia402Application, EscDevice
+from grc_hil.bus.esc.esc import Esc
+from grc_hil.bus.esc.od import ObjectDictionary
+from grc_hil.bus.esc.sii import build_sii
+from grc_hil.errors import BusOpenError, ConfigError, unknown_key
 
 log = logging.getLogger(__name__)
 
@@ -81,15 +81,21 @@ def parse_frame(buf, n: int) -> tuple[int, list[tuple[int, int, int]]] | None:
 class EthSegment:
     """Slaves on one interface. ``slaves`` in wire order; :meth:`start` serves frames."""
 
-    def __init__(self, ifname: str, descs: list[SlaveDescription], *,
-                 watchdog_ms: float | None = None, serials: list[int] | None = None):
+    def __init__(
+        self,
+        ifname: str,
+        descs: list[SlaveDescription],
+        *,
+        watchdog_ms: float | None = None,
+        serials: list[int] | None = None,
+    ):
         self.ifname = ifname
         self.lock = threading.Lock()
         self.health = Health()
         self.health.extra.update(not_ecat=0, frames_dropped=0)
         wd = None
         if watchdog_ms is not None:
-            wd = max(0, min(0xFFFF, round(float(watchdog_ms) * 10)))   # 100 us ticks
+            wd = max(0, min(0xFFFF, round(float(watchdog_ms) * 10)))  # 100 us ticks
         self.slaves: list[Esc] = []
         self.devices: list[EscDevice] = []
         for k, desc in enumerate(descs):
@@ -102,15 +108,16 @@ class EthSegment:
         try:
             self._sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(ETH_P_ECAT))
         except PermissionError:
-            raise InputError("ecat-eth: raw Ethernet needs root or CAP_NET_RAW") from None
+            raise BusOpenError("ecat-eth: raw Ethernet needs root or CAP_NET_RAW") from None
         except OSError as exc:
-            raise InputError(f"ecat-eth: cannot open a packet socket: {exc.strerror}") from None
+            raise BusOpenError(f"ecat-eth: cannot open a packet socket: {exc.strerror}") from None
         try:
-            self._sock.bind((ifname, 0))   # keeps the socket's protocol, 0x88A4
+            self._sock.bind((ifname, 0))  # keeps the socket's protocol, 0x88A4
         except OSError as exc:
             self._sock.close()
-            raise InputError(f"ecat-eth: cannot bind to interface {ifname!r}: "
-                             f"{exc.strerror or exc}") from None
+            raise BusOpenError(
+                f"ecat-eth: cannot bind to interface {ifname!r}: {exc.strerror or exc}"
+            ) from None
         self._sock.setblocking(False)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -129,6 +136,9 @@ class EthSegment:
             log.debug("ecat-eth %s: dropped a malformed frame: %s", self.ifname, exc)
             with self.lock:
                 self.slaves[0].count_rx_error()
+                first = self.devices[0].health
+                first.decode_errors += 1
+                first.extra["frames_dropped"] = first.extra.get("frames_dropped", 0) + 1
             return None
         if parsed is None:
             h.extra["not_ecat"] += 1
@@ -184,8 +194,9 @@ class EthSegment:
     def start(self) -> EthSegment:
         if self._thread is None:
             self._stop.clear()
-            self._thread = threading.Thread(target=self.serve_forever, name=f"ecat-eth-{self.ifname}",
-                                            daemon=True)
+            self._thread = threading.Thread(
+                target=self.serve_forever, name=f"ecat-eth-{self.ifname}", daemon=True
+            )
             self._thread.start()
         return self
 
@@ -210,7 +221,15 @@ class EthSegment:
             pass
 
 
-ECAT_ETH_KEYS = {"ifname", "watchdog_ms", "slaves"}
+ECAT_ETH_KEYS = {"ifname", "watchdog_ms"}
+
+
+def open_device_segment(spec, kinds: list, source: str) -> list[EscDevice]:
+    """The device side of an ``ecat-eth:`` spec: one started slave per device kind."""
+    unknown = set(spec.options) - ECAT_ETH_KEYS
+    if unknown:
+        raise ConfigError(source, sorted(unknown)[0], unknown_key(sorted(unknown)[0], ECAT_ETH_KEYS))
+    return open_segment(spec.options, kinds, source).devices
 
 
 def open_segment(opts: dict, kinds: list, source: str) -> EthSegment:
@@ -219,8 +238,7 @@ def open_segment(opts: dict, kinds: list, source: str) -> EthSegment:
     if not ifname or not isinstance(ifname, str):
         raise ConfigError(source, "ifname", "ecat-eth needs ifname=INTERFACE (e.g. a veth end)")
     wd = opts.get("watchdog_ms")
-    if wd is not None and (isinstance(wd, bool) or not isinstance(wd, (int, float))
-                           or not 0 <= wd <= 6553):
+    if wd is not None and (isinstance(wd, bool) or not isinstance(wd, (int, float)) or not 0 <= wd <= 6553):
         raise ConfigError(source, "watchdog_ms", f"must be a number of ms in [0, 6553], got {wd!r}")
     descs = [description_for(str(k)) for k in kinds]
     return EthSegment(ifname, descs, watchdog_ms=wd).start()

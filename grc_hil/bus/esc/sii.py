@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import struct
 
-from .device import COE_TYPES, SlaveDescription
+from grc_hil.bus.esc.device import COE_TYPES, SlaveDescription
 
 CAT_STRINGS, CAT_GENERAL, CAT_FMMU, CAT_SYNCM = 10, 30, 40, 41
 CAT_TXPDO, CAT_RXPDO, CAT_END = 50, 51, 0xFFFF
@@ -21,10 +21,10 @@ MBX_PROTO_COE = 0x0004
 COE_DETAILS = 0x01 | 0x02 | 0x04 | 0x08
 
 # ESC control register values of the sync managers (ETG.1000.4 register 0x0804)
-SM_MBX_OUT_CTRL = 0x26      # mailbox, ECAT writes, PDI interrupt
-SM_MBX_IN_CTRL = 0x22       # mailbox, ECAT reads, PDI interrupt
-SM_OUTPUTS_CTRL = 0x64      # 3-buffer, ECAT writes, PDI interrupt, watchdog trigger
-SM_INPUTS_CTRL = 0x20       # 3-buffer, ECAT reads, PDI interrupt
+SM_MBX_OUT_CTRL = 0x26  # mailbox, ECAT writes, PDI interrupt
+SM_MBX_IN_CTRL = 0x22  # mailbox, ECAT reads, PDI interrupt
+SM_OUTPUTS_CTRL = 0x64  # 3-buffer, ECAT writes, PDI interrupt, watchdog trigger
+SM_INPUTS_CTRL = 0x20  # 3-buffer, ECAT reads, PDI interrupt
 SM_TYPE_MBX_OUT, SM_TYPE_MBX_IN, SM_TYPE_OUTPUTS, SM_TYPE_INPUTS = 1, 2, 3, 4
 
 
@@ -72,13 +72,12 @@ def build_sii(desc: SlaveDescription, serial: int = 0, alias: int = 0) -> bytes:
     head = bytearray(128)
     struct.pack_into("<HHHHH", head, 0, int(esc.get("pdi_control", 0x05)), 0, 0, 0, alias)
     struct.pack_into("<H", head, 14, crc8(bytes(head[:14])))
-    struct.pack_into("<IIII", head, 0x08 * 2, desc.vendor_id, desc.product_code, desc.revision,
-                     serial)
+    struct.pack_into("<IIII", head, 0x08 * 2, desc.vendor_id, desc.product_code, desc.revision, serial)
     (mo, ms), (mi, mis) = desc.mailbox_out, desc.mailbox_in
-    struct.pack_into("<HHHH", head, 0x14 * 2, mo, ms, mi, mis)      # bootstrap mailbox
-    struct.pack_into("<HHHH", head, 0x18 * 2, mo, ms, mi, mis)      # standard mailbox
+    struct.pack_into("<HHHH", head, 0x14 * 2, mo, ms, mi, mis)  # bootstrap mailbox
+    struct.pack_into("<HHHH", head, 0x18 * 2, mo, ms, mi, mis)  # standard mailbox
     struct.pack_into("<H", head, 0x1C * 2, MBX_PROTO_COE)
-    struct.pack_into("<HH", head, 0x3E * 2, 0x000F, 1)              # 16 kbit, version 1
+    struct.pack_into("<HH", head, 0x3E * 2, 0x000F, 1)  # 16 kbit, version 1
 
     strings = _Strings()
     name_i = strings.index(desc.name)
@@ -87,16 +86,21 @@ def build_sii(desc: SlaveDescription, serial: int = 0, alias: int = 0) -> bytes:
     general = bytearray(32)
     general[0], general[1], general[2], general[3] = group_i, 0, order_i, name_i
     general[5] = COE_DETAILS
-    general[9] = 1                                 # one CiA 402 (DS402) channel
-    struct.pack_into("<h", general, 12, 0)         # current on E-Bus: none
-    struct.pack_into("<H", general, 16, 0x0011)    # physical ports: 0 and 1 MII (Y)
+    general[9] = 1  # one CiA 402 (DS402) channel
+    struct.pack_into("<h", general, 12, 0)  # current on E-Bus: none
+    struct.pack_into("<H", general, 16, 0x0011)  # physical ports: 0 and 1 MII (Y)
 
     out_size, in_size = pdo_sizes(desc)
-    syncm = b"".join(struct.pack("<HHBBBB", start, size, ctrl, 0, 1, typ) for start, size, ctrl, typ in (
-        (mo, ms, SM_MBX_OUT_CTRL, SM_TYPE_MBX_OUT), (mi, mis, SM_MBX_IN_CTRL, SM_TYPE_MBX_IN),
-        (desc.sm2_start, out_size, SM_OUTPUTS_CTRL, SM_TYPE_OUTPUTS),
-        (desc.sm3_start, in_size, SM_INPUTS_CTRL, SM_TYPE_INPUTS)))
-    fmmu = bytes([1, 2, 3, 0xFF])                  # outputs, inputs, SM status, unused
+    syncm = b"".join(
+        struct.pack("<HHBBBB", start, size, ctrl, 0, 1, typ)
+        for start, size, ctrl, typ in (
+            (mo, ms, SM_MBX_OUT_CTRL, SM_TYPE_MBX_OUT),
+            (mi, mis, SM_MBX_IN_CTRL, SM_TYPE_MBX_IN),
+            (desc.sm2_start, out_size, SM_OUTPUTS_CTRL, SM_TYPE_OUTPUTS),
+            (desc.sm3_start, in_size, SM_INPUTS_CTRL, SM_TYPE_INPUTS),
+        )
+    )
+    fmmu = bytes([1, 2, 3, 0xFF])  # outputs, inputs, SM status, unused
 
     def pdo(index: int, sm: int, name: str, entries) -> bytes:
         b = bytearray(struct.pack("<HBBBBH", index, len(entries), sm, 0, strings.index(name), 0))
@@ -107,9 +111,15 @@ def build_sii(desc: SlaveDescription, serial: int = 0, alias: int = 0) -> bytes:
 
     tx = pdo(0x1A00, 3, "Inputs", desc.tx_entries)
     rx = pdo(0x1600, 2, "Outputs", desc.rx_entries)
-    body = (_category(CAT_STRINGS, strings.data()) + _category(CAT_GENERAL, bytes(general))
-            + _category(CAT_FMMU, fmmu) + _category(CAT_SYNCM, syncm)
-            + _category(CAT_TXPDO, tx) + _category(CAT_RXPDO, rx) + struct.pack("<H", CAT_END))
+    body = (
+        _category(CAT_STRINGS, strings.data())
+        + _category(CAT_GENERAL, bytes(general))
+        + _category(CAT_FMMU, fmmu)
+        + _category(CAT_SYNCM, syncm)
+        + _category(CAT_TXPDO, tx)
+        + _category(CAT_RXPDO, rx)
+        + struct.pack("<H", CAT_END)
+    )
     image = bytes(head) + body
     size = 2048
     if len(image) > size:
@@ -119,13 +129,13 @@ def build_sii(desc: SlaveDescription, serial: int = 0, alias: int = 0) -> bytes:
 
 def parse_categories(sii: bytes) -> dict[int, bytes]:
     """Category type -> data (the first of each type); for tests and tools."""
-    out = {}
+    out: dict[int, bytes] = {}
     pos = 0x80
     while pos + 4 <= len(sii):
         cat, words = struct.unpack_from("<HH", sii, pos)
         if cat == CAT_END:
             break
-        out.setdefault(cat, sii[pos + 4:pos + 4 + 2 * words])
+        out.setdefault(cat, sii[pos + 4 : pos + 4 + 2 * words])
         pos += 4 + 2 * words
     return out
 
@@ -134,6 +144,6 @@ def parse_strings(data: bytes) -> list[str]:
     n, pos, out = data[0], 1, []
     for _ in range(n):
         ln = data[pos]
-        out.append(data[pos + 1:pos + 1 + ln].decode("ascii"))
+        out.append(data[pos + 1 : pos + 1 + ln].decode("ascii"))
         pos += 1 + ln
     return out
