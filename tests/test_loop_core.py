@@ -11,7 +11,7 @@ import random
 
 import pytest
 
-from grc_hil.bus.base import Health, Sample
+from grc_hil.bus.base import Bus, Health, Sample
 from grc_hil.bus.inproc import pair
 from grc_hil.errors import ConfigError
 from grc_hil.runtime.axis import AxisPorts, limit
@@ -24,7 +24,7 @@ from grc_hil.runtime.timing import Stat
 
 # ---------------------------------------------------------------------------------------
 # fakes
-class FakeBus:
+class FakeBus(Bus):
     """Controller-side bus: every read returns each value in `values` stamped `now` (fresh),
     except signals in `stale` (stamped `stale_at`) and `missing` (absent)."""
 

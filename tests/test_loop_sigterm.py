@@ -15,7 +15,7 @@ import pytest
 
 SCRIPT = textwrap.dedent('''
     import json, sys
-    from grc_hil.bus.base import Health, Sample
+    from grc_hil.bus.base import Bus, Health, Sample
     from grc_hil.runtime.axis import AxisPorts
     from grc_hil.runtime.loop import Loop, LoopConfig, install_signal_handlers
     from grc_hil.runtime.handoff import ThreadedSink
@@ -23,7 +23,7 @@ SCRIPT = textwrap.dedent('''
 
     writes_path, records_path = sys.argv[1], sys.argv[2]
 
-    class FileBus:
+    class FileBus(Bus):
         """Sensors always fresh; every write appended to a file (what the drive received)."""
         def __init__(self):
             self.health = Health()

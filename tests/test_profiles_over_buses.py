@@ -6,7 +6,7 @@ import pytest
 
 from grc_hil.analysis import sim
 from grc_hil.config.profile import load_profile, shipped_profiles
-from grc_hil.control.mapping import limit_commands
+from grc_hil.runtime.axis import limit
 
 
 @pytest.mark.parametrize("path", shipped_profiles(), ids=lambda p: p.rsplit("/", 1)[-1][:-5])
@@ -23,10 +23,13 @@ def test_a_valve_neutral_centres_the_command():
     spec = load_profile("pda_cylinder").control
     ((lo, hi),) = spec.command_limits
     assert (lo, hi) == (0.0, 10.0) and spec.command_neutral == (5.0,)
-    assert limit_commands(spec, [0.0])[0] == {"valve": 5.0}
-    assert limit_commands(spec, [-1e9])[0] == {"valve": 0.0}
-    assert limit_commands(spec, [1e9])[0] == {"valve": 10.0}
-    assert limit_commands(spec, [float("nan")]) == ({"valve": 5.0}, 1)  # the safe command
+    # the one limiter (the loop's, before every write) works on physical commands: the
+    # controller's centred u plus the neutral
+    safe = [spec.safe_command["valve"]]
+    assert limit([5.0 + 0.0], [lo], [hi], safe) == ([5.0], 0, 0)
+    assert limit([5.0 - 1e9], [lo], [hi], safe) == ([0.0], 1, 0)
+    assert limit([5.0 + 1e9], [lo], [hi], safe) == ([10.0], 1, 0)
+    assert limit([float("nan")], [lo], [hi], safe) == ([5.0], 0, 1)  # the safe command
 
 
 def test_the_loop_writes_the_neutral_centred_command():

@@ -409,8 +409,9 @@ def test_sim_replays_the_recorded_session_end_to_end(tmp_path, capsys):
     s = json.loads(capsys.readouterr().out)
     assert s["cycles"] == 8000 and s["error_unit"] == "cm/s"
     states = mcap_messages(log, "/grc/hda_wheel_motor/state")
-    assert len(states) == 8000
-    vref = [st["x_d"][1] for st in states]
+    # the daemon's loop: one start-up cycle (INIT -> READY, the safe command), then RUNNING
+    assert [st["mode"] for st in states] == ["READY"] + ["RUNNING"] * 8000
+    vref = [st["x_d"][1] for st in states[1:]]
     assert max(abs(v) for v in vref) > 10.0  # the session moved the wheel
     assert s["rms_error"] < 5.0, s
 

@@ -1,26 +1,40 @@
-"""Lockstep simulation: the controller against the emulator in simulated time.
+"""Simulation: the daemon's loop against the emulator, in simulated time.
 
-One explicit I/O seam per cycle, the same a real bus has:
+`run` drives the same `grc_hil.runtime.loop.Loop` that `grc-hil run` runs, with the same
+axis ports (grc_hil.runtime.axis.axis_from_profile: state mapping, controller, reference,
+limits, safe command, signal max ages), the same supervisor and the same limiter, under a
+`FakeClock`. The emulator (grc_hil.emulation.emulator: plant, device-side bus, the device's
+command watchdog) is the loop's `Lockstep`: it is stepped after each cycle's write, so
 
-    bus.read → StateMap → controller.update → limit_commands → bus.write
-    device.read_commands → plant.step(dt) → device.write_sensors
+    cycle k:  bus.read → safety checks → StateMap → controller.update → limit → bus.write
+    then:     device.read_commands → plant.step(dt) → device.write_sensors (stamped t_k+1)
 
-The bus is the in-process seam or a real driver pair (virtual CAN, EtherCAT over UDP),
-so the frames are real when the spec asks for them. Deterministic for a given seed.
+The bus is the in-process seam or a real driver pair (virtual CAN, EtherCAT over UDP), so
+the frames are real when the spec asks for them. A sensor fault, a stale signal or a
+non-finite command faults the axis exactly as in the daemon: the loop writes the safe
+command from then on, and the result says so (`final_state`, `faults`). Deterministic for
+a given seed (the clock is simulated; nothing depends on wall time).
+
+Like the daemon, the axis goes INIT → READY in its first cycle and READY → RUNNING in the
+next (the safe command is written meanwhile); the result's rows start at the cycle the axis
+entered RUNNING, whose control time is t = 0.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from grc_hil.control import make_controller
-from grc_hil.control.mapping import StateMap, limit_commands
 from grc_hil.errors import ConfigError
+from grc_hil.runtime.safety import AxisState
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -30,11 +44,11 @@ class SimResult:
     duration_s: float
     cycles: int
     dt: float
-    t: np.ndarray
-    x: np.ndarray  # (cycles, n) measured states
-    ref: np.ndarray  # (cycles, 3) x_d, ẋ_d, ẍ_d
+    t: np.ndarray  # control time of each row (0 at entry to RUNNING)
+    x: np.ndarray  # (cycles, n) measured states (NaN where the state could not be built)
+    ref: np.ndarray  # (cycles, 3) x_d, ẋ_d, ẍ_d (NaN where the axis was not RUNNING)
     desired: np.ndarray  # (cycles, n) desired value of each state
-    u: np.ndarray  # (cycles, n_real) commands written
+    u: np.ndarray  # (cycles, n_real) commands written (the safe command outside RUNNING)
     u_raw: np.ndarray  # (cycles, n_real) commands before the final limit (physical)
     chi_hat: np.ndarray  # (cycles, n) adaptive gains (GRC), zeros otherwise
     truth: dict = field(default_factory=dict)
@@ -46,6 +60,10 @@ class SimResult:
     state_units: tuple = ()
     command_names: tuple = ()
     command_limits: tuple = ()
+    running: np.ndarray | None = None  # (cycles,) the axis was RUNNING (None: every row)
+    final_state: str = "RUNNING"  # the axis' state at the end (FAULT after a fault)
+    faults: tuple = ()  # every fault the supervisor latched: {code, text, t (s of loop time)}
+    loop: dict = field(default_factory=dict)  # Loop.summary() of the run
 
     @property
     def error(self) -> np.ndarray:
@@ -53,15 +71,31 @@ class SimResult:
         return self.x[:, j] - self.desired[:, j]
 
     def metrics(self) -> dict:
-        """The figures `sim --json` and `reproduce` report."""
-        e = self.error
+        """The figures `sim --json` and `reproduce` report, over the rows where the axis was
+        RUNNING (every row of a run without a fault; NaN when there is none)."""
+        e, u, u_raw = self.error, self.u, self.u_raw
+        if self.running is not None and not self.running.all():
+            m = self.running
+            e, u, u_raw = e[m], u[m], u_raw[m]
         n = len(e)
-        last = e[n - n // 3 :] if n >= 3 else e
         lo = np.array([lim[0] for lim in self.command_limits])
         hi = np.array([lim[1] for lim in self.command_limits])
-        at_limit = (self.u_raw <= lo) | (self.u_raw >= hi)
-        du = np.diff(self.u, axis=0) / self.dt if n > 1 else np.zeros((1, self.u.shape[1]))
         span = hi - lo
+        if n == 0:
+            nan = math.nan
+            return {
+                "rms_error": nan,
+                "max_error": nan,
+                "steady_state_error": nan,
+                "error_unit": self.error_unit,
+                "error_state": self.state_names[self.error_state],
+                "saturated_fraction": nan,
+                "control_effort": nan,
+                "command_rate_rms": nan,
+            }
+        last = e[n - n // 3 :] if n >= 3 else e
+        at_limit = (u_raw <= lo) | (u_raw >= hi)
+        du = np.diff(u, axis=0) / self.dt if n > 1 else np.zeros((1, u.shape[1]))
         return {
             "rms_error": float(np.sqrt(np.mean(e * e))),
             "max_error": float(np.max(np.abs(e))),
@@ -70,25 +104,36 @@ class SimResult:
             "error_state": self.state_names[self.error_state],
             "saturated_fraction": float(np.mean(np.any(at_limit, axis=1))),
             # effort as RMS command over its span; smoothness as RMS command rate per span
-            "control_effort": float(np.sqrt(np.mean((self.u / span) ** 2))),
+            "control_effort": float(np.sqrt(np.mean((u / span) ** 2))),
             "command_rate_rms": float(np.sqrt(np.mean((du / span) ** 2))),
         }
 
     def summary(self) -> dict:
+        """`sim --json`: the metrics, the run's size and speed, and how the axis ended. JSON
+        ready: a metric that does not exist (no RUNNING row) is None."""
+        m = {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in self.metrics().items()
+        }
         return {
             "profile": self.profile,
             "controller": self.controller,
             "duration_s": self.duration_s,
             "cycles": self.cycles,
-            **self.metrics(),
+            **m,
             "wall_s": self.wall_s,
             "realtime_factor": self.duration_s / self.wall_s if self.wall_s > 0 else math.inf,
+            "final_state": self.final_state,
+            "faults": [dict(f) for f in self.faults],
+            "running_fraction": float(np.mean(self.running))
+            if self.running is not None and len(self.running)
+            else 1.0,
         }
 
 
 def open_seam(profile, bus_spec: str | None):
-    """Controller-side bus, device-side bus and an optional `service()` the lockstep loop
-    calls after each write (for buses whose device side must be polled)."""
+    """Controller-side bus, device-side bus and an optional `service()` the lockstep calls
+    after each side writes (for buses whose device side must be polled)."""
     from grc_hil.bus import open_lockstep_pair
 
     return open_lockstep_pair(profile, bus_spec or "inproc")
@@ -114,6 +159,92 @@ class _Progress:
             sys.stderr.flush()
 
 
+class _Lockstep:
+    """The emulator as the loop's `Lockstep`, and the recorder of each cycle's row.
+
+    Rows start at the cycle the axis leaves INIT/READY (or after `startup` cycles, if it
+    never does); after `cycles` rows the loop is asked to stop."""
+
+    def __init__(self, emulator, service, spec, cycles, startup, observers, progress):
+        self.emu, self.service = emulator, service
+        self.dt = 1.0 / spec.rate_hz
+        self.cycles, self.startup = cycles, startup
+        self.observers = observers
+        self.progress = progress
+        self.neutral = tuple(spec.command_neutral)
+        self.nan_x = [math.nan] * spec.n
+        self.nan_u = [math.nan] * len(spec.commands)
+        self.loop: Any = None  # set by attach(): the loop and its one axis
+        self.axis: Any = None
+        self.controller: Any = None
+        self.X, self.R, self.U, self.UR, self.US, self.CH, self.RUN = [], [], [], [], [], [], []
+        self.rows = 0
+        self.state = "INIT"  # the axis' state after the last cycle (before the loop's stop)
+        self.faults: list[dict] = []
+        self._fault = None
+
+    def attach(self, loop) -> None:
+        self.loop = loop
+        self.axis = loop.axes[0]
+        self.controller = self.axis.p.controller
+
+    def start(self, now: float) -> None:
+        self.emu.publish(now)
+        if self.service:
+            self.service()
+
+    def step(self, k: int, now: float) -> None:
+        a = self.axis
+        service = self.service
+        if service:
+            service()
+        self.emu.cycle(now + self.dt)  # the plant one period on; sensors stamped t_k+1
+        if service:
+            service()
+        safety = a.safety
+        state = safety.state
+        running = state is RUNNING
+        if not running:
+            self.state = state.value
+            if safety.fault is not self._fault:
+                self._fault = safety.fault
+                if safety.fault is not None:
+                    self.faults.append(safety.fault.as_dict())
+            if not self.rows and state in _STARTING and k < self.startup:
+                return
+        elif self.state != "RUNNING":
+            self.state = "RUNNING"
+        x, r, ur = a.x, a.ref, a.u_raw
+        self.X.append(x if x is not None else self.nan_x)
+        self.R.append(r if r is not None else _NAN3)
+        self.UR.append(ur if ur is not None else self.nan_u)
+        self.U.append(a.u)
+        self.RUN.append(running)
+        diag = self.controller.diagnostics() if running else None
+        if diag is not None:
+            self.US.append(diag.get("u_sat"))
+            self.CH.append(diag.get("chi_hat"))
+        else:
+            self.US.append(None)
+            self.CH.append(None)
+        row = self.rows
+        if running and self.observers:
+            u = [v - n for v, n in zip(ur, self.neutral)]
+            cmd = dict(zip(a.names, a.u))
+            for obs in self.observers:
+                obs(row, row * self.dt, x, r, u, cmd, diag)
+        self.rows = row + 1
+        if (row & 1023) == 0:
+            self.progress(row)
+        if self.rows >= self.cycles:
+            self.loop.request_stop("simulation complete")
+
+
+_NAN3 = (math.nan, math.nan, math.nan)
+_STARTING = (AxisState.INIT, AxisState.READY)
+RUNNING = AxisState.RUNNING
+
+
 def run(
     profile,
     controller: str = "grc",
@@ -125,8 +256,23 @@ def run(
     progress: bool = False,
     sinks=(),
     tuning: dict | None = None,
+    safety=None,
 ) -> SimResult:
+    """Simulate `duration` s (default: the reference's length + 1 s) of `controller` on the
+    profile's plant, through the daemon's loop (see the module docstring).
+
+    `sinks`: loop sinks (objects with `offer(record)` and `close()`, e.g.
+    `grc_hil.telemetry.records.SimRecorder`) get the loop's records, as in `grc-hil run`;
+    any other callable is called after every RUNNING cycle with ``(k, t, x, r, u, cmd,
+    diag)`` (row, control time, state, reference, centred controller output, commands
+    written, controller diagnostics) and may raise to end the run. `safety`: the axis'
+    `SafetyConfig` (default thresholds as in the daemon)."""
+    from grc_hil.emulation.emulator import Emulator
     from grc_hil.emulation.plants import build_plant
+    from grc_hil.runtime.axis import axis_from_profile
+    from grc_hil.runtime.clock import FakeClock
+    from grc_hil.runtime.loop import Loop, LoopConfig
+    from grc_hil.runtime.rt import GCControl
 
     spec = profile.control
     dt = 1.0 / spec.rate_hz
@@ -144,86 +290,60 @@ def run(
         raise ConfigError(
             profile.source, "signals", f"the plant model {plant.model!r} does not produce {missing}"
         )
-    if tuning is None:
-        tuning = dict(profile.tuning.get(controller, {}))
-    ctrl = make_controller(controller, spec, tuning, source=profile.source)
-    smap = StateMap(spec)
+    loop_sinks = [s for s in sinks if hasattr(s, "offer")]
+    observers = [s for s in sinks if not hasattr(s, "offer")]
     cbus, dev, service = open_seam(profile, bus)
-    X, R, U, UR, US, CH = [], [], [], [], [], []
-    commands = spec.commands
-    neutral = spec.command_neutral
-    safe = spec.safe_command
-    # GRC exposes its internals as attributes; other controllers through diagnostics()
-    direct = hasattr(ctrl, "u_sat") and hasattr(ctrl, "chi_hat")
     prog = _Progress(cycles, progress and duration > 5.0 and sys.stderr.isatty())
+    startup = max(2, int(round(spec.rate_hz)))  # at most 1 s of INIT/READY before rows start
+    try:
+        port = axis_from_profile(
+            profile, cbus, controller=controller, tuning=tuning, reference=ref, safety=safety
+        )
+        emu = Emulator(plant, dev, spec.safe_command, dt, watchdog_s=max(0.05, 2.5 * dt))
+        ls = _Lockstep(emu, service, spec, cycles, startup, observers, prog)
+        loop = Loop(
+            [port],
+            LoopConfig(rate_hz=spec.rate_hz, spin_s=0.0, node="sim", status_interval_s=math.inf),
+            clock=FakeClock(0.0),
+            sinks=loop_sinks,
+            gc=GCControl("auto"),
+            lockstep=ls,
+            logger=log,
+        )
+        ls.attach(loop)
+    except BaseException:
+        cbus.close()
+        dev.close()
+        raise
     wall0 = time.perf_counter()
     try:
-        dev.write_sensors(plant.measure(), 0.0)
-        if service:
-            service()
-        latest = {}
-        for k in range(cycles):
-            t = k * dt
-            for name, s in cbus.read(t).items():
-                latest[name] = s.value
-            try:
-                x = smap.states(latest)
-            except KeyError as exc:
-                raise ConfigError(
-                    profile.source, "signals", f"no value received for signal {exc.args[0]!r}"
-                ) from None
-            r = ref.sample(t)
-            u = ctrl.update(x, r)
-            cmd, _ = limit_commands(spec, u)
-            cbus.write(cmd, t)
-            if service:
-                service()
-            applied = {name: smp.value for name, smp in dev.read_commands(t).items()}
-            for name, value in safe.items():
-                applied.setdefault(name, value)
-            plant.step(applied, dt)
-            dev.write_sensors(plant.measure(), t + dt)
-            if service:
-                service()
-            X.append(x)
-            R.append(r)
-            UR.append([ui + ni for ui, ni in zip(u, neutral)])  # physical, like the limits
-            U.append([cmd[c] for c in commands])
-            if direct:
-                US.append(list(ctrl.u_sat))
-                CH.append(list(ctrl.chi_hat))
-                diag = None
-            else:
-                diag = ctrl.diagnostics()
-                US.append(diag.get("u_sat"))
-                CH.append(diag.get("chi_hat"))
-            for sink in sinks:
-                sink(k, t, x, r, u, cmd, diag if diag is not None else ctrl.diagnostics())
-            if (k & 1023) == 0:
-                prog(k)
+        loop.run(max_cycles=startup + cycles)
     finally:
         prog.done()
         wall = time.perf_counter() - wall0
-        health = getattr(cbus, "health", None)
+        health = cbus.health
         cbus.close()
         dev.close()
+    n = ls.rows
     st = spec.states[spec.error_state]
-    X, R = np.array(X, dtype=float).reshape(-1, spec.n), np.array(R, dtype=float).reshape(-1, 3)
+    X = np.array(ls.X, dtype=float).reshape(-1, spec.n)
+    R = np.array(ls.R, dtype=float).reshape(-1, 3)
     D = np.empty_like(X)
     D[:, 0], D[:, 1] = R[:, 0], R[:, 1]
+    US = ls.US
     for j in range(2, spec.n):
         d = spec.states[j].desired
         D[:, j] = [row[d] if row is not None else math.nan for row in US] if type(d) is int else d
-    CH = np.array([c if c is not None else [0.0] * spec.n for c in CH], dtype=float).reshape(-1, spec.n)
-    U = np.array(U, dtype=float).reshape(len(X), -1)
-    UR = np.array(UR, dtype=float).reshape(len(X), -1)
+    CH = np.array([c if c is not None else [0.0] * spec.n for c in ls.CH], dtype=float).reshape(-1, spec.n)
+    U = np.array(ls.U, dtype=float).reshape(n, -1)
+    UR = np.array(ls.UR, dtype=float).reshape(n, -1)
     return SimResult(
         profile=profile.name,
         controller=controller,
-        duration_s=cycles * dt,
-        cycles=cycles,
+        duration_s=n * dt,
+        cycles=n,
         dt=dt,
-        t=np.arange(cycles) * dt,
+        t=np.arange(n) * dt,
         x=X,
         ref=R,
         desired=D,
@@ -239,6 +359,10 @@ def run(
         state_units=tuple(s.unit for s in spec.states),
         command_names=spec.commands,
         command_limits=spec.command_limits,
+        running=np.array(ls.RUN, dtype=bool),
+        final_state=ls.state,
+        faults=tuple(ls.faults),
+        loop=loop.summary(),
     )
 
 

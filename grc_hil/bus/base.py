@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 
@@ -76,7 +77,24 @@ class _Endpoint(ABC):
 
 
 class Bus(_Endpoint):
-    """Controller side of a bus."""
+    """Controller side of a bus.
+
+    Optional capabilities, declared here with their defaults (a driver overrides what it
+    has): `fault_reset()` asks the device to clear a latched fault (CiA 402 masters);
+    `enable()` brings the drive to Operation enabled; `service`, when set, is called while
+    the driver waits for a reply, so a device side polled in the same thread can answer
+    (lockstep simulation over ecat-udp)."""
+
+    #: called while waiting for a reply (None: nothing to poll)
+    service: Callable[[], None] | None = None
+
+    def fault_reset(self) -> bool:
+        """Ask the device to clear a latched fault; False when this bus cannot (the default)."""
+        return False
+
+    def enable(self, timeout_s: float = 1.0) -> None:
+        """Bring the device to the state in which it follows commands; a bus without a drive
+        state machine always is (the default does nothing)."""
 
     @abstractmethod
     def read(self, now: float) -> dict[str, Sample]:
@@ -88,7 +106,12 @@ class Bus(_Endpoint):
 
 
 class DeviceBus(_Endpoint):
-    """Device side of a bus (a drive, a valve controller, the emulator)."""
+    """Device side of a bus (a drive, a valve controller, the emulator).
+
+    `fault_signals`: sensor-side signals that carry the device's fault code (CAN GrcFault),
+    for the emulator to report its command watchdog into; none by default."""
+
+    fault_signals: tuple[str, ...] = ()
 
     @abstractmethod
     def read_commands(self, now: float) -> dict[str, Sample]:
@@ -129,7 +152,3 @@ class MultiTurn:
                 self.base -= self.span
         self.last = v
         return v + self.base
-
-
-def finite(x: float) -> bool:
-    return isinstance(x, (int, float)) and math.isfinite(x)

@@ -191,6 +191,11 @@ class MasterSequencer:
     def request_fault_reset(self) -> None:
         self._reset_phase = 1
 
+    @property
+    def resetting(self) -> bool:
+        """A requested fault reset is still being sequenced."""
+        return self._reset_phase != 0
+
     def enable(self) -> None:
         self.want_enabled = True
 

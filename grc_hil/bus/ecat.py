@@ -242,9 +242,10 @@ class Cia402Master:
     def drive_state(self) -> str:
         return self.seq.state
 
-    def fault_reset(self) -> None:
+    def fault_reset(self) -> bool:
         """Ask for a fault reset (rising edge of controlword bit 7) on the next cycles."""
         self.seq.request_fault_reset()
+        return True
 
     def enable(self, timeout_s: float = 1.0, service=None, clock=time.monotonic) -> None:
         """Sequence the controlword until the drive reports Operation enabled.
@@ -266,7 +267,7 @@ class Cia402Master:
                 st = self.seq.state
                 if st == cia402.OPERATION_ENABLED:
                     return
-                if st == cia402.FAULT and resets < 3 and self.seq._reset_phase == 0:
+                if st == cia402.FAULT and resets < 3 and not self.seq.resetting:
                     resets += 1
                     self.seq.request_fault_reset()
                 if clock() - t0 > timeout_s:

@@ -2,7 +2,7 @@
 
 x_j = scale_j · (signal − offset_j), where the signal may be a difference of two signals
 (P_l = p_a − p_b) or a Park transform of phase currents. This is the only place where
-sensor values become states; the loop and `sim` both use it.
+sensor values become states (the loop's, in `grc-hil run` and in `sim` alike).
 """
 
 from __future__ import annotations
@@ -49,24 +49,6 @@ class StateMap:
                 raw = dq[1][0] if kind == "park_d" else dq[1][1]
             out.append(scale * (raw - offset))
         return out
-
-
-def limit_commands(spec, u: list[float]) -> tuple[dict[str, float], int]:
-    """The last line before write: clip each real input to [u_min, u_max] and add its
-    neutral (the physical command at u = 0); a non-finite value becomes the safe command.
-    Returns the commands and how many were replaced."""
-    out = {}
-    bad = 0
-    for v, value in zip(spec.real_inputs, u):
-        c = spec.controls[v]
-        if not math.isfinite(value):
-            out[c.command] = c.safe
-            bad += 1
-        else:
-            out[c.command] = c.neutral + (
-                c.u_min if value < c.u_min else c.u_max if value > c.u_max else value
-            )
-    return out, bad
 
 
 class Neutral:

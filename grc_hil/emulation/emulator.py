@@ -2,7 +2,8 @@
 
 `Emulator.cycle(now)` is one device cycle: take the latest commands (or the safe ones
 when no fresh command arrived within the watchdog time, as a real drive does), advance
-the plant by one period, publish the sensors. `grc-hil sim` calls it in lockstep;
+the plant by one period, publish the sensors. `grc-hil sim` calls it in lockstep with the
+daemon's loop (grc_hil.analysis.sim);
 `grc-hil emulate` paces it in real time on absolute deadlines.
 
 A device bus with fault-code signals (``fault_signals``: CAN GrcFault) reports the watchdog
@@ -33,8 +34,12 @@ class Emulator:
         self.period, self.watchdog_s = period, watchdog_s
         self.stats = EmulatorStats()
         self.applied = dict(safe)
-        self.fault_signals = tuple(getattr(device, "fault_signals", ()))
+        self.fault_signals = tuple(device.fault_signals)
         self._armed = False
+
+    def publish(self, now: float) -> None:
+        """The plant's initial sensor values, before the first cycle."""
+        self.device.write_sensors(self.plant.measure(), now)
 
     def cycle(self, now: float, periods: int = 1) -> None:
         """One device cycle; `periods` > 1 after a stall, so the physics keeps real time

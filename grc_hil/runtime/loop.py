@@ -21,7 +21,10 @@ deadline still in the future and counts the skipped ones as missed; ``catch_up``
 late cycles at once, up to `catch_up_max` behind, then skips the rest.
 
 The clock is injectable (`MonotonicClock` for service, `FakeClock` for tests and
-simulations). Timing statistics: grc_hil/timing.py. Safety: grc_hil/safety.py.
+simulations). A simulation also passes a `Lockstep`: the far side of the bus (emulator and
+plant), which the loop steps in its own thread after each cycle's write, so the next read
+sees exactly one period of plant motion. `grc-hil sim`, `reproduce`, `tune` and `bench` run
+this same loop that way; nothing else differs from `grc-hil run`. Timing statistics: grc_hil/timing.py. Safety: grc_hil/safety.py.
 Real-time settings: grc_hil/rt.py. Service manager: grc_hil/sdnotify.py.
 """
 
@@ -32,6 +35,7 @@ import math
 import signal
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 from grc_hil.errors import ConfigError
 from grc_hil.runtime.axis import AxisPorts, AxisRuntime, limit
@@ -97,6 +101,18 @@ class LoopConfig:
         return 1.0 / self.rate_hz
 
 
+class Lockstep(Protocol):
+    """The far side of the bus, stepped by the loop in simulated time (grc_hil.analysis.sim).
+
+    `start(now)` runs once before the first cycle (the device publishes its initial sensor
+    values); `step(k, now)` runs after cycle k's write and before cycle k+1's read, with
+    `now` the cycle's wake time. The loop does not catch what they raise: an exception ends
+    the run (after the safe command is written and the sinks are closed)."""
+
+    def start(self, now: float) -> None: ...
+    def step(self, k: int, now: float) -> None: ...
+
+
 class _RateLimitedLog:
     """At most one message per interval; the next one says how many were suppressed."""
 
@@ -149,6 +165,7 @@ class Loop:
         idle_hooks: Sequence[Callable[[float], None]] = (),
         close_buses: bool = False,
         logger: logging.Logger | None = None,
+        lockstep: Lockstep | None = None,
     ):
         if not axes:
             raise ConfigError("loop", "axes", "no axes configured")
@@ -161,6 +178,7 @@ class Loop:
             self.gc.min_slack_s = 0.5 * cfg.period
         self.idle_hooks = list(idle_hooks)
         self.close_buses = close_buses
+        self.lockstep = lockstep
         self.log = logger or log
         self._axes = [AxisRuntime(p) for p in axes]
         self.supervisor = Supervisor(
@@ -210,6 +228,12 @@ class Loop:
         return self.supervisor.request_start(axis)
 
     @property
+    def axes(self) -> tuple[AxisRuntime, ...]:
+        """Each axis' loop-side state (samples, x, ref, u_raw, u, safety) as the last cycle
+        left it. Read it between cycles (a `Lockstep`, an idle hook); never write it."""
+        return tuple(self._axes)
+
+    @property
     def axis_names(self) -> list[str]:
         return [a.p.name for a in self._axes]
 
@@ -244,11 +268,7 @@ class Loop:
     def _on_reset(self, i: int) -> bool:
         """A reset request found axis i's device faulted: ask the bus to reset it (CiA 402
         fault reset), if it can."""
-        reset = getattr(self._axes[i].p.bus, "fault_reset", None)
-        if reset is None:
-            return False
-        reset()
-        return True
+        return bool(self._axes[i].p.bus.fault_reset())
 
     def _offer(self, rec: dict) -> None:
         for j, s in enumerate(self.sinks):
@@ -509,8 +529,11 @@ class Loop:
         self.gc.start()
         start = clock.now() + cfg.start_delay_s
         self._start = start
+        lockstep = self.lockstep
         k = 0
         try:
+            if lockstep is not None:
+                lockstep.start(start)
             while not self._stop:
                 if max_cycles is not None and tm.cycles >= max_cycles:
                     break
@@ -527,6 +550,8 @@ class Loop:
                     tm.late += 1
                 self._k = k
                 self._cycle(k, k * period, wake)
+                if lockstep is not None:
+                    lockstep.step(k, wake)
                 end = clock.now()
                 k += 1
                 nxt = start + k * period

@@ -184,24 +184,26 @@ class LoopRecordAdapter:
                 log.warning("s.close() failed: %s", exc)
 
 
-class SimRecorder:
-    """`sim` sink: offers state and command records of each simulated cycle to `sinks`."""
+class SimRecorder(LoopRecordAdapter):
+    """`sim` sink: the loop's records of a simulation as telemetry records for `sinks`, like
+    the daemon's adapter. Simulated time can wait for the writer, so a sim log loses
+    nothing: a record a sink refuses is offered again until it is taken."""
 
     def __init__(self, sinks, profile, node="sim", axis=None):
-        self.sinks, self.meta = list(sinks), AxisMeta(profile)
-        self.node, self.axis = node, axis or profile.name
+        self.axis = axis or profile.name
+        super().__init__(sinks, {self.axis: AxisMeta(profile)}, node)
 
-    def __call__(self, k, t, x, r, u, cmd, diag):
-        recs = (
-            state_record(self.meta, self.node, self.axis, t, k, "RUNNING", x, r, diag),
-            command_record(self.meta, self.axis, t, k, cmd),
-        )
-        for s in self.sinks:
-            for rec in recs:
-                # simulated time can wait for the writer: a sim log loses nothing
-                while not s.offer(rec):
-                    time.sleep(0.001)
+    def offer(self, rec: dict) -> bool:
+        # one axis: its records carry the recorder's axis name (e.g. the controller's)
+        kind = rec.get("kind")
+        if kind == "cycle":
+            (a,) = rec["axes"].values()
+            rec = {**rec, "axes": {self.axis: a}}
+        elif kind == "event" and rec.get("axis") is not None:
+            rec = {**rec, "axis": self.axis}
+        return super().offer(rec)
 
-    def close(self):
+    def _emit(self, rec):
         for s in self.sinks:
-            s.close()
+            while not s.offer(rec):
+                time.sleep(0.001)
