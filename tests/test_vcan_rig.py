@@ -162,9 +162,52 @@ def test_apt_is_confined_to_the_cache(tmp_path):
     assert "Dir::Etc::SourceParts=/dev/null" in joined
     assert f"Dir::State::Lists={tmp_path}/apt/lists" in joined
     assert f"Dir::Cache={tmp_path}/apt/cache" in joined
-    line = rig.sources_line()
+    line = rig.sources_line("http://mirror.example/debian")
     assert line.startswith("deb [signed-by=/usr/share/keyrings/debian-archive-keyring.gpg] ")
-    assert line.split()[-2:] == ["sid", "main"]
+    assert line.split()[-3:] == ["http://mirror.example/debian", "sid", "main"]
+
+
+def test_the_rig_names_no_mirror_host():
+    text = RIG.read_text()
+    assert not re.search(r"https?://[a-z0-9.-]+\.(org|com|net)", text), "a hard-coded mirror"
+
+
+def test_mirror_from_deb822_sources(tmp_path):
+    d = tmp_path / "sources.list.d"
+    d.mkdir()
+    (d / "debian.sources").write_text(
+        "Types: deb\nURIs: http://apt-cache.local:3142/debian\nSuites: bookworm bookworm-updates\n"
+        "Components: main\nSigned-By: /usr/share/keyrings/debian-archive-keyring.gpg\n\n"
+        "Types: deb\nURIs: http://apt-cache.local:3142/debian-security\nSuites: bookworm-security\n"
+        "Components: main\nSigned-By: /usr/share/keyrings/debian-archive-keyring.gpg\n"
+    )
+    (d / "vendor.list.disabled").write_text("deb http://vendor.local/apt stable main\n")
+    (d / "nodesource.sources").write_text(
+        "Types: deb\nURIs: https://node.local/node_20.x\nSuites: nodistro\nComponents: main\n"
+        "Signed-By: /usr/share/keyrings/nodesource.gpg\n"
+    )
+    paths = (str(tmp_path / "sources.list"), str(d))
+    assert rig.apt_mirror(paths) == "http://apt-cache.local:3142/debian"
+    assert rig.choose_mirror(None, paths) == "http://apt-cache.local:3142/debian"
+    assert rig.choose_mirror("http://other.local/debian/", paths) == "http://other.local/debian"
+
+
+def test_mirror_from_one_line_sources_skips_security_and_other_archives(tmp_path):
+    (tmp_path / "sources.list").write_text(
+        "# deb http://commented.local/debian bookworm main\n"
+        "deb http://security.local/debian-security bookworm-security main\n"
+        "deb [arch=amd64] http://vendor.local/apt cloud-sdk main\n"
+        "deb-src http://src.local/debian bookworm main\n"
+        "deb [signed-by=/usr/share/keyrings/debian-archive-keyring.gpg] http://mirror.local/debian bookworm main contrib\n"
+    )
+    assert rig.apt_mirror((str(tmp_path / "sources.list"),)) == "http://mirror.local/debian"
+
+
+def test_no_debian_source_asks_for_mirror(tmp_path):
+    with pytest.raises(rig.RigError, match="--mirror"):
+        rig.choose_mirror(None, (str(tmp_path / "none.list"),))
+    args, _ = rig.parse_args(["--mirror", "http://m.local/debian", "--", "true"])
+    assert args.mirror == "http://m.local/debian"
 
 
 def test_cache_dir_override(monkeypatch, tmp_path):

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from grc_hil.errors import ConfigError
+from grc_hil.errors import ConfigError, InputError
 from grc_hil.runtime.safety import AxisState
 
 log = logging.getLogger(__name__)
@@ -257,6 +257,7 @@ def run(
     sinks=(),
     tuning: dict | None = None,
     safety=None,
+    trace=None,
 ) -> SimResult:
     """Simulate `duration` s (default: the reference's length + 1 s) of `controller` on the
     profile's plant, through the daemon's loop (see the module docstring).
@@ -293,6 +294,10 @@ def run(
     loop_sinks = [s for s in sinks if hasattr(s, "offer")]
     observers = [s for s in sinks if not hasattr(s, "offer")]
     cbus, dev, service = open_seam(profile, bus)
+    if trace is not None and not cbus.set_trace(trace):
+        cbus.close()
+        dev.close()
+        raise InputError(f"a CAN trace needs a CAN bus; {bus!r} carries no CAN frames (use --bus virtual)")
     prog = _Progress(cycles, progress and duration > 5.0 and sys.stderr.isatty())
     startup = max(2, int(round(spec.rate_hz)))  # at most 1 s of INIT/READY before rows start
     try:

@@ -69,6 +69,12 @@ class _Endpoint(ABC):
     def close(self) -> None:  # noqa: B027 - optional
         pass
 
+    def set_trace(self, trace) -> bool:
+        """Hand every frame this side sends or receives to ``trace(msg)`` (a non-blocking
+        `can.Message` sink, e.g. `grc_hil.telemetry.cantrace.CanTrace.offer`) from now on;
+        ``None`` stops it. False: this bus carries no CAN frames to trace."""
+        return False
+
     def __enter__(self):
         return self
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import time
 
 import can
 import cantools
@@ -219,6 +220,7 @@ class _CanEndpoint:
         max_frames: int = 256,
         send_timeout: float = 0.0,
         own_bus: bool = True,
+        channel=None,
     ):
         self.health = Health()
         self.health.extra.update(
@@ -267,6 +269,12 @@ class _CanEndpoint:
         self.signals_in = tuple(s.name for mm in self._rx.values() for s in mm.values)
         self.signals_out = tuple(self._tx_by_signal)
         self._samples: dict[str, Sample] = {}
+        self._trace = None
+        self._channel = channel
+
+    def set_trace(self, trace) -> bool:
+        self._trace = trace
+        return True
 
     # -- receive ---------------------------------------------------------------------
     def _accept(self, sig: _Sig, v: float) -> float | None:
@@ -291,6 +299,8 @@ class _CanEndpoint:
             if msg is None:
                 break
             h.frames_in += 1
+            if self._trace is not None:
+                self._trace(msg)
             if msg.is_error_frame:
                 h.error_frames += 1
                 continue
@@ -397,11 +407,28 @@ class _CanEndpoint:
                 try:
                     send(frame, timeout=self._send_timeout)
                     h.frames_out += 1
+                    if self._trace is not None:
+                        self._trace(self._sent_copy(frame))
                 except (can.CanError, OSError, ValueError):
                     # bus off, TX queue full, interface gone: counted, never raised to the loop
                     h.send_errors += 1
                 continue
             h.extra["refused_commands"] += 1
+
+    def _sent_copy(self, frame: can.Message) -> can.Message:
+        """A frame as sent, for the trace: the driver refills its own Message objects."""
+        return can.Message(
+            timestamp=time.time(),
+            arbitration_id=frame.arbitration_id,
+            is_extended_id=frame.is_extended_id,
+            data=frame.data,
+            dlc=frame.dlc,
+            is_fd=frame.is_fd,
+            bitrate_switch=frame.bitrate_switch,
+            is_rx=False,
+            channel=self._channel,
+            check=False,
+        )
 
     def close(self) -> None:
         if self._own_bus and self._bus is not None:
@@ -528,6 +555,7 @@ def open_can(opts: dict, dbc_path: str, side: str, source: str = "bus spec"):
             brs=bool(opts.get("brs", True)),
             max_frames=int(opts.get("max_frames", 256)),
             send_timeout=float(opts.get("send_timeout", 0.0)),
+            channel=kwargs.get("channel"),
         )
     except BaseException:
         raw.shutdown()

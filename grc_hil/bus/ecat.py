@@ -23,6 +23,7 @@ machine and a fieldbus watchdog. It can be polled in the caller's thread (``serv
 
 from __future__ import annotations
 
+import logging
 import math
 import select
 import socket
@@ -36,7 +37,10 @@ from grc_hil.bus.base import Bus, DeviceBus, Health, MultiTurn, Sample, wrap
 from grc_hil.bus.image import ProcessImage
 from grc_hil.errors import InputError
 
+log = logging.getLogger(__name__)
+
 PORT = 0x88A4  # 34980
+NO_REPLY_LOG_S = 1.0  # a silent slave is named in the log once per this many seconds
 FRAME_TYPE_PDU = 1
 MAX_DATAGRAMS_LEN = 1498  # Ethernet payload 1500 minus the 2-byte frame header
 
@@ -337,6 +341,9 @@ class EcatUdpBus(Cia402Master, Bus):
         self.signals_in, self.signals_out = image.sensors, image.commands
         self._hdr = _U16.pack((10 + image.size + 2) | (FRAME_TYPE_PDU << 12))
         self._in_pad = bytes(image.in_size)
+        # "no reply from HOST:PORT" once a second while the slave stays silent
+        self._last_reply = time.monotonic()
+        self._next_silence_log = self._last_reply + NO_REPLY_LOG_S
 
     # -- cycle -------------------------------------------------------------------------
     def _frame(self, idx: int, outputs: bytes) -> bytes:
@@ -384,6 +391,7 @@ class EcatUdpBus(Cia402Master, Bus):
                 if remaining <= 0:
                     self.health.lost_cycles += 1
                     self._pending = None
+                    self._silence()
                     break
                 select.select([sock], [], [], min(remaining, 0.001) if self.service else remaining)
                 continue
@@ -418,12 +426,26 @@ class EcatUdpBus(Cia402Master, Bus):
             h.stale_replies += 1
             return
         self._pending = None
+        self._last_reply = time.monotonic()
         if dg.wkc != self.expected_wkc:
             h.wkc_errors += 1  # the slave did not process it: inputs not valid
             return
         # stamped with the request's send time: the slave answered at or after it, and a
         # reply that waited in the socket while this process stalled is that old
         self._codec.inputs(dg.data, self.image.out_size, min(now, self._sent_at))
+
+    def _silence(self) -> None:
+        """A lost cycle: once a second without any reply, say so (the axis waits in INIT)."""
+        t = time.monotonic()
+        if t - self._last_reply >= NO_REPLY_LOG_S and t >= self._next_silence_log:
+            self._next_silence_log = t + NO_REPLY_LOG_S
+            log.warning(
+                "no reply from %s:%d for %.0f s (%d lost cycles)",
+                self.peer[0],
+                self.peer[1],
+                t - self._last_reply,
+                self.health.lost_cycles,
+            )
 
     def describe(self) -> str:
         return f"ecat-udp {self.peer[0]}:{self.peer[1]}"

@@ -24,7 +24,11 @@ spec understands besides python-can's own: ``dbc``, ``id_offset``, ``node``, ``m
 
 from __future__ import annotations
 
+import functools
+import importlib
+import inspect
 import os
+import re
 from dataclasses import dataclass, field
 
 import yaml
@@ -164,7 +168,70 @@ def _normalise(kind: str, opts: dict, text: str, src: str) -> BusSpec:
         )
     spec = BusSpec(kind, opts, text)
     _check_types(spec, src)
+    if kind == "can":
+        _check_can_keys(spec, src)
     return spec
+
+
+#: keys the CAN driver consumes itself (grc_hil.bus.can.OWN_KEYS) or that every python-can
+#: interface may take (bit timing, config context, the bus load check's bitrates)
+_CAN_OWN_KEYS = {"dbc", "id_offset", "node", "max_frames", "send_timeout", "brs", "interface"}
+_CAN_COMMON_KEYS = {
+    "channel",
+    "bitrate",
+    "data_bitrate",
+    "fd",
+    "can_filters",
+    "receive_own_messages",
+    "timing",
+    "context",
+    "config_context",
+    "state",
+    *("f_clock", "brp", "tseg1", "tseg2", "sjw", "nof_samples"),
+    *("nom_brp", "nom_tseg1", "nom_tseg2", "nom_sjw", "data_brp", "data_tseg1", "data_tseg2", "data_sjw"),
+}
+_PARAM = re.compile(r":param\s+(?:[^:\n]*\s)?(\w+)\s*:")
+
+
+@functools.cache
+def interface_keys(interface: str) -> frozenset[str] | None:
+    """The keyword arguments a python-can interface takes: its ``__init__``'s named
+    parameters and the ``:param NAME:`` entries of its documentation (the interfaces read
+    many options from ``**kwargs``), or None when its class cannot be imported here."""
+    try:
+        import can.interfaces
+
+        module, cls_name = can.interfaces.BACKENDS[interface]
+        cls = getattr(importlib.import_module(module), cls_name)
+    except Exception:  # an optional vendor library missing: no way to know its keys
+        return None
+    keys = set()
+    for name, p in inspect.signature(cls.__init__).parameters.items():
+        if name not in ("self", "kwargs") and p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL):
+            keys.add(name)
+    keys.update(_PARAM.findall((cls.__doc__ or "") + "\n" + (cls.__init__.__doc__ or "")))
+    return frozenset(keys - {"kwargs", "args"})
+
+
+def _check_can_keys(spec: BusSpec, src: str) -> None:
+    """A key neither this driver nor the python-can interface knows is a typo (chanel=x)."""
+    iface = spec.options.get("interface")
+    known = interface_keys(str(iface))
+    if known is None:
+        return
+    allowed = known | _CAN_OWN_KEYS | _CAN_COMMON_KEYS
+    for k in spec.options:
+        if k not in allowed:
+            import difflib
+
+            near = difflib.get_close_matches(k, sorted(allowed), n=1)
+            hint = f"; did you mean {near[0]!r}?" if near else ""
+            raise ConfigError(
+                src,
+                k,
+                f"unknown key for the python-can interface {iface!r}{hint} "
+                f"(known: {', '.join(sorted(allowed))})",
+            )
 
 
 _INT_KEYS = {
@@ -261,3 +328,61 @@ def _resolve(path: str, src: str, key: str) -> str:
     if os.path.exists(cand):
         return cand
     raise ConfigError(src, key, f"file not found: {path} (also looked in {drivers_dir()})")
+
+
+# -- real or virtual ------------------------------------------------------------------
+
+#: SocketCAN link kinds that are software only (no wire behind them)
+VIRTUAL_LINK_KINDS = ("vcan", "vxcan")
+
+
+def socketcan_link_kind(channel: str, run=None) -> str | None:
+    """The kernel's link kind of a network interface (``vcan``, ``vxcan``, ``can``, ...)
+    from ``ip -details -json link show``, or None when it cannot be told."""
+    import json
+    import shutil
+    import subprocess
+
+    ip = shutil.which("ip") or ("/sbin/ip" if os.path.exists("/sbin/ip") else None)
+    if ip is None:
+        return None
+    try:
+        out = (run or subprocess.run)(
+            [ip, "-details", "-json", "link", "show", "dev", channel],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        links = json.loads(out.stdout) if out.returncode == 0 else []
+    except (OSError, ValueError, subprocess.SubprocessError):
+        return None
+    for link in links:
+        kind = (link.get("linkinfo") or {}).get("info_kind")
+        if kind:
+            return str(kind)
+        return str(link.get("link_type", "")) or None
+    return None
+
+
+def real_bus_reason(spec, source: str | None = None, link_kind=socketcan_link_kind) -> str | None:
+    """Why a bus spec may reach real hardware (a sentence), or None when it cannot: the
+    in-process seam, python-can's virtual bus, ecat-udp, a SocketCAN vcan/vxcan link."""
+    s = parse_spec(spec, source)
+    if s.kind in ("inproc", "ecat-udp"):
+        return None
+    if s.kind == "pysoem":
+        return "pysoem drives a real EtherCAT NIC"
+    iface = s.options.get("interface")
+    if iface == "virtual":
+        return None
+    if iface == "socketcan":
+        ch = str(s.options.get("channel", ""))
+        if not ch:
+            return "socketcan without a channel"
+        kind = link_kind(ch)
+        if kind in VIRTUAL_LINK_KINDS:
+            return None
+        if kind is None:
+            return f"cannot tell whether {ch} is a virtual CAN interface (no such link, or no `ip`)"
+        return f"{ch} is not a virtual CAN interface (its link kind is {kind}, not vcan)"
+    return f"the python-can interface {iface!r} talks to hardware"

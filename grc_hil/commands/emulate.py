@@ -45,7 +45,9 @@ def run(args):
     from grc_hil.bus import open_bus, parse_spec
     from grc_hil.emulation.emulator import Emulator
     from grc_hil.emulation.plants import build_plant
+    from grc_hil.runtime import logsetup
 
+    logsetup.setup("grc-hil emulate")
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
     if args.watchdog_ms <= 0:

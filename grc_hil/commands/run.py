@@ -20,14 +20,33 @@ def add_arguments(p):
     p.add_argument("config", help="daemon config (YAML), e.g. /etc/grc-hil/grc-hil.yaml")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     p.add_argument("--mcap", metavar="FILE", help="log to this MCAP file (overrides logging.mcap)")
+    p.add_argument(
+        "--can-log",
+        metavar="FILE",
+        help="write every CAN frame of every axis to a trace; the suffix picks the format: "
+        ".blf .asc .log (candump) .csv .trc .mf4",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON summary at the end")
     p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
 
 
-def _mcap_path(target: str, node: str) -> str:
+def _mcap_path(target: str, node: str, strict: bool = False) -> str:
+    """The MCAP file of this run: `target` itself, or a new file in the directory `target`.
+
+    `strict` (--mcap on the command line): a directory that does not exist is a one-line
+    error before anything runs. From the config, a directory that cannot be made degrades
+    logging (the logger's open fails, an event says so), never the loop."""
     if target.endswith(".mcap"):
+        parent = os.path.dirname(os.path.abspath(target))
+        if strict and not os.path.isdir(parent):
+            raise InputError(f"--mcap {target}: directory {parent} does not exist")
         return target
-    os.makedirs(target, exist_ok=True)
+    try:
+        os.makedirs(target, exist_ok=True)
+    except OSError as exc:
+        if strict:
+            raise InputError(f"--mcap {target}: cannot make the directory: {exc.strerror}") from None
+        log.warning("logging.mcap %s: cannot make the directory: %s", target, exc.strerror)
     return os.path.join(target, f"{node}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
 
 
@@ -142,13 +161,15 @@ def _status(cfg, loop, adapter, refs, sinks):
     }
 
 
-def build(cfg, mcap_override=None):
+def build(cfg, mcap_override=None, can_log=None):
     """Loop and realtime settings from a DaemonConfig (tests call this too).
 
     Every axis gets its bus, its reference (the profile's trajectory; a joystick from
     `axes[i].reference`; or the remote reference topic when the profile enables it) and the
     sinks: MCAP, Zenoh, Foxglove live view, all fed the same records through one
-    LoopRecordAdapter. `loop.closers` holds what `run` closes after the loop (inputs)."""
+    LoopRecordAdapter. `can_log` (a trace file) gets every CAN frame of every axis.
+    `loop.closers` holds what `run` closes after the loop (inputs, the trace);
+    `loop.outputs` the MCAP logger and the trace, for the line that says where they went."""
     import collections
     import dataclasses
 
@@ -171,10 +192,20 @@ def build(cfg, mcap_override=None):
     lcfg = LoopConfig(**cfg.loop, node=cfg.node)
     buses, ports, metas, closers, references, refobjs = [], [], {}, [], {}, {}
     sinks = []
+    outputs: list = []
     try:
+        trace = None
+        if can_log:
+            from grc_hil.telemetry.cantrace import CanTrace
+
+            trace = CanTrace(can_log)
+            closers.append(trace.close)
+            outputs.append(trace)
         for i, a in enumerate(cfg.axes):
             bus = open_bus(a.bus, a.profile.control.kind, "controller", source=f"{cfg.source}: axes[{i}].bus")
             buses.append(bus)
+            if trace is not None and not bus.set_trace(trace.offer):
+                log.info("axis %s: %s carries no CAN frames; not in the trace", a.name, a.bus)
             ref, tap = _axis_reference(cfg, a, references, log)
             if ref is not None:
                 closers.append(ref.close)
@@ -207,7 +238,7 @@ def build(cfg, mcap_override=None):
             rot = lg.get("rotate_mb")
             sinks.append(
                 McapLogger(
-                    _mcap_path(target, cfg.node),
+                    _mcap_path(target, cfg.node, strict=mcap_override is not None),
                     node=cfg.node,
                     config_text=cfg.text,
                     config_name=os.path.basename(cfg.source),
@@ -216,8 +247,11 @@ def build(cfg, mcap_override=None):
                     rotate_seconds=lg.get("rotate_s"),
                     fsync=lg.get("fsync", "chunk"),
                     on_event=on_event,
+                    strict=mcap_override is not None,
                 )
             )
+            outputs.append(sinks[-1])
+            log.info("MCAP log: %s", sinks[-1].base)
         tel = cfg.telemetry or {}
         zen = None
         if tel.get("zenoh") is not None:
@@ -261,6 +295,7 @@ def build(cfg, mcap_override=None):
         close_buses=True,
     )
     loop.closers = closers
+    loop.outputs = outputs  # type: ignore[attr-defined]
     loop.references = references
     if zen is not None:
 
@@ -279,6 +314,16 @@ def build(cfg, mcap_override=None):
     return loop, rt
 
 
+def _written(out) -> str:
+    """Where a log went: `mcap: FILE[, FILE...]` or `can-log: FILE (N frames)`."""
+    from grc_hil.telemetry.cantrace import CanTrace
+
+    if isinstance(out, CanTrace):
+        return f"can-log: {out.path} ({out.frames} frames, {out.dropped} dropped)"
+    paths = ", ".join(str(p) for p in out.paths) or f"{out.base} (not written: {out.last_error})"
+    return f"mcap: {paths}"
+
+
 def close_inputs(loop) -> None:
     """Close the reference inputs `build` opened (joystick devices, CAN buses)."""
     for c in getattr(loop, "closers", ()):
@@ -290,18 +335,15 @@ def close_inputs(loop) -> None:
 
 def run(args):
     from grc_hil.config.daemon import load_config
+    from grc_hil.runtime import logsetup
     from grc_hil.runtime.loop import install_signal_handlers
     from grc_hil.runtime.rt import apply
 
-    logging.basicConfig(
-        level=getattr(logging, args.log_level.upper()),
-        stream=sys.stderr,
-        format="grc-hil run: %(levelname)s %(message)s",
-    )
+    logsetup.setup("grc-hil run", args.log_level)
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
     cfg = load_config(args.config)
-    loop, rt = build(cfg, args.mcap)
+    loop, rt = build(cfg, args.mcap, args.can_log)
     report = apply(rt)
     for line in report.lines:
         print(f"grc-hil run: realtime: {line}", file=sys.stderr)
@@ -310,6 +352,8 @@ def run(args):
         code = loop.run(duration_s=args.duration)
     finally:
         close_inputs(loop)
+    for out in loop.outputs:
+        print(f"grc-hil run: {_written(out)}", file=sys.stderr)
     summary = loop.summary()
     if args.json:
         print(json.dumps(summary, default=str))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 from grc_hil.config.profile import load_profile
 from grc_hil.control import CONTROLLER_NAMES
@@ -32,6 +33,17 @@ def add_arguments(p):
         "--plot", metavar="FILE", help="write a PNG of reference vs measured, error and commands with limits"
     )
     p.add_argument("--mcap", metavar="FILE", help="log the run to an MCAP file")
+    p.add_argument(
+        "--can-log",
+        metavar="FILE",
+        help="write every CAN frame to a trace; the suffix picks the format: "
+        ".blf .asc .log (candump) .csv .trc .mf4",
+    )
+    p.add_argument(
+        "--allow-real-bus",
+        action="store_true",
+        help="let --bus name a real CAN interface (the emulator's frames then go out on it)",
+    )
     p.add_argument(
         "--joystick", metavar="FILE", help="drive the velocity reference from a recorded joystick session"
     )
@@ -79,6 +91,16 @@ def run(args):
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
     if args.plot:
         check_plot_path(args.plot)
+    bus = args.bus or sim.DEFAULT_BUS
+    if not args.allow_real_bus:
+        from grc_hil.bus.spec import real_bus_reason
+
+        why = real_bus_reason(bus, source="--bus")
+        if why:
+            raise InputError(
+                f"--bus {bus}: {why}; the emulated drive would send its frames there "
+                "(give --allow-real-bus if that is what you want)"
+            )
     profile = load_profile(args.profile)
     reference = None
     if args.joystick:
@@ -88,6 +110,11 @@ def run(args):
     sinks = []
     logger = None
     if args.mcap:
+        import os
+
+        parent = os.path.dirname(os.path.abspath(args.mcap))
+        if not os.path.isdir(parent):
+            raise InputError(f"--mcap {args.mcap}: directory {parent} does not exist")
         from grc_hil.telemetry.mcap import McapLogger
         from grc_hil.telemetry.records import SimRecorder
 
@@ -97,32 +124,55 @@ def run(args):
             profile_text=profile.text,
             profile_name=profile.name + ".yaml",
             metadata={"controller": args.controller, "seed": str(args.seed)},
+            strict=True,  # no log, no point in running
         )
         logger = SimRecorder([log], profile)
         sinks.append(logger)
+    trace = None
+    if args.can_log:
+        from grc_hil.telemetry.cantrace import CanTrace
+
+        try:
+            trace = CanTrace(args.can_log, threaded=False)
+        except BaseException:
+            if logger is not None:
+                logger.close()
+            raise
     try:
         res = sim.run(
             profile,
             controller=args.controller,
             duration=args.duration,
             seed=args.seed,
-            bus=args.bus or sim.DEFAULT_BUS,
+            bus=bus,
             reference=reference,
             progress=not args.json,
             sinks=sinks,
+            trace=trace.offer if trace is not None else None,
         )
     finally:
         if logger is not None:
             logger.close()
+        if trace is not None:
+            trace.close()
     s = res.summary()
     if args.plot:
         from grc_hil.analysis.plots import plot_sim
 
         plot_sim(res, args.plot)
+    written = []
+    if args.mcap:
+        written.append(f"mcap: {', '.join(str(p) for p in log.paths) or args.mcap + ' (not written)'}")
+    if trace is not None:
+        written.append(f"can-log: {trace.path} ({trace.frames} frames)")
     if args.json:
         print(json.dumps(s))
+        for line in written:  # stdout carries exactly one JSON object
+            print(f"grc-hil sim: {line}", file=sys.stderr)
     else:
         print(human(s, res))
         if args.plot:
             print(f"  plot: {args.plot}")
+        for line in written:
+            print(f"  {line}")
     return 0

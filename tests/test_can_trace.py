@@ -1,0 +1,120 @@
+"""CAN traces of a sim (`--can-log`), read back with python-can and decoded with the DBCs;
+a sim that would put emulated drive frames on a real bus is refused."""
+
+from __future__ import annotations
+
+import collections
+import os
+
+import can
+import cantools
+import pytest
+
+from grc_hil.bus.spec import real_bus_reason
+from grc_hil.cli import main
+from grc_hil.data import data_dir
+
+DBC = os.path.join(data_dir("drivers"), "electric_drive.dbc")
+
+
+def _sim(tmp_path, capsys, *extra):
+    code = main(["sim", "pmsm_linear_eda", "--duration", "0.2", *extra])
+    return code, capsys.readouterr()
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log", ".csv"])
+def test_sim_trace_reads_back_and_decodes_with_the_dbc(tmp_path, capsys, suffix):
+    path = tmp_path / f"t{suffix}"
+    code, out = _sim(tmp_path, capsys, "--can-log", str(path))
+    assert code == 0, out.err
+    assert f"can-log: {path} (1200 frames)" in out.out
+    db = cantools.database.load_file(DBC)
+    by_name = collections.Counter()
+    for msg in can.LogReader(str(path)):
+        if msg.is_error_frame:
+            continue
+        m = db.get_message_by_frame_id(msg.arbitration_id)
+        decoded = m.decode(bytes(msg.data))
+        by_name[m.name] += 1
+        if m.name == "CMD_DQ":
+            assert -170.0 <= decoded["u_q"] <= 170.0  # the profile's limits, clipped before write
+    # 200 cycles: one command frame out and five sensor frames in per cycle
+    assert by_name["CMD_DQ"] == 200
+    for name in ("DRIVE_POSITION", "DRIVE_VELOCITY", "DRIVE_PHASE_CURRENTS", "DRIVE_STATUS"):
+        assert by_name[name] == 200, by_name
+    assert sum(by_name.values()) == 1200
+
+
+def test_blf_trace_keeps_directions(tmp_path, capsys):
+    path = tmp_path / "t.blf"
+    assert _sim(tmp_path, capsys, "--can-log", str(path))[0] == 0
+    db = cantools.database.load_file(DBC)
+    sent = {m.frame_id for m in db.messages if "CONTROLLER" in m.senders}
+    for msg in can.BLFReader(str(path)):
+        assert msg.is_rx == (msg.arbitration_id not in sent), hex(msg.arbitration_id)
+
+
+def test_trace_with_json_keeps_stdout_one_object(tmp_path, capsys):
+    import json
+
+    code, out = _sim(tmp_path, capsys, "--can-log", str(tmp_path / "t.log"), "--json")
+    assert code == 0
+    json.loads(out.out)
+    assert "can-log:" in out.err
+
+
+@pytest.mark.parametrize(
+    "name,msg",
+    [
+        ("t.xyz", "unknown trace format '.xyz'"),
+        ("missing/t.blf", "does not exist"),
+    ],
+)
+def test_bad_trace_file_is_one_line(tmp_path, capsys, name, msg):
+    code, out = _sim(tmp_path, capsys, "--can-log", str(tmp_path / name))
+    assert code == 2
+    assert msg in out.err and len(out.err.strip().splitlines()) == 1 and "Traceback" not in out.err
+
+
+def test_trace_needs_a_can_bus(tmp_path, capsys):
+    code, out = _sim(tmp_path, capsys, "--can-log", str(tmp_path / "t.blf"), "--bus", "inproc")
+    assert code == 2 and "needs a CAN bus" in out.err
+
+
+def test_sim_refuses_a_bus_that_is_not_virtual(tmp_path, capsys):
+    code, out = _sim(tmp_path, capsys, "--bus", "pcan:channel=PCAN_USBBUS1")
+    assert code == 2 and "--allow-real-bus" in out.err and len(out.err.strip().splitlines()) == 1
+
+
+class FakeIp:
+    def __init__(self, kind):
+        self.kind = kind
+
+    def __call__(self, channel):
+        return self.kind
+
+
+@pytest.mark.parametrize(
+    "spec,kind,real",
+    [
+        ("virtual", None, False),
+        ("inproc", None, False),
+        ("ecat-udp", None, False),
+        ("socketcan:channel=vcan0", "vcan", False),
+        ("socketcan:channel=vxcan1", "vxcan", False),
+        ("socketcan:channel=can0", "can", True),
+        ("socketcan:channel=can0", None, True),  # cannot tell: refuse
+        ("kvaser:channel=0", None, True),
+        ("pysoem:ifname=eth0", None, True),
+    ],
+)
+def test_real_bus_reason(spec, kind, real):
+    why = real_bus_reason(spec, link_kind=FakeIp(kind))
+    assert (why is not None) == real, why
+
+
+def test_sim_on_a_socketcan_link_that_is_not_vcan_is_refused(monkeypatch, capsys):
+    # loopback exists on every Linux host and is not a CAN link at all
+    code = main(["sim", "pmsm_linear_eda", "--duration", "0.1", "--bus", "socketcan:channel=lo"])
+    err = capsys.readouterr().err
+    assert code == 2 and "lo" in err and "--allow-real-bus" in err

@@ -1,0 +1,170 @@
+"""The daemon in the field: journal priorities on its own lines, a silent slave named in the
+log, --mcap failing early and saying where the log went, --can-log over a run."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+from test_run_daemon import free_udp_port, slow_profile
+
+from grc_hil.cli import main
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CMD = [sys.executable, "-m", "grc_hil.cli"]
+
+
+def _config(tmp_path, bus, rate=200, prof=None, **extra):
+    cfg = tmp_path / "run.yaml"
+    body = {
+        "node": "t",
+        "loop": {"rate_hz": rate, "spin_s": 0.0},
+        "axes": [{"name": "wheel", "profile": prof or slow_profile(tmp_path, rate), "bus": bus}],
+        **extra,
+    }
+    cfg.write_text(yaml.safe_dump(body))
+    return str(cfg)
+
+
+def _env(**kw):
+    env = dict(os.environ, **kw)
+    env["PYTHONPATH"] = os.pathsep.join([ROOT, env.get("PYTHONPATH", "")])
+    return env
+
+
+@pytest.mark.slow
+def test_silent_slave_is_named_once_a_second_with_journal_priority(tmp_path):
+    port = free_udp_port()  # nothing listens there
+    cfg = _config(tmp_path, f"ecat-udp:host=127.0.0.1,port={port},timeout_ms=1")
+    out = subprocess.run(
+        CMD + ["run", cfg, "--duration", "3.5"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=_env(JOURNAL_STREAM="8:4242"),
+        cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    silent = [ln for ln in out.stderr.splitlines() if f"no reply from 127.0.0.1:{port}" in ln]
+    assert 2 <= len(silent) <= 4, out.stderr
+    assert all(ln.startswith("<4>grc-hil run: WARNING ") for ln in silent), silent
+    logged = [ln for ln in out.stderr.splitlines() if re.match(r"^(<\d>)?grc-hil run: [A-Z]+ ", ln)]
+    assert logged and all(ln.startswith("<") for ln in logged), logged
+
+
+@pytest.mark.slow
+def test_a_fault_is_an_error_line_with_priority_3(tmp_path):
+    rate = 200
+    prof = slow_profile(tmp_path, rate, max_age_periods=10)
+    port = free_udp_port()
+    bus = f"ecat-udp:host=127.0.0.1,port={port}"
+    cfg = _config(tmp_path, bus, rate=rate, prof=prof)
+    emu = subprocess.Popen(
+        CMD + ["emulate", prof, "--bus", bus, "--duration", "30", "--quiet"],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=_env(),
+        cwd=tmp_path,
+    )
+    try:
+        run = subprocess.Popen(
+            CMD + ["run", cfg, "--duration", "4"],
+            stderr=subprocess.PIPE,
+            text=True,
+            env=_env(JOURNAL_STREAM="8:4242"),
+            cwd=tmp_path,
+        )
+        time.sleep(2.0)
+        emu.send_signal(signal.SIGKILL)  # the drive goes silent: stale sensors -> FAULT
+        _, err = run.communicate(timeout=60)
+    finally:
+        emu.kill()
+        emu.wait(timeout=10)
+    errors = [ln for ln in err.splitlines() if ln.startswith("<3>")]
+    assert any("FAULT" in ln or "stale" in ln for ln in errors), err
+
+
+def test_mcap_in_a_missing_directory_fails_early(tmp_path, capsys):
+    cfg = _config(tmp_path, "ecat-udp:host=127.0.0.1,port=1")
+    t0 = time.monotonic()
+    code = main(["run", cfg, "--duration", "5", "--mcap", str(tmp_path / "missing" / "x.mcap")])
+    err = capsys.readouterr().err
+    assert code == 2 and time.monotonic() - t0 < 5
+    assert err.strip().splitlines()[-1].endswith("does not exist") and "Traceback" not in err
+    assert not (tmp_path / "missing").exists()
+
+
+def test_sim_mcap_missing_directory_and_where_the_log_went(tmp_path, capsys):
+    assert main(["sim", "pmsm_linear_eda", "--duration", "0.1", "--mcap", "/missing/x.mcap"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "grc-hil sim: error: --mcap /missing/x.mcap: directory /missing does not exist"
+    log = tmp_path / "x.mcap"
+    assert main(["sim", "pmsm_linear_eda", "--duration", "0.1", "--mcap", str(log)]) == 0
+    assert f"mcap: {log}" in capsys.readouterr().out and log.stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_run_says_where_its_logs_went_and_traces_can(tmp_path):
+    """Daemon and emulator over python-can's virtual bus cannot share a process, so the
+    trace of a run is checked over ecat-udp (no CAN: says so) and the MCAP line is read."""
+    port = free_udp_port()
+    bus = f"ecat-udp:host=127.0.0.1,port={port}"
+    prof = slow_profile(tmp_path, 200)
+    cfg = _config(tmp_path, bus, prof=prof)
+    emu = subprocess.Popen(
+        CMD + ["emulate", prof, "--bus", bus, "--duration", "30", "--quiet"],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=_env(),
+        cwd=tmp_path,
+    )
+    try:
+        log = tmp_path / "r.mcap"
+        run = subprocess.run(
+            CMD + ["run", cfg, "--duration", "1", "--mcap", str(log), "--can-log", str(tmp_path / "t.asc")],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=_env(),
+            cwd=tmp_path,
+        )
+    finally:
+        emu.kill()
+        emu.wait(timeout=10)
+    assert run.returncode == 0, run.stderr
+    assert f"grc-hil run: mcap: {log}" in run.stderr and log.stat().st_size > 0
+    assert "carries no CAN frames" in run.stderr
+    assert "grc-hil run: can-log: " in run.stderr and "(0 frames, 0 dropped)" in run.stderr
+
+
+def test_run_can_log_traces_the_daemons_frames(tmp_path):
+    """`run --can-log`: the daemon's own command frames (a virtual bus with no drive on it:
+    the axis waits in INIT and writes its safe command every cycle) end up in the trace."""
+    import can
+    import cantools
+
+    from grc_hil.commands import run as run_cmd
+    from grc_hil.config.daemon import load_config
+    from grc_hil.data import data_dir
+
+    cfg = load_config(_config(tmp_path, f"virtual:channel=field-{os.getpid()}", prof="pmsm_linear_eda"))
+    path = tmp_path / "run.log"
+    loop, _rt = run_cmd.build(cfg, can_log=str(path))
+    try:
+        loop.run(duration_s=0.3)
+    finally:
+        run_cmd.close_inputs(loop)
+    (trace,) = loop.outputs
+    assert trace.frames > 10 and trace.dropped == 0
+    db = cantools.database.load_file(os.path.join(data_dir("drivers"), "electric_drive.dbc"))
+    frames = list(can.LogReader(str(path)))
+    assert len(frames) == trace.frames
+    for msg in frames:
+        values = db.decode_message(msg.arbitration_id, bytes(msg.data))
+        assert values["u_q"] == 0.0 and values["u_d"] == 0.0  # the safe command
