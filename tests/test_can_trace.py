@@ -106,6 +106,7 @@ class FakeIp:
         ("socketcan:channel=can0", None, True),  # cannot tell: refuse
         ("kvaser:channel=0", None, True),
         ("pysoem:ifname=eth0", None, True),
+        ("ecat-eth:ifname=eth0", None, True),
     ],
 )
 def test_real_bus_reason(spec, kind, real):

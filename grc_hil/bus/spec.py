@@ -370,8 +370,8 @@ def real_bus_reason(spec, source: str | None = None, link_kind=socketcan_link_ki
     s = parse_spec(spec, source)
     if s.kind in ("inproc", "ecat-udp"):
         return None
-    if s.kind == "pysoem":
-        return "pysoem drives a real EtherCAT NIC"
+    if s.kind != "can":
+        return f"{s.kind} drives a real network interface"
     iface = s.options.get("interface")
     if iface == "virtual":
         return None
