@@ -37,6 +37,11 @@ class _FakeSlave:
         self.input = b""
         self.sdo = []
         self.config_func = None
+        self.state, self.al_status = 8, 0
+        self.written = []
+
+    def write_state(self):
+        self.written.append(self.state)
 
     def sdo_write(self, index, sub, data):
         self.sdo.append((index, sub, data))
@@ -63,6 +68,10 @@ class _FakeMaster:
     def receive_processdata(self, timeout):
         return self.wkc
 
+    def read_state(self):
+        self.slaves[0].state, self.slaves[0].al_status = 0x14, 0x001B
+        return 0x14
+
     def close(self):
         pass
 
@@ -87,3 +96,7 @@ def test_soem_bus_sequences_the_drive_and_counts_wkc():
     bus.write({}, 0.0)
     bus.read(0.0)
     assert bus.health.wkc_errors == 1 and bus.health.lost_cycles == 1
+    # the first wrong count read the AL states: the code is in the fault text, the error
+    # acknowledged (ecatcheck), and no second check within CHECK_EVERY cycles
+    assert "SAFE-OP + ERROR, AL status code 0x001b (sync manager watchdog)" in bus.health.extra["drive_fault"]
+    assert fake.slaves[0].written == [0x14] and bus.health.extra["al_checks"] == 1

@@ -128,11 +128,11 @@ def open_bus(spec, device_kind_or_map=None, side: str = "controller", *, source:
         _check_keys(spec, _SOEM_KEYS, src)
         if side == "device":
             raise ConfigError(
-                src, "kind", "pysoem is a master (controller side) only; emulate a slave with ecat-udp"
+                src, "kind", "soem is a master (controller side) only; emulate slaves with ecat-eth"
             )
         from grc_hil.bus.soem import open_soem
 
-        return open_soem(o, image, src)
+        return open_soem(o, image, src, device_kind_or_map)
     raise ConfigError(src, "kind", f"unknown bus kind {spec.kind!r}")  # pragma: no cover
 
 
