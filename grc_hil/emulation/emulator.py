@@ -64,10 +64,6 @@ class Emulator:
         self.device.write_sensors(meas, now)
         self.stats.cycles += 1
 
-    def publish(self, now: float) -> None:
-        """The sensors as they are, before the first cycle."""
-        self.device.write_sensors(self.plant.measure(), now)
-
     def serve(
         self,
         duration: float | None = None,
