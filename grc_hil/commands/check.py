@@ -32,7 +32,8 @@ def explain(profile, plant) -> list[str]:
             if j <= 2
             else (f"Sat(u{s.desired})" if type(s.desired) is int else f"{s.desired:g}")
         )
-        lines.append(f"    x{j} = {s.name} [{s.unit}] ← {src} × {s.scale:g}; desired {want}")
+        scale = "auto (1 until advised)" if s.auto else f"{s.scale:g}"
+        lines.append(f"    x{j} = {s.name} [{s.unit}] ← {src} × {scale}; desired {want}")
     lines.append("  controls (u_v = −½(k + ε·χ̂)·z_{v+1}; limits in the unit shown):")
     for c in spec.controls:
         role = f"real → {c.command} = {c.neutral:g} + u{c.v} (safe {c.safe:g})" if c.command else "virtual"
@@ -40,6 +41,13 @@ def explain(profile, plant) -> list[str]:
             f"    u{c.v} [{c.unit}] in [{c.u_min + c.neutral:g}, {c.u_max + c.neutral:g}], "
             f"k={c.k:g} ε={c.eps:g} "
             f"γ={c.gamma:g} δ={c.delta:g}; {role}"
+        )
+    auto = [f"x{j}" for j, s in enumerate(spec.states, 1) if s.auto]
+    if auto:
+        lines.append(
+            f"  NOTE: {', '.join(auto)} have no scale (scale: auto): the state units set GRC's layer "
+            f"bandwidths; run `grc-hil advise {profile.source} --out FILE` to choose them "
+            "(until then they are taken as 1, the signal's own unit, and limits in that unit)"
         )
     err = spec.states[spec.error_state]
     lines.append(

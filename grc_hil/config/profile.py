@@ -188,7 +188,8 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
         p = f"states.{key}"
         sd = st_raw[key]
         v.mapping(sd, p, required=("name", "unit", "signal"), optional=("scale", "offset"))
-        scale = v.num(sd, "scale", p, default=1.0)
+        auto = sd.get("scale", "auto") == "auto"
+        scale = 1.0 if auto else v.num(sd, "scale", p)
         if scale == 0:
             v.err(f"{p}.scale", "must not be 0")
         states.append(
@@ -199,6 +200,7 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
                 scale,
                 v.num(sd, "offset", p, default=0.0),
                 kind.desired[j],
+                auto,
             )
         )
 

@@ -77,6 +77,8 @@ class StateSpec:
     scale: float
     offset: float
     desired: Any  # REF, int or float (see Kind.desired)
+    #: the profile left the scale to `grc-hil advise` (`scale: auto` or no scale): 1 meanwhile
+    auto: bool = False
 
 
 @dataclass(frozen=True)
