@@ -105,10 +105,12 @@ def run(args):
             flush=True,
         )
 
-    if not (args.quiet or args.json):
+    if not args.quiet:
+        # with --json stdout holds the summary alone: the announcement goes to stderr
         print(
             f"emulating {profile.name} ({plant.model}) at {rate:g} Hz on {args.bus}; "
             f"serves {list(plant.outputs)}, takes {list(plant.inputs)}",
+            file=sys.stderr if args.json else sys.stdout,
             flush=True,
         )
     try:
