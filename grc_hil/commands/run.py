@@ -129,10 +129,13 @@ def _status(cfg, loop, adapter, refs, sinks):
         else ", ".join(f"{sum(1 for v in states.values() if v == k)} {k}" for k in kinds)
     )
     faults = []
+    now = loop.clock.now()
     for a in cfg.axes:
         f = loop.axis_fault(a.name)
         if f is not None:
-            faults.append({"axis": a.name, **f.as_dict()})
+            # how long ago it latched, on the daemon's clock (a dashboard's clock may differ)
+            age = now - f.t if f.t == f.t else None
+            faults.append({"axis": a.name, **f.as_dict(), "age_s": age})
     counters = {
         "sink_drops": loop.sink_drops,
         "adapter_drops": adapter.drops if adapter else 0,
@@ -171,6 +174,7 @@ def build(cfg, mcap_override=None, can_log=None):
     `loop.closers` holds what `run` closes after the loop (inputs, the trace);
     `loop.outputs` the MCAP logger and the trace, for the line that says where they went."""
     import collections
+    import concurrent.futures
     import dataclasses
 
     from grc_hil.bus import open_bus
@@ -311,6 +315,17 @@ def build(cfg, mcap_override=None, can_log=None):
         zen.set_status_provider(
             lambda: {**_status(cfg, loop, adapter, {}, sinks), "references": ref_status()}
         )
+        wait = lcfg.reset_wait_s + 2.0
+
+        def reset(axis):
+            if axis is not None and axis not in {a.name for a in cfg.axes}:
+                return False, f"no axis {axis!r} on node {cfg.node}"
+            try:
+                return loop.request_reset(axis).result(timeout=wait)
+            except concurrent.futures.TimeoutError:
+                return False, f"the loop did not answer within {wait:g} s"
+
+        zen.set_reset_handler(reset)
     return loop, rt
 
 

@@ -5,7 +5,10 @@ from __future__ import annotations
 from grc_hil.errors import InputError
 
 NAME = "top"
-HELP = "terminal dashboard over Zenoh: per-axis state, errors, commands vs limits, chi_hat, loop timing"
+HELP = (
+    "terminal dashboard over Zenoh: per-axis state and fault reason, errors and commands with "
+    "sparklines, loop timing; keys q quit, r reset faulted axes, f filter"
+)
 
 
 def add_arguments(p) -> None:
@@ -24,7 +27,7 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--wait", type=float, default=3.0, help="with --once: seconds to wait for data (default 3)"
     )
-    p.add_argument("--interval", type=float, default=0.5, help="refresh period, s (default 0.5)")
+    p.add_argument("--interval", type=float, default=0.5, help="redraw period, s (default 0.5)")
 
 
 def run(args) -> int:

@@ -34,6 +34,10 @@ record without `kind`, plus `"schema"` and `"node"`:
                                callback returns (profile, state, faults, counters) plus
                                "versions" and "telemetry" (publisher and reference counters)
     grc/<node>/alive           liveliness token while the publisher is open
+    grc/<node>/reset           queryable, only when the daemon gives a reset handler: a query
+                               with an empty payload resets every faulted axis, with
+                               {"axis": "<axis>"} that axis; the reply (schema
+                               "grc_hil.reset/1") says {"accepted": bool, "text": why}
     grc/<node>/<axis>/reference  input, only for axes whose profile enables it: a JSON number
                                (`0.25`) or an object {"schema": "grc_hil.reference/1",
                                "value": 0.25}; see `RemoteReference`.
@@ -69,6 +73,7 @@ COMMAND = "grc_hil.command/1"
 LOOP = "grc_hil.runtime.loop/1"
 EVENT = "grc_hil.event/1"
 STATUS = "grc_hil.status/1"
+RESET = "grc_hil.reset/1"
 SCHEMA_OF_KIND = {"state": STATE, "command": COMMAND, "loop": LOOP, "event": EVENT}
 
 _NUM = {"type": "number", "description": "null when not finite"}
@@ -417,6 +422,8 @@ class ZenohTelemetry(RingSink):
     `status` is a callable returning a JSON-able dict (profile, state, faults, counters); it
     runs in a Zenoh thread on each query. `references` maps axis -> RemoteReference: a
     subscriber on `grc/<node>/<axis>/reference` is declared only for enabled ones.
+    `reset` (axis or None → (accepted, text)) answers `grc/<node>/reset` queries; it runs in a
+    Zenoh thread and may wait for the loop (the supervisor's reset future).
     `congestion` "block" (default) makes the publisher thread wait for a slow network rather
     than lose samples (the ring absorbs the wait; only a full ring drops, counted); "drop"
     lets Zenoh drop under congestion.
@@ -431,6 +438,7 @@ class ZenohTelemetry(RingSink):
         *,
         status: Callable[[], dict] | None = None,
         references: Mapping[str, RemoteReference] | None = None,
+        reset: Callable[[str | None], tuple[bool, str]] | None = None,
         ring_size: int = 65536,
         congestion: str = "block",
         express: bool = False,
@@ -439,6 +447,8 @@ class ZenohTelemetry(RingSink):
         self.node = check_name(node, "node")
         self._config = config
         self._status = status
+        self._reset = reset
+        self.resets = 0
         self.references = dict(references or {})
         for axis in self.references:
             check_name(axis, "axis")
@@ -446,7 +456,7 @@ class ZenohTelemetry(RingSink):
             raise ConfigError("telemetry", "congestion", "must be 'block' or 'drop'")
         self._congestion = congestion
         self._express = express
-        self._session = None
+        self._session: Any = None
         self._pubs: dict[str, Any] = {}
         self._decls: list[Any] = []
         self.published = 0
@@ -457,6 +467,13 @@ class ZenohTelemetry(RingSink):
 
     def set_status_provider(self, status: Callable[[], dict]) -> None:
         self._status = status
+
+    def set_reset_handler(self, reset: Callable[[str | None], tuple[bool, str]]) -> None:
+        """Answer `grc/<node>/reset` with `reset(axis)` (declared now if the session is open)."""
+        first = self._reset is None
+        self._reset = reset
+        if first and self._session is not None:
+            self._decls.append(self._session.declare_queryable(f"grc/{self.node}/reset", self._on_reset))
 
     def start(self) -> ZenohTelemetry:
         import zenoh
@@ -470,6 +487,8 @@ class ZenohTelemetry(RingSink):
         self._zenoh = zenoh
         self._decls.append(s.liveliness().declare_token(f"grc/{self.node}/alive"))
         self._decls.append(s.declare_queryable(f"grc/{self.node}/status", self._on_query))
+        if self._reset is not None:
+            self._decls.append(s.declare_queryable(f"grc/{self.node}/reset", self._on_reset))
         for axis, ref in self.references.items():
             if ref.config.enabled:
                 key = f"grc/{self.node}/{axis}/reference"
@@ -549,6 +568,30 @@ class ZenohTelemetry(RingSink):
             except Exception as exc:
                 log.warning("query.reply_err(dumps({'error': f'{type(exc).__... failed: %s", exc)
 
+    def _on_reset(self, query) -> None:
+        """A reset request: `{"axis": name}` or nothing (every faulted axis)."""
+        self.resets += 1
+        axis = None
+        try:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            if raw.strip():
+                body = json.loads(raw)
+                axis = body.get("axis") if isinstance(body, dict) else None
+                if axis is not None and not isinstance(axis, str):
+                    raise ValueError("axis must be a string")
+            assert self._reset is not None
+            ok, text = self._reset(axis)
+        except Exception as exc:
+            ok, text = False, f"bad reset request: {type(exc).__name__}: {exc}"
+        try:
+            query.reply(
+                f"grc/{self.node}/reset",
+                dumps({"schema": RESET, "node": self.node, "axis": axis, "accepted": bool(ok), "text": text}),
+                encoding=self._zenoh.Encoding.APPLICATION_JSON,
+            )
+        except Exception as exc:
+            log.warning("reset reply failed: %s", exc)
+
     def publish_event(
         self, level: str, message: str, code: str, axis: str | None = None, t: float | None = None
     ) -> bool:
@@ -610,3 +653,20 @@ def query_status(session, node: str = "*", timeout: float = 2.0) -> dict[str, di
             continue
         out[str(body.get("node", ok.key_expr))] = body
     return out
+
+
+def request_reset(session, node: str, axis: str | None = None, timeout: float = 5.0) -> dict | None:
+    """Ask `grc/<node>/reset` (every faulted axis, or `axis`); the reply dict or None when
+    nobody answered (no such node, no reset queryable, or not allowed to ask)."""
+    payload = json.dumps({"axis": axis}) if axis is not None else ""
+    for reply in session.get(f"grc/{node}/reset", payload=payload, timeout=timeout):
+        ok = getattr(reply, "ok", None)
+        if ok is None:
+            continue
+        try:
+            body = json.loads(ok.payload.to_bytes())
+        except ValueError:
+            continue
+        if isinstance(body, dict):
+            return body
+    return None

@@ -1,0 +1,189 @@
+"""The dashboard's model and view without a terminal, and the reset request over Zenoh."""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+
+import zenoh
+
+from grc_hil.analysis.top import Dashboard, event_text, reset_text, sparkline
+from grc_hil.telemetry.zenoh import ZenohTelemetry, request_reset, zenoh_config_text
+
+
+def _feed(d: Dashboard, node="rig", axis="lift", n=50, mode="RUNNING", events=()):
+    for i in range(n):
+        d.ingest(
+            f"grc/{node}/{axis}/state",
+            json.dumps(
+                {
+                    "t": i * 1e-3,
+                    "cycle": i,
+                    "mode": mode,
+                    "x": [0.01 * i, 0.0],
+                    "x_d": [0.0, 0.0],
+                    "e": [0.01 * i, 0.0],
+                    "chi_hat": [0.1, 0.2],
+                    "state_names": ["position", "velocity"],
+                    "units": ["mm", "mm/s"],
+                }
+            ).encode(),
+        )
+        d.ingest(
+            f"grc/{node}/{axis}/command",
+            json.dumps(
+                {"commands": {"u_q": float(i % 7)}, "limits": {"u_q": [-48, 48]}, "saturated": {"u_q": False}}
+            ).encode(),
+        )
+        d.ingest(
+            f"grc/{node}/loop",
+            json.dumps(
+                {"cycle": i, "total_us": 40.0 + i, "wake_us": 9.0, "overruns": 3, "missed": 1}
+            ).encode(),
+        )
+    for ev in events:
+        d.ingest(f"grc/{node}/events", json.dumps(ev).encode())
+
+
+def test_sparkline_scales_to_its_range_and_shows_gaps():
+    assert sparkline([0, 1, 2, 3, 4, 5, 6, 7], 8) == "▁▂▃▄▅▆▇█"
+    assert sparkline([5, 5, 5], 3) == "▄▄▄"
+    assert sparkline([0, None, 7], 3) == "▁ █"
+    assert sparkline(range(100), 10) == sparkline(range(90, 100), 10)  # the last `width` values
+
+
+def test_every_line_fits_the_width_and_sparklines_follow_it():
+    d = Dashboard()
+    _feed(d, events=[{"t": 0.5, "level": "warning", "code": "overrun", "message": "overrun: " + "x" * 300}])
+    for width in (60, 80, 130, 200):
+        lines = [t.plain for t in d.lines(width)]
+        assert max(len(x) for x in lines) <= width, width
+        text = d.render(width)
+        assert all(len(x) <= width for x in text.splitlines())
+        spark = next(x for x in lines if x.lstrip().startswith("e position"))
+        assert spark.count("▁") + sum(spark.count(c) for c in "▂▃▄▅▆▇█") >= min(49, width - 45)
+    wide = d.render(200)
+    assert "overruns 3" in wide and "missed 1" in wide and "cmd u_q" in wide and "[   -48,     48]" in wide
+
+
+def test_an_event_code_is_not_repeated():
+    assert (
+        event_text({"code": "overrun", "message": "overrun: cycle 7 ended late"})
+        == "overrun: cycle 7 ended late"
+    )
+    fault = {"code": "stale", "message": "RUNNING -> FAULT: stale: position is 205 ms old"}
+    assert event_text(fault) == "RUNNING -> FAULT: stale: position is 205 ms old"
+    assert event_text({"code": "ready", "message": "all sensors fresh"}) == "ready: all sensors fresh"
+    d = Dashboard()
+    _feed(d, events=[{"t": 1.25, "level": "warning", "code": "overrun", "message": "overrun: cycle 9"}])
+    out = d.render(120)
+    assert "overrun: overrun" not in out and "event t+1.250 s [warning] overrun: cycle 9" in out
+
+
+def test_a_fault_shows_its_reason_and_age_from_the_status_reply():
+    d = Dashboard()
+    _feed(d, mode="FAULT")
+    d.set_status(
+        {
+            "rig": {
+                "state": "FAULT",
+                "faults": [{"axis": "lift", "code": "stale", "text": "position old", "age_s": 12.0}],
+            }
+        }
+    )
+    line = next(x for x in d.render(160).splitlines() if "axis lift" in x)
+    assert "mode FAULT" in line and "stale: position old (latched 12.0 s ago)" in line
+    assert d.faulted() == [("rig", "lift")]
+
+
+def test_a_fault_without_status_uses_its_event():
+    d = Dashboard()
+    ev = {
+        "t": 2.0,
+        "wall": time.time() - 3.0,
+        "level": "error",
+        "axis": "lift",
+        "code": "bus_read",
+        "message": "read failed",
+    }
+    _feed(d, mode="FAULT", events=[ev])
+    line = next(x for x in d.render(160).splitlines() if "axis lift" in x)
+    assert "bus_read: read failed (latched 3.0 s ago)" in line
+
+
+def test_a_node_whose_liveliness_ended_is_gone_and_not_reset():
+    d = Dashboard()
+    d.liveliness("grc/rig/alive", True)
+    _feed(d, mode="FAULT")
+    assert "== node rig FAULT  alive" in d.render(120)
+    d.liveliness("grc/rig/alive", False)
+    assert "== node rig GONE  gone: liveliness ended" in d.render(120)
+    assert d.faulted() == []  # nobody to ask
+    d.liveliness("grc/rig/alive", True)  # the daemon restarted
+    assert "GONE" not in d.render(120)
+
+
+def test_filter_by_node_or_axis():
+    d = Dashboard()
+    _feed(d, node="rig", axis="lift", n=3)
+    _feed(d, node="rig", axis="tilt", n=3)
+    _feed(d, node="bench", axis="wheel", n=3)
+    assert d.visible() == {"bench": ["wheel"], "rig": ["lift", "tilt"]}
+    assert d.visible("rig") == {"rig": ["lift", "tilt"]}
+    assert d.visible("rig/ti") == {"rig": ["tilt"]}
+    assert d.visible("whe") == {"bench": ["wheel"]}
+    assert d.visible("nothing") == {}
+    view = [t.plain for t in d.lines(120, "rig/ti")]
+    assert any("axis tilt" in x for x in view) and not any("axis lift" in x for x in view)
+
+
+def test_reset_reply_phrases():
+    assert reset_text("rig", "a", None).startswith("rig/a: no reply")
+    refused = {"accepted": False, "text": "a: reset refused: sensors not fresh"}
+    assert reset_text("rig", "a", refused) == "rig/a: reset refused: sensors not fresh"
+    assert reset_text("rig", "a", {"accepted": True, "text": "a: READY"}) == "rig/a: reset accepted: READY"
+
+
+def _port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_reset_request_round_trip_over_zenoh():
+    ep = f"tcp/127.0.0.1:{_port()}"
+    asked = []
+
+    def reset(axis):
+        asked.append(axis)
+        return (axis == "a", f"{axis}: reset refused: not healthy" if axis != "a" else "a: FAULT -> READY")
+
+    tel = ZenohTelemetry("n1", zenoh_config_text("peer", listen=[ep])).start()
+    plain = ZenohTelemetry("n2", zenoh_config_text("peer", listen=[], connect=[ep])).start()
+    tel.set_reset_handler(reset)  # declared on an open session
+    s = zenoh.open(zenoh.Config.from_json5(zenoh_config_text("peer", listen=[], connect=[ep])))
+    try:
+        rep = None
+        for _ in range(20):  # the connection settles
+            rep = request_reset(s, "n1", "a", timeout=1.0)
+            if rep is not None:
+                break
+        assert rep == {
+            "schema": "grc_hil.reset/1",
+            "node": "n1",
+            "axis": "a",
+            "accepted": True,
+            "text": "a: FAULT -> READY",
+        }
+        rep = request_reset(s, "n1", "b", timeout=2.0)
+        assert rep["accepted"] is False and "not healthy" in rep["text"]
+        rep = request_reset(s, "n1", None, timeout=2.0)
+        assert rep["axis"] is None and asked[-1] is None
+        assert request_reset(s, "n2", "a", timeout=1.0) is None  # that node takes no resets
+    finally:
+        s.close()
+        plain.close()
+        tel.close()
