@@ -29,7 +29,11 @@ realtime:
 axes:
   - name: x
     profile: pmsm_linear_eda  # a shipped profile name or a path, e.g. /etc/grc-hil/profiles/x.yaml
-    bus: socketcan:channel=can0
+    # CAN FD, 1 Mbit/s arbitration and 5 Mbit/s data phase, as systemd/80-grc-hil-can0.network
+    # brings can0 up (socketcan takes its bitrates from the interface; the spec states them
+    # for `grc-hil check`). One PMSM axis sends 6 frames per 1 ms cycle: 81 % of a classical
+    # 1 Mbit/s bus in the worst case, 22 % of this one; `grc-hil check` prints the load per bus.
+    bus: socketcan:channel=can0,fd=true,bitrate=1000000,data_bitrate=5000000
     group: gantry             # a fault in one axis of a group faults the whole group
     autostart: true           # READY -> RUNNING by itself; false: wait for a start request
     safety:
@@ -38,7 +42,7 @@ axes:
       lost_streak: 3          # FAULT when lost cycles are reported in 3 consecutive cycles
   - name: y
     profile: pmsm_linear_eda
-    bus: socketcan:channel=can0,id_offset=0x10
+    bus: socketcan:channel=can0,fd=true,bitrate=1000000,data_bitrate=5000000,id_offset=0x10
     group: gantry
   - name: wheel
     profile: hda_wheel_motor

@@ -1,4 +1,5 @@
-"""grc-hil check PROFILE: validate a profile and explain what it says."""
+"""grc-hil check PROFILE|CONFIG: validate a profile and explain what it says; for a daemon
+config, validate it and compute the worst-case load of each CAN bus."""
 
 from __future__ import annotations
 
@@ -8,11 +9,19 @@ from grc_hil.config.profile import load_profile
 from grc_hil.control.spec import KINDS
 
 NAME = "check"
-HELP = "validate an actuator profile and explain its decomposition, limits and gains"
+HELP = (
+    "validate an actuator profile and explain its decomposition, limits and gains; "
+    "for a daemon config, the worst-case load of each CAN bus"
+)
 
 
 def add_arguments(p):
-    p.add_argument("profile", nargs="+", help="profile file or shipped profile name")
+    p.add_argument(
+        "profile",
+        nargs="+",
+        metavar="PROFILE|CONFIG",
+        help="profile file or shipped profile name, or a daemon config (a YAML file with axes:)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", "-q", action="store_true", help="print only errors")
 
@@ -61,11 +70,79 @@ def explain(profile, plant) -> list[str]:
     return lines
 
 
+def is_daemon_config(path: str) -> bool:
+    """A YAML file whose top level is a mapping with `axes` (a `grc-hil run` config)."""
+    import os
+
+    if not os.path.isfile(path):
+        return False
+    from grc_hil.config.profile import read_yaml
+
+    _, raw = read_yaml(path)
+    return isinstance(raw, dict) and "axes" in raw
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.1f} %"
+
+
+def bus_lines(cfg, buses) -> list[str]:
+    lines = [f"{cfg.source}: config OK, {len(cfg.axes)} axes"]
+    if not buses:
+        lines.append("  no CAN bus")
+    for b in buses:
+        lines.append(
+            f"  {b.name}: worst-case load {_pct(b.load)} of {b.describe()}, "
+            f"{b.frames_per_s:g} frames/s, axes {', '.join(b.axes)}"
+        )
+        per_axis: dict[str, list] = {}
+        for f in b.frames:
+            per_axis.setdefault(f.axis, []).append(f)
+        for axis, frames in per_axis.items():
+            share = sum(f.rate_hz * f.seconds for f in frames)
+            msgs = ", ".join(f"{f.name} {f.length} B {f.seconds * 1e6:.0f} µs" for f in frames)
+            lines.append(f"    {axis}: {_pct(share)} at {frames[0].rate_hz:g} Hz: {msgs}")
+        for n in b.notes:
+            lines.append(f"    note: {n}")
+    return lines
+
+
+def check_configs(paths, args):
+    """(configs with their bus loads, warnings, the first overload line or None)."""
+    from grc_hil.analysis.busload import MAX_LOAD, WARN_LOAD, config_bus_loads
+    from grc_hil.config.daemon import load_config
+
+    out, warnings, over = [], [], None
+    for path in paths:
+        cfg = load_config(path)
+        buses = config_bus_loads(cfg)
+        for b in buses:
+            if b.load > MAX_LOAD and over is None:
+                over = (
+                    f"{cfg.source}: {b.name}: worst-case bus load {_pct(b.load)} is over 100 % "
+                    f"({len(b.frames)} messages of {', '.join(b.axes)} at {b.describe()}); "
+                    "use CAN FD (fd=true, data_bitrate=), another bus or a lower loop rate"
+                )
+            elif b.load > WARN_LOAD:
+                warnings.append(
+                    f"{cfg.source}: {b.name}: worst-case bus load {_pct(b.load)} is over "
+                    f"{100 * WARN_LOAD:.0f} %: little room for retries and error frames"
+                )
+        out.append((cfg, buses))
+    return out, warnings, over
+
+
 def run(args):
+    import sys
+
     from grc_hil.errors import ConfigError
 
+    configs = [p for p in args.profile if is_daemon_config(p)]
+    checked, warnings, over = check_configs(configs, args) if configs else ([], [], None)
     results = []
     for path in args.profile:
+        if path in configs:
+            continue
         profile = load_profile(path)
         plant = None
         if profile.plant:
@@ -92,10 +169,15 @@ def run(args):
                 make_controller(cname, profile.control, dict(tuning), source=profile.source)
         results.append((profile, plant))
     if args.json:
+        doc: dict = {"ok": over is None}
+        if checked:
+            doc["configs"] = [cfg.source for cfg, _ in checked]
+            doc["buses"] = [{"config": cfg.source, **b.as_dict()} for cfg, buses in checked for b in buses]
+            doc["warnings"] = warnings
         print(
             json.dumps(
                 {
-                    "ok": True,
+                    **doc,
                     "profiles": [
                         {
                             "source": p.source,
@@ -112,6 +194,13 @@ def run(args):
             )
         )
     elif not args.quiet:
+        for cfg, buses in checked:
+            print("\n".join(bus_lines(cfg, buses)))
         for p, pl in results:
             print("\n".join(explain(p, pl)))
+    for w in warnings:
+        print(f"grc-hil check: warning: {w}", file=sys.stderr)
+    if over is not None:
+        print(f"grc-hil check: error: {over}", file=sys.stderr)
+        return 2
     return 0
