@@ -78,6 +78,15 @@ def parse_frame(buf, n: int) -> tuple[int, list[tuple[int, int, int]]] | None:
     return off, dgs
 
 
+def process_frame(slaves: list[Esc], buf: bytearray, dgs, t_ns: int) -> None:
+    """Pass a parsed frame through the slaves in wire order, in place."""
+    last = len(slaves) - 1
+    for k, esc in enumerate(slaves):
+        esc.begin_frame(t_ns + k * HOP_NS, t_ns + (2 * last - k) * HOP_NS)
+        for pos, cmd, dlen in dgs:
+            esc.datagram(buf, pos, cmd, dlen)
+
+
 class EthSegment:
     """Slaves on one interface. ``slaves`` in wire order; :meth:`start` serves frames."""
 
@@ -145,13 +154,8 @@ class EthSegment:
             return None
         _, dgs = parsed
         h.frames_in += 1
-        t = time.monotonic_ns()
-        last = len(self.slaves) - 1
         with self.lock:
-            for k, esc in enumerate(self.slaves):
-                esc.begin_frame(t + k * HOP_NS, t + (2 * last - k) * HOP_NS)
-                for pos, cmd, dlen in dgs:
-                    esc.datagram(buf, pos, cmd, dlen)
+            process_frame(self.slaves, buf, dgs, time.monotonic_ns())
         buf[6] |= 0x02
         return bytes(buf[:n])
 
