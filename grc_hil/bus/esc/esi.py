@@ -126,7 +126,7 @@ def _pdo(dev: ET.Element, tag: str, index: int, sm: int, name: str, entries) -> 
     _sub(p, "Index", _hex(index))
     _sub(p, "Name", name)
     for e in entries:
-        dtype, bits, tname = COE_TYPES[e.type]
+        _, bits, tname = COE_TYPES[e.type]
         x = _sub(p, "Entry")
         _sub(x, "Index", _hex(e.index))
         _sub(x, "SubIndex", e.subindex)
