@@ -4,8 +4,11 @@ segmented transfers, PDO remapping through SDOs, OP, and the working counter of 
 
 import json
 import os
+import shutil
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 from vethrig import ROOT, in_netns, needs_veth, veth_pair
@@ -120,3 +123,41 @@ def test_soem_remaps_the_txpdo_through_sdos():
     assert out["sizes"] == [[desc.image.out_size, 6]]
     assert out["good_cycles"] == 300 and out["states"] == [8]
     assert out["statuswords"][0] & 0x6F == 0x27
+
+
+@needs_veth
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("tshark") is None, reason="no tshark (Debian package tshark)")
+def test_tshark_dissects_every_frame_on_the_master_interface(tmp_path):
+    pcap = tmp_path / "ecat.pcapng"
+    with veth_pair() as (master, slave, ns):
+        emu = start_emulator(slave, ns, extra=",watchdog_ms=3000")
+        cap = subprocess.Popen(
+            ["tshark", "-i", master, "-w", str(pcap), "-q"], stderr=subprocess.PIPE, text=True
+        )
+        try:
+            while "Capturing on" not in (line := cap.stderr.readline()):
+                assert line, "tshark did not start capturing"
+            out = scan(master, "--cycles", "200")
+            time.sleep(0.5)
+        finally:
+            cap.send_signal(signal.SIGINT)
+            cap.wait(timeout=20)
+            stop(emu)
+    assert out["good_cycles"] == 200
+
+    def count(display_filter):
+        r = subprocess.run(["tshark", "-r", str(pcap), "-Y", display_filter], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        return len(r.stdout.splitlines())
+
+    total = count("frame")
+    assert total > 400  # the scan, the mailboxes, 200 cycles, both ways
+    assert count("ecat") == total  # every frame is EtherCAT ...
+    assert count("_ws.malformed") == 0  # ... and none is malformed
+    assert count("ecat_mailbox.coe") > 0  # the CoE mailboxes dissect as CoE
+    r = subprocess.run(
+        ["tshark", "-r", str(pcap), "-T", "fields", "-e", "ecat.cmd"], capture_output=True, text=True
+    )
+    cmds = {int(c, 0) for line in r.stdout.split() for c in line.split(",") if c}
+    assert {1, 2, 4, 5, 7, 8, 12} <= cmds, cmds  # APRD APWR FPRD FPWR BRD BWR LRW
