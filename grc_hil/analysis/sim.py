@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from grc_hil.control.grc import GRC
+from grc_hil.control.mapping import Neutral
 from grc_hil.errors import ConfigError, InputError
 from grc_hil.runtime.safety import AxisState
 
@@ -177,6 +179,7 @@ class _Lockstep:
         self.loop: Any = None  # set by attach(): the loop and its one axis
         self.axis: Any = None
         self.controller: Any = None
+        self.grc: GRC | None = None
         self.X, self.R, self.U, self.UR, self.US, self.CH, self.RUN = [], [], [], [], [], [], []
         self.rows = 0
         self.state = "INIT"  # the axis' state after the last cycle (before the loop's stop)
@@ -186,7 +189,9 @@ class _Lockstep:
     def attach(self, loop) -> None:
         self.loop = loop
         self.axis = loop.axes[0]
-        self.controller = self.axis.p.controller
+        self.controller = ctl = self.axis.p.controller
+        inner = ctl.controller if isinstance(ctl, Neutral) else ctl
+        self.grc = inner if isinstance(inner, GRC) else None
 
     def start(self, now: float) -> None:
         self.emu.publish(now)
@@ -214,21 +219,29 @@ class _Lockstep:
                 return
         elif self.state != "RUNNING":
             self.state = "RUNNING"
+        # copies: the loop refills its command lists in place every cycle
         x, r, ur = a.x, a.ref, a.u_raw
         self.X.append(x if x is not None else self.nan_x)
         self.R.append(r if r is not None else _NAN3)
-        self.UR.append(ur if ur is not None else self.nan_u)
-        self.U.append(a.u)
+        self.UR.append(tuple(ur) if ur is not None else self.nan_u)
+        self.U.append(tuple(a.u))
         self.RUN.append(running)
-        diag = self.controller.diagnostics() if running else None
-        if diag is not None:
-            self.US.append(diag.get("u_sat"))
-            self.CH.append(diag.get("chi_hat"))
-        else:
+        ctl = self.controller
+        diag = None
+        if not running:
             self.US.append(None)
             self.CH.append(None)
+        elif self.grc is not None:  # GRC's own vectors, without building its diagnostics
+            self.US.append(tuple(self.grc.u_sat))
+            self.CH.append(tuple(self.grc.chi_hat))
+        else:
+            diag = ctl.diagnostics()
+            self.US.append(diag.get("u_sat"))
+            self.CH.append(diag.get("chi_hat"))
         row = self.rows
         if running and self.observers:
+            if diag is None:
+                diag = ctl.diagnostics()
             u = [v - n for v, n in zip(ur, self.neutral)]
             cmd = dict(zip(a.names, a.u))
             for obs in self.observers:

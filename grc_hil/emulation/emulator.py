@@ -33,7 +33,8 @@ class Emulator:
         self.plant, self.device, self.safe = plant, device, dict(safe)
         self.period, self.watchdog_s = period, watchdog_s
         self.stats = EmulatorStats()
-        self.applied = dict(safe)
+        self.applied = self.safe  # what the plant got last (do not modify)
+        self._fresh = dict(safe)  # refilled with the fresh commands every cycle
         self.fault_signals = tuple(device.fault_signals)
         self._armed = False
 
@@ -45,24 +46,32 @@ class Emulator:
         """One device cycle; `periods` > 1 after a stall, so the physics keeps real time
         (a real plant does not stop while its drive is late)."""
         cmds = self.device.read_commands(now)
-        fresh = {n: s.value for n, s in cmds.items() if now - s.stamp <= self.watchdog_s}
-        if all(n in fresh for n in self.safe):
-            self.applied = {n: fresh[n] for n in self.safe}
-            self.stats.in_watchdog = False
+        stats = self.stats
+        applied = self._fresh
+        oldest = now - self.watchdog_s
+        for n in self.safe:
+            s = cmds.get(n)
+            if s is None or s.stamp < oldest:
+                break
+            applied[n] = s.value
+        else:  # every command fresh
+            self.applied = applied
+            stats.in_watchdog = False
             self._armed = True  # the timeout is reported once commands have come
-        else:
-            if not self.stats.in_watchdog and self.stats.cycles > 0:
-                self.stats.watchdog_trips += 1
-            self.stats.in_watchdog = True
-            self.applied = dict(self.safe)
+            applied = None
+        if applied is not None:
+            if not stats.in_watchdog and stats.cycles > 0:
+                stats.watchdog_trips += 1
+            stats.in_watchdog = True
+            self.applied = self.safe
         self.plant.step(self.applied, self.period * periods)
         meas = self.plant.measure()
         if self.fault_signals:
-            code = ERR_COMMAND_TIMEOUT if self.stats.in_watchdog and self._armed else 0
+            code = ERR_COMMAND_TIMEOUT if stats.in_watchdog and self._armed else 0
             for n in self.fault_signals:
                 meas[n] = code
         self.device.write_sensors(meas, now)
-        self.stats.cycles += 1
+        stats.cycles += 1
 
     def serve(
         self,

@@ -179,6 +179,9 @@ class Loop:
         self.idle_hooks = list(idle_hooks)
         self.close_buses = close_buses
         self.lockstep = lockstep
+        # a lockstep run's time is simulated: its stage durations are not measurements, so
+        # the per-stage statistics are not kept (counters, overruns and records are)
+        self._timed = lockstep is None
         self.log = logger or log
         self._axes = [AxisRuntime(p) for p in axes]
         self.supervisor = Supervisor(
@@ -369,13 +372,14 @@ class Loop:
         # publish
         if self.sinks:
             self._offer(self._cycle_record(k, t_nom, wake, t1 - wake, t2 - t1, t3 - t2))
-        t4 = clock.now()
         tm = self.timing
-        tm.read.add(t1 - wake)
-        tm.update.add(t2 - t1)
-        tm.write.add(t3 - t2)
-        tm.publish.add(t4 - t3)
-        tm.total.add(t4 - wake)
+        if self._timed:
+            t4 = clock.now()
+            tm.read.add(t1 - wake)
+            tm.update.add(t2 - t1)
+            tm.write.add(t3 - t2)
+            tm.publish.add(t4 - t3)
+            tm.total.add(t4 - wake)
         tm.cycles += 1
 
     def _cycle_record(self, k, t_nom, wake, d_read, d_update, d_write) -> dict:
@@ -530,6 +534,7 @@ class Loop:
         start = clock.now() + cfg.start_delay_s
         self._start = start
         lockstep = self.lockstep
+        timed = self._timed
         k = 0
         try:
             if lockstep is not None:
@@ -545,7 +550,8 @@ class Loop:
                     clock.sleep(deadline - now - cfg.spin_s)
                 clock.spin_until(deadline)
                 wake = clock.now()
-                tm.wake.add(wake - deadline)
+                if timed:
+                    tm.wake.add(wake - deadline)
                 if wake - deadline >= period:
                     tm.late += 1
                 self._k = k

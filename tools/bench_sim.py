@@ -1,0 +1,129 @@
+#!/usr/bin/env python3
+"""`grc-hil sim` speed, this tree against a baseline revision, measured in one run.
+
+For each bus (`inproc`, python-can's `virtual`) the same simulation (`pmsm_linear_eda`,
+GRC, seed 0, `--duration` s) runs in a fresh process of this tree and of the baseline
+(`git archive REV`, default the commit before `sim` ran through the daemon's loop),
+alternating, `--rounds` times; the real-time factor is the simulated time over the wall time
+of `sim.run` (imports excluded). Then the quick start's first command,
+`grc-hil sim pmsm_linear_eda --plot FILE`, is timed end to end (interpreter start and
+imports included) in both trees. Prints medians and the ratios this/baseline; the machine is
+shared, so only figures of one run are compared.
+
+    python tools/bench_sim.py [--baseline REV] [--rounds 5] [--duration 5] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: the last revision whose `sim` had its own cycle
+BASELINE = "7d1de26"
+PROFILE = "pmsm_linear_eda"
+BUSES = ("inproc", "virtual")
+
+_ONE = """
+import json, sys
+from grc_hil.analysis import sim
+from grc_hil.config.profile import load_profile
+p = load_profile({profile!r})
+sim.run(p, duration=0.2, bus={bus!r})  # warm: first-use costs are not the loop's
+r = sim.run(p, duration={duration!r}, seed=0, bus={bus!r})
+print(json.dumps({{"rtf": r.duration_s / r.wall_s, "rms": r.metrics()["rms_error"]}}))
+"""
+
+
+def export(rev: str, into: str) -> str:
+    """The tree of `rev` (its grc_hil package and profiles) in a temporary folder."""
+    arch = subprocess.run(["git", "-C", ROOT, "archive", rev], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", into], input=arch, check=True)
+    return into
+
+
+def one(tree: str, bus: str, duration: float) -> dict:
+    env = {**os.environ, "PYTHONPATH": tree}
+    code = _ONE.format(profile=PROFILE, bus=bus, duration=duration)
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tree, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"bench_sim: {tree}: {out.stderr.strip().splitlines()[-1]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def quick_start(tree: str, png: str) -> float:
+    env = {**os.environ, "PYTHONPATH": tree}
+    cmd = [sys.executable, "-m", "grc_hil.cli", "sim", PROFILE, "--plot", png]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, env=env, cwd=tree, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--baseline", default=BASELINE, help=f"git revision to compare with (default {BASELINE})")
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
+    ap.add_argument("--bus", action="append", choices=BUSES, help="only this bus (repeatable)")
+    ap.add_argument("--no-quick-start", action="store_true", help="skip the end-to-end command")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    buses = tuple(a.bus or BUSES)
+    with tempfile.TemporaryDirectory(prefix="bench-sim-") as tmp:
+        base = os.path.join(tmp, "base")
+        os.mkdir(base)
+        export(a.baseline, base)
+        trees = {"this": ROOT, "baseline": base}
+        rtf: dict = {t: {b: [] for b in buses} for t in trees}
+        rms: dict = {t: {} for t in trees}
+        qs: dict = {t: [] for t in trees}
+        png = os.path.join(tmp, "q.png")
+        for _ in range(a.rounds):
+            for bus in buses:
+                for t, tree in trees.items():
+                    r = one(tree, bus, a.duration)
+                    rtf[t][bus].append(r["rtf"])
+                    rms[t][bus] = r["rms"]
+            for t, tree in trees.items():
+                if not a.no_quick_start:
+                    qs[t].append(quick_start(tree, png))
+    res = {"baseline": a.baseline, "profile": PROFILE, "duration_s": a.duration, "rounds": a.rounds}
+    for bus in buses:
+        this, before = statistics.median(rtf["this"][bus]), statistics.median(rtf["baseline"][bus])
+        res[bus] = {
+            "realtime_factor": this,
+            "baseline_realtime_factor": before,
+            "ratio": this / before,
+            "rms_error": rms["this"][bus],
+            "baseline_rms_error": rms["baseline"][bus],
+        }
+    if qs["this"]:
+        this, before = statistics.median(qs["this"]), statistics.median(qs["baseline"])
+        res["quick_start_s"] = {"this": this, "baseline": before, "ratio": this / before}
+    if a.json:
+        print(json.dumps(res))
+        return 0
+    print(f"{PROFILE}, {a.duration:g} s simulated, median of {a.rounds} rounds; baseline {a.baseline}")
+    print(f"{'bus':<10}{'this × real time':>18}{'baseline ×':>12}{'this/baseline':>15}")
+    for bus in buses:
+        r = res[bus]
+        print(
+            f"{bus:<10}{r['realtime_factor']:>18.1f}{r['baseline_realtime_factor']:>12.1f}{r['ratio']:>15.2f}"
+        )
+    q = res.get("quick_start_s")
+    if q:
+        print(
+            f"quick start `grc-hil sim {PROFILE} --plot F`: {q['this']:.2f} s "
+            f"(baseline {q['baseline']:.2f} s, ratio {q['ratio']:.2f})"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
