@@ -331,7 +331,10 @@ def run_bench(
     rounds: int = 20,
     profile: str = "universal_motor_eda",
     overrun_tolerance: float = 0.01,
+    progress=None,
 ) -> dict:
+    """The figures; `progress(steps, note)` after each axis count and after the wake-up
+    measurement (len(axes) + 1 steps)."""
     import logging
 
     # overrun warnings would go to stderr for every ladder step; the figures carry the counts
@@ -351,7 +354,11 @@ def run_bench(
         row = measure_axes(n, rate, seconds, profile, rounds=max(1, rounds // 2))
         row["max_rate_hz"], row["rate_ladder"] = max_rate(n, profile, rate_seconds, overrun_tolerance)
         out["axes"].append(row)
+        if progress:
+            progress(1, f"loop with {n} axes")
     out.update(measure_wake(rate, seconds, rounds, profile))
+    if progress:
+        progress(1, "wake-up latency")
     return out
 
 

@@ -71,7 +71,8 @@ def emulator_rate(profile, seconds: float = 2.0) -> dict:
     }
 
 
-def core(seconds: float = 2.0) -> list[dict]:
+def core(seconds: float = 2.0, progress=None) -> list[dict]:
+    """One row per shipped profile; `progress(1, profile)` after each."""
     rows = []
     for path in shipped_profiles():
         p = load_profile(path)
@@ -79,6 +80,8 @@ def core(seconds: float = 2.0) -> list[dict]:
         row.update(grc_update_cost(p))
         row.update(emulator_rate(p, seconds))
         rows.append(row)
+        if progress:
+            progress(1, p.name)
     return rows
 
 

@@ -21,7 +21,7 @@ import json
 import math
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
@@ -283,11 +283,41 @@ def _task(args):
     return out
 
 
-def _pool_map(tasks, jobs):
+def _note(t) -> str:
+    source, c, _duration, seed = t[:4]
+    name = os.path.splitext(os.path.basename(source))[0]
+    return f"{name} {c}" + (f" seed {seed}" if seed else "")
+
+
+def _pool_map(tasks, jobs, progress=None):
+    """The tasks' results in order; `progress(simulated_s, note)` after each one ends."""
+    done = progress or (lambda amount, note: None)
     if jobs <= 1 or len(tasks) <= 1:
-        return [_task(t) for t in tasks]
+        outs = []
+        for t in tasks:
+            outs.append(_task(t))
+            done(t[2], _note(t))
+        return outs
     with ProcessPoolExecutor(max_workers=jobs) as ex:
-        return list(ex.map(_task, tasks))
+        futures = {ex.submit(_task, t): i for i, t in enumerate(tasks)}
+        results: list = [None] * len(tasks)
+        for f in as_completed(futures):
+            i = futures[f]
+            results[i] = f.result()
+            done(tasks[i][2], _note(tasks[i]))
+        return results
+
+
+def total_simulated_s(quick: bool = False, seeds: int | None = None, experiments=EXPERIMENTS) -> float:
+    """Simulated seconds `run_all` will run with these settings (the progress total)."""
+    seeds = (2 if quick else 8) if seeds is None else seeds
+    total = 0.0
+    for ex in experiments:
+        profile = load_profile(ex.profile)
+        full = getattr(profile.reference, "duration", 0.0) + 1.0
+        duration = min(full, ex.quick_duration) if quick and ex.quick_duration else full
+        total += duration * len(ex.controllers) * (1 + seeds)
+    return total
 
 
 def run_all(
@@ -297,9 +327,11 @@ def run_all(
     experiments=EXPERIMENTS,
     log=None,
     mcap_dir: str | None = None,
+    progress=None,
 ) -> dict:
     """Every nominal and robustness run; returns the results dict (see write_results).
-    With `mcap_dir`, each nominal run is logged to <exp>_<controller>.mcap there."""
+    With `mcap_dir`, each nominal run is logged to <exp>_<controller>.mcap there;
+    `progress(simulated_s, note)` is called as each run ends."""
     seeds = (2 if quick else 8) if seeds is None else seeds
     results = {"meta": {"quick": quick, "seeds": seeds, "param_range": PARAM_RANGE, "load_range": LOAD_RANGE}}
     tasks, index = [], []
@@ -326,7 +358,7 @@ def run_all(
                 tasks.append((profile.source, c, duration, s, scale, tunings[c][0], False, None))
                 index.append((ex.key, c, s))
     t0 = time.perf_counter()
-    outs = _pool_map(tasks, jobs)
+    outs = _pool_map(tasks, jobs, progress)
     for out in outs:
         if "error" in out:
             raise ConfigError(*out["error"])

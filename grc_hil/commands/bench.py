@@ -20,25 +20,42 @@ def add_arguments(p):
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="shorter runs")
     p.add_argument("--only", choices=["core", "loop"], help="run one part")
+    p.add_argument(
+        "--progress",
+        action="store_true",
+        help="progress with an ETA on stderr even when it is not a terminal (always shown on one)",
+    )
 
 
 def run(args):
     from grc_hil.analysis.bench import core, core_table
+    from grc_hil.analysis.progress import Progress
+    from grc_hil.config.profile import shipped_profiles
 
     out = {}
-    if args.only in (None, "core"):
-        out["core"] = core(seconds=1.0 if args.quick else 2.0)
+    path = os.path.join(_TOOLS, "bench_loop.py")
+    mod = None
     if args.only in (None, "loop"):
-        path = os.path.join(_TOOLS, "bench_loop.py")
         if not os.path.exists(path):
             raise InputError(
                 "the loop benchmark is tools/bench_loop.py of a checkout; "
                 "run `grc-hil bench` from one (pip install -e .)"
             )
         mod = runpy.run_path(path)
-        res = mod["run_bench"](seconds=1.0 if args.quick else 2.0)
-        out.update(res)
-        out["loop_table"] = mod["table"](res)
+    steps = (len(shipped_profiles()) if args.only in (None, "core") else 0) + (
+        len(mod["AXES"]) + 1 if mod else 0
+    )
+    prog = Progress.for_command(steps, "bench", force=args.progress, unit="steps")
+    prog.show("starting", force=True)
+    try:
+        if args.only in (None, "core"):
+            out["core"] = core(seconds=1.0 if args.quick else 2.0, progress=prog.advance)
+        if mod is not None:
+            res = mod["run_bench"](seconds=1.0 if args.quick else 2.0, progress=prog.advance)
+            out.update(res)
+            out["loop_table"] = mod["table"](res)
+    finally:
+        prog.close()
     if args.json:
         out.pop("loop_table", None)
         print(json.dumps(out, default=float))

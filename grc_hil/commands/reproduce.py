@@ -30,6 +30,11 @@ def add_arguments(p):
     )
     p.add_argument("--only", choices=("exp1", "exp2"), help="run one experiment only")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--progress",
+        action="store_true",
+        help="progress with an ETA on stderr even when it is not a terminal (always shown on one)",
+    )
 
 
 def run(args):
@@ -50,9 +55,22 @@ def run(args):
         os.makedirs(args.out, exist_ok=True)
     except OSError as exc:
         raise InputError(f"--out {args.out}: cannot create the directory: {exc.strerror}") from None
-    results = rp.run_all(
-        quick=args.quick, seeds=args.seeds, jobs=args.jobs, experiments=exps, mcap_dir=args.out
-    )
+    from grc_hil.analysis.progress import Progress
+
+    total = rp.total_simulated_s(quick=args.quick, seeds=args.seeds, experiments=exps)
+    prog = Progress.for_command(total, "reproduce", force=args.progress, unit="s simulated")
+    prog.show("starting", force=True)
+    try:
+        results = rp.run_all(
+            quick=args.quick,
+            seeds=args.seeds,
+            jobs=args.jobs,
+            experiments=exps,
+            mcap_dir=args.out,
+            progress=prog.advance,
+        )
+    finally:
+        prog.close()
     files = rp.write_results(results, args.out, command)
     if args.json:
         view = rp.json_view(results)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 
 from grc_hil.config.profile import load_profile
 from grc_hil.errors import InputError
@@ -31,6 +30,11 @@ def add_arguments(p):
         "--seed", type=int, default=0, help="seed of the search and of the sensor noise (default 0)"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--progress",
+        action="store_true",
+        help="progress with an ETA on stderr even when it is not a terminal (always shown on one)",
+    )
 
 
 def run(args):
@@ -43,18 +47,21 @@ def run(args):
     stem = os.path.splitext(os.path.basename(profile.source))[0]
     command = f"grc-hil tune {stem} --controller {args.controller} --budget {args.budget} --seed {args.seed}"
 
-    def log(i, cost, tuning):
-        if not args.json:
-            sys.stderr.write(f"\r{i}/{args.budget} evaluations, last cost {cost:.4g}   ")
-            sys.stderr.flush()
+    from grc_hil.analysis.progress import Progress
 
+    prog = Progress.for_command(args.budget, "tune", force=args.progress, unit="evaluations")
+
+    def log(i, cost, tuning):
+        prog.done = float(i)
+        prog.show(f"last cost {cost:.4g}")
+
+    prog.show("starting", force=True)
     try:
         res = tune.search(profile, args.controller, budget=args.budget, seed=args.seed, log=log)
     except TuningError as exc:
         raise exc.with_source(profile.source) from None
     finally:
-        if not args.json:
-            sys.stderr.write("\n")
+        prog.close()
     text = tune.result_yaml(res, command)
     if args.json:
         print(
