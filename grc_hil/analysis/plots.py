@@ -6,7 +6,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-import numpy as np
 
 
 def plot_sim(res, path: str, title: str | None = None) -> None:
@@ -34,31 +33,6 @@ def plot_sim(res, path: str, title: str | None = None) -> None:
     axes[-1].set_xlabel("t [s]")
     for ax in axes:
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def plot_compare(results: dict, path: str, title: str) -> None:
-    """Several controllers on one reference: tracked state and error."""
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    first = next(iter(results.values()))
-    j = first.error_state
-    name, unit = first.state_names[j], first.state_units[j]
-    axes[0].plot(first.t, first.desired[:, j], "k--", lw=1.2, label="reference")
-    for cname, r in results.items():
-        axes[0].plot(r.t, r.x[:, j], lw=0.9, label=cname.upper())
-        axes[1].plot(r.t, r.error, lw=0.8, label=cname.upper())
-        span = np.array([hi - lo for lo, hi in r.command_limits])
-        axes[2].plot(r.t, r.u[:, 0] / span[0], lw=0.7, label=f"{cname.upper()} {r.command_names[0]}")
-    axes[0].set_ylabel(f"{name} [{unit}]")
-    axes[1].set_ylabel(f"error [{unit}]")
-    axes[2].set_ylabel("command / span")
-    axes[2].set_xlabel("t [s]")
-    axes[0].set_title(title)
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

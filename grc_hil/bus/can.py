@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import time
 
 import can
@@ -499,15 +498,6 @@ class CanDevice(_CanEndpoint, DeviceBus):
 
     def write_sensors(self, values: dict[str, float], now: float) -> None:
         self._send(values, now)
-
-
-def resolve_dbc(path: str, drivers_dir: str) -> str:
-    if os.path.exists(path):
-        return path
-    cand = os.path.join(drivers_dir, path)
-    if os.path.exists(cand):
-        return cand
-    raise ConfigError(path, "dbc", f"DBC file not found (also looked in {drivers_dir})")
 
 
 def open_can(opts: dict, dbc_path: str, side: str, source: str = "bus spec"):

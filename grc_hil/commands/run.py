@@ -295,7 +295,7 @@ def build(cfg, mcap_override=None, can_log=None):
         lcfg,
         sinks=[adapter] if adapter else [],
         notifier=Notifier(),
-        gc=GCControl(rt.gc),
+        gc=GCControl(rt.gc, rt.gc_min_slack_s),
         close_buses=True,
     )
     loop.closers = closers

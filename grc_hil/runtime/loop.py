@@ -174,7 +174,7 @@ class Loop:
         self.sinks = list(sinks)
         self.notifier = notifier if notifier is not None else Notifier({})
         self.gc = gc or GCControl("auto")
-        if self.gc.min_slack_s <= 0:
+        if self.gc.min_slack_s is None:  # realtime.gc_min_slack_s unset: half the period
             self.gc.min_slack_s = 0.5 * cfg.period
         self.idle_hooks = list(idle_hooks)
         self.close_buses = close_buses

@@ -278,7 +278,9 @@ def _cpus(cpus) -> str:
 class GCControl:
     """Garbage-collector policy of the loop (see the module docstring)."""
 
-    def __init__(self, mode: str = "auto", min_slack_s: float = 0.0):
+    def __init__(self, mode: str = "auto", min_slack_s: float | None = None):
+        """`min_slack_s`: idle mode collects only with at least this much time left before
+        the next deadline (None: the loop that owns it sets half its period)."""
         if mode not in GC_MODES:
             raise ValueError(f"gc mode {mode!r} is not one of {GC_MODES}")
         self.mode = mode
@@ -310,7 +312,7 @@ class GCControl:
             return False
         if pending > self.max_pending:
             self.max_pending = pending
-        if slack_s < self.min_slack_s:
+        if slack_s < (self.min_slack_s or 0.0):
             self.deferred += 1
             return False
         c = gc.get_count()

@@ -82,12 +82,6 @@ class Stat:
                 out.append(min(max(centre, self.min), self.max))
         return out
 
-    def quantile_since_start(self, q: float) -> float:
-        """Quantile q (0..1) of every value since start, from the histogram (≤ 1 % error)."""
-        if self.count == 0:
-            return math.nan
-        return self._quantiles_since_start((q,))[0]
-
     def window_summary(self) -> dict:
         """min/mean/p50/p99/max of the last N values (one partition, no sort, no copy of
         the ring's order: none of these depends on it)."""

@@ -29,12 +29,6 @@ from grc_hil.emulation.plants.supply import Supply
 from grc_hil.errors import ConfigError
 
 
-def smooth_sign(v: float, v_s: float) -> tuple[float, float]:
-    """Coulomb shape function S_f(v) = tanh(v/v_s) (eq. 10) and dS_f/dv."""
-    th = math.tanh(v / v_s)
-    return th, (1.0 - th * th) / v_s
-
-
 class PhysicalPlant(Plant):
     PARAMS: tuple[ParamSpec, ...] = ()
     #: initial-state keys (unit "any" checks): defaults used when not in `initial:`

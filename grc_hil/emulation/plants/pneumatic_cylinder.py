@@ -185,10 +185,6 @@ class PneumaticCylinder(PhysicalPlant):
         self.u = p["u_max"] if u > p["u_max"] else (p["u_min"] if u < p["u_min"] else u)
         self.s = self._opening(self.u)
 
-    def _spool(self, n, h):
-        """Hook for the valve-dynamics variant: the opening for each sub-step."""
-        return None
-
     def _advance(self, n, h, sf):
         p = self.p
         A1, A2, Ad = self.A1, self.A2, self.A1 - self.A2

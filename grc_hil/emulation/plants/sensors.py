@@ -56,14 +56,6 @@ class Sensors:
         self._buf: list[float] = []
         self._i = 0
 
-    def _normal(self) -> float:
-        if self._i >= len(self._buf):
-            self._buf = self._rng.standard_normal(4096).tolist()
-            self._i = 0
-        v = self._buf[self._i]
-        self._i += 1
-        return v
-
     def apply(self, values: dict[str, float]) -> dict[str, float]:
         floor = math.floor
         for name, std, q, bias in self.spec:
