@@ -95,7 +95,9 @@ def test_slave_killed_drops_the_wkc_and_faults_the_axis(tmp_path):
         wait_running(run)
         emu.kill()
 
-    summary, events, _ = faulted_run(tmp_path, 1000, kill_slave)
+    # five cycles without a frame (20 ms receive timeout each) end well before the 200 ms
+    # sensor max age, so the bus diagnosis, not staleness, names the fault
+    summary, events, _ = faulted_run(tmp_path, 1000, kill_slave, lost_streak=5)
     assert summary["faults"]["wheel"] >= 1, (summary, events)
     text = " | ".join(events)
     # no frame comes back: lost cycles, and the AL state check finds the slave gone
