@@ -16,8 +16,9 @@ from grc_hil.bus.inproc import pair
 from grc_hil.errors import ConfigError
 from grc_hil.runtime.axis import AxisPorts, limit
 from grc_hil.runtime.clock import FakeClock
-from grc_hil.runtime.handoff import ListSink, ThreadedSink
+from grc_hil.runtime.handoff import ListSink, RingSink, Sink
 from grc_hil.runtime.loop import Loop, LoopConfig
+from grc_hil.runtime.records import AXIS, LOOP, START
 from grc_hil.runtime.safety import AxisState, SafetyConfig
 from grc_hil.runtime.timing import Stat
 
@@ -97,6 +98,9 @@ class FakeController:
     def diagnostics(self):
         return {"integral": self.integral}
 
+    def snapshot(self):
+        return ((), (), (self.integral,), ())
+
 
 def make_axis(
     name="a",
@@ -146,14 +150,11 @@ def test_deadlines_are_absolute_over_hours_with_jitter():
     clock = FakeClock(start=5000.0, jitter=lambda: rng.uniform(0.0, 0.25))
     deadlines = []
 
-    class Rec:
+    class Rec(Sink):
         def offer(self, r):
-            if r["kind"] == "cycle":
-                deadlines.append((r["k"], r["stamp"] - r["wake_latency"], r["wake_latency"]))
+            if r[0] == LOOP:  # (LOOP, k, stamp, wake_latency, ...)
+                deadlines.append((r[1], r[2] - r[3], r[3]))
             return True
-
-        def close(self):
-            pass
 
     loop, _ = make_loop(
         [make_axis(max_age=1.0)], rate=2.0, clock=clock, sinks=[Rec()], spin_s=0.0, status_interval_s=600.0
@@ -274,12 +275,12 @@ def test_record_contents():
     loop, _ = make_loop([make_axis()], sinks=[sink])
     loop.run(max_cycles=5)
     r = sink.of("cycle")[-1]
-    assert r["schema"] == "grc.loop.cycle/1"
     a = r["axes"]["a"]
     assert a["x"] == [0.0, 0.0] and a["ref"] == [1.0, 0.0, 0.0]
-    assert set(a["u"]) == {"voltage"} and a["sensors"] == {"position": 0.0, "velocity": 0.0}
-    assert "integral" in a["diagnostics"]
-    assert set(r["timing"]) == {"read", "update", "write"}
+    assert set(a["u"]) == {"voltage"} and a["u_raw"] is not None
+    assert a["diagnostics"]["u"] == [pytest.approx(0.1 * 4)]  # the integral after 4 RUNNING updates
+    assert set(r["timing"]) == {"read", "update", "write", "publish", "total"}
+    assert (r["overruns"], r["missed"], r["late"]) == (0, 0, 0)
     timing = sink.of("timing")
     assert timing and "total" in timing[-1]["summary"]
 
@@ -292,26 +293,67 @@ def test_sink_drops_counted_and_never_block():
     assert loop.sink_drops == full.dropped > 90
 
 
-def test_threaded_sink_flushes_everything_accepted_on_close():
-    got = []
-    s = ThreadedSink(got.append, capacity=100000, poll_s=0.5)
+class Collect(RingSink):
+    """A ring sink whose consumer keeps every record (and can be held up by `gate`)."""
+
+    def __init__(self, mode, ring_size=100000, gate=None):
+        super().__init__(ring_size, name="collect", mode=mode)
+        self.got, self.gate = [], gate
+        self._start_thread()
+
+    def _handle(self, batch):
+        if self.gate is not None:
+            self.gate.wait()
+        self.got.extend(batch)
+
+    def close(self):
+        self._join(timeout=None)
+
+
+@pytest.mark.parametrize("mode", ["thread", "gated", "inline"])
+def test_ring_sink_flushes_everything_accepted_on_close(mode):
+    s = Collect(mode)
     loop, _ = make_loop([make_axis()], sinks=[s])
     loop.run(max_cycles=2000)
     # close() ran in the loop's shutdown: every accepted record was consumed, in order
-    cyc = [r["k"] for r in got if r["kind"] == "cycle"]
-    assert cyc == list(range(2000))
+    assert s.got[0][0] == START
+    assert [r[1] for r in s.got if r[0] == LOOP] == list(range(2000))
+    assert [r[1] for r in s.got if r[0] == AXIS] == list(range(2000))
     assert s.dropped == 0 and loop.sink_drops == 0
+    if mode == "inline":  # under the FakeClock the idle window drains everything each cycle
+        assert s.windows == 2000 and s.queued == 0
 
 
-def test_threaded_sink_refuses_when_full():
+def test_ring_sink_refuses_when_full():
     import threading
 
     gate = threading.Event()
-    s = ThreadedSink(lambda r: gate.wait(), capacity=5, poll_s=0.001)
-    acc = sum(s.offer({"kind": "x"}) for _ in range(100))
-    assert acc <= 6 and s.dropped == 100 - acc
+    s = Collect("thread", ring_size=4, gate=gate)
+    acc = sum(s.offer((LOOP,)) for _ in range(100))
+    assert acc <= 5 and s.dropped == 100 - acc
     gate.set()
     s.close()
+
+
+def test_gated_sink_works_only_inside_the_window():
+    import time
+
+    s = Collect("gated")
+    for i in range(10):
+        assert s.offer((LOOP, i))
+    time.sleep(0.05)
+    assert s.got == []  # no window granted yet
+    until = time.monotonic() + 0.3
+    s.idle(until, time.monotonic)
+    while len(s.got) < 10 and time.monotonic() < until:
+        time.sleep(0.01)
+    assert [r[1] for r in s.got] == list(range(10))
+    time.sleep(max(0.0, until - time.monotonic()) + 0.05)
+    s.offer((LOOP, 10))
+    time.sleep(0.3)  # the window is over: the record waits for the next one, or close
+    assert len(s.got) == 10
+    s.close()
+    assert len(s.got) == 11
 
 
 def test_inproc_bus_closed_loop():

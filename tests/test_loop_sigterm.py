@@ -18,7 +18,8 @@ SCRIPT = textwrap.dedent('''
     from grc_hil.bus.base import Bus, Health, Sample
     from grc_hil.runtime.axis import AxisPorts
     from grc_hil.runtime.loop import Loop, LoopConfig, install_signal_handlers
-    from grc_hil.runtime.handoff import ThreadedSink
+    from grc_hil.runtime.handoff import RingSink
+    from grc_hil.runtime.records import AXIS, EVENT, KIND, LOOP, TIMING
     from grc_hil.runtime.sdnotify import Notifier
 
     writes_path, records_path = sys.argv[1], sys.argv[2]
@@ -39,9 +40,28 @@ SCRIPT = textwrap.dedent('''
         def reset(self):
             pass
 
-    out = open(records_path, "w")
-    sink = ThreadedSink(lambda r: out.write(json.dumps(r) + "\\n"), poll_s=0.05,
-                        on_close=out.close)
+    class FileSink(RingSink):
+        """The daemon's gated consumer; one JSON line per record."""
+        def __init__(self):
+            super().__init__(1 << 16, name="file", mode="gated")
+            self.out = open(records_path, "w")
+            self._start_thread()
+        def _handle(self, batch):
+            for r in batch:
+                d = {"kind": KIND[r[0]]}
+                if r[0] in (AXIS, LOOP):
+                    d["k"] = r[1]
+                elif r[0] == EVENT:
+                    d["text"] = r[5]
+                elif r[0] == TIMING:
+                    d["cycles"], d["states"] = r[3]["cycles"], dict(r[4])
+                self.out.write(json.dumps(d) + "\\n")
+        def _finish(self):
+            self.out.close()
+        def close(self):
+            self._join(timeout=None)
+
+    sink = FileSink()
     axis = AxisPorts(name="a", bus=FileBus(), state=lambda s: [s["position"].value],
                      controller=Ctl(), reference=lambda t: (0.0, 0.0, 0.0),
                      commands=["voltage"], u_min=[-10.0], u_max=[10.0],
@@ -89,10 +109,11 @@ def test_signal_stops_cleanly(tmp_path, sig):
     assert {"voltage": 7.0} in cmds  # it was running
     assert cmds[-1] == {"voltage": 0.25}  # safe command last
     recs = [json.loads(x) for x in records.read_text().splitlines()]
-    ks = [r["k"] for r in recs if r["kind"] == "cycle"]
+    ks = [r["k"] for r in recs if r["kind"] == "loop"]
     # flushed, nothing lost: one record per executed cycle (k may skip after an overrun)
     assert recs[-1]["kind"] == "timing"
-    assert len(ks) == recs[-1]["summary"]["cycles"] >= 50
+    assert len(ks) == recs[-1]["cycles"] >= 50
+    assert [r["k"] for r in recs if r["kind"] == "axis"] == ks
     assert ks == sorted(set(ks))
     assert recs[-1]["states"] == {"a": "STOPPING"}
     assert any(r["kind"] == "event" and signal.Signals(sig).name in r["text"] for r in recs)

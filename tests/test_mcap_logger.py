@@ -4,65 +4,46 @@ from __future__ import annotations
 
 import errno
 import json
-import math
 
 import pytest
 from mcap.reader import make_reader
 
 from grc_hil.errors import InputError
-from grc_hil.telemetry.mcap import McapLogger, segment_path, topic_of
-from grc_hil.telemetry.zenoh import COMMAND, LOOP, SCHEMAS, STATE
+from grc_hil.runtime.records import AxisInfo, axis_record, event_record, loop_record, start_record
+from grc_hil.telemetry.mcap import McapLogger, segment_path
+from grc_hil.telemetry.schemas import COMMAND, LOOP, SCHEMAS, STATE
+
+INFO = AxisInfo(
+    "x",
+    ("voltage",),
+    (-24.0,),
+    (24.0,),
+    state_names=("position", "velocity"),
+    units=("m", "m/s"),
+    desired=("ref", "ref"),
+    u_names=("u0", "u1"),
+    u_lo=(-1.0, -2.0),
+    u_hi=(1.0, 1.5),
+    limits={"voltage": (-24.0, 24.0)},
+)
+START = start_record([INFO], node="n1", rate_hz=1000.0, wall_offset=1.7e9)
 
 
-def state(i, axis="x"):
-    return {
-        "kind": "state",
-        "node": "n1",
-        "axis": axis,
-        "t": i * 1e-3,
-        "wall": 1.7e9 + i * 1e-3,
-        "cycle": i,
-        "mode": "RUNNING",
-        "x": [0.1 * i, float("nan")],
-        "x_d": [0.0, 0.0],
-        "e": [0.1 * i, 0.0],
-        "z": [0.0, 0.0],
-        "chi_hat": [0.5],
-        "u": [1.0, 2.0],
-        "u_sat": [1.0, 1.5],
-        "saturated": [False, True],
-        "state_names": ["position", "velocity"],
-        "units": ["m", "m/s"],
-    }
-
-
-def command(i, axis="x"):
-    return {
-        "kind": "command",
-        "axis": axis,
-        "t": i * 1e-3,
-        "cycle": i,
-        "commands": {"voltage": 1.5},
-        "limits": {"voltage": [-24.0, 24.0]},
-        "saturated": {"voltage": False},
-    }
+def state(i):
+    """One cycle of axis x: a state and a command message."""
+    return axis_record(
+        i,
+        i * 1e-3,
+        x=[0.1 * i, float("nan")],
+        ref=[0.0, 0.0, 0.0],
+        u_raw=[1.5],
+        u=[1.5],
+        diag=[(0.0, 0.0), (0.5,), (1.0, 2.0), (1.0, 1.5)],
+    )
 
 
 def loop(i):
-    return {
-        "kind": "loop",
-        "t": i * 1e-3,
-        "cycle": i,
-        "read_us": 1.0,
-        "update_us": 2.0,
-        "write_us": 1.0,
-        "publish_us": 0.5,
-        "total_us": 4.5,
-        "wake_us": 30.0,
-        "overruns": 0,
-        "missed": 0,
-        "drops": {},
-    }
+    return loop_record(i, i * 1e-3, read=1e-6, update=2e-6, write=1e-6, publish=0.5e-6, wake_latency=30e-6)
 
 
 def read_all(path):
@@ -83,23 +64,15 @@ def test_channels_schemas_and_attachments(tmp_path):
     with McapLogger(
         p, node="n1", profile_text="name: eda\n", config_text="loop: {rate_hz: 1000}\n", chunk_size=4096
     ) as log:
+        assert log.offer(START)
         for i in range(200):
             assert log.offer(state(i))
-            assert log.offer(command(i))
             assert log.offer(loop(i))
-        log.offer(
-            {
-                "kind": "event",
-                "t": 0.2,
-                "level": "warning",
-                "axis": "x",
-                "message": "saturated",
-                "code": "sat",
-            }
-        )
-        log.offer({"kind": "unknown"})
+        log.offer(event_record(0.2, "warning", "x", "sat", "saturated"))
+        log.offer((99, "not a record"))
     c = log.counters
-    assert c["written"] == 601 and c["durable"] == 601 and c["dropped"] == 0 and c["ignored"] == 1
+    assert c["written"] == 601 and c["durable"] == 601 and c["dropped"] == 0
+    assert log.decoder.unknown == 1
     summary, msgs, atts, meta = read_all(p)
     assert summary.statistics.message_count == 601
     assert all(ch.message_encoding == "json" for ch in summary.channels.values())
@@ -117,7 +90,7 @@ def test_channels_schemas_and_attachments(tmp_path):
     assert meta["grc_hil"]["node"] == "n1" and meta["grc_hil"]["fsync"] == "chunk"
     st = [m for t, _, m, _ in msgs if t == "/grc/x/state"]
     assert [m["cycle"] for m in st] == list(range(200))
-    assert st[3]["schema"] == STATE and st[3]["x"][1] is None  # NaN -> null, valid JSON
+    assert st[3]["schema"] == STATE and st[3]["x"] == {"position": pytest.approx(0.3), "velocity": None}
     assert set(st[0]) >= set(SCHEMAS[STATE]["required"])
     ev = [m for t, _, m, _ in msgs if t == "/grc/events"]
     assert ev == [
@@ -130,7 +103,7 @@ def test_channels_schemas_and_attachments(tmp_path):
             "line": 0,
         }
     ]
-    # log time follows `wall`; records without wall get t + the last offset
+    # log time: the loop's stamp plus the START record's offset
     lt = {(t, m.get("cycle")): ns for t, _, m, ns in msgs}
     assert lt[("/grc/x/state", 10)] == int((1.7e9 + 0.010) * 1e9)
     assert abs(lt[("/grc/loop", 10)] - lt[("/grc/x/state", 10)]) < 1_000_000
@@ -139,9 +112,9 @@ def test_channels_schemas_and_attachments(tmp_path):
 def test_rotation_by_size_makes_self_contained_files(tmp_path):
     p = tmp_path / "rot.mcap"
     with McapLogger(p, node="n1", profile_text="p: 1\n", chunk_size=2048, rotate_bytes=8192) as log:
+        log.offer(START)
         for i in range(1500):
             log.offer(state(i))
-            log.offer(command(i))
     assert log.counters["segments"] == len(log.paths) > 2
     assert log.paths[1] == segment_path(p, 1) == tmp_path / "rot.001.mcap"
     cycles = []
@@ -159,13 +132,14 @@ def test_rotation_by_time(tmp_path, monkeypatch):
     clock = [1000.0]
     monkeypatch.setattr(ml.time, "monotonic", lambda: clock[0])
     log = McapLogger(tmp_path / "t.mcap", rotate_seconds=10.0, start=False)
+    log._handle([START])
     for i in range(30):
         log._handle([state(i)])
         clock[0] += 1.0
     log.close()
     assert len(log.paths) == 3
     total = sum(read_all(p)[0].statistics.message_count for p in log.paths)
-    assert total == 30
+    assert total == 2 * 30
 
 
 def test_unwritable_directory_degrades_not_raises(tmp_path):
@@ -177,7 +151,7 @@ def test_unwritable_directory_degrades_not_raises(tmp_path):
         log.offer(state(i))  # the loop keeps going
     log.close()
     c = log.counters
-    assert c["state"] == "degraded" and c["errors"] == 1 and c["lost"] == 100 and c["written"] == 0
+    assert c["state"] == "degraded" and c["errors"] == 1 and c["lost"] == 2 * 100 and c["written"] == 0
     assert events and events[0]["code"] == "mcap.open_failed" and events[0]["level"] == "error"
     assert str(blocker / "run.mcap") in events[0]["message"]
     with pytest.raises(InputError):
@@ -215,17 +189,18 @@ def test_enospc_degrades_counts_and_keeps_completed_chunks(tmp_path):
     log = McapLogger(p, chunk_size=2048, opener=lambda path: FullDisk(path, 20_000), on_event=events.append)
     accepted = sum(log.offer(state(i)) for i in range(2000))
     log.close()
+    n = 2 * 2000  # a state and a command message per record
     c = log.counters
     assert accepted == 2000  # the loop never saw the failure
     assert c["state"] == "degraded" and c["errors"] == 1
     assert [e["code"] for e in events] == ["mcap.write_failed"]
     assert "disk full" in events[0]["message"]
-    assert 0 < c["durable"] < 2000
-    assert c["durable"] + c["lost"] == 2000  # every record is either on disk or counted lost
+    assert 0 < c["durable"] < n
+    assert c["durable"] + c["lost"] == n  # every message is either on disk or counted lost
     res = recover(p, tmp_path / "rec.mcap")
     assert res["messages"] == c["durable"]
     _summary, msgs, _, _ = read_all(tmp_path / "rec.mcap")
-    assert [m["cycle"] for _, _, m, _ in msgs] == list(range(c["durable"]))
+    assert [m["cycle"] for _, _, m, _ in msgs] == [i // 2 for i in range(c["durable"])]
 
 
 def test_retry_resumes_in_a_new_segment(tmp_path, monkeypatch):
@@ -245,12 +220,15 @@ def test_retry_resumes_in_a_new_segment(tmp_path, monkeypatch):
         log._handle([state(i)])
         clock[0] += 0.1
     log.close()
+    total = 2 * 300
     assert [e["code"] for e in log.events] == ["mcap.write_failed", "mcap.resumed"]
     assert len(log.paths) == 2 and log.paths[1].name == "r.001.mcap"
     n = read_all(log.paths[1])[0].statistics.message_count
     c = log.counters
     assert n > 0 and c["errors"] == 1 and c["state"] == "closed"
-    assert c["durable"] + c["lost"] == 300
+    assert c["durable"] + c["lost"] == total + 1  # the mcap.resumed event is in the log too
+    ev = [m for t, _, m, _ in read_all(log.paths[1])[1] if t == "/grc/events"]
+    assert [e["file"] for e in ev] == ["mcap.resumed"]
 
 
 def test_full_ring_drops_and_counts():
@@ -269,8 +247,9 @@ def test_bad_settings_are_clear_errors(tmp_path):
 
 
 def test_topic_of():
-    assert topic_of({"kind": "state", "axis": "a"}) == "/grc/a/state"
-    assert topic_of({"kind": "loop"}) == "/grc/loop"
-    assert topic_of({"kind": "event"}) == "/grc/events"
-    assert topic_of({"kind": "x"}) is None
-    assert math.isnan(float("nan"))
+    from grc_hil.telemetry.encoding import topic_of
+
+    assert topic_of("state", "a") == "/grc/a/state"
+    assert topic_of("loop") == "/grc/loop"
+    assert topic_of("event") == "/grc/events"
+    assert topic_of("x") is None

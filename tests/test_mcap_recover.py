@@ -16,6 +16,7 @@ from grc_hil.cli import main
 
 WRITER = textwrap.dedent("""
     import sys, time
+    from grc_hil.runtime.records import axis_record
     from grc_hil.telemetry.mcap import McapLogger
     log = McapLogger(sys.argv[1], node="killme", profile_text="name: victim\\n", chunk_size=4096,
                      fsync="chunk", flush_interval_s=60.0)
@@ -23,8 +24,7 @@ WRITER = textwrap.dedent("""
     deadline = time.monotonic() + 60  # stops by itself if nobody kills it
     while time.monotonic() < deadline:
         for _ in range(50):
-            log.offer({"kind": "state", "axis": "a", "t": i * 1e-3, "wall": 1.7e9 + i * 1e-3, "cycle": i,
-                       "x": [i * 1e-3, 0.0], "x_d": [0.0, 0.0], "e": [i * 1e-3, 0.0]})
+            log.offer(axis_record(i, 1.7e9 + i * 1e-3, x=[i * 1e-3, 0.0], ref=[0.0, 0.0, 0.0], u=[0.0]))
             i += 1
         time.sleep(0.002)
         print("durable", log.counters["durable"], "offered", i, "dropped", log.counters["dropped"], flush=True)
@@ -67,7 +67,9 @@ def test_recover_after_sigkill(killed_log, tmp_path, capsys):
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary is not None and summary.statistics.message_count == res["messages"]
-        cycles = [json.loads(m.data)["cycle"] for _, _, m in reader.iter_messages()]
+        cycles = [
+            json.loads(m.data)["cycle"] for _, ch, m in reader.iter_messages() if ch.topic.endswith("/state")
+        ]
         atts = {a.name: a.data for a in reader.iter_attachments()}
         meta = [m.name for m in reader.iter_metadata()]
     assert cycles == list(range(len(cycles)))  # a clean prefix: only the chunk in flight is gone

@@ -7,66 +7,43 @@ import json
 import pytest
 
 from grc_hil.cli import main
+from grc_hil.runtime.records import AxisInfo, axis_record, event_record, loop_record, start_record
 from grc_hil.telemetry.mcap import McapLogger
+
+LIFT = AxisInfo(
+    "lift",
+    ("voltage",),
+    (-24.0,),
+    (24.0,),
+    state_names=("position", "velocity", "current"),
+    units=("m", "m/s", "A"),
+    desired=("ref", "ref", 1.0),
+    u_names=("u0", "u1", "u2"),
+    u_lo=(-1.0, -1.0, -24.0),
+    u_hi=(1.0, 1.0, 24.0),
+    limits={"voltage": (-24.0, 24.0)},
+)
 
 
 def write_run(path, n=400):
     with McapLogger(path, node="rig", profile_text="name: eda\n", chunk_size=4096, rotate_bytes=32768) as log:
+        log.offer(start_record([LIFT], node="rig", rate_hz=1000.0, wall_offset=1.7e9))
         for i in range(n):
             e1 = 0.5 if i % 2 else -0.5  # RMS 0.5, max 0.5
+            v = 24.0 if i % 4 == 0 else 3.0
             log.offer(
-                {
-                    "kind": "state",
-                    "axis": "lift",
-                    "t": i * 1e-3,
-                    "wall": 1.7e9 + i * 1e-3,
-                    "cycle": i,
-                    "mode": "RUNNING",
-                    "x": [e1, 0.0, 1.0],
-                    "x_d": [0.0, 0.0, 1.0],
-                    "e": [e1, 0.0, 0.0],
-                    "z": [e1, 0.0, 0.0],
-                    "chi_hat": [0.01 * i, 0.0],
-                    "u": [0.0, 0.0, 30.0],
-                    "u_sat": [0.0, 0.0, 24.0],
-                    "saturated": [False, False, i % 4 == 0],
-                    "state_names": ["position", "velocity", "current"],
-                    "units": ["m", "m/s", "A"],
-                }
+                axis_record(
+                    i,
+                    i * 1e-3,
+                    x=[e1, 0.0, 1.0],
+                    ref=[0.0, 0.0, 0.0],
+                    u_raw=[v],
+                    u=[v],
+                    diag=[(e1, 0.0, 0.0), (0.01 * i, 0.0), (0.0, 0.0, 30.0), (0.0, 0.0, 24.0)],
+                )
             )
-            log.offer(
-                {
-                    "kind": "command",
-                    "axis": "lift",
-                    "t": i * 1e-3,
-                    "cycle": i,
-                    "commands": {"voltage": 24.0 if i % 4 == 0 else 3.0},
-                    "limits": {"voltage": [-24.0, 24.0]},
-                    "saturated": {"voltage": i % 4 == 0},
-                }
-            )
-            log.offer(
-                {
-                    "kind": "loop",
-                    "t": i * 1e-3,
-                    "cycle": i,
-                    "total_us": float(i % 100),
-                    "wake_us": 50.0,
-                    "overruns": i // 200,
-                    "missed": 0,
-                    "drops": {"mcap": 0, "zenoh": 0},
-                }
-            )
-        log.offer(
-            {
-                "kind": "event",
-                "t": 0.3,
-                "level": "error",
-                "axis": "lift",
-                "message": "position sensor stale",
-                "code": "sensor.stale",
-            }
-        )
+            log.offer(loop_record(i, i * 1e-3, total=(i % 100) * 1e-6, wake_latency=50e-6, overruns=i // 200))
+        log.offer(event_record(0.3, "error", "lift", "sensor.stale", "position sensor stale"))
     return log.paths
 
 
@@ -85,7 +62,7 @@ def test_report_figures_and_plots(tmp_path, capsys):
     assert ax["commands"]["voltage"]["limits"] == [-24.0, 24.0]
     assert ax["chi_hat_final"][0] == pytest.approx(3.99)
     lp = summ["loop"]
-    assert lp["cycles"] == 400 and lp["total_us_max"] == 99.0 and lp["overruns"] == 1
+    assert lp["cycles"] == 400 and lp["total_us_max"] == pytest.approx(99.0) and lp["overruns"] == 1
     assert lp["total_us_p50"] == pytest.approx(49.5)
     assert summ["events"][0]["code"] == "sensor.stale" and summ["events"][0]["level"] == "error"
     for name in (

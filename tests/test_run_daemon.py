@@ -40,8 +40,27 @@ def mcap_messages(path, topic):
     out = []
     with open(path, "rb") as f:
         for _schema, _channel, msg in make_reader(f).iter_messages(topics=[topic]):
-            out.append(json.loads(msg.data))
+            out.append(positional(json.loads(msg.data)))
     return out
+
+
+def positional(m):
+    """A state message (grc_hil.state/2: vectors keyed by name) with its vectors as lists in
+    the order of state_names / u_names, as these tests index them."""
+    if isinstance(m.get("x"), dict):
+        for k, names in (
+            ("x", "state_names"),
+            ("x_d", "state_names"),
+            ("e", "state_names"),
+            ("z", "state_names"),
+            ("chi_hat", "u_names"),
+            ("u", "u_names"),
+            ("u_sat", "u_names"),
+            ("saturated", "u_names"),
+        ):
+            if isinstance(m.get(k), dict):
+                m[k] = [m[k].get(n) for n in m.get(names, [])]
+    return m
 
 
 def mcap_states(path, axis):

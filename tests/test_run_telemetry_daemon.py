@@ -123,7 +123,8 @@ def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs):  # n
     # Foxglove: channels advertised, a state message arrives
     topics, msg = foxglove_first_state(fport)
     assert {"/grc/wheel/state", "/grc/wheel/command", "/grc/loop", "/grc/events"} <= topics
-    assert msg["schema"] == "grc_hil.state/1" and msg["axis"] == "wheel" and len(msg["x"]) == 4
+    assert msg["schema"] == "grc_hil.state/2" and msg["axis"] == "wheel" and len(msg["x"]) == 4
+    assert set(msg["x"]) == set(msg["state_names"])  # keyed by state name
     d.stop()
     summary = summary_of(d)
     assert summary["states"]["wheel"] == "STOPPING"
@@ -298,7 +299,7 @@ def test_an_unwritable_mcap_log_is_an_event_not_a_crash(tmp_path, procs):  # noq
         body = {}
         for _ in range(20):
             body = query_status(s, "t", timeout=3.0).get("t", {})
-            if body.get("counters", {}).get("events_forwarded"):
+            if body.get("counters", {}).get("sink_events"):
                 break
             time.sleep(0.2)
         sub.undeclare()
@@ -307,6 +308,6 @@ def test_an_unwritable_mcap_log_is_an_event_not_a_crash(tmp_path, procs):  # noq
     assert d.p.poll() is None  # the loop keeps running without its log
     d.stop()
     assert d.p.returncode == 0, "".join(d.lines)
-    assert body["counters"]["events_forwarded"] >= 1, body
+    assert body["counters"]["sink_events"] >= 1, body  # mcap.open_failed went to every output
     assert body["counters"]["mcap"]["dropped"] >= 0
     assert any("mcap.open_failed" in ln for ln in d.lines), "".join(d.lines)

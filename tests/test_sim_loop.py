@@ -153,12 +153,11 @@ def test_a_faulted_sim_json_is_valid_json(monkeypatch, capsys):
 def test_loop_sinks_get_the_daemons_records(pmsm):
     sink = ListSink()
     res = sim.run(pmsm, duration=0.2, bus="inproc", sinks=[sink])
-    kinds = [r["kind"] for r in sink.records]
-    assert kinds.count("cycle") == res.loop["timing"]["cycles"]
-    codes = [r["code"] for r in sink.records if r["kind"] == "event"]
+    assert len(sink.of("cycle")) == res.loop["timing"]["cycles"]
+    codes = [r["code"] for r in sink.of("event")]
     assert codes[:2] == ["ready", "running"]
     # the cycle records carry what the result holds
-    cyc = [r for r in sink.records if r["kind"] == "cycle"][1:]
+    cyc = sink.of("cycle")[1:]
     ax = cyc[10]["axes"]["pmsm_linear_eda"]
     assert ax["x"] == pytest.approx(list(res.x[10]), rel=0, abs=0)
     assert list(ax["u"].values()) == list(res.u[10])

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from grc_hil.errors import ConfigError
 from grc_hil.inputs.remote import RemoteReference, RemoteReferenceConfig
-from grc_hil.runtime.handoff import Fanout, Ring
+from grc_hil.runtime.handoff import Fanout, Ring, Sink
 
 CFG = dict(enabled=True, min=-1.0, max=1.0, max_rate=2.0, deadman_ms=200, safe=0.0, max_msgs_per_s=100)
 
@@ -169,7 +169,7 @@ def test_ring_spsc_threads_lose_nothing():
 
 
 def test_fanout_counts_per_sink():
-    class S:
+    class S(Sink):
         def __init__(self, cap):
             self.r = Ring(cap)
             self.offer = self.r.put
@@ -179,9 +179,6 @@ def test_fanout_counts_per_sink():
         def counters(self):
             return {"dropped": self.r.drops}
 
-        def close(self):
-            pass
-
     f = Fanout([S(2), S(4)])
-    assert [f.offer({}) for _ in range(4)] == [True, True, False, False]
+    assert [f.offer(()) for _ in range(4)] == [True, True, False, False]
     assert f.drops == {"s2": 2, "s4": 0}

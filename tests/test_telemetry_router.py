@@ -19,6 +19,7 @@ ROUTER = Path(__file__).resolve().parents[1] / "tools" / "zenoh" / "router.py"
 
 PUBLISHER = textwrap.dedent("""
     import sys, time
+    from grc_hil.runtime.records import AxisInfo, axis_record, loop_record, start_record
     from grc_hil.telemetry.zenoh import ZenohTelemetry, zenoh_config_text
     node, ep = sys.argv[1], sys.argv[2]
     tel = ZenohTelemetry(node, zenoh_config_text("client", connect=[ep]),
@@ -26,10 +27,11 @@ PUBLISHER = textwrap.dedent("""
     print("ready", flush=True)
     end = time.monotonic() + 30  # stops by itself
     i = 0
+    ax = AxisInfo("ax", ("voltage",), (-1.0,), (1.0,), state_names=("position",), units=("m",), desired=("ref",))
+    tel.offer(start_record([ax], node=node, rate_hz=100.0, wall_offset=time.time() - time.monotonic()))
     while time.monotonic() < end:
-        tel.offer({"kind": "state", "axis": "ax", "t": i * 0.01, "wall": time.time(), "cycle": i,
-                   "x": [float(i)], "x_d": [0.0], "e": [float(i)], "state_names": ["position"], "units": ["m"]})
-        tel.offer({"kind": "loop", "t": i * 0.01, "cycle": i, "total_us": 10.0})
+        tel.offer(axis_record(i, time.monotonic(), x=[float(i)], ref=[0.0, 0.0, 0.0], u=[0.0]))
+        tel.offer(loop_record(i, time.monotonic(), total=10e-6))
         i += 1
         time.sleep(0.01)
     tel.close()

@@ -11,6 +11,7 @@ import zenoh
 
 from grc_hil.cli import main
 from grc_hil.inputs.remote import RemoteReference, RemoteReferenceConfig
+from grc_hil.runtime.records import AxisInfo, axis_record, event_record, loop_record, start_record
 from grc_hil.telemetry.zenoh import (
     ZenohTelemetry,
     query_status,
@@ -35,25 +36,36 @@ def wait_for(pred, timeout=10.0):
     return pred()
 
 
-def state(i, axis="a"):
-    return {
-        "kind": "state",
-        "axis": axis,
-        "t": i * 1e-3,
-        "wall": time.time(),
-        "cycle": i,
-        "mode": "RUNNING",
-        "x": [0.1, float("nan")],
-        "x_d": [0.0, 0.0],
-        "e": [0.1, 0.0],
-        "z": [0.1, 0.0],
-        "chi_hat": [0.2, 0.3],
-        "u": [0.0, 1.0],
-        "u_sat": [0.0, 1.0],
-        "saturated": [False, False],
-        "state_names": ["position", "velocity"],
-        "units": ["m", "m/s"],
-    }
+AX = AxisInfo(
+    "a",
+    ("voltage",),
+    (-24.0,),
+    (24.0,),
+    state_names=("position", "velocity"),
+    units=("m", "m/s"),
+    desired=("ref", "ref"),
+    u_names=("u0", "u1"),
+    u_lo=(-1.0, -1.0),
+    u_hi=(1.0, 1.0),
+    limits={"voltage": (-24.0, 24.0)},
+)
+
+
+def start():
+    return start_record([AX], node="n1", rate_hz=1000.0, wall_offset=time.time() - time.monotonic())
+
+
+def state(i, voltage=2.0):
+    """One cycle of axis a: a state and a command publication."""
+    return axis_record(
+        i,
+        time.monotonic(),
+        x=[0.1, float("nan")],
+        ref=[0.0, 0.0, 0.0],
+        u_raw=[voltage],
+        u=[voltage],
+        diag=[(0.1, 0.0), (0.2, 0.3), (0.0, 1.0), (0.0, 1.0)],
+    )
 
 
 @pytest.fixture
@@ -91,27 +103,16 @@ def test_publications_status_and_liveliness(pair):
         lambda: [str(r.ok.key_expr) for r in sub.liveliness().get("grc/*/alive") if r.ok] == ["grc/n1/alive"]
     )
     time.sleep(0.3)  # let the subscription reach the publisher
+    assert tel.offer(start())
     for i in range(50):
         assert tel.offer(state(i))
-        assert tel.offer(
-            {
-                "kind": "command",
-                "axis": "a",
-                "t": i * 1e-3,
-                "cycle": i,
-                "commands": {"voltage": 2.0},
-                "limits": {"voltage": [-24.0, 24.0]},
-                "saturated": {"voltage": False},
-            }
-        )
-    tel.offer({"kind": "loop", "t": 0.05, "cycle": 50, "total_us": 40.0, "drops": {"mcap": 0}})
-    tel.offer(
-        {"kind": "event", "t": 0.05, "level": "WARNING", "axis": "a", "message": "near limit", "code": "lim"}
-    )
+    tel.offer(loop_record(50, time.monotonic(), total=40e-6))
+    tel.offer(event_record(time.monotonic(), "WARNING", "a", "lim", "near limit"))
     assert wait_for(lambda: len(got.get("grc/n1/a/state", [])) == 50 and "grc/n1/events" in got)
     st = got["grc/n1/a/state"]
     assert [m["cycle"] for m in st] == list(range(50))
-    assert st[0]["schema"] == "grc_hil.state/1" and st[0]["node"] == "n1" and st[0]["x"] == [0.1, None]
+    assert st[0]["schema"] == "grc_hil.state/2" and st[0]["node"] == "n1"
+    assert st[0]["x"] == {"position": 0.1, "velocity": None}
     assert len(got["grc/n1/a/command"]) == 50 and got["grc/n1/a/command"][0]["schema"] == "grc_hil.command/1"
     lp = got["grc/n1/loop"][0]
     assert lp["schema"] == "grc_hil.runtime.loop/1" and lp["telemetry"]["dropped"] == 0
@@ -148,7 +149,7 @@ def test_remote_reference_only_where_enabled(pair):
 def test_full_ring_drops_are_counted_and_published(pair):
     _tel, _sub, _ref, _off, ep = pair
     small = ZenohTelemetry("n2", zenoh_config_text("peer", listen=[], connect=[ep]), ring_size=4)
-    # not started: nothing drains, so the ring fills and the loop-side offer returns False
+    # no consumer thread: nothing drains, so the ring fills and the loop-side offer returns False
     assert [small.offer(state(i)) for i in range(6)] == [True] * 4 + [False] * 2
     assert small.counters["dropped"] == 2
     small.close()
@@ -162,22 +163,10 @@ def test_top_once_shows_a_snapshot(pair, capsys):
 
     def produce():
         i = 0
+        tel.offer(start())
         while not stop.is_set():
-            tel.offer(state(i))
-            tel.offer(
-                {
-                    "kind": "command",
-                    "axis": "a",
-                    "t": i * 1e-3,
-                    "cycle": i,
-                    "commands": {"voltage": 24.0},
-                    "limits": {"voltage": [-24.0, 24.0]},
-                    "saturated": {"voltage": True},
-                }
-            )
-            tel.offer(
-                {"kind": "loop", "t": i * 1e-3, "cycle": i, "total_us": 41.5, "overruns": 2, "missed": 1}
-            )
+            tel.offer(state(i, voltage=24.0))
+            tel.offer(loop_record(i, time.monotonic(), total=41.5e-6, overruns=2, missed=1, late=3))
             i += 1
             time.sleep(0.01)
 
@@ -193,6 +182,7 @@ def test_top_once_shows_a_snapshot(pair, capsys):
     assert "node n1 RUNNING" in out and "axis a" in out
     assert "position" in out and "velocity" in out and "chi_hat" in out
     assert "cmd voltage" in out and "SAT" in out and "overruns 2" in out and "missed 1" in out
+    assert "late 3" in out
 
 
 def test_top_needs_an_endpoint(capsys):

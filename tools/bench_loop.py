@@ -172,12 +172,21 @@ def _spin(rate: float) -> float:
 
 
 def _run_loop(rig: _Rig, rate: float, seconds: float, gc_mode: str = "idle"):
-    from grc_hil.runtime.handoff import ThreadedSink
+    from grc_hil.runtime.handoff import RingSink
     from grc_hil.runtime.loop import Loop, LoopConfig
     from grc_hil.runtime.rt import GCControl
 
     n = max(1, int(seconds * rate))
-    sink = ThreadedSink(lambda r: None, capacity=1 << 16, poll_s=0.01, name="bench-sink")
+
+    class Discard(RingSink):  # the loop's hand-off with a consumer that does nothing
+        def _handle(self, batch):
+            pass
+
+        def close(self):
+            self._join(timeout=None)
+
+    sink = Discard(1 << 16, name="bench-sink", mode="gated")
+    sink._start_thread()
     rig.device_step()
     loop = Loop(
         rig.axes,

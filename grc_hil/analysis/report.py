@@ -51,6 +51,14 @@ def read_messages(paths: Iterable[str | os.PathLike]):
                 ) from None
 
 
+def vector(v: Any, names) -> list:
+    """A payload vector as a list: objects keyed by name (grc_hil.state/2) in `names` order,
+    arrays (grc_hil.state/1 logs) as they are."""
+    if isinstance(v, dict):
+        return [v.get(n) for n in names] if names else list(v.values())
+    return list(v or [])
+
+
 def _arr(rows: list[list[Any]]) -> np.ndarray:
     if not rows:
         return np.zeros((0, 0))
@@ -84,15 +92,24 @@ class RunData:
                     d.loop[k].append(m.get(k, math.nan) if m.get(k) is not None else math.nan)
                 d.loop["overruns"].append(m.get("overruns", 0) or 0)
                 d.loop["missed"].append(m.get("missed", 0) or 0)
+                d.loop["late"].append(m.get("late", 0) or 0)
                 d.loop["drops"].append(m.get("drops") or {})
             elif topic == "/grc/events":
                 d.events.append(m)
             elif len(parts) == 4 and parts[3] == "state":
                 s = d.state[parts[2]]
                 s["t"].append(m.get("t", ns * 1e-9))
-                for k in ("x", "x_d", "e", "chi_hat", "u", "u_sat"):
-                    s[k].append(m.get(k) or [])
-                s["saturated"].append(m.get("saturated") or [])
+                xn, un = m.get("state_names") or (), m.get("u_names") or ()
+                for k, names in (
+                    ("x", xn),
+                    ("x_d", xn),
+                    ("e", xn),
+                    ("chi_hat", un),
+                    ("u", un),
+                    ("u_sat", un),
+                ):
+                    s[k].append(vector(m.get(k), names))
+                s["saturated"].append(vector(m.get("saturated"), un))
                 s["mode"].append(m.get("mode"))
                 if "state_names" in m:
                     d.meta.setdefault(parts[2], {})["state_names"] = m["state_names"]
@@ -162,6 +179,7 @@ def summarise(d: RunData) -> dict[str, Any]:
             "wake_us_p99": _pct(np.asarray(d.loop["wake_us"], float), 99),
             "overruns": int(max(d.loop["overruns"] or [0])),
             "missed": int(max(d.loop["missed"] or [0])),
+            "late": int(max(d.loop["late"] or [0])),
             "drops": d.loop["drops"][-1] if d.loop["drops"] else {},
         }
     levels = {1: "debug", 2: "info", 3: "warning", 4: "error", 5: "fatal"}

@@ -230,9 +230,9 @@ def _task(args):
         profile = load_profile(path)
         if mcap:  # the same channels as `sim --mcap` and the daemon: `grc-hil report` reads it
             from grc_hil.telemetry.mcap import McapLogger
-            from grc_hil.telemetry.records import SimRecorder
+            from grc_hil.telemetry.records import open_telemetry
 
-            recorder = SimRecorder(
+            recorder = open_telemetry(
                 [
                     McapLogger(
                         mcap,
@@ -240,11 +240,12 @@ def _task(args):
                         profile_text=profile.text,
                         profile_name=os.path.basename(path),
                         metadata={"controller": controller, "seed": str(seed)},
+                        start=False,
                     )
                 ],
-                profile,
-                node="reproduce",
-                axis=controller,
+                "reproduce",
+                mode="inline",
+                rename={profile.name: controller},
             )
         try:
             res = sim.run(

@@ -276,7 +276,7 @@ def run(
     profile's plant, through the daemon's loop (see the module docstring).
 
     `sinks`: loop sinks (objects with `offer(record)` and `close()`, e.g.
-    `grc_hil.telemetry.records.SimRecorder`) get the loop's records, as in `grc-hil run`;
+    `grc_hil.telemetry.records.open_telemetry(..., mode="inline")`) get the loop's records, as in `grc-hil run`;
     any other callable is called after every RUNNING cycle with ``(k, t, x, r, u, cmd,
     diag)`` (row, control time, state, reference, centred controller output, commands
     written, controller diagnostics) and may raise to end the run. `safety`: the axis'

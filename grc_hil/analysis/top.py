@@ -56,6 +56,16 @@ def _f(v: Any, w: int = 9) -> str:
     return str(v).rjust(w)
 
 
+def vector(msg: dict, key: str, names_key: str) -> list:
+    """A state vector as a list: keyed by name (grc_hil.state/2) in the order of
+    msg[names_key], or an array as it is."""
+    v = msg.get(key)
+    if isinstance(v, dict):
+        names = msg.get(names_key) or list(v)
+        return [v.get(n) for n in names]
+    return list(v or [])
+
+
 def _num(v: Any) -> float | None:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         return None
@@ -198,7 +208,7 @@ class Dashboard:
                 ax = node.axes.setdefault(parts[2], _Axis())
                 if parts[3] == "state":
                     ax.state = msg
-                    e = msg.get("e") or []
+                    e = vector(msg, "e", "state_names")
                     j = msg.get("error_state", 0)
                     ax.err.append(_num(e[j]) if isinstance(j, int) and 0 <= j < len(e) else None)
                     if msg.get("mode") == "FAULT":
@@ -343,6 +353,7 @@ class Dashboard:
                         (f"overruns {over}", hot(n.overruns_at)),
                         "  ",
                         (f"missed {miss}", hot(n.missed_at)),
+                        f"  late {lp.get('late', 0)}",
                         f"  drops {json.dumps(lp.get('drops') or {})}"
                         + (f"  zenoh dropped {tel.get('dropped', 0)}" if tel else ""),
                     )
@@ -365,21 +376,21 @@ class Dashboard:
                         reason, since = self._fault(name, axis, a, wall)
                         parts += ["  ", (f"{reason} (latched {_ago(since)} ago)", "bold red")]
                     line(*parts)
-                    names = s.get("state_names") or [f"x{j + 1}" for j in range(len(s.get("x") or []))]
+                    names = s.get("state_names") or [f"x{j + 1}" for j in range(len(vector(s, "x", "")))]
                     units = s.get("units") or [""] * len(names)
                     if names:
                         line((f"     {'state':<12}{'x':>11}{'x_d':>11}{'e':>11}  unit", "dim"))
                     for j, nm in enumerate(names):
 
                         def g(k: str, j: int = j, s: dict = s) -> Any:
-                            v = s.get(k) or []
+                            v = vector(s, k, "state_names")
                             return v[j] if j < len(v) else None
 
                         line(
                             f"     {nm:<12}{_f(g('x'), 11)}{_f(g('x_d'), 11)}{_f(g('e'), 11)}  "
                             f"{units[j] if j < len(units) else ''}"
                         )
-                    chi = s.get("chi_hat")
+                    chi = vector(s, "chi_hat", "u_names")
                     if chi:
                         line("     chi_hat " + " ".join(_f(v, 9) for v in chi))
                     c = a.command

@@ -120,7 +120,7 @@ def _zenoh_config(z, cfg):
     return z
 
 
-def _status(cfg, loop, adapter, refs, sinks):
+def _status(cfg, loop, tee, refs):
     states = {a.name: str(loop.axis_state(a.name).value) for a in cfg.axes}
     kinds = sorted(set(states.values()))
     overall = (
@@ -136,15 +136,9 @@ def _status(cfg, loop, adapter, refs, sinks):
             # how long ago it latched, on the daemon's clock (a dashboard's clock may differ)
             age = now - f.t if f.t == f.t else None
             faults.append({"axis": a.name, **f.as_dict(), "age_s": age})
-    counters = {
-        "sink_drops": loop.sink_drops,
-        "adapter_drops": adapter.drops if adapter else 0,
-        "events_forwarded": adapter.forwarded if adapter else 0,
-    }
-    for s in sinks:
-        c = getattr(s, "counters", None)
-        if isinstance(c, dict):
-            counters[getattr(s, "sink_name", type(s).__name__)] = c
+    counters = {"sink_drops": loop.sink_drops}
+    if tee is not None:
+        counters.update(tee.counters)
     return {
         "node": cfg.node,
         "state": overall,
@@ -169,11 +163,11 @@ def build(cfg, mcap_override=None, can_log=None):
 
     Every axis gets its bus, its reference (the profile's trajectory; a joystick from
     `axes[i].reference`; or the remote reference topic when the profile enables it) and the
-    sinks: MCAP, Zenoh, Foxglove live view, all fed the same records through one
-    LoopRecordAdapter. `can_log` (a trace file) gets every CAN frame of every axis.
-    `loop.closers` holds what `run` closes after the loop (inputs, the trace);
-    `loop.outputs` the MCAP logger and the trace, for the line that says where they went."""
-    import collections
+    sinks: MCAP, Zenoh, Foxglove live view, all fed the loop's records through one `Tee`
+    (one ring, one decoder, working in the loop's idle windows). `can_log` (a trace file)
+    gets every CAN frame of every axis. `loop.closers` holds what `run` closes after the
+    loop (inputs, the trace); `loop.outputs` the MCAP logger and the trace, for the line that
+    says where they went."""
     import concurrent.futures
     import dataclasses
 
@@ -183,7 +177,7 @@ def build(cfg, mcap_override=None, can_log=None):
     from grc_hil.runtime.rt import GCControl, RTConfig
     from grc_hil.runtime.safety import SafetyConfig
     from grc_hil.runtime.sdnotify import Notifier
-    from grc_hil.telemetry.records import AxisMeta, LoopRecordAdapter
+    from grc_hil.telemetry.records import open_telemetry
 
     log = logging.getLogger(__name__)
     rt = RTConfig.from_dict(cfg.realtime, cfg.source)
@@ -194,7 +188,7 @@ def build(cfg, mcap_override=None, can_log=None):
         if k not in known:
             raise ConfigError(cfg.source, f"loop.{k}", unknown_key(k, known))
     lcfg = LoopConfig(**cfg.loop, node=cfg.node)
-    buses, ports, metas, closers, references, refobjs = [], [], {}, [], {}, {}
+    buses, ports, closers, references, refobjs = [], [], [], {}, {}
     sinks = []
     outputs: list = []
     try:
@@ -227,16 +221,13 @@ def build(cfg, mcap_override=None, can_log=None):
             if tap is not None:
                 tap._state, port.state = port.state, tap  # the reference sees the measured x
             ports.append(port)
-            metas[a.name] = AxisMeta(a.profile)
-        external = collections.deque(maxlen=1000)
         target = mcap_override or (cfg.logging or {}).get("mcap")
         if target:
             from grc_hil.telemetry.mcap import McapLogger
 
             def on_event(ev):
-                # MCAP writer thread: log it, and let the loop thread forward it to every sink
+                # the writer's own trouble (it also goes into every telemetry output)
                 log.warning("logging: %s (%s)", ev.get("message"), ev.get("code"))
-                external.append(ev)
 
             lg = cfg.logging or {}
             rot = lg.get("rotate_mb")
@@ -252,6 +243,7 @@ def build(cfg, mcap_override=None, can_log=None):
                     fsync=lg.get("fsync", "chunk"),
                     on_event=on_event,
                     strict=mcap_override is not None,
+                    start=False,
                 )
             )
             outputs.append(sinks[-1])
@@ -261,7 +253,9 @@ def build(cfg, mcap_override=None, can_log=None):
         if tel.get("zenoh") is not None:
             from grc_hil.telemetry.zenoh import ZenohTelemetry
 
-            zen = ZenohTelemetry(cfg.node, _zenoh_config(tel["zenoh"], cfg), references=references).start()
+            zen = ZenohTelemetry(cfg.node, _zenoh_config(tel["zenoh"], cfg), references=references).start(
+                thread=False
+            )
             sinks.append(zen)
         fg = tel.get("foxglove") or {}
         if fg.get("enabled", False):
@@ -272,6 +266,7 @@ def build(cfg, mcap_override=None, can_log=None):
                 host=fg.get("host", "127.0.0.1"),
                 port=fg.get("port", 8765),
                 axes=[a.name for a in cfg.axes],
+                start=False,
             )
             log.info("foxglove live view on ws://%s:%d", fg.get("host", "127.0.0.1"), live.port)
             sinks.append(live)
@@ -289,11 +284,11 @@ def build(cfg, mcap_override=None, can_log=None):
         for b in buses:
             b.close()
         raise
-    adapter = LoopRecordAdapter(sinks, metas, cfg.node, external=external) if sinks else None
+    tee = open_telemetry(sinks, cfg.node, mode="gated")
     loop = Loop(
         ports,
         lcfg,
-        sinks=[adapter] if adapter else [],
+        sinks=[tee] if tee else [],
         notifier=Notifier(),
         gc=GCControl(rt.gc, rt.gc_min_slack_s),
         close_buses=True,
@@ -312,9 +307,7 @@ def build(cfg, mcap_override=None, can_log=None):
                 out[name] = d
             return out
 
-        zen.set_status_provider(
-            lambda: {**_status(cfg, loop, adapter, {}, sinks), "references": ref_status()}
-        )
+        zen.set_status_provider(lambda: {**_status(cfg, loop, tee, {}), "references": ref_status()})
         wait = lcfg.reset_wait_s + 2.0
 
         def reset(axis):

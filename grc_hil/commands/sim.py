@@ -116,8 +116,10 @@ def run(args):
         if not os.path.isdir(parent):
             raise InputError(f"--mcap {args.mcap}: directory {parent} does not exist")
         from grc_hil.telemetry.mcap import McapLogger
-        from grc_hil.telemetry.records import SimRecorder
+        from grc_hil.telemetry.records import open_telemetry
 
+        # the daemon's pipeline, drained in every simulated cycle: the same channels as
+        # `grc-hil run` (state, command, loop, events) on simulated time, nothing lost
         log = McapLogger(
             args.mcap,
             node="sim",
@@ -125,8 +127,9 @@ def run(args):
             profile_name=profile.name + ".yaml",
             metadata={"controller": args.controller, "seed": str(args.seed)},
             strict=True,  # no log, no point in running
+            start=False,
         )
-        logger = SimRecorder([log], profile)
+        logger = open_telemetry([log], "sim", mode="inline")
         sinks.append(logger)
     trace = None
     if args.can_log:

@@ -34,3 +34,22 @@ class Controller(ABC):
     def diagnostics(self) -> dict:
         """Internal signals for telemetry (e.g. z, chi_hat, u before clipping)."""
         return {}
+
+    def snapshot(self) -> tuple:
+        """The internals as immutable tuples, in the order of SNAPSHOT (z, chi_hat, u,
+        u_sat; empty where the law has none): what the loop's record of a cycle keeps.
+        Cheap, since it runs in the cycle; this default goes through `diagnostics()`."""
+        d = self.diagnostics()
+        return tuple(_tuple(d.get(k)) for k in SNAPSHOT)
+
+
+#: the order of Controller.snapshot()
+SNAPSHOT = ("z", "chi_hat", "u", "u_sat")
+
+
+def _tuple(v) -> tuple:
+    if v is None:
+        return ()
+    if isinstance(v, (int, float)):
+        return (float(v),)
+    return tuple(v)

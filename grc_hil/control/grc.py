@@ -108,6 +108,9 @@ class GRC(Controller):
             chi[v] = chi[v] * decay[v] + gain[v] * zv * zv
         return [us[v] for v in self._real]
 
+    def snapshot(self):
+        return (tuple(self.z), tuple(self.chi_hat), tuple(self.u), tuple(self.u_sat))
+
     def diagnostics(self):
         return {
             "z": list(self.z),

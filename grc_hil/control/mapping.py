@@ -68,5 +68,8 @@ class Neutral:
     def diagnostics(self):
         return self.controller.diagnostics()
 
+    def snapshot(self):
+        return self.controller.snapshot()
+
     def __getattr__(self, name):  # u_sat, chi_hat, ... of the wrapped controller
         return getattr(self.controller, name)

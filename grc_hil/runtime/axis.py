@@ -15,6 +15,9 @@ from grc_hil.runtime.safety import AxisSafety, Fault, SafetyConfig
 class ControllerLike(Protocol):
     def update(self, x: Sequence[float], ref: tuple[float, float, float]) -> Sequence[float]: ...
     def reset(self) -> None: ...
+    def snapshot(self) -> tuple:
+        """Immutable copy of the internals for the cycle's record (Controller.snapshot)."""
+        ...
 
 
 @dataclass
@@ -41,7 +44,8 @@ class AxisPorts:
     group: str | None = None
     autostart: bool = True
     safety: SafetyConfig = field(default_factory=SafetyConfig)
-    diagnostics: bool = True  # include controller.diagnostics() in cycle records
+    diagnostics: bool = True  # include controller.snapshot() in cycle records
+    spec: Any = None  # the ControlSpec, when known: names the numbers of the records
     source: str = ""  # where it came from, for error messages
 
     def __post_init__(self):
@@ -131,6 +135,7 @@ def axis_from_profile(
         autostart=autostart,
         safety=safety or SafetyConfig(),
         diagnostics=diagnostics,
+        spec=spec,
         source=profile.source,
     )
 

@@ -12,6 +12,9 @@ class Clock(Protocol):
     def now(self) -> float: ...
     def sleep(self, dt: float) -> None: ...
     def spin_until(self, t: float) -> None: ...
+    def wall_offset(self) -> float:
+        """Log time minus `now()`: Unix time of the monotonic clock, 0 for simulated time."""
+        ...
 
 
 class MonotonicClock:
@@ -29,6 +32,10 @@ class MonotonicClock:
         now = time.monotonic
         while now() < t:
             pass
+
+    @staticmethod
+    def wall_offset() -> float:
+        return time.time() - time.monotonic()
 
 
 class FakeClock:
@@ -56,3 +63,7 @@ class FakeClock:
 
     def advance(self, dt: float) -> None:
         self.t += dt
+
+    def wall_offset(self) -> float:
+        """Simulated time is its own log time (a sim's log spans the simulated duration)."""
+        return 0.0

@@ -1,47 +1,71 @@
-"""Bounded, non-blocking hand-off from the real-time loop to telemetry and log sinks.
+"""The one hand-off from the real-time loop to its sinks: a `Sink` protocol and a ring.
 
-The loop produces one record per cycle and axis (see `grc_hil.telemetry.zenoh` for the record
-shapes) and calls `sink.offer(record)` on every sink. `offer` never blocks, never allocates
-beyond what the caller already built, never serialises: it stores a reference in a
-preallocated slot of a single-producer single-consumer ring and returns True, or counts a
-drop and returns False when the ring is full. A consumer thread of the sink drains the ring
-and does the slow work (JSON, Zenoh, disk) off the real-time path.
+The loop offers every record (grc_hil.runtime.records: flat tuples) to every sink with
+`sink.offer(record)`. `offer` never blocks and never builds anything: a `RingSink` stores
+the reference in a preallocated slot of a single-producer single-consumer `Ring` and
+returns True, or counts a drop and returns False when the ring is full. Records are
+immutable tuples, so a sink may keep them as they are.
 
-Ownership: after `offer(record)` the record belongs to the sink; the loop must build a fresh
-dict (and fresh lists/arrays) for each cycle and never mutate one it has offered.
+The slow work (decoding, JSON, Zenoh, disk) runs off the loop's time, in one of three ways
+(`RingSink.mode`):
+
+* ``"gated"`` (the daemon): a consumer thread works only inside the windows the loop grants
+  after each cycle, `Sink.idle(until, now)`, until `until` on the monotonic clock (the loop
+  passes its next wake-up less a margin). It stops before the loop wakes, so it never holds
+  the GIL when a cycle wants it; I/O that releases the GIL (fsync, a blocked Zenoh put) may
+  run past the window.
+* ``"inline"`` (simulations): the loop's own thread drains the ring in `idle`, until `now()`
+  reaches `until`; under a FakeClock that is everything, every cycle. Deterministic, no
+  thread.
+* ``"thread"`` (standalone use, tests): a free-running consumer thread, polling every
+  `idle_s`.
 
 Memory ordering: the producer writes the slot and then publishes it by advancing `_head`;
 the consumer reads `_head`, then the slot, then advances `_tail`. Each index is written by
 one side only, and CPython's global interpreter lock makes every attribute or list-item store
-atomic and ordered, so no lock is needed (on a free-threaded build this module would need
-atomics).
+atomic and ordered, so no lock is needed (a free-threaded build would need atomics).
 """
 
 from __future__ import annotations
 
-import collections
+import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Iterable
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
+
+from grc_hil.runtime.records import as_dicts
+
+log = logging.getLogger(__name__)
+
+MODES = ("gated", "inline", "thread")
 
 
-@runtime_checkable
-class Sink(Protocol):
-    """What the loop sees of a telemetry or log sink."""
+class Sink:
+    """What the loop sees of a telemetry or log sink (the one sink protocol).
 
-    def offer(self, record: dict) -> bool:
+    `offer` must never block. `idle(until, now)` is the loop's idle window after a cycle
+    (`now` the loop's clock, `until` on it); the default does nothing. `close()` flushes what
+    was accepted and releases resources; it may block."""
+
+    #: name in the loop's and the status counters
+    sink_name = "sink"
+
+    def offer(self, record: tuple) -> bool:  # pragma: no cover - abstract
         """Hand over one record without blocking; False means it was dropped (and counted)."""
-        ...
+        raise NotImplementedError
+
+    def idle(self, until: float, now: Callable[[], float]) -> None:
+        """Work that may use the loop's idle time until `until` (default: none)."""
 
     @property
     def counters(self) -> dict[str, Any]:
         """Counters of the sink (at least `dropped`), safe to read from any thread."""
-        ...
+        return {}
 
     def close(self) -> None:
         """Drain what is queued, flush and release resources (not real-time)."""
-        ...
 
 
 class Ring:
@@ -101,32 +125,61 @@ class Ring:
         return self._head
 
 
-class RingSink:
-    """Base of the sinks: a `Ring` for the loop and a consumer thread for the slow work.
+class RingSink(Sink):
+    """A `Ring` for the loop and a consumer (see the module docstring's modes).
 
     Subclasses implement `_handle(batch)` (and optionally `_idle()` and `_finish()`); the
-    thread calls them; exceptions there are counted, never propagated to the loop.
+    consumer calls them; exceptions there are counted, never propagated to the loop.
     `offer` is the ring's bound `put`, so the loop pays one method call and no more.
     """
 
-    idle_s = 0.002  # consumer poll period when the ring is empty
-    batch = 256  # records per batch; the thread yields the GIL between batches
+    idle_s = 0.002  # thread mode: poll period when the ring is empty; gated: longest wait
+    batch = 256  # records per batch (thread and inline modes)
+    gated_batch = 4  # gated mode: records per step, so a step ends well inside the window
 
-    def __init__(self, ring_size: int = 65536, name: str = "sink"):
+    def __init__(self, ring_size: int = 65536, name: str = "sink", mode: str = "thread"):
+        if mode not in MODES:
+            raise ValueError(f"sink mode {mode!r} is not one of {', '.join(MODES)}")
         self._ring = Ring(ring_size)
-        self.offer: Callable[[dict], bool] = self._ring.put
+        self.offer: Callable[[tuple], bool] = self._ring.put  # type: ignore[method-assign]
+        self.mode = mode
         self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._until = -math.inf  # gated: end of the current window (time.monotonic)
         self._thread: threading.Thread | None = None
         self._name = name
         self.handler_errors = 0
         self.last_handler_error = ""
+        self.windows = 0  # gated/inline: idle windows granted by the loop
 
-    # -- consumer thread -------------------------------------------------------------
+    # -- loop side ----------------------------------------------------------------------
+    def idle(self, until: float, now: Callable[[], float]) -> None:
+        if self.mode == "gated":
+            self.windows += 1
+            self._until = until
+            self._wake.set()
+        elif self.mode == "inline":
+            self.windows += 1
+            ring = self._ring
+            while len(ring) and now() < until:
+                self._safe(self._handle, ring.get_batch(self.batch))
+            self._safe(self._idle)
+
+    # -- consumer ----------------------------------------------------------------------
     def _start_thread(self) -> None:
+        if self.mode == "inline":
+            return
         self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
+        if self.mode == "gated":
+            self._run_gated()
+        else:
+            self._run_free()
+        self._drain_all()
+
+    def _run_free(self) -> None:
         ring = self._ring
         while True:
             batch = ring.get_batch(self.batch)
@@ -135,9 +188,25 @@ class RingSink:
                 time.sleep(0)  # let the loop thread take the GIL between batches
                 continue
             self._safe(self._idle)
-            if self._stop.is_set() and len(ring) == 0:
-                break
+            if self._stop.is_set():
+                return
             self._stop.wait(self.idle_s)
+
+    def _run_gated(self) -> None:
+        ring, clock, step = self._ring, time.monotonic, self.gated_batch
+        while not self._stop.is_set():
+            self._wake.wait(self.idle_s)
+            self._wake.clear()
+            while clock() < self._until and len(ring):
+                self._safe(self._handle, ring.get_batch(step))
+            if clock() < self._until:
+                self._safe(self._idle)
+
+    def _drain_all(self) -> None:
+        ring = self._ring
+        while len(ring):
+            self._safe(self._handle, ring.get_batch(self.batch))
+        self._safe(self._idle)
         self._safe(self._finish)
 
     def _safe(self, fn, *args) -> None:
@@ -147,7 +216,7 @@ class RingSink:
             self.handler_errors += 1
             self.last_handler_error = f"{type(exc).__name__}: {exc}"
 
-    def _handle(self, batch: list[dict]) -> None:  # pragma: no cover - abstract
+    def _handle(self, batch: list[tuple]) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def _idle(self) -> None:
@@ -157,8 +226,12 @@ class RingSink:
         pass
 
     def _join(self, timeout: float | None = 30.0) -> None:
+        """Stop the consumer after it drained the ring (inline: drain here)."""
         self._stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
+        self._wake.set()
+        if self._thread is None:
+            self._drain_all()
+        elif self._thread is not threading.current_thread():
             self._thread.join(timeout)
 
     @property
@@ -170,11 +243,12 @@ class RingSink:
         return self._ring.drops
 
 
-class Fanout:
+class Fanout(Sink):
     """Several sinks behind one `offer`: the record goes to every sink.
 
-    Returns True only if every sink accepted it; each sink counts its own drops.
-    """
+    Returns True only if every sink accepted it; each sink counts its own drops."""
+
+    sink_name = "fanout"
 
     def __init__(self, sinks: Iterable[Sink] = ()):
         self.sinks = list(sinks)
@@ -184,118 +258,60 @@ class Fanout:
         self.sinks.append(sink)
         self._offers = [s.offer for s in self.sinks]
 
-    def offer(self, record: dict) -> bool:
+    def offer(self, record: tuple) -> bool:
         ok = True
         for offer in self._offers:
             if not offer(record):
                 ok = False
         return ok
 
+    def idle(self, until: float, now: Callable[[], float]) -> None:
+        for s in self.sinks:
+            s.idle(until, now)
+
     @property
     def counters(self) -> dict[str, Any]:
-        return {type(s).__name__: s.counters for s in self.sinks}
+        return {s.sink_name: s.counters for s in self.sinks}
 
     @property
     def drops(self) -> dict[str, int]:
-        """Ring drops per sink, the shape the loop puts into its `loop` records."""
-        return {
-            getattr(s, "sink_name", type(s).__name__): int(s.counters.get("dropped", 0)) for s in self.sinks
-        }
+        """Ring drops per sink."""
+        return {s.sink_name: int(s.counters.get("dropped", 0)) for s in self.sinks}
 
     def close(self) -> None:
         for s in self.sinks:
-            s.close()
+            try:
+                s.close()
+            except Exception as exc:
+                log.warning("sink %s did not close cleanly: %s", s.sink_name, exc)
 
 
-# --- the loop's sinks ---------------------------------------------------------------------
-class LoopSink(Protocol):
-    """Where publish records go (telemetry, MCAP). `offer` must never block: accept the record
-    into a bounded buffer and return True, or refuse it and return False (the loop counts it).
-    Records are plain dicts (schemas `grc.loop.cycle/1`, `grc.loop.event/1`,
-    `grc.loop.timing/1`, see `Loop`); a sink must not modify them.
-    `close()` flushes what was accepted and releases resources; it may block."""
+class ListSink(Sink):
+    """Keeps every record in memory (tests, short simulations); `of(kind)` decodes them."""
 
-    def offer(self, record: dict) -> bool: ...
-    def close(self) -> None: ...
-
-
-class ListSink:
-    """Keeps every record in memory (tests, short simulations)."""
+    sink_name = "list"
 
     def __init__(self, capacity: int | None = None):
-        self.records: list[dict] = []
+        self.records: list[tuple] = []
         self.capacity = capacity
         self.dropped = 0
         self.closed = False
 
-    def offer(self, record: dict) -> bool:
+    def offer(self, record: tuple) -> bool:
         if self.capacity is not None and len(self.records) >= self.capacity:
             self.dropped += 1
             return False
         self.records.append(record)
         return True
 
+    @property
+    def counters(self) -> dict[str, Any]:
+        return {"dropped": self.dropped, "kept": len(self.records)}
+
     def close(self) -> None:
         self.closed = True
 
     def of(self, kind: str) -> list[dict]:
-        return [r for r in self.records if r["kind"] == kind]
-
-
-class ThreadedSink:
-    """Bounded hand-off to a consumer thread: `offer` appends to a deque (atomic under the
-    GIL, no lock, no wake-up syscall) or refuses when `capacity` records are waiting; the
-    consumer thread polls every `poll_s` and calls `consume(record)` for each, in order.
-    `close()` drains everything that was accepted, then calls `on_close()`.
-    The base for the Zenoh and MCAP sinks."""
-
-    def __init__(
-        self,
-        consume: Callable[[dict], None],
-        capacity: int = 4096,
-        poll_s: float = 0.005,
-        on_close: Callable[[], None] | None = None,
-        name: str = "sink",
-    ):
-        self._consume = consume
-        self._on_close = on_close
-        self.capacity = capacity
-        self.poll_s = poll_s
-        self._q: collections.deque = collections.deque()
-        self.dropped = 0
-        self.consumed = 0
-        self.consume_errors = 0
-        self.last_error: str | None = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self._thread.start()
-
-    def offer(self, record: dict) -> bool:
-        if len(self._q) >= self.capacity:
-            self.dropped += 1
-            return False
-        self._q.append(record)
-        return True
-
-    def _drain(self) -> None:
-        q = self._q
-        while q:
-            r = q.popleft()
-            try:
-                self._consume(r)
-                self.consumed += 1
-            except Exception as exc:  # a broken consumer must not kill the hand-off
-                self.consume_errors += 1
-                self.last_error = f"{type(exc).__name__}: {exc}"
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.poll_s):
-            self._drain()
-        self._drain()
-
-    def close(self) -> None:
-        if not self._stop.is_set():
-            self._stop.set()
-            self._thread.join()
-            if self._on_close is not None:
-                self._on_close()
+        """The records as dicts (`grc_hil.runtime.records.as_dicts`) of one kind: cycle,
+        event or timing."""
+        return [r for r in as_dicts(self.records) if r["kind"] == kind]

@@ -13,8 +13,11 @@ One cycle, for all axes in one pass:
 * **write** — every command confined to the profile's [u_min, u_max] (independent of the
   controller's own saturation), a non-finite value replaced by the safe command, and the safe
   command whenever the axis is not RUNNING; then `Bus.write`;
-* **publish** — one record offered to every `Sink` (never blocks; refused records are
-  counted as drops).
+* **publish** — one flat tuple per axis offered to every `Sink`
+  (grc_hil.runtime.records; never blocks, builds no dict and no JSON; refused records are
+  counted as drops). After the cycle, outside its timed stages, one `LOOP` record with the
+  cycle's timing and the overrun/missed/late counters; then each sink gets the rest of the
+  idle window (`Sink.idle`) to turn records into messages.
 
 Overrun: a cycle that ends after the next deadline. Policy ``skip`` moves on to the first
 deadline still in the future and counts the skipped ones as missed; ``catch_up`` runs the
@@ -40,7 +43,8 @@ from typing import Protocol
 from grc_hil.errors import ConfigError
 from grc_hil.runtime.axis import AxisPorts, AxisRuntime, limit
 from grc_hil.runtime.clock import Clock, MonotonicClock
-from grc_hil.runtime.handoff import LoopSink as Sink
+from grc_hil.runtime.handoff import Sink
+from grc_hil.runtime.records import AXIS, EVENT, LOOP, START, TIMING, AxisInfo
 from grc_hil.runtime.rt import GCControl
 from grc_hil.runtime.safety import AxisState, Fault, Supervisor
 from grc_hil.runtime.sdnotify import Notifier
@@ -49,9 +53,8 @@ from grc_hil.runtime.timing import STAGES, LoopTiming
 log = logging.getLogger(__name__)
 
 RUNNING = AxisState.RUNNING
-CYCLE_SCHEMA = "grc.loop.cycle/1"
-EVENT_SCHEMA = "grc.loop.event/1"
-TIMING_SCHEMA = "grc.loop.timing/1"
+#: sinks stop this long before the loop's next wake-up (Sink.idle)
+SINK_MARGIN_S = 100e-6
 
 
 # ---------------------------------------------------------------------------------------
@@ -139,18 +142,8 @@ class _RateLimitedLog:
 class Loop:
     """The cyclic executive for one or more axes.
 
-    Records offered to sinks (plain dicts, JSON-ready):
-
-    * cycle, every cycle: ``{"schema": "grc.loop.cycle/1", "kind": "cycle", "node", "k",
-      "t" (nominal s since start = k·period), "stamp" (monotonic wake time), "wake_latency",
-      "timing": {"read", "update", "write"} (s, this cycle), "axes": {name: {"state",
-      "t_ctrl", "sensors": {signal: value}, "x", "ref", "u_raw", "u": {command: value},
-      "clipped", "fault": {code, text, t} | None, "diagnostics"}}}``
-    * event, on every transition, fault, reset and rate-limited overrun: ``{"schema":
-      "grc.loop.event/1", "kind": "event", "node", "stamp", "level", "axis", "code", "text"}``
-    * timing, every `status_interval_s`: ``{"schema": "grc.loop.timing/1", "kind": "timing",
-      "node", "stamp", "rate_hz", "status", "summary": LoopTiming.summary(), "states",
-      "sink_drops"}``
+    Records offered to sinks: the tuples of grc_hil.runtime.records (START once, AXIS per
+    axis per cycle, LOOP per cycle, EVENT, TIMING every `status_interval_s` and at stop).
     """
 
     def __init__(
@@ -193,7 +186,8 @@ class Loop:
         )
         self.timing = LoopTiming(cfg.stats_window)
         self.sink_drops = 0
-        self._sink_drops_by = [0] * len(self.sinks)
+        # wake, wake latency and stage times of the last cycle (for its LOOP record)
+        self._last = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._overrun_log = _RateLimitedLog(self.log, cfg.overrun_log_interval_s)
         self._stop = False
         self._stop_reason = ""
@@ -250,18 +244,7 @@ class Loop:
     def _event(self, level: str, axis: str | None, code: str, text: str) -> None:
         lvl = {"info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}[level]
         self.log.log(lvl, "%s%s", f"axis {axis}: " if axis else "", text)
-        self._offer(
-            {
-                "schema": EVENT_SCHEMA,
-                "kind": "event",
-                "node": self.config.node,
-                "stamp": self._now_event,
-                "level": level,
-                "axis": axis,
-                "code": code,
-                "text": text,
-            }
-        )
+        self._offer((EVENT, self._now_event, level, axis, code, text))
 
     def _on_running(self, i: int) -> None:
         a = self._axes[i]
@@ -273,15 +256,14 @@ class Loop:
         fault reset), if it can."""
         return bool(self._axes[i].p.bus.fault_reset())
 
-    def _offer(self, rec: dict) -> None:
-        for j, s in enumerate(self.sinks):
+    def _offer(self, rec: tuple) -> None:
+        for s in self.sinks:
             try:
                 ok = s.offer(rec)
             except Exception:
                 ok = False
             if not ok:
                 self.sink_drops += 1
-                self._sink_drops_by[j] += 1
 
     # -- one cycle ------------------------------------------------------------------------------
     def _cycle(self, k: int, t_nom: float, wake: float) -> None:
@@ -371,52 +353,64 @@ class Loop:
         t3 = clock.now()
         # publish
         if self.sinks:
-            self._offer(self._cycle_record(k, t_nom, wake, t1 - wake, t2 - t1, t3 - t2))
+            self._publish(k, wake)
         tm = self.timing
         if self._timed:
             t4 = clock.now()
-            tm.read.add(t1 - wake)
-            tm.update.add(t2 - t1)
-            tm.write.add(t3 - t2)
-            tm.publish.add(t4 - t3)
-            tm.total.add(t4 - wake)
+            d_read, d_update, d_write, d_pub, d_total = t1 - wake, t2 - t1, t3 - t2, t4 - t3, t4 - wake
+            tm.read.add(d_read)
+            tm.update.add(d_update)
+            tm.write.add(d_write)
+            tm.publish.add(d_pub)
+            tm.total.add(d_total)
+            self._last = (wake, wake - t_nom - self._start, d_read, d_update, d_write, d_pub, d_total)
+        else:  # simulated time: no durations to report (see _timed)
+            self._last = (wake, wake - t_nom - self._start, 0.0, 0.0, 0.0, 0.0, 0.0)
         tm.cycles += 1
 
-    def _cycle_record(self, k, t_nom, wake, d_read, d_update, d_write) -> dict:
-        period = self.config.period
-        axes = {}
-        for a in self._axes:
+    def _publish(self, k: int, wake: float) -> None:
+        """The publish stage: one flat tuple per axis (records.AXIS), snapshots only."""
+        offer = self._offer
+        for i, a in enumerate(self._axes):
             s = a.safety
-            running = s.state is RUNNING
-            diag = {}
-            if running and a.p.diagnostics:
+            st = s.state
+            diag = ()
+            if st is RUNNING and a.p.diagnostics:
                 try:
-                    diag = a.p.controller.diagnostics()
+                    diag = a.p.controller.snapshot()
                 except Exception:
-                    diag = {}
-            axes[a.p.name] = {
-                "state": s.state.value,
-                "t_ctrl": (k - a.k_run) * period if running else None,
-                "sensors": {n: smp.value for n, smp in a.samples.items()},
-                "x": list(a.x) if a.x is not None else None,
-                "ref": list(a.ref) if a.ref is not None else None,
-                "u_raw": list(a.u_raw) if a.u_raw is not None else None,
-                "u": dict(zip(a.names, a.u)),
-                "clipped": a.clipped,
-                "fault": s.fault.as_dict() if s.fault else None,
-                "diagnostics": diag,
-            }
-        return {
-            "schema": CYCLE_SCHEMA,
-            "kind": "cycle",
-            "node": self.config.node,
-            "k": k,
-            "t": t_nom,
-            "stamp": wake,
-            "wake_latency": wake - (self._start + k * period),
-            "timing": {"read": d_read, "update": d_update, "write": d_write},
-            "axes": axes,
-        }
+                    diag = ()
+            x, ref, ur = a.x, a.ref, a.u_raw
+            offer(
+                (
+                    AXIS,
+                    k,
+                    wake,
+                    i,
+                    a.k_run,
+                    st,
+                    s.fault,
+                    a.clipped,
+                    None if x is None else tuple(x),
+                    None if ref is None else tuple(ref),
+                    None if ur is None else tuple(ur),
+                    tuple(a.u),
+                    diag,
+                )
+            )
+
+    def _publish_start(self, start: float) -> None:
+        """The START record: node, rate, log-time offset and what names each axis' numbers."""
+        infos = tuple(AxisInfo.of(a.p.name, a.p.commands, a.p.u_min, a.p.u_max, a.p.spec) for a in self._axes)
+        self._offer((START, self.config.node, self.config.rate_hz, self.clock.wall_offset(), start, infos))
+
+    def _publish_loop(self, k: int) -> None:
+        """The LOOP record of cycle k, after the overrun check (so it counts this cycle)."""
+        tm = self.timing
+        stamp, wl, rd, up, wr, pb, tot = self._last
+        self._offer(
+            (LOOP, k, stamp, wl, rd, up, wr, pb, tot, tm.overruns, tm.missed, tm.late, self.sink_drops)
+        )
 
     # -- reporting ------------------------------------------------------------------------------
     def status_line(self, wake_p99: float | None = None, cycle_p99: float | None = None) -> str:
@@ -469,7 +463,10 @@ class Loop:
         }
 
     def _after_cycle(self, now: float, next_deadline: float) -> None:
-        """Bookkeeping outside the timed cycle: service manager, status, GC, idle hooks."""
+        """Bookkeeping outside the timed cycle: loop record, service manager, status, GC,
+        idle hooks, then the sinks' share of the idle window."""
+        if self.sinks:
+            self._publish_loop(self._k)
         if not self._ready_sent and self.supervisor.all_healthy():
             self._ready_sent = True
             self.ready_at_cycle = self.timing.cycles
@@ -500,19 +497,7 @@ class Loop:
                 self.notifier.status(line)
                 if self.sinks:
                     parts.update(self.timing.counters())
-                    self._offer(
-                        {
-                            "schema": TIMING_SCHEMA,
-                            "kind": "timing",
-                            "node": self.config.node,
-                            "stamp": now,
-                            "rate_hz": self.config.rate_hz,
-                            "status": line,
-                            "summary": parts,
-                            "states": {a.p.name: a.safety.state.value for a in self._axes},
-                            "sink_drops": self.sink_drops,
-                        }
-                    )
+                    self._offer((TIMING, now, line, parts, self._states(), self.sink_drops))
         for h in self.idle_hooks:
             h(next_deadline)
         if self.gc.mode == "idle":
@@ -520,6 +505,14 @@ class Loop:
             if self.gc.idle(slack):
                 self.timing.gc_collections += 1
             self.timing.gc_deferred = self.gc.deferred
+        if self.sinks:
+            until = next_deadline - self.config.spin_s - SINK_MARGIN_S
+            now_fn = self.clock.now
+            for s in self.sinks:
+                s.idle(until, now_fn)
+
+    def _states(self) -> tuple:
+        return tuple((a.p.name, a.safety.state.value) for a in self._axes)
 
     # -- run ----------------------------------------------------------------------------------------
     def run(self, *, max_cycles: int | None = None, duration_s: float | None = None) -> int:
@@ -535,6 +528,8 @@ class Loop:
         self._start = start
         lockstep = self.lockstep
         timed = self._timed
+        if self.sinks:
+            self._publish_start(start)
         k = 0
         try:
             if lockstep is not None:
@@ -577,18 +572,7 @@ class Loop:
                         f"{skip} skipped ({cfg.overrun}); {tm.overruns} overruns so far"
                     )
                     if self._overrun_log(end, logging.WARNING, msg) and self.sinks:
-                        self._offer(
-                            {
-                                "schema": EVENT_SCHEMA,
-                                "kind": "event",
-                                "node": cfg.node,
-                                "stamp": end,
-                                "level": "warning",
-                                "axis": None,
-                                "code": "overrun",
-                                "text": msg,
-                            }
-                        )
+                        self._offer((EVENT, end, "warning", None, "overrun", msg))
                     nxt = start + k * period
                 self._after_cycle(end, nxt)
         finally:
@@ -609,19 +593,7 @@ class Loop:
                 a.write_errors += 1
                 self.log.error("axis %s: safe command not written on stop: %s", a.p.name, exc)
         self.gc.stop()
-        self._offer(
-            {
-                "schema": TIMING_SCHEMA,
-                "kind": "timing",
-                "node": self.config.node,
-                "stamp": now,
-                "rate_hz": self.config.rate_hz,
-                "status": self.status_line(),
-                "summary": self.timing.summary(),
-                "states": {a.p.name: a.safety.state.value for a in self._axes},
-                "sink_drops": self.sink_drops,
-            }
-        )
+        self._offer((TIMING, now, self.status_line(), self.timing.summary(), self._states(), self.sink_drops))
         for s in self.sinks:
             try:
                 s.close()

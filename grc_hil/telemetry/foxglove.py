@@ -14,19 +14,9 @@ from collections.abc import Iterable
 from typing import Any
 
 from grc_hil.errors import InputError
-from grc_hil.runtime.handoff import RingSink
-from grc_hil.telemetry.mcap import LOG_SCHEMA_NAME, topic_of
-from grc_hil.telemetry.zenoh import (
-    COMMAND,
-    FOXGLOVE_LOG_SCHEMA,
-    LOOP,
-    SCHEMAS,
-    STATE,
-    WallClock,
-    dumps,
-    to_foxglove_log,
-    to_payload,
-)
+from grc_hil.telemetry.encoding import dumps, to_foxglove_log, topic_of
+from grc_hil.telemetry.records import Message, MessageSink
+from grc_hil.telemetry.schemas import channel_schema
 
 log = logging.getLogger(__name__)
 
@@ -42,17 +32,15 @@ def _import_foxglove():
     return foxglove
 
 
-def _schema_for(topic: str) -> tuple[str, dict]:
+def _kind_of(topic: str) -> str:
     if topic == "/grc/events":
-        return LOG_SCHEMA_NAME, FOXGLOVE_LOG_SCHEMA
+        return "event"
     if topic == "/grc/loop":
-        return LOOP, SCHEMAS[LOOP]
-    if topic.endswith("/state"):
-        return STATE, SCHEMAS[STATE]
-    return COMMAND, SCHEMAS[COMMAND]
+        return "loop"
+    return "state" if topic.endswith("/state") else "command"
 
 
-class FoxgloveLive(RingSink):
+class FoxgloveLive(MessageSink):
     """A sink that forwards records to a Foxglove WebSocket server from its own thread.
 
     `axes` pre-declares the per-axis channels so clients see them before the first message;
@@ -68,13 +56,14 @@ class FoxgloveLive(RingSink):
         port: int = 8765,
         axes: Iterable[str] = (),
         ring_size: int = 1 << 15,
+        mode: str = "thread",
+        start: bool = True,
     ):
         fg = _import_foxglove()
-        super().__init__(ring_size, name=f"foxglove-{node}")
+        super().__init__(node, ring_size, name=f"foxglove-{node}", mode=mode)
         self._fg = fg
         self.node = node
         self._ctx = fg.Context()
-        self._wall = WallClock()
         self._channels: dict[str, Any] = {}
         self.forwarded = 0
         try:
@@ -85,16 +74,19 @@ class FoxgloveLive(RingSink):
             f"/grc/{a}/{k}" for a in axes for k in ("state", "command")
         ]:
             self._channel(topic)
-        self._start_thread()
+        if start:
+            self._start_thread()
 
     @property
     def port(self) -> int:
         return int(self.server.port)
 
-    def _channel(self, topic: str):
+    def _channel(self, topic: str, msg: Message | None = None):
         ch = self._channels.get(topic)
         if ch is None:
-            name, schema = _schema_for(topic)
+            p = msg.payload if msg is not None else {}
+            names = (tuple(p.get("state_names") or ()), tuple(p.get("u_names") or ()))
+            name, schema = channel_schema(_kind_of(topic), *names)
             ch = self._fg.Channel(
                 topic,
                 schema=self._fg.Schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode()),
@@ -104,18 +96,14 @@ class FoxgloveLive(RingSink):
             self._channels[topic] = ch
         return ch
 
-    def _handle(self, batch: list[dict]) -> None:
-        for rec in batch:
-            topic = topic_of(rec)
+    def write(self, messages: list[Message]) -> None:
+        for m in messages:
+            topic = topic_of(m.kind, m.axis)
             if topic is None:
                 continue
-            wall = self._wall(rec)
-            data = (
-                to_foxglove_log(rec, self.node, wall)
-                if rec.get("kind") == "event"
-                else to_payload(rec, self.node)
-            )
-            self._channel(topic).log(dumps(data), log_time=int(wall * 1e9))
+            wall = m.wall
+            data = dumps(to_foxglove_log(m.payload, self.node, wall)) if m.kind == "event" else m.data
+            self._channel(topic, m).log(data, log_time=max(0, int(wall * 1e9)))
             self.forwarded += 1
 
     @property

@@ -1,4 +1,4 @@
-"""MCAP log of the loop records, written by a thread fed through the non-blocking hand-off.
+"""MCAP log of the loop's records, written off the loop's time (see grc_hil.runtime.handoff).
 
     with McapLogger("run.mcap", node="rig1", profile_text=yaml_text, config_text=cfg) as log:
         log.offer(record)          # loop side: never blocks, False = dropped (counted)
@@ -6,9 +6,10 @@
 
 Layout (Foxglove opens it as is): one channel per Zenoh key, topics `/grc/<axis>/state`,
 `/grc/<axis>/command`, `/grc/loop` and `/grc/events`; `jsonschema` schemas (the same JSON
-Schemas as the Zenoh payloads, `grc_hil.telemetry.zenoh.SCHEMAS`) and `json` messages, events as
-`foxglove.Log` (`name` = node[/axis], `file` = event code, `line` = 0). Log time is the
-record's `wall` (or `t` plus the last wall offset). The profile and the daemon config are
+Schemas as the Zenoh payloads, grc_hil.telemetry.schemas; a state channel's schema lists its
+axis' state names) and `json` messages, events as `foxglove.Log` (`name` = node[/axis],
+`file` = event code, `line` = 0). Log time is the loop's own time base (the messages'
+`wall`): Unix time in the daemon, simulated time in a simulation. The profile and the daemon config are
 attachments (`profile.yaml`, `config.yaml`), and a `grc_hil` metadata record names the node,
 version, segment and settings. Chunks are LZ4-compressed, `chunk_size` bytes uncompressed
 (default 256 KiB), and closed at least every `flush_interval_s` (default 1 s) so a quiet run
@@ -46,41 +47,21 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Metadata, Schema
+from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from grc_hil import __version__
 from grc_hil.errors import InputError
-from grc_hil.runtime.handoff import RingSink
-from grc_hil.telemetry.zenoh import (
-    COMMAND,
-    FOXGLOVE_LOG_SCHEMA,
-    LOOP,
-    SCHEMAS,
-    STATE,
-    WallClock,
-    dumps,
-    to_foxglove_log,
-    to_payload,
-)
+from grc_hil.telemetry.encoding import dumps, to_foxglove_log, topic_of
+from grc_hil.telemetry.records import Message, MessageSink
+from grc_hil.telemetry.schemas import LOG_SCHEMA_NAME, channel_schema
 
 log = logging.getLogger(__name__)
 
 FSYNC_POLICIES = ("chunk", "interval", "none")
-LOG_SCHEMA_NAME = "foxglove.Log"
-
-
-def topic_of(record: Mapping[str, Any]) -> str | None:
-    """MCAP topic of a record: /grc/<axis>/state, /grc/<axis>/command, /grc/loop, /grc/events."""
-    kind = record.get("kind")
-    if kind in ("state", "command"):
-        return f"/grc/{record['axis']}/{kind}"
-    if kind == "loop":
-        return "/grc/loop"
-    if kind == "event":
-        return "/grc/events"
-    return None
+__all__ = ["LOG_SCHEMA_NAME", "McapLogger", "recover", "segment_path", "topic_of"]
 
 
 def segment_path(base: str | os.PathLike, index: int) -> Path:
@@ -127,10 +108,6 @@ class _CountingStream:
         self.raw.close()
 
 
-def _schema_json(name: str) -> bytes:
-    return json.dumps(FOXGLOVE_LOG_SCHEMA if name == LOG_SCHEMA_NAME else SCHEMAS[name]).encode()
-
-
 class _Segment:
     """One open MCAP file."""
 
@@ -149,7 +126,7 @@ class _Segment:
         self.last_fsync = time.monotonic()
 
 
-class McapLogger(RingSink):
+class McapLogger(MessageSink):
     """The MCAP sink. See the module docstring for layout, rotation, fsync and degradation."""
 
     sink_name = "mcap"
@@ -177,8 +154,9 @@ class McapLogger(RingSink):
         on_event: Callable[[dict], None] | None = None,
         opener: Callable[[Path], BinaryIO] | None = None,
         start: bool = True,
+        mode: str = "thread",
     ):
-        super().__init__(ring_size, name=f"mcap-{node}")
+        super().__init__(node, ring_size, name=f"mcap-{node}", mode=mode)
         if fsync not in FSYNC_POLICIES:
             raise InputError(f"fsync policy {fsync!r} must be one of {', '.join(FSYNC_POLICIES)}")
         if compression not in ("lz4", "zstd", "none"):
@@ -210,9 +188,9 @@ class McapLogger(RingSink):
         self.retry_s = retry_s
         self.on_event = on_event
         self._opener = opener or (lambda p: open(p, "wb"))
-        self._wall = WallClock()
         self._seg: _Segment | None = None
-        self._topics: list[str] = []
+        self._last_wall: float | None = None  # log time of the last message written
+        self._topics: dict[str, Message] = {}  # topic → first message (names its schema)
         self._seg_index = 0
         self._next_retry: float | None = None
         self._closed = False
@@ -248,16 +226,10 @@ class McapLogger(RingSink):
 
     # -- segments --------------------------------------------------------------------------
     def _event(self, level: str, code: str, message: str) -> None:
-        ev = {
-            "kind": "event",
-            "t": time.monotonic(),
-            "wall": time.time(),
-            "level": level,
-            "axis": None,
-            "message": message,
-            "code": code,
-        }
+        ev = {"level": level, "axis": None, "message": message, "code": code, "wall": time.time()}
         self.events.append(ev)
+        # into the log (and, in a Tee, every output) after the current batch, on the log's time
+        self.own_event(self._last_wall if self._last_wall is not None else ev["wall"], level, code, message)
         if self.on_event is not None:
             try:
                 self.on_event(ev)
@@ -298,8 +270,8 @@ class McapLogger(RingSink):
                     **self.user_metadata,
                 },
             )
-            for topic in self._topics:  # every segment declares all channels seen so far
-                self._channel(seg, topic)
+            for topic, first in self._topics.items():  # every segment declares all channels seen so far
+                self._channel(seg, topic, first)
             seg.stream.fsync()
             _fsync_dir(path.parent)
         except OSError as exc:
@@ -312,28 +284,27 @@ class McapLogger(RingSink):
         self._next_retry = None
         return True
 
-    def _channel(self, seg: _Segment, topic: str) -> int:
+    def _channel(self, seg: _Segment, topic: str, msg: Message) -> int:
         cid = seg.channels.get(topic)
         if cid is not None:
             return cid
-        if topic == "/grc/events":
-            sname = LOG_SCHEMA_NAME
-        elif topic == "/grc/loop":
-            sname = LOOP
-        elif topic.endswith("/state"):
-            sname = STATE
-        else:
-            sname = COMMAND
-        sid = seg.schemas.get(sname)
+        p = msg.payload
+        names = (
+            (tuple(p.get("state_names") or ()), tuple(p.get("u_names") or ()))
+            if msg.kind == "state"
+            else ((), ())
+        )
+        sname, schema = channel_schema(msg.kind, *names)
+        skey = f"{sname}|{'|'.join(names[0])}|{'|'.join(names[1])}"
+        sid = seg.schemas.get(skey)
         if sid is None:
-            sid = seg.writer.register_schema(sname, "jsonschema", _schema_json(sname))
-            seg.schemas[sname] = sid
+            sid = seg.writer.register_schema(sname, "jsonschema", json.dumps(schema).encode())
+            seg.schemas[skey] = sid
         parts = topic.split("/")  # ['', 'grc', axis, kind] or ['', 'grc', 'loop']
         key = f"grc/{self.node}/{parts[2]}/{parts[3]}" if len(parts) == 4 else f"grc/{self.node}/{parts[2]}"
         cid = seg.writer.register_channel(topic, "json", sid, {"zenoh_key": key, "node": self.node})
         seg.channels[topic] = cid
-        if topic not in self._topics:
-            self._topics.append(topic)
+        self._topics.setdefault(topic, msg)
         return cid
 
     def _finish_segment(self) -> None:
@@ -387,8 +358,8 @@ class McapLogger(RingSink):
         )
 
     # -- writer thread ---------------------------------------------------------------------
-    def _handle(self, batch: list[dict]) -> None:
-        for rec in batch:
+    def write(self, messages: list[Message]) -> None:
+        for msg in messages:
             seg = self._seg
             if seg is not None and seg.messages and self._rotate_due(seg):
                 self._finish_segment()  # rotate lazily, so no segment is ever empty
@@ -396,26 +367,28 @@ class McapLogger(RingSink):
                     self._open_segment()
                 seg = self._seg
             if seg is None:
-                self.lost += 1
+                if not msg.own:  # the sink's own news of trouble is in `events`, not lost data
+                    self.lost += 1
                 continue
-            topic = topic_of(rec)
+            topic = topic_of(msg.kind, msg.axis)
             if topic is None:
                 self.ignored += 1
                 continue
             try:
-                wall = self._wall(rec)
-                if rec.get("kind") == "event":
-                    data = dumps(to_foxglove_log(rec, self.node, wall))
+                wall = msg.wall
+                self._last_wall = wall
+                if msg.kind == "event":
+                    data = dumps(to_foxglove_log(msg.payload, self.node, wall))
                 else:
-                    data = dumps(to_payload(rec, self.node))
+                    data = msg.data
             except Exception as exc:
                 self.encode_errors += 1
                 self.last_handler_error = f"{type(exc).__name__}: {exc}"
                 continue
-            ns = int(wall * 1e9)
+            ns = max(0, int(wall * 1e9))
             before = seg.stream.count
             try:
-                cid = self._channel(seg, topic)
+                cid = self._channel(seg, topic, msg)
                 seq = seg.seq[cid]
                 seg.seq[cid] = seq + 1
                 seg.writer.add_message(cid, ns, data, ns, seq)
@@ -508,11 +481,7 @@ class McapLogger(RingSink):
             if self._closed:
                 return
             self._closed = True
-            if self._thread is None:
-                self._stop.set()
-                self._run()
-            else:
-                self._join(timeout=None)
+            self._join(timeout=None)
 
 
 def _fsync_dir(path: Path) -> None:
@@ -586,7 +555,7 @@ def recover(src: str | os.PathLike, dst: str | os.PathLike, chunk_size: int = 25
                             dict(rec.metadata),
                         )
                         result["channels"] += 1
-                elif isinstance(rec, Message):
+                elif isinstance(rec, McapMessage):
                     cid = channel_map.get(rec.channel_id)
                     if cid is None:
                         continue  # a message whose channel record was lost cannot be decoded

@@ -1,31 +1,9 @@
-"""Telemetry over Zenoh: per-cycle records in, JSON publications out; remote reference input.
+"""Telemetry over Zenoh: the loop's records in, JSON publications out; the status queryable.
 
-Records (what the loop offers to every sink, one dict per cycle and axis; see
-`grc_hil.runtime.handoff` for the non-blocking hand-off and the ownership rule):
+Publications (`grc/<node>/...`, UTF-8 JSON, encoding application/json; payloads and their
+schemas: grc_hil.telemetry.schemas):
 
-    {"kind": "state", "node": str, "axis": str, "t": float, "wall": float, "cycle": int,
-     "mode": "RUNNING" | "STARTING" | "SAFE" | "FAULT" | ...,
-     "x": [..], "x_d": [..], "e": [..], "z": [..], "chi_hat": [..],
-     "u": [..virtual and real inputs before the clip..], "u_sat": [..after the clip..],
-     "saturated": [bool per entry of u], "state_names": [..], "units": [..],
-     "u_names": [..] (optional, names of the entries of u)}
-    {"kind": "command", "axis": str, "t": float, "cycle": int, "wall": float (optional),
-     "commands": {"u_q": 1.2, ...}, "limits": {"u_q": [-48, 48], ...},
-     "saturated": {"u_q": false, ...}}
-    {"kind": "loop", "t": float, "cycle": int, "wall": float (optional),
-     "read_us", "update_us", "write_us", "publish_us", "total_us", "wake_us": float,
-     "overruns": int, "missed": int, "drops": {"zenoh": int, "mcap": int, ...}}
-    {"kind": "event", "t": float, "wall": float (optional), "level": "debug|info|warning|error|fatal",
-     "axis": str | None, "message": str, "code": str}
-
-`t` is seconds on the loop's monotonic clock since start, `wall` Unix seconds. Arrays may be
-lists or numpy arrays; the consumer thread converts them. Non-finite numbers become JSON
-`null` (JSON has no NaN).
-
-Publications (`grc/<node>/...`, UTF-8 JSON, encoding application/json), each payload is the
-record without `kind`, plus `"schema"` and `"node"`:
-
-    grc/<node>/<axis>/state    schema "grc_hil.state/1"
+    grc/<node>/<axis>/state    schema "grc_hil.state/2"
     grc/<node>/<axis>/command  schema "grc_hil.command/1"
     grc/<node>/loop            schema "grc_hil.runtime.loop/1", plus "telemetry": {"published",
                                "dropped", "queued", "errors"} of this publisher
@@ -41,307 +19,27 @@ record without `kind`, plus `"schema"` and `"node"`:
     grc/<node>/<axis>/reference  input, only for axes whose profile enables it: a JSON number
                                (`0.25`) or an object {"schema": "grc_hil.reference/1",
                                "value": 0.25}; see `RemoteReference`.
-
-`SCHEMAS` holds a JSON Schema (draft-07) per payload; the MCAP logger and the Foxglove live
-view use the same ones.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import platform
 import re
 import threading
-import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
 from grc_hil import __version__
 from grc_hil.errors import ConfigError
-from grc_hil.inputs.remote import REFERENCE, RemoteReference
-from grc_hil.runtime.handoff import RingSink
+from grc_hil.inputs.remote import RemoteReference
+from grc_hil.telemetry.encoding import dumps, key_of
+from grc_hil.telemetry.records import Message, MessageSink
+from grc_hil.telemetry.schemas import RESET, STATUS
 
 log = logging.getLogger(__name__)
-
-# -- payload schemas -------------------------------------------------------------------------
-
-STATE = "grc_hil.state/1"
-COMMAND = "grc_hil.command/1"
-LOOP = "grc_hil.runtime.loop/1"
-EVENT = "grc_hil.event/1"
-STATUS = "grc_hil.status/1"
-RESET = "grc_hil.reset/1"
-SCHEMA_OF_KIND = {"state": STATE, "command": COMMAND, "loop": LOOP, "event": EVENT}
-
-_NUM = {"type": "number", "description": "null when not finite"}
-_NUMS = {"type": "array", "items": _NUM}
-_STRS = {"type": "array", "items": {"type": "string"}}
-_COMMON = {
-    "schema": {"type": "string", "description": "payload schema name and version"},
-    "node": {"type": "string", "description": "daemon node name"},
-    "t": {"type": "number", "description": "s, loop monotonic clock since start"},
-    "wall": {"type": "number", "description": "Unix time, s"},
-    "cycle": {"type": "integer", "description": "loop cycle counter"},
-}
-
-
-def _schema(title: str, props: dict, required: list[str], desc: str) -> dict:
-    return {
-        "$schema": "http://json-schema.org/draft-07/schema#",
-        "title": title,
-        "description": desc,
-        "type": "object",
-        "properties": {**_COMMON, **props},
-        "required": required,
-    }
-
-
-SCHEMAS: dict[str, dict] = {
-    STATE: _schema(
-        STATE,
-        {
-            "axis": {"type": "string"},
-            "mode": {"type": "string", "description": "loop mode, e.g. RUNNING, SAFE, FAULT"},
-            "x": {**_NUMS, "description": "measured state x_j (units[j])"},
-            "x_d": {**_NUMS, "description": "desired state x_jd (reference chain)"},
-            "e": {**_NUMS, "description": "tracking error e_j = x_j - x_jd (eq. 20)"},
-            "z": {**_NUMS, "description": "GRC error variables z_j (eq. 20)"},
-            "chi_hat": {**_NUMS, "description": "adaptive gains chi_hat_v (eq. 22)"},
-            "u": {**_NUMS, "description": "virtual and real inputs before saturation"},
-            "u_sat": {**_NUMS, "description": "inputs after the clip Sat(u) (eq. 19)"},
-            "saturated": {"type": "array", "items": {"type": "boolean"}},
-            "state_names": _STRS,
-            "units": _STRS,
-            "u_names": _STRS,
-        },
-        ["schema", "node", "axis", "t", "cycle", "x", "x_d", "e"],
-        "Per-cycle state of one axis under GRC",
-    ),
-    COMMAND: _schema(
-        COMMAND,
-        {
-            "axis": {"type": "string"},
-            "commands": {
-                "type": "object",
-                "additionalProperties": _NUM,
-                "description": "real inputs written to the bus (after the clip)",
-            },
-            "limits": {
-                "type": "object",
-                "additionalProperties": {
-                    "type": "array",
-                    "items": {"type": "number"},
-                    "minItems": 2,
-                    "maxItems": 2,
-                },
-                "description": "[min, max] of each command from the profile",
-            },
-            "saturated": {"type": "object", "additionalProperties": {"type": "boolean"}},
-        },
-        ["schema", "node", "axis", "t", "cycle", "commands"],
-        "Commands written to the bus for one axis",
-    ),
-    LOOP: _schema(
-        LOOP,
-        {
-            **{
-                k: {"type": "number", "description": "µs"}
-                for k in ("read_us", "update_us", "write_us", "publish_us", "total_us", "wake_us")
-            },
-            "overruns": {"type": "integer"},
-            "missed": {"type": "integer"},
-            "drops": {
-                "type": "object",
-                "additionalProperties": {"type": "integer"},
-                "description": "records dropped per sink because its hand-off was full",
-            },
-            "telemetry": {"type": "object", "description": "this publisher's counters"},
-        },
-        ["schema", "node", "t", "cycle", "total_us"],
-        "Timing of one loop cycle",
-    ),
-    EVENT: _schema(
-        EVENT,
-        {
-            "level": {"type": "string", "enum": ["debug", "info", "warning", "error", "fatal"]},
-            "axis": {"type": ["string", "null"]},
-            "message": {"type": "string"},
-            "code": {"type": "string", "description": "stable machine-readable event code"},
-        },
-        ["schema", "node", "t", "level", "message", "code"],
-        "An event of the daemon (mode change, fault, watchdog, logging trouble, ...)",
-    ),
-    STATUS: {
-        "$schema": "http://json-schema.org/draft-07/schema#",
-        "title": STATUS,
-        "type": "object",
-        "properties": {
-            "schema": {"type": "string"},
-            "node": {"type": "string"},
-            "profile": {},
-            "state": {},
-            "faults": {"type": "array"},
-            "counters": {"type": "object"},
-            "versions": {"type": "object"},
-            "telemetry": {"type": "object"},
-        },
-        "required": ["schema", "node", "versions"],
-    },
-    REFERENCE: {
-        "$schema": "http://json-schema.org/draft-07/schema#",
-        "title": REFERENCE,
-        "type": "object",
-        "properties": {"schema": {"const": REFERENCE}, "value": {"type": "number"}},
-        "required": ["value"],
-    },
-}
-
-# foxglove.Log, as published by foxglove/schemas, for the MCAP and live `events` channels.
-FOXGLOVE_LOG_SCHEMA: dict = {
-    "title": "foxglove.Log",
-    "description": "A log message",
-    "type": "object",
-    "properties": {
-        "timestamp": {
-            "type": "object",
-            "title": "time",
-            "properties": {
-                "sec": {"type": "integer", "minimum": 0},
-                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-            },
-            "description": "Timestamp of log message",
-        },
-        "level": {
-            "title": "foxglove.LogLevel",
-            "description": "Log level",
-            "oneOf": [
-                {"title": "UNKNOWN", "const": 0},
-                {"title": "DEBUG", "const": 1},
-                {"title": "INFO", "const": 2},
-                {"title": "WARNING", "const": 3},
-                {"title": "ERROR", "const": 4},
-                {"title": "FATAL", "const": 5},
-            ],
-        },
-        "message": {"type": "string", "description": "Log message"},
-        "name": {"type": "string", "description": "Process or node name"},
-        "file": {"type": "string", "description": "Filename"},
-        "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
-    },
-}
-LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
-
-# -- encoding (consumer threads only) --------------------------------------------------------
-
-
-def _default(obj: Any) -> Any:
-    tolist = getattr(obj, "tolist", None)  # numpy arrays and scalars
-    if tolist is not None:
-        return tolist()
-    if isinstance(obj, (set, tuple)):
-        return list(obj)
-    return str(obj)
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    tolist = getattr(obj, "tolist", None)
-    if tolist is not None:
-        return _finite(tolist())
-    return obj
-
-
-_dumps = json.JSONEncoder(allow_nan=True, default=_default, separators=(",", ":")).encode
-
-
-def _dumps_std(obj: Any) -> bytes:
-    s = _dumps(obj)
-    if "NaN" in s or "Infinity" in s:  # the scan is cheap; re-encode only when needed
-        s = _dumps(_finite(obj))
-    return s.encode("utf-8")
-
-
-try:  # orjson is ~10x faster and writes NaN/inf as null itself
-    import orjson as _orjson
-
-    _OPTS = _orjson.OPT_SERIALIZE_NUMPY | _orjson.OPT_NON_STR_KEYS
-
-    def dumps(obj: Any) -> bytes:
-        """Compact UTF-8 JSON; NaN/inf become null; numpy arrays and scalars become numbers."""
-        try:
-            return _orjson.dumps(obj, default=_default, option=_OPTS)
-        except TypeError:  # e.g. integers beyond 64 bit
-            return _dumps_std(obj)
-
-except ImportError:  # pragma: no cover - depends on the environment
-    dumps = _dumps_std
-
-
-def to_payload(record: Mapping[str, Any], node: str) -> dict:
-    """The JSON payload of a record: the record without `kind`, with `schema` and `node`."""
-    kind = record.get("kind")
-    out = {"schema": SCHEMA_OF_KIND.get(kind, f"grc_hil.{kind}/1"), "node": record.get("node") or node}
-    for k, v in record.items():
-        if k != "kind" and k != "node":
-            out[k] = v
-    if kind == "event":
-        out.setdefault("axis", None)
-        out.setdefault("code", "")
-        out["level"] = str(out.get("level", "info")).lower()
-    return out
-
-
-def key_of(record: Mapping[str, Any], node: str) -> str | None:
-    """Zenoh key of a record: grc/<node>/<axis>/state etc.; None for an unknown kind."""
-    kind = record.get("kind")
-    if kind in ("state", "command"):
-        return f"grc/{node}/{record['axis']}/{kind}"
-    if kind == "loop":
-        return f"grc/{node}/loop"
-    if kind == "event":
-        return f"grc/{node}/events"
-    return None
-
-
-def to_foxglove_log(record: Mapping[str, Any], node: str, wall: float) -> dict:
-    """An event record as a foxglove.Log message: `name` is node[/axis], `file` the event code."""
-    sec = int(wall)
-    axis = record.get("axis")
-    return {
-        "timestamp": {"sec": sec, "nsec": min(int(round((wall - sec) * 1e9)), 999_999_999)},
-        "level": LOG_LEVELS.get(str(record.get("level", "info")).lower(), 0),
-        "message": str(record.get("message", "")),
-        "name": f"{node}/{axis}" if axis else node,
-        "file": str(record.get("code", "")),
-        "line": 0,
-    }
-
-
-class WallClock:
-    """Log time of records: `wall` when the record has it, else `t` plus the last known offset."""
-
-    def __init__(self) -> None:
-        self.offset: float | None = None
-
-    def __call__(self, record: Mapping[str, Any]) -> float:
-        wall = record.get("wall")
-        t = record.get("t")
-        if isinstance(wall, (int, float)):
-            if isinstance(t, (int, float)):
-                self.offset = float(wall) - float(t)
-            return float(wall)
-        if isinstance(t, (int, float)) and self.offset is not None:
-            return float(t) + self.offset
-        return time.time()
-
 
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 
@@ -412,8 +110,9 @@ def versions() -> dict[str, str]:
     return out
 
 
-class ZenohTelemetry(RingSink):
-    """Publishes loop records on Zenoh from its own thread; status queryable; liveliness token.
+class ZenohTelemetry(MessageSink):
+    """Publishes the loop's records on Zenoh off the loop's time; status queryable; liveliness
+    token.
 
     >>> tel = ZenohTelemetry("rig1", "tools/zenoh/client.json5", status=daemon.status)
     >>> tel.start(); ...; tel.offer(record)  # loop side, never blocks
@@ -442,9 +141,10 @@ class ZenohTelemetry(RingSink):
         ring_size: int = 65536,
         congestion: str = "block",
         express: bool = False,
+        mode: str = "thread",
     ):
-        super().__init__(ring_size, name=f"zenoh-{node}")
-        self.node = check_name(node, "node")
+        super().__init__(check_name(node, "node"), ring_size, name=f"zenoh-{node}", mode=mode)
+        self.node = node
         self._config = config
         self._status = status
         self._reset = reset
@@ -475,7 +175,9 @@ class ZenohTelemetry(RingSink):
         if first and self._session is not None:
             self._decls.append(self._session.declare_queryable(f"grc/{self.node}/reset", self._on_reset))
 
-    def start(self) -> ZenohTelemetry:
+    def start(self, thread: bool = True) -> ZenohTelemetry:
+        """Open the session and declarations; with `thread`, start this sink's consumer (a
+        `Tee` output passes False: the Tee's consumer calls `write`)."""
         import zenoh
 
         cfg = load_zenoh_config(self._config)
@@ -493,7 +195,8 @@ class ZenohTelemetry(RingSink):
             if ref.config.enabled:
                 key = f"grc/{self.node}/{axis}/reference"
                 self._decls.append(s.declare_subscriber(key, self._make_ref_cb(ref)))
-        self._start_thread()
+        if thread:
+            self._start_thread()
         return self
 
     def __enter__(self) -> ZenohTelemetry:
@@ -523,17 +226,18 @@ class ZenohTelemetry(RingSink):
             self._pubs[key] = pub
         return pub
 
-    def _handle(self, batch: list[dict]) -> None:
+    def write(self, messages: list[Message]) -> None:
         node = self.node
-        for rec in batch:
+        for m in messages:
             try:
-                key = key_of(rec, node)
+                key = key_of(m.kind, node, m.axis)
                 if key is None:
                     continue
-                payload = to_payload(rec, node)
-                if rec.get("kind") == "loop":
-                    payload["telemetry"] = self._own_counters()
-                self._publisher(key).put(dumps(payload))
+                if m.kind == "loop":
+                    data = dumps({**m.payload, "telemetry": self._own_counters()})
+                else:
+                    data = m.data
+                self._publisher(key).put(data)
                 self.published += 1
             except Exception as exc:
                 self.publish_errors += 1
@@ -591,22 +295,6 @@ class ZenohTelemetry(RingSink):
             )
         except Exception as exc:
             log.warning("reset reply failed: %s", exc)
-
-    def publish_event(
-        self, level: str, message: str, code: str, axis: str | None = None, t: float | None = None
-    ) -> bool:
-        """Convenience for non-loop code: queue an event record."""
-        return self.offer(
-            {
-                "kind": "event",
-                "t": time.monotonic() if t is None else t,
-                "wall": time.time(),
-                "level": level,
-                "axis": axis,
-                "message": message,
-                "code": code,
-            }
-        )
 
     @property
     def counters(self) -> dict[str, Any]:
