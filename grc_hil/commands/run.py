@@ -188,8 +188,12 @@ def build(cfg, mcap_override=None, can_log=None):
         if k not in known:
             raise ConfigError(cfg.source, f"loop.{k}", unknown_key(k, known))
     lcfg = LoopConfig(**cfg.loop, node=cfg.node)
-    buses, ports, closers, references, refobjs = [], [], [], {}, {}
-    sinks = []
+    buses: list = []
+    ports: list = []
+    closers: list = []
+    references: dict = {}
+    refobjs: dict = {}
+    sinks: list = []
     outputs: list = []
     try:
         trace = None

@@ -141,7 +141,7 @@ class RingSink(Sink):
         if mode not in MODES:
             raise ValueError(f"sink mode {mode!r} is not one of {', '.join(MODES)}")
         self._ring = Ring(ring_size)
-        self.offer: Callable[[tuple], bool] = self._ring.put  # type: ignore[method-assign]
+        self.offer: Callable[[tuple], bool] = self._ring.put  # type: ignore[assignment]
         self.mode = mode
         self._stop = threading.Event()
         self._wake = threading.Event()

@@ -193,7 +193,7 @@ class Loop:
         self._stop_reason = ""
         self._sig_reset = False
         self._k = 0
-        self._start: float | None = None
+        self._start = math.nan  # monotonic time of cycle 0's deadline, set by run()
         self._ready_sent = False
         self.ready_at_cycle: int | None = None
         self.watchdog_pings = 0

@@ -226,10 +226,11 @@ class McapLogger(MessageSink):
 
     # -- segments --------------------------------------------------------------------------
     def _event(self, level: str, code: str, message: str) -> None:
-        ev = {"level": level, "axis": None, "message": message, "code": code, "wall": time.time()}
+        now = time.time()
+        ev = {"level": level, "axis": None, "message": message, "code": code, "wall": now}
         self.events.append(ev)
         # into the log (and, in a Tee, every output) after the current batch, on the log's time
-        self.own_event(self._last_wall if self._last_wall is not None else ev["wall"], level, code, message)
+        self.own_event(self._last_wall if self._last_wall is not None else now, level, code, message)
         if self.on_event is not None:
             try:
                 self.on_event(ev)
