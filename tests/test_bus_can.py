@@ -319,3 +319,74 @@ def test_joystick_dbc_if_shipped():
         bus.close()
         dev.close()
         raw.shutdown()
+
+
+def _raised_inside(fn):
+    """Exceptions raised (and caught) anywhere inside fn(), as trace events see them."""
+    import sys
+
+    seen = []
+
+    def tracer(frame, event, arg):
+        if event == "exception":
+            seen.append(arg[0].__name__)
+        return tracer
+
+    sys.settrace(tracer)
+    try:
+        out = fn()
+    finally:
+        sys.settrace(None)
+    return out, seen
+
+
+def test_read_returns_one_mapping_with_samples_updated_in_place(drive):
+    bus, dev, _ = drive
+    dev.write_sensors(SENSORS, 0.0)
+    first = bus.read(1.0)
+    pos = first["position"]
+    dev.write_sensors({**SENSORS, "position": -0.5}, 0.0)
+    second = bus.read(2.0)
+    assert second is first and second["position"] is pos
+    assert pos.value == pytest.approx(-0.5) and pos.stamp == 2.0
+    assert bus.read(3.0)["position"].stamp == 2.0  # nothing new: the value keeps its age
+    dev.write_sensors({"u_d": 0.0}, 0.0)
+    bus.write({"u_d": 1.5, "u_q": -2.0}, 3.0)
+    c1 = dev.read_commands(3.0)
+    bus.write({"u_d": 2.5, "u_q": -2.0}, 4.0)
+    c2 = dev.read_commands(4.0)
+    assert c1 is c2 and c2["u_d"].value == pytest.approx(2.5) and c2["u_d"].stamp == 4.0
+
+
+def test_an_empty_read_raises_nothing_inside(drive):
+    bus, dev, _ = drive
+    dev.write_sensors(SENSORS, 0.0)
+    bus.read(0.0)
+    got, raised = _raised_inside(lambda: bus.read(1.0))
+    assert raised == [] and got["position"].stamp == 0.0
+    _, raised = _raised_inside(lambda: dev.read_commands(1.0))
+    assert raised == []
+
+
+def test_selected_signals_only_but_counters_and_faults_still_checked(drive):
+    bus, dev, raw = drive
+    bus.select_signals(["position", "i_a"])
+    dev.write_sensors({**SENSORS, "fault_code": 0x2310}, 0.0)
+    got = bus.read(1.0)
+    assert {"position", "i_a"} <= set(got) and "velocity" not in got and "i_b" not in got
+    assert got["fault_code"].value == 0x2310  # fault codes are always decoded
+    assert bus.health.extra["drive_fault"] == "fault_code 0x2310"
+    bus.select_signals(["velocity"])  # another axis on the same bus: the union
+    dev.write_sensors(SENSORS, 0.0)
+    got = bus.read(2.0)
+    assert got["velocity"].stamp == 2.0 and got["position"].stamp == 2.0 and "torque" not in got
+    assert bus.health.extra["drive_fault"] == 0
+    # the rolling counter of a message whose values are not all selected is still checked
+    m = load_dbc(os.path.join(drivers_dir(), "electric_drive.dbc")).get_message_by_name("DRIVE_VELOCITY")
+    enc = lambda v, c: m.encode({"velocity": v, "torque": 0.0, "velocity_counter": c})
+    _send(raw, 0x181, enc(0.5, 9))
+    _send(raw, 0x181, enc(0.7, 9))  # repeat: a frozen sender
+    _send(raw, 0x181, enc(0.9, 12))  # two lost
+    got = bus.read(3.0)
+    assert got["velocity"].value == pytest.approx(0.9)
+    assert bus.health.extra["counter_repeats"] == 1 and bus.health.extra["counter_skips"] >= 1

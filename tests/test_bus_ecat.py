@@ -610,3 +610,45 @@ def test_samples_carry_the_send_time_of_their_request(threaded_valve):
     assert got["p_a"].stamp == 10.0
     got = bus.read(11.0)  # nothing in flight: exchanged now
     assert got["p_a"].stamp == 11.0
+
+
+def test_master_and_slave_reuse_their_mappings_and_raise_nothing_inside(lockstep):
+    import sys
+
+    bus, dev, service = lockstep
+
+    def raised_inside(fn):
+        seen = []
+
+        def tracer(frame, event, arg):
+            if event == "exception":
+                seen.append(arg[0].__name__)
+            return tracer
+
+        sys.settrace(tracer)
+        try:
+            fn()
+        finally:
+            sys.settrace(None)
+        return seen
+
+    dev.write_sensors({"position": 0.25, "i_a": 3.0}, 0.0)
+    service()
+    first = bus.read(0.0)
+    pos = first["position"]
+    bus.write({"u_d": 0.0, "u_q": 1.0}, 1.0)
+    service()
+    cmd = dev.read_commands(1.0)
+    dev.write_sensors({"position": -0.5, "i_a": 3.0}, 1.0)
+    service()
+    # the reply is waiting: the master takes it without an exception; the slave's empty
+    # socket is seen without one too
+    assert raised_inside(lambda: bus.read(1.0)) == []
+    assert raised_inside(dev.serve_pending) == []
+    assert bus.read(1.0) is first and first["position"] is pos
+    assert pos.value == pytest.approx(-0.5) and pos.stamp == 1.0
+    bus.write({"u_d": 0.0, "u_q": 2.0}, 2.0)
+    service()
+    assert dev.read_commands(2.0) is cmd and cmd["u_q"].value == pytest.approx(2.0)
+    h = bus.health
+    assert (h.lost_cycles, h.stale_replies, h.wkc_errors, h.decode_errors) == (0, 0, 0, 0)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 
 
@@ -89,7 +89,13 @@ class Bus(_Endpoint):
     has): `fault_reset()` asks the device to clear a latched fault (CiA 402 masters);
     `enable()` brings the drive to Operation enabled; `service`, when set, is called while
     the driver waits for a reply, so a device side polled in the same thread can answer
-    (lockstep simulation over ecat-udp)."""
+    (lockstep simulation over ecat-udp); `select_signals()` lets a driver skip decoding what
+    no axis uses.
+
+    ``read`` may return the same mapping on every call, with its `Sample` objects updated in
+    place (the drivers here do: no allocation per signal or per cycle). A consumer that keeps
+    values beyond the cycle copies them (``s.value``, ``s.stamp``) instead of keeping the
+    mapping or its samples; nobody but the driver changes them."""
 
     #: called while waiting for a reply (None: nothing to poll)
     service: Callable[[], None] | None = None
@@ -103,28 +109,35 @@ class Bus(_Endpoint):
         state machine always is (the default does nothing)."""
 
     @abstractmethod
-    def read(self, now: float) -> dict[str, Sample]:
+    def read(self, now: float) -> Mapping[str, Sample]:
         """Drain what arrived without blocking; return the latest value of every signal seen."""
 
     @abstractmethod
-    def write(self, commands: dict[str, float], now: float) -> None:
+    def write(self, commands: Mapping[str, float], now: float) -> None:
         """Send one cycle's commands (already limited by the caller)."""
+
+    def select_signals(self, names: Iterable[str]) -> None:
+        """Optional: from now on ``read`` needs to deliver only these signals (the union
+        over calls; several axes may share a bus). A driver may then skip decoding the
+        others; it still checks what it checks for itself (counters, CRCs, fault codes).
+        Default: everything is delivered."""
 
 
 class DeviceBus(_Endpoint):
     """Device side of a bus (a drive, a valve controller, the emulator).
 
     `fault_signals`: sensor-side signals that carry the device's fault code (CAN GrcFault),
-    for the emulator to report its command watchdog into; none by default."""
+    for the emulator to report its command watchdog into; none by default. As on `Bus`,
+    ``read_commands`` may return the same mapping every call, updated in place."""
 
     fault_signals: tuple[str, ...] = ()
 
     @abstractmethod
-    def read_commands(self, now: float) -> dict[str, Sample]:
+    def read_commands(self, now: float) -> Mapping[str, Sample]:
         """Drain what arrived without blocking; latest value of every command seen."""
 
     @abstractmethod
-    def write_sensors(self, values: dict[str, float], now: float) -> None:
+    def write_sensors(self, values: Mapping[str, float], now: float) -> None:
         """Send the current sensor values."""
 
 

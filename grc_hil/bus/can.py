@@ -23,6 +23,14 @@ Receivers drain without blocking (``recv(timeout=0)``, at most ``max_frames`` pe
 stamp each accepted value with the ``now`` passed in. Nothing received ever raises: wrong
 DLC, undecodable data, unknown IDs, out-of-range values and error frames are counted in
 :class:`~grc_hil.bus.base.Health`.
+
+The hot path: each received message is compiled into a plan of the signals it must decode
+(by default all; after ``select_signals`` only those plus counters, CRCs and fault codes),
+each with its preallocated :class:`~grc_hil.bus.base.Sample` slot that is updated in place.
+``read`` returns the same mapping every cycle (see :class:`~grc_hil.bus.base.Bus`). An empty
+python-can ``virtual`` queue is seen without python-can's ``queue.Empty`` round trip (its
+queue is drained directly when the bus has no filters); other interfaces use
+``recv(timeout=0)``.
 """
 
 from __future__ import annotations
@@ -30,9 +38,12 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
 
 import can
 import cantools
+from can.interfaces.virtual import VirtualBus
 
 from grc_hil.bus.base import Bus, DeviceBus, Health, MultiTurn, Sample, wrap
 from grc_hil.errors import ConfigError, InputError
@@ -137,8 +148,25 @@ class _FastCodec:
         return acc.to_bytes(self.length, "little")
 
 
+def _is_kept(sig: _Sig) -> bool:
+    """Signals decoded whatever the selection: counters, CRCs and fault codes."""
+    return sig.counter or sig.fault or sig.name.endswith("_crc")
+
+
 class _Msg:
+    """One DBC message, compiled: its signals, rolling counter, and the receive and send
+    plans of the hot path.
+
+    ``rx``: one tuple per value signal to decode, ``(name, start, mask, sign, scale,
+    offset, lo, hi, sig, slot)``: bit position and width (fast codec only), the in-range
+    test [min − tol, max + tol], and the preallocated Sample the value goes into.
+    ``tx``: one tuple per value signal to encode, ``(name, start, mask, rmin, rmax, scale,
+    offset, lo, hi, sig)``. Messages the fast codec cannot carry decode through cantools
+    into a dict (``fast`` is None) and take the same plan by name.
+    """
+
     __slots__ = (
+        "cfield",
         "cmod",
         "cname",
         "counter",
@@ -146,16 +174,20 @@ class _Msg:
         "decode",
         "encode",
         "extended",
+        "fast",
         "faults",
         "fd",
         "frame",
         "heartbeat",
+        "key",
         "last_counter",
         "length",
         "m",
         "name",
         "names",
+        "rx",
         "sigs",
+        "tx",
         "values",
         "vfast",
         "wire_id",
@@ -167,27 +199,84 @@ class _Msg:
         self.length = m.length
         self.wire_id = m.frame_id + offset
         self.extended = m.is_extended_frame
+        self.key = _key(self.wire_id, self.extended)
         self.fd = fd or m.is_fd
         self.sigs = [_Sig(s) for s in m.signals]
         self.values = [s for s in self.sigs if not s.counter]
         self.counters = [s for s in self.sigs if s.counter]
         self.counter = 0
-        self.last_counter = None
+        self.last_counter: int | None = None
         self.names = tuple(s.name for s in self.values)
         # (name, min - tol, max + tol, sig): the in-range test of the hot path
         self.vfast = tuple((s.name, s.lo - s.tol, s.hi + s.tol, s) for s in self.values)
         self.faults = tuple(s.name for s in self.values if s.fault)
         c = self.counters[0] if self.counters else None
-        self.cname, self.cmod = (c.name, c.modulo) if c else (None, 1)
-        self.frame = None
+        self.cname: str | None = c.name if c else None
+        self.cmod: int = c.modulo if c else 1
+        self.frame: can.Message | None = None
         hb = m.dbc.attributes.get("GrcHeartbeat") if m.dbc is not None else None
         self.heartbeat = bool(hb and hb.value)
+        self.fast: _FastCodec | None = None
+        self.decode: Callable[[Any], dict]
+        self.encode: Callable[[dict], bytes]
         if _FastCodec.eligible(m):
-            fc = _FastCodec(m)
+            fc = self.fast = _FastCodec(m)
             self.decode, self.encode = fc.decode, fc.encode
         else:
             self.decode = lambda data, _m=m: _m.decode(bytes(data), decode_choices=False)
             self.encode = lambda values, _m=m: _m.encode(values, scaling=True, strict=False)
+        fields: dict[str, tuple[Any, ...]] = {f[0]: f for f in self.fast.fields} if self.fast else {}
+        # the counter as (start, mask, sign, scale, offset), fast codec only; else ()
+        self.cfield: tuple[Any, ...] = ()
+        if self.cname is not None and self.fast is not None:
+            _, start, mask, sign, scale, offset, _, _ = fields[self.cname]
+            self.cfield = (start, mask, sign, scale, offset)
+        tx = []
+        for name, lo, hi, sig in self.vfast:
+            _, start, mask, _, scale, offset, rmin, rmax = fields.get(name, (name, 0, 0, 0, 1.0, 0.0, 0, 0))
+            tx.append((name, start, mask, rmin, rmax, scale, offset, lo, hi, sig))
+        self.tx = tuple(tx)
+        self.rx: tuple = ()
+
+    def plan_rx(self, wanted: frozenset[str] | None, slots: dict[str, Sample]) -> None:
+        """The receive plan: every value signal (wanted None), or those in ``wanted`` plus
+        the ones always kept (fault codes; counters are decoded on their own)."""
+        fields: dict[str, tuple[Any, ...]] = {f[0]: f for f in self.fast.fields} if self.fast else {}
+        rx = []
+        for name, lo, hi, sig in self.vfast:
+            if wanted is not None and name not in wanted and not _is_kept(sig):
+                continue
+            slot = slots.get(name)
+            if slot is None:
+                slot = slots[name] = Sample(math.nan, -math.inf)
+            _, start, mask, sign, scale, offset, _, _ = fields.get(name, (name, 0, 0, 0, 1.0, 0.0, 0, 0))
+            rx.append((name, start, mask, sign, scale, offset, lo, hi, sig, slot))
+        self.rx = tuple(rx)
+
+
+def _key(arbitration_id: int, extended: bool) -> int:
+    """One int per (ID, frame format): standard IDs as they are, extended ones with bit 30 set."""
+    return arbitration_id | 0x40000000 if extended else arbitration_id
+
+
+def _receiver(bus: can.BusABC) -> Callable[[], can.Message | None]:
+    """``recv(timeout=0)`` of one bus, returning None when nothing is queued.
+
+    python-can's ``virtual`` bus keeps the frames sent to it in a ``queue.Queue``; its
+    ``recv(timeout=0)`` raises and catches ``queue.Empty`` on every empty read. Without
+    filters (which ``recv`` would apply) this reads that queue's deque directly: this
+    receiver is its only consumer, and deque operations are atomic.
+    """
+    if isinstance(bus, VirtualBus) and not bus.filters:
+        dq = bus.queue.queue
+        pop = dq.popleft
+
+        def recv0():
+            return pop() if dq else None
+
+        return recv0
+    recv = bus.recv
+    return lambda: recv(timeout=0)
 
 
 def load_dbc(path: str):
@@ -260,13 +349,21 @@ class _CanEndpoint:
                 )
         tx, rx = (commands, sensors) if self.role == "controller" else (sensors, commands)
         self._tx = [_Msg(m, id_offset, fd) for m in tx]
-        self._rx = {(mm.wire_id, mm.extended): mm for mm in (_Msg(m, id_offset, fd) for m in rx)}
+        self._rx = {mm.key: mm for mm in (_Msg(m, id_offset, fd) for m in rx)}
+        self._recv = _receiver(bus)
+        #: one preallocated Sample per received signal, updated in place
+        self._slots: dict[str, Sample] = {}
+        for mm in self._rx.values():
+            mm.plan_rx(None, self._slots)
+        self._selected: frozenset[str] | None = None
+        self._kept = frozenset(s.name for mm in self._rx.values() for s in mm.values if _is_kept(s))
         self._tx_by_signal: dict[str, list[_Msg]] = {}
         for mm in self._tx:
             for s in mm.values:
                 self._tx_by_signal.setdefault(s.name, []).append(mm)
         self.signals_in = tuple(s.name for mm in self._rx.values() for s in mm.values)
         self.signals_out = tuple(self._tx_by_signal)
+        #: what read() returns, every cycle the same object: the slots received so far
         self._samples: dict[str, Sample] = {}
         self._trace = None
         self._channel = channel
@@ -276,6 +373,16 @@ class _CanEndpoint:
         return True
 
     # -- receive ---------------------------------------------------------------------
+    def select_signals(self, names: Iterable[str]) -> None:
+        """Decode only these received signals from now on (the union over calls), plus the
+        counters, CRCs and fault codes the driver itself needs. A name the bus does not
+        receive is ignored."""
+        sel = self._selected = (self._selected or frozenset()) | frozenset(names)
+        for mm in self._rx.values():
+            mm.plan_rx(sel, self._slots)
+        for name in [n for n in self._samples if n not in sel and n not in self._kept]:
+            del self._samples[name]
+
     def _accept(self, sig: _Sig, v: float) -> float | None:
         """Controller side: a value outside [min|max] is not taken (last good value kept)."""
         if not (sig.lo - sig.tol <= v <= sig.hi + sig.tol):  # also False for NaN
@@ -283,15 +390,15 @@ class _CanEndpoint:
             return None
         return v
 
-    def _drain(self, now: float) -> dict[str, Sample]:
+    def _drain(self, now: float) -> Mapping[str, Sample]:
         h = self.health
         x = h.extra
-        recv = self._bus.recv
+        recv = self._recv
         rx = self._rx
         samples = self._samples
         for _ in range(self._max_frames):
             try:
-                msg = recv(timeout=0)
+                msg = recv()
             except (can.CanError, OSError, ValueError):
                 h.error_frames += 1
                 continue
@@ -306,7 +413,8 @@ class _CanEndpoint:
             if msg.is_remote_frame:
                 x["remote_frames"] += 1
                 continue
-            mm = rx.get((msg.arbitration_id, msg.is_extended_id))
+            aid = msg.arbitration_id
+            mm = rx.get(aid | 0x40000000 if msg.is_extended_id else aid)
             if mm is None:
                 h.unknown_ids += 1
                 continue
@@ -314,13 +422,26 @@ class _CanEndpoint:
             if len(data) != mm.length:
                 h.decode_errors += 1
                 continue
-            try:
-                decoded = mm.decode(data)
-            except Exception:  # cantools: DecodeError, ValueError, struct errors
-                h.decode_errors += 1
-                continue
+            fast = mm.fast
+            if fast is not None:
+                raw = int.from_bytes(data, "little")
+                decoded = None
+            else:
+                try:
+                    decoded = mm.decode(data)
+                except Exception:  # cantools: DecodeError, ValueError, struct errors
+                    h.decode_errors += 1
+                    continue
+            # rolling counter: skips are lost frames, a repeat is a frozen sender
             if mm.cname is not None:
-                c = int(decoded[mm.cname])
+                if decoded is None:
+                    start, mask, sign, scale, offset = mm.cfield
+                    r = (raw >> start) & mask
+                    if sign and r & sign:
+                        r -= sign << 1
+                    c = int(r * scale + offset)
+                else:
+                    c = int(decoded[mm.cname])
                 last = mm.last_counter
                 mm.last_counter = c
                 if last is not None:
@@ -331,23 +452,32 @@ class _CanEndpoint:
                         continue
                     if step != 1:
                         x["counter_skips"] += 1
-            for name, lo, hi, sig in mm.vfast:
-                v = decoded[name]
-                if lo <= v <= hi:
-                    samples[name] = Sample(v if sig.unwrap is None else sig.unwrap(v), now)
-                elif sig.na is not None and abs(v - sig.na) <= sig.tol:
-                    x["not_available"] += 1
+            # values: in place into their slots
+            for name, start, mask, sign, scale, offset, lo, hi, sig, slot in mm.rx:
+                if decoded is None:
+                    r = (raw >> start) & mask
+                    if sign and r & sign:
+                        r -= sign << 1
+                    v = r * scale + offset
                 else:
+                    v = decoded[name]
+                if not lo <= v <= hi:
+                    if sig.na is not None and abs(v - sig.na) <= sig.tol:
+                        x["not_available"] += 1
+                        continue
                     v = self._accept(sig, float(v))
-                    if v is not None:
-                        samples[name] = Sample(v if sig.unwrap is None else sig.unwrap(v), now)
-            for name in mm.faults:
-                s = samples.get(name)
-                if s is not None and s.stamp == now:
-                    x["drive_fault"] = f"{name} {int(s.value):#06x}" if s.value else 0
+                    if v is None:
+                        continue
+                if sig.unwrap is not None:
+                    v = sig.unwrap(v)
+                slot.value = v
+                slot.stamp = now
+                samples[name] = slot
+                if sig.fault:
+                    x["drive_fault"] = f"{name} {int(v):#06x}" if v else 0
         else:
             x["drain_limit_hits"] += 1
-        return dict(samples)
+        return samples
 
     # -- send ------------------------------------------------------------------------
     def _encode_value(self, sig: _Sig, v) -> float | None:
@@ -359,7 +489,42 @@ class _CanEndpoint:
             return None
         return v
 
-    def _send(self, values: dict[str, float], now: float) -> None:
+    def _payload(self, mm: _Msg, values) -> bytes | None:
+        """One message's data from the values, or None when a value is refused."""
+        if mm.fast is None:
+            data = {}
+            for name, lo, hi, sig in mm.vfast:
+                v = values.get(name)
+                if v is None or not lo <= v <= hi:  # the uncommon case; NaN fails the test
+                    v = self._encode_value(sig, v)
+                    if v is None:
+                        return None
+                data[name] = v
+            if mm.cname is not None:
+                data[mm.cname] = mm.counter % mm.cmod
+            try:
+                return mm.encode(data)
+            except Exception:  # cantools: EncodeError, ValueError, struct errors
+                return None
+        acc = 0
+        for name, start, mask, rmin, rmax, scale, offset, lo, hi, sig in mm.tx:
+            v = values.get(name)
+            if v is None or not lo <= v <= hi:
+                v = self._encode_value(sig, v)
+                if v is None:
+                    return None
+            r = round((v - offset) / scale)
+            if r < rmin:
+                r = rmin
+            elif r > rmax:
+                r = rmax
+            acc |= (r & mask) << start
+        if mm.cfield:
+            start, mask, _, scale, offset = mm.cfield
+            acc |= (round((mm.counter % mm.cmod - offset) / scale) & mask) << start
+        return acc.to_bytes(mm.length, "little")
+
+    def _send(self, values: Mapping[str, float], now: float) -> None:
         h = self.health
         send = self._bus.send
         for mm in self._tx:
@@ -369,50 +534,34 @@ class _CanEndpoint:
                         break
                 else:
                     continue
-            data = {}
-            for name, lo, hi, sig in mm.vfast:
-                v = values.get(name)
-                if v is not None and lo <= v <= hi:  # the common case; NaN fails here
-                    data[name] = v
-                    continue
-                v = self._encode_value(sig, v)
-                if v is None:
-                    break
-                data[name] = v
-            else:
-                if mm.cname is not None:
-                    data[mm.cname] = mm.counter % mm.cmod
-                try:
-                    payload = mm.encode(data)
-                except Exception:
-                    h.extra["refused_commands"] += 1
-                    continue
-                mm.counter += 1
-                # one Message per DBC message, refilled: interfaces copy or serialise on send
-                frame = mm.frame
-                if frame is None:
-                    frame = mm.frame = can.Message(
-                        arbitration_id=mm.wire_id,
-                        is_extended_id=mm.extended,
-                        data=payload,
-                        is_fd=mm.fd,
-                        bitrate_switch=mm.fd and self._brs,
-                        check=False,
-                    )
-                # immutable bytes: interfaces only read them, and the virtual bus's per-frame
-                # deepcopy takes bytes as they are (a bytearray costs it a full reconstruct)
-                frame.data = payload
-                frame.dlc = len(payload)
-                try:
-                    send(frame, timeout=self._send_timeout)
-                    h.frames_out += 1
-                    if self._trace is not None:
-                        self._trace(self._sent_copy(frame))
-                except (can.CanError, OSError, ValueError):
-                    # bus off, TX queue full, interface gone: counted, never raised to the loop
-                    h.send_errors += 1
+            payload = self._payload(mm, values)
+            if payload is None:
+                h.extra["refused_commands"] += 1
                 continue
-            h.extra["refused_commands"] += 1
+            mm.counter += 1
+            # one Message per DBC message, refilled: interfaces copy or serialise on send
+            frame = mm.frame
+            if frame is None:
+                frame = mm.frame = can.Message(
+                    arbitration_id=mm.wire_id,
+                    is_extended_id=mm.extended,
+                    data=payload,
+                    is_fd=mm.fd,
+                    bitrate_switch=mm.fd and self._brs,
+                    check=False,
+                )
+            # immutable bytes: interfaces only read them, and the virtual bus's per-frame
+            # deepcopy takes bytes as they are (a bytearray costs it a full reconstruct)
+            frame.data = payload
+            frame.dlc = len(payload)
+            try:
+                send(frame, timeout=self._send_timeout)
+                h.frames_out += 1
+                if self._trace is not None:
+                    self._trace(self._sent_copy(frame))
+            except (can.CanError, OSError, ValueError):
+                # bus off, TX queue full, interface gone: counted, never raised to the loop
+                h.send_errors += 1
 
     def _sent_copy(self, frame: can.Message) -> can.Message:
         """A frame as sent, for the trace: the driver refills its own Message objects."""
@@ -443,10 +592,10 @@ class CanBus(_CanEndpoint, Bus):
 
     role = "controller"
 
-    def read(self, now: float) -> dict[str, Sample]:
+    def read(self, now: float) -> Mapping[str, Sample]:
         return self._drain(now)
 
-    def write(self, commands: dict[str, float], now: float) -> None:
+    def write(self, commands: Mapping[str, float], now: float) -> None:
         self._send(commands, now)
 
 
@@ -493,10 +642,10 @@ class CanDevice(_CanEndpoint, DeviceBus):
         # no code for "missing" in this DBC (e.g. a 2-bit J1939 status): the DBC default 0
         return min(max(0.0, sig.lo), sig.hi)
 
-    def read_commands(self, now: float) -> dict[str, Sample]:
+    def read_commands(self, now: float) -> Mapping[str, Sample]:
         return self._drain(now)
 
-    def write_sensors(self, values: dict[str, float], now: float) -> None:
+    def write_sensors(self, values: Mapping[str, float], now: float) -> None:
         self._send(values, now)
 
 

@@ -28,13 +28,16 @@ import math
 import select
 import socket
 import struct
+import sys
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from grc_hil.bus import cia402
 from grc_hil.bus.base import Bus, DeviceBus, Health, MultiTurn, Sample, wrap
-from grc_hil.bus.image import ProcessImage
+from grc_hil.bus.image import TYPES, ProcessImage
 from grc_hil.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -152,8 +155,30 @@ def _resolve_ipv4(host: str) -> str:
         raise InputError(f"ecat-udp: cannot resolve host {host!r}: {exc}") from None
 
 
+_FMAX = sys.float_info.max
+
+
+def _bounds(e) -> tuple[float, float]:
+    """An entry's in-range test [lo, hi] with half a step of slack; always finite, so that
+    ``lo <= v <= hi`` is False for ±inf and NaN alike."""
+    tol = abs(e.scale) / 2 if e.type != "f32" else 0.0
+    return max(e.lo - tol, -_FMAX), min(e.hi + tol, _FMAX)
+
+
+def _raw_range(e) -> tuple:
+    _, _, rmin, rmax = TYPES[e.type]
+    return rmin, rmax
+
+
 class MasterCodec:
-    """Master-side process image handling shared by the UDP and the pysoem masters."""
+    """Master-side process image handling shared by the UDP and the pysoem masters.
+
+    Compiled once: per output signal ``(position, name, lo, hi, scale, offset, rmin, rmax,
+    is_float, safe_raw)`` with [lo, hi] the in-range test (half a step of slack), per input
+    signal ``(position, name, na_raw, scale, offset, lo, hi, unwrap, slot)`` with its
+    preallocated Sample. ``samples`` is the same dict every cycle, its Samples updated in
+    place (see :class:`~grc_hil.bus.base.Bus`).
+    """
 
     def __init__(self, image: ProcessImage, health: Health, seq: cia402.MasterSequencer):
         self.image, self.health, self.seq = image, health, seq
@@ -162,32 +187,65 @@ class MasterCodec:
         self._mode_i = image.out_index("modes_of_operation")
         self._sw_i = image.in_index("statusword")
         self._err_i = image.in_index("error_code")
-        self._outs = [(image.outputs.index(e), e) for e in image.out_signals]
-        self._ins = [(image.inputs.index(e), e) for e in image.in_signals]
-        self._unwrap = {e.name: MultiTurn(e.lo, e.period) for e in image.in_signals if e.multiturn}
+        self._outs: tuple[tuple[Any, ...], ...] = tuple(
+            (
+                image.outputs.index(e),
+                e.name,
+                *_bounds(e),
+                e.scale,
+                e.offset,
+                *_raw_range(e),
+                e.type == "f32",
+                e.to_raw(e.safe),
+            )
+            for e in image.out_signals
+        )
+        self._ins: tuple[tuple[Any, ...], ...] = tuple(
+            (
+                image.inputs.index(e),
+                e.name,
+                e.na_raw,
+                e.scale,
+                e.offset,
+                *_bounds(e),
+                MultiTurn(e.lo, e.period) if e.multiturn else None,
+                Sample(math.nan, -math.inf),
+            )
+            for e in image.in_signals
+        )
         self._raw_out = [e.to_raw(e.safe) if e.signal else 0 for e in image.outputs]
         if self._mode_i is not None:
             self._raw_out[self._mode_i] = image.mode
 
-    def outputs(self, commands: dict[str, float]) -> bytes:
-        """Output image: the sequencer's controlword; commands only in Operation enabled."""
+    def raw_outputs(self, commands: Mapping[str, float]) -> list:
+        """The output objects' raw values (a list reused every cycle): the sequencer's
+        controlword; commands only in Operation enabled, else the safe values."""
         h = self.health
         raw = self._raw_out
         if self._cw_i is not None:
             raw[self._cw_i] = self.seq.controlword()
         enabled = self.seq.state == cia402.OPERATION_ENABLED
-        for i, e in self._outs:
-            v = commands.get(e.name)
+        for i, name, lo, hi, scale, offset, rmin, rmax, is_float, safe_raw in self._outs:
+            v = commands.get(name)
             if v is None or not enabled:
-                raw[i] = e.to_raw(e.safe)
+                raw[i] = safe_raw
                 continue
-            v = float(v)
-            if not math.isfinite(v) or not e.in_range(v):
-                h.extra["refused_commands"] += 1  # never encoded: the safe value goes instead
-                raw[i] = e.to_raw(e.safe)
+            if not lo <= v <= hi:  # also ±inf and NaN; anything but a number raises
+                v = float(v)
+                if not lo <= v <= hi:
+                    h.extra["refused_commands"] += 1  # never encoded: the safe value goes instead
+                    raw[i] = safe_raw
+                    continue
+            if is_float:
+                raw[i] = float(v)
                 continue
-            raw[i] = e.to_raw(v)
-        return self.image.pack_outputs(raw)
+            r = round((v - offset) / scale)
+            raw[i] = rmin if r < rmin else rmax if r > rmax else r
+        return raw
+
+    def outputs(self, commands: Mapping[str, float]) -> bytes:
+        """Output image: the sequencer's controlword; commands only in Operation enabled."""
+        return self.image.pack_outputs(self.raw_outputs(commands))
 
     def inputs(self, data, offset: int, now: float) -> None:
         """Take a valid input image: drive state into health.extra, values into samples."""
@@ -209,18 +267,20 @@ class MasterCodec:
                 else 0
             )
         samples = self.samples
-        for i, e in self._ins:
+        for i, name, na_raw, scale, offset, lo, hi, unwrap, slot in self._ins:
             r = raw[i]
-            if r == e.na_raw:
+            if r == na_raw:
                 x["not_available"] += 1
                 continue
-            v = e.to_value(r)
-            if not math.isfinite(v) or not e.in_range(v):
+            v = r * scale + offset
+            if not lo <= v <= hi:  # also ±inf and NaN
                 h.out_of_range += 1
                 continue
-            if e.multiturn:
-                v = self._unwrap[e.name](v)
-            samples[e.name] = Sample(v, now)
+            if unwrap is not None:
+                v = unwrap(v)
+            slot.value = v
+            slot.stamp = now
+            samples[name] = slot
 
 
 def master_extra() -> dict:
@@ -332,42 +392,43 @@ class EcatUdpBus(Cia402Master, Bus):
             self._sock.close()
             raise InputError(f"ecat-udp: cannot bind the master socket: {exc.strerror}") from None
         self._sock.setblocking(False)
+        self._poll = select.poll()
+        self._poll.register(self._sock, select.POLLIN)
         self._cycle = 0
         self._pending: int | None = None
         self._sent_at = 0.0
-        self._last_commands: dict[str, float] = {}
+        self._last_commands: Mapping[str, float] = {}
         self._codec = MasterCodec(image, self.health, self.seq)
         self._samples = self._codec.samples
         self.signals_in, self.signals_out = image.sensors, image.commands
-        self._hdr = _U16.pack((10 + image.size + 2) | (FRAME_TYPE_PDU << 12))
-        self._in_pad = bytes(image.in_size)
+        size = image.size
+        self._hdr_v = (10 + size + 2) | (FRAME_TYPE_PDU << 12)
+        # the whole request as one struct: frame header, LRW header, outputs, zeroed room
+        # for the inputs, working counter; packed into one preallocated buffer per cycle
+        self._req = struct.Struct(f"<HBBIHH{image.out_codes}{image.in_size}xH")
+        self._wbuf = bytearray(self._req.size)
+        self._rbuf = bytearray(65536)
+        # what the one reply to expect starts with: frame header, LRW, (idx), address, len
+        self._reply_len = self._req.size
+        self._reply_head = struct.Struct("<HBBIH")
         # "no reply from HOST:PORT" once a second while the slave stays silent
         self._last_reply = time.monotonic()
         self._next_silence_log = self._last_reply + NO_REPLY_LOG_S
 
     # -- cycle -------------------------------------------------------------------------
-    def _frame(self, idx: int, outputs: bytes) -> bytes:
-        return b"".join(
-            (
-                self._hdr,
-                _DG_HDR.pack(LRW, idx, self.la, self.image.size, 0),
-                outputs,
-                self._in_pad,
-                b"\x00\x00",
-            )
-        )
-
-    def write(self, commands: dict[str, float], now: float) -> None:
+    def write(self, commands: Mapping[str, float], now: float) -> None:
         h = self.health
         if self._pending is not None:
             h.lost_cycles += 1  # the previous cycle's reply was never read
             self._pending = None
         self._last_commands = commands
-        raw = self._codec.outputs(commands)
+        raw = self._codec.raw_outputs(commands)
         idx = self._cycle & 0xFF
         self._cycle += 1
+        buf = self._wbuf
+        self._req.pack_into(buf, 0, self._hdr_v, LRW, idx, self.la, self.image.size, 0, *raw, 0)
         try:
-            self._sock.sendto(self._frame(idx, raw), self.peer)
+            self._sock.sendto(buf, self.peer)
         except OSError:
             h.send_errors += 1
             return
@@ -375,64 +436,81 @@ class EcatUdpBus(Cia402Master, Bus):
         self._pending = idx
         self._sent_at = now
 
-    def read(self, now: float) -> dict[str, Sample]:
+    def read(self, now: float) -> Mapping[str, Sample]:
         if self._pending is None:
             # nothing in flight (first cycle, or after a send error): exchange once now
             self.write(self._last_commands, now)
         deadline = time.perf_counter() + self.timeout
-        sock = self._sock
+        sock, poll, rbuf = self._sock, self._poll.poll, self._rbuf
+        service = self.service
         while self._pending is not None:
-            if self.service is not None:
-                self.service()
-            try:
-                buf, addr = sock.recvfrom(65535)
-            except BlockingIOError:
+            if service is not None:
+                service()
+            # wait for something to read (poll, not a raised BlockingIOError per empty try)
+            if not poll(0):
                 remaining = deadline - time.perf_counter()
                 if remaining <= 0:
                     self.health.lost_cycles += 1
                     self._pending = None
                     self._silence()
                     break
-                select.select([sock], [], [], min(remaining, 0.001) if self.service else remaining)
+                poll(1.0 if service is not None else remaining * 1e3)  # ms, rounded up
+                continue
+            try:
+                n, addr = sock.recvfrom_into(rbuf)
+            except BlockingIOError:
                 continue
             except OSError:
                 # ICMP port unreachable surfaces here on Linux: no slave listening
                 self.health.send_errors += 1
                 continue
-            self._handle(buf, addr, now)
-        return dict(self._samples)
+            self._handle(rbuf, addr, now, n)
+        return self._samples
 
-    def _handle(self, buf: bytes, addr, now: float) -> None:
+    def _handle(self, buf, addr, now: float, n: int | None = None) -> None:
+        """One received frame (``buf[:n]``): the reply to the request in flight, or counted."""
         h = self.health
         h.frames_in += 1
+        if n is None:
+            n = len(buf)
         if addr != self.peer:
             h.extra["foreign_frames"] += 1
             return
+        size = self.image.size
+        # the expected reply: exactly one LRW datagram over this image
+        if n == self._reply_len:
+            hdr, cmd, idx, adr, lenf = self._reply_head.unpack_from(buf, 0)
+            if hdr == self._hdr_v and cmd == LRW and adr == self.la and lenf == size:
+                (wkc,) = _U16.unpack_from(buf, n - 2)
+                self._take(idx, wkc, buf, 12, now)
+                return
+        # anything else: parsed in full, malformed frames counted by kind
         try:
-            dgs = decode_frame(buf)
+            dgs = decode_frame(bytes(buf[:n]))
         except FrameError as exc:
             _count_frame_error(h, exc)
             return
-        dg = None
         for d in dgs:
-            if d.cmd == LRW and d.address == self.la and len(d.data) == self.image.size:
-                dg = d
-                break
-        if dg is None:
-            h.decode_errors += 1
-            h.extra["frame_unexpected"] = h.extra.get("frame_unexpected", 0) + 1
-            return
-        if dg.idx != self._pending:
+            if d.cmd == LRW and d.address == self.la and len(d.data) == size:
+                self._take(d.idx, d.wkc, d.data, 0, now)
+                return
+        h.decode_errors += 1
+        h.extra["frame_unexpected"] = h.extra.get("frame_unexpected", 0) + 1
+
+    def _take(self, idx: int, wkc: int, data, at: int, now: float) -> None:
+        """The LRW datagram of a reply, its data at ``data[at:]``."""
+        h = self.health
+        if idx != self._pending:
             h.stale_replies += 1
             return
         self._pending = None
         self._last_reply = time.monotonic()
-        if dg.wkc != self.expected_wkc:
+        if wkc != self.expected_wkc:
             h.wkc_errors += 1  # the slave did not process it: inputs not valid
             return
         # stamped with the request's send time: the slave answered at or after it, and a
         # reply that waited in the socket while this process stalled is that old
-        self._codec.inputs(dg.data, self.image.out_size, min(now, self._sent_at))
+        self._codec.inputs(data, at + self.image.out_size, min(now, self._sent_at))
 
     def _silence(self) -> None:
         """A lost cycle: once a second without any reply, say so (the axis waits in INIT)."""
@@ -483,7 +561,7 @@ class EcatUdpSlave(DeviceBus):
         #: inputs (lockstep simulation: the reply carries the values measured after the
         #: commands were applied, as CAN frames sent after the step do)
         self.defer = defer
-        self._held = None
+        self._held: tuple[Any, ...] | None = None
         self.health = Health()
         self.health.extra.update(
             drive_state=cia402.NOT_READY,
@@ -513,29 +591,80 @@ class EcatUdpSlave(DeviceBus):
         self._mode_i = image.out_index("modes_of_operation")
         self._outs = [(image.outputs.index(e), e) for e in image.out_signals]
         self._ins = [(image.inputs.index(e), e) for e in image.in_signals]
-        self._raw_in = [e.na_raw if e.signal and e.na_raw is not None else 0 for e in image.inputs]
+        # compiled: outputs taken (position, name, lo, hi, entry), inputs sent (position,
+        # name, scale, offset, rmin, rmax, is_float, period, its lower end, lo, hi, the
+        # not-available fill)
+        self._out_plan: tuple[tuple[Any, ...], ...] = tuple(
+            (i, e.name, *_bounds(e), e) for i, e in self._outs
+        )
+        self._in_plan: tuple[tuple[Any, ...], ...] = tuple(
+            (
+                i,
+                e.name,
+                e.scale,
+                e.offset,
+                *_raw_range(e),
+                e.type == "f32",
+                e.period,
+                e.lo,
+                *_bounds(e),
+                e.na_raw if e.na_raw is not None else math.nan,
+            )
+            for i, e in self._ins
+        )
+        self._raw_in: list[Any] = [e.na_raw if e.signal and e.na_raw is not None else 0 for e in image.inputs]
         self._received: dict[str, float] = {}
+        #: what read_commands() returns, every call the same dict of preallocated Samples
+        self._commands = {e.name: Sample(e.safe, 0.0) for _, e in self._outs}
         self._mode = None
         self._valid = 0
         self._wd_count = 0
         self._wd_since: float | None = None
         self._stamp_count = -1
         self._stamp = 0.0
+        self._poll = select.poll()
+        self._poll.register(self._sock, select.POLLIN)
+        # the common frame, one LRW over this image, is answered in place in its buffer
+        self._flen = 2 + 10 + image.size + 2
+        self._hdr_v = (10 + image.size + 2) | (FRAME_TYPE_PDU << 12)
+        self._head = struct.Struct("<HBBIH")
+        self._rbuf = bytearray(65536)
+        self._hbuf = bytearray(self._flen)  # a held (deferred) reply
 
     @property
     def address(self) -> tuple[str, int]:
         return self._sock.getsockname()
 
     # -- frames ------------------------------------------------------------------------
-    def _handle(self, buf: bytes, addr) -> None:
+    def _handle(self, buf, addr, n: int | None = None) -> None:
+        """One received frame (``buf[:n]``): answered, or counted and dropped."""
         h = self.health
         h.frames_in += 1
+        if n is None:
+            n = len(buf)
+        img = self.image
+        if n == self._flen:
+            hdr, cmd, _idx, adr, lenf = self._head.unpack_from(buf, 0)
+            if hdr == self._hdr_v and cmd == LRW and adr == self.la and lenf == img.size:
+                if buf.__class__ is not bytearray:  # answered in place: a writable copy
+                    self._rbuf[:n] = buf
+                    buf = self._rbuf
+                with self._lock:
+                    self._take_outputs(img.unpack_outputs(buf, 12))
+                    self._valid += 1
+                _U16.pack_into(buf, n - 2, (_U16.unpack_from(buf, n - 2)[0] + 3) & 0xFFFF)
+                if self.defer:
+                    self._flush()  # at most one frame waits for its inputs
+                    self._hbuf[:] = memoryview(buf)[:n]
+                    self._held = ("one", self._hbuf, addr)
+                    return
+                self._reply_one(buf, addr)
+                return
         try:
-            dgs = decode_frame(buf)
+            dgs = decode_frame(bytes(buf[:n]))
         except FrameError as exc:
             _count_frame_error(h, exc)
             return  # a real slave drops a broken frame
-        img = self.image
         mine = []
         for d in dgs:
             if not (d.cmd == LRW and d.address == self.la and len(d.data) == img.size):
@@ -548,21 +677,35 @@ class EcatUdpSlave(DeviceBus):
             mine.append(d)
         if self.defer and mine:
             self._flush()  # at most one frame waits for its inputs
-            self._held = (dgs, mine, addr)
+            self._held = ("frames", dgs, mine, addr)
             return
         self._reply(dgs, mine, addr)
+
+    def _raw_inputs(self) -> list:
+        """The input objects' raw values, with the drive's state objects (lock held)."""
+        raw = self._raw_in
+        if self._sw_i is not None:
+            raw[self._sw_i] = self.sm.statusword()
+        if self._err_i is not None:
+            raw[self._err_i] = self.sm.error_code
+        if self._md_i is not None:
+            raw[self._md_i] = self._mode if self._mode is not None else 0
+        return raw
+
+    def _reply_one(self, buf, addr) -> None:
+        """Answer the one-LRW frame in ``buf`` (working counter already counted) in place."""
+        with self._lock:
+            self.image.pack_inputs_into(buf, 12 + self.image.out_size, self._raw_inputs())
+        try:
+            self._sock.sendto(memoryview(buf)[: self._flen], addr)
+            self.health.frames_out += 1
+        except (OSError, ValueError):
+            self.health.send_errors += 1
 
     def _reply(self, dgs, mine, addr) -> None:
         img = self.image
         with self._lock:
-            raw = self._raw_in
-            if self._sw_i is not None:
-                raw[self._sw_i] = self.sm.statusword()
-            if self._err_i is not None:
-                raw[self._err_i] = self.sm.error_code
-            if self._md_i is not None:
-                raw[self._md_i] = self._mode if self._mode is not None else 0
-            inputs = img.pack_inputs(raw)
+            inputs = img.pack_inputs(self._raw_inputs())
         for d in mine:
             d.data = d.data[: img.out_size] + inputs
         try:
@@ -573,8 +716,12 @@ class EcatUdpSlave(DeviceBus):
 
     def _flush(self) -> None:
         held, self._held = self._held, None
-        if held is not None:
-            self._reply(*held)
+        if held is None:
+            return
+        if held[0] == "one":
+            self._reply_one(held[1], held[2])
+        else:
+            self._reply(*held[1:])
 
     def _take_outputs(self, raw) -> None:
         h = self.health
@@ -583,33 +730,25 @@ class EcatUdpSlave(DeviceBus):
         if self._cw_i is not None:
             self.sm.process(raw[self._cw_i])
         h.extra["drive_state"] = self.sm.state
-        for i, e in self._outs:
-            v = e.to_value(raw[i])
-            if not math.isfinite(v):
+        received = self._received
+        for i, name, lo, hi, e in self._out_plan:
+            v = raw[i] * e.scale + e.offset
+            if not lo <= v <= hi:
                 h.out_of_range += 1
-                continue
-            if not e.in_range(v):
-                h.out_of_range += 1  # never applied as is: clamped to the image range
-                v = min(max(v, e.lo), e.hi)
-            self._received[e.name] = v
+                if not math.isfinite(v):
+                    continue
+                v = min(max(v, e.lo), e.hi)  # never applied as is: clamped to the image range
+            received[name] = v
 
     def serve_once(self, timeout: float = 0.0) -> bool:
         """Wait up to ``timeout`` s for one frame and answer it. True if one was handled."""
-        try:
-            buf, addr = self._sock.recvfrom(65535)
-        except BlockingIOError:
-            if timeout <= 0:
-                return False
-            r, _, _ = select.select([self._sock], [], [], timeout)
-            if not r:
-                return False
-            try:
-                buf, addr = self._sock.recvfrom(65535)
-            except (BlockingIOError, OSError):
-                return False
-        except OSError:
+        if not self._poll.poll(timeout * 1e3 if timeout > 0 else 0):
             return False
-        self._handle(buf, addr)
+        try:
+            n, addr = self._sock.recvfrom_into(self._rbuf)
+        except OSError:  # also BlockingIOError
+            return False
+        self._handle(self._rbuf, addr, n)
         return True
 
     def serve_pending(self, limit: int = 64, flush: bool = False) -> int:
@@ -646,7 +785,7 @@ class EcatUdpSlave(DeviceBus):
             self.sm.fault(code)
 
     # -- DeviceBus ---------------------------------------------------------------------
-    def read_commands(self, now: float) -> dict[str, Sample]:
+    def read_commands(self, now: float) -> Mapping[str, Sample]:
         if self._thread is None:
             self.serve_pending()
             self.check_watchdog(now)
@@ -657,28 +796,34 @@ class EcatUdpSlave(DeviceBus):
             active = self.sm.enabled and (self._mode_i is None or self._mode == self.image.mode)
             if self.sm.enabled and not active:
                 self.health.extra["mode_mismatch"] += 1
-            out = {}
+            received, stamp = self._received, self._stamp
             for _, e in self._outs:
-                if active and e.name in self._received:
-                    out[e.name] = Sample(self._received[e.name], self._stamp)
+                slot = self._commands[e.name]
+                if active and e.name in received:
+                    slot.value, slot.stamp = received[e.name], stamp
                 else:
-                    out[e.name] = Sample(e.safe, now)  # safe outputs are always current
-            return out
+                    slot.value, slot.stamp = e.safe, now  # safe outputs are always current
+            return self._commands
 
-    def write_sensors(self, values: dict[str, float], now: float) -> None:
+    def write_sensors(self, values: Mapping[str, float], now: float) -> None:
         with self._lock:
             raw = self._raw_in
-            for i, e in self._ins:
-                v = values.get(e.name)
+            for i, name, scale, offset, rmin, rmax, is_float, period, p_lo, lo, hi, na in self._in_plan:
+                v = values.get(name)
                 if v is not None:
-                    v = float(v)
-                    if e.period and math.isfinite(v):
-                        v = wrap(v, e.lo, e.period)
-                    if math.isfinite(v) and e.in_range(v):
-                        raw[i] = e.to_raw(v)
+                    if period:
+                        v = float(v)
+                        if math.isfinite(v):
+                            v = wrap(v, p_lo, period)
+                    if lo <= v <= hi:  # False for NaN and ±inf
+                        if is_float:
+                            raw[i] = float(v)
+                        else:
+                            r = round((v - offset) / scale)
+                            raw[i] = rmin if r < rmin else rmax if r > rmax else r
                         continue
                     self.health.extra["sensor_not_available"] += 1
-                raw[i] = e.na_raw if e.na_raw is not None else math.nan
+                raw[i] = na
         if self._held is not None:
             self._flush()
 

@@ -94,8 +94,11 @@ class ProcessImage:
         self.expected_wkc = expected_wkc
         self.mode = mode
         self.device_kinds = device_kinds
-        self._out = struct.Struct("<" + "".join(TYPES[e.type][0] for e in outputs))
-        self._in = struct.Struct("<" + "".join(TYPES[e.type][0] for e in inputs))
+        #: struct codes of the output and input objects, in wire order (little-endian)
+        self.out_codes = "".join(TYPES[e.type][0] for e in outputs)
+        self.in_codes = "".join(TYPES[e.type][0] for e in inputs)
+        self._out = struct.Struct("<" + self.out_codes)
+        self._in = struct.Struct("<" + self.in_codes)
         self.out_size = self._out.size
         self.in_size = self._in.size
         self.size = self.out_size + self.in_size
@@ -108,11 +111,14 @@ class ProcessImage:
     def pack_outputs(self, raws) -> bytes:
         return self._out.pack(*raws)
 
-    def unpack_outputs(self, data) -> tuple:
-        return self._out.unpack_from(data, 0)
+    def unpack_outputs(self, data, offset: int = 0) -> tuple:
+        return self._out.unpack_from(data, offset)
 
     def pack_inputs(self, raws) -> bytes:
         return self._in.pack(*raws)
+
+    def pack_inputs_into(self, buf, offset: int, raws) -> None:
+        self._in.pack_into(buf, offset, *raws)
 
     def unpack_inputs(self, data, offset: int = 0) -> tuple:
         return self._in.unpack_from(data, offset)

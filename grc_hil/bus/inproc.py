@@ -1,7 +1,8 @@
 """In-process seam: a controller side and a device side sharing two dicts.
 
 No frames, no codec: the reference the real drivers are compared against, and the bus
-`grc-hil sim --bus inproc` uses when frames are not the point.
+`grc-hil sim --bus inproc` uses when frames are not the point. Each side reads the link's
+dict itself (the same mapping every call), its Samples updated in place by the other side.
 """
 
 from __future__ import annotations
@@ -22,12 +23,11 @@ class InprocBus(Bus):
 
     def read(self, now):
         self.health.frames_in += 1
-        return dict(self._link.sensors)
+        return self._link.sensors
 
     def write(self, commands, now):
         self.health.frames_out += 1
-        for k, v in commands.items():
-            self._link.commands[k] = Sample(float(v), now)
+        _put(self._link.commands, commands, now)
 
 
 class InprocDevice(DeviceBus):
@@ -37,12 +37,22 @@ class InprocDevice(DeviceBus):
 
     def read_commands(self, now):
         self.health.frames_in += 1
-        return dict(self._link.commands)
+        return self._link.commands
 
     def write_sensors(self, values, now):
         self.health.frames_out += 1
-        for k, v in values.items():
-            self._link.sensors[k] = Sample(float(v), now)
+        _put(self._link.sensors, values, now)
+
+
+def _put(samples: dict[str, Sample], values, now: float) -> None:
+    """Values into the link's Samples, in place (a Sample per name, created once)."""
+    for k, v in values.items():
+        s = samples.get(k)
+        if s is None:
+            samples[k] = Sample(float(v), now)
+        else:
+            s.value = float(v)
+            s.stamp = now
 
 
 def pair() -> tuple[InprocBus, InprocDevice]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import struct
+from collections.abc import Mapping
 
 from grc_hil.bus import cia402
 from grc_hil.bus.base import Bus, Health, Sample
@@ -100,7 +101,7 @@ class SoemBus(Cia402Master, Bus):
         self._codec = MasterCodec(image, self.health, self.seq)
         self._timeout_us = int(float(timeout_ms) * 1000)
         self._state_us = int(float(state_timeout_ms) * 1000)
-        self._last_commands: dict[str, float] = {}
+        self._last_commands: Mapping[str, float] = {}
         self._sent = False
         self._index = slave
         self._cycles = 0
@@ -179,7 +180,7 @@ class SoemBus(Cia402Master, Bus):
             for i, s in enumerate(self._m.slaves)
         )
 
-    def write(self, commands: dict[str, float], now: float) -> None:
+    def write(self, commands: Mapping[str, float], now: float) -> None:
         if self._sent:
             self.health.lost_cycles += 1
         self._last_commands = commands
@@ -192,7 +193,7 @@ class SoemBus(Cia402Master, Bus):
             self.health.send_errors += 1
             self._sent = False
 
-    def read(self, now: float) -> dict[str, Sample]:
+    def read(self, now: float) -> Mapping[str, Sample]:
         if not self._sent:
             self.write(self._last_commands, now)
         if self._sent:
@@ -217,7 +218,7 @@ class SoemBus(Cia402Master, Bus):
                 if self._cycles >= self._next_check:
                     self._next_check = self._cycles + self.CHECK_EVERY
                     self.check_slaves()
-        return dict(self._codec.samples)
+        return self._codec.samples
 
     def check_slaves(self) -> None:
         """ecatcheck: read the AL states; report and bring back the slaves out of OP."""
