@@ -50,6 +50,23 @@ class StateMap:
             out.append(scale * (raw - offset))
         return out
 
+    def sample_states(self, samples) -> list[float]:
+        """`states` from samples (signal name → object with ``.value``), read in place: the
+        loop's hot path, no intermediate dict. Missing signals raise KeyError."""
+        out = []
+        dq = None
+        for kind, src, scale, offset in self._plan:
+            if kind == "direct":
+                raw = samples[src[0]].value
+            elif kind == "difference":
+                raw = samples[src[0]].value - samples[src[1]].value
+            else:
+                if dq is None or dq[0] != src:
+                    dq = (src, park(samples[src[0]].value, samples[src[1]].value, samples[src[2]].value))
+                raw = dq[1][0] if kind == "park_d" else dq[1][1]
+            out.append(scale * (raw - offset))
+        return out
+
 
 class Neutral:
     """Controller adapter for a loop that limits physical commands: adds each real input's

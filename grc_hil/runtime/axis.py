@@ -102,7 +102,6 @@ def axis_from_profile(
 
     spec = profile.control
     smap = StateMap(spec)
-    states = smap.states
     ctl = make_controller(
         controller,
         spec,
@@ -120,10 +119,12 @@ def axis_from_profile(
         if sig not in profile.signals:
             raise ConfigError(profile.source, f"signals.{sig}", "used by a state but not declared")
         max_age[sig] = profile.signals[sig].max_age_s
+    # the driver may skip decoding what this axis never looks at
+    bus.select_signals({*spec.signals_used, *profile.signals})
     return AxisPorts(
         name=name or profile.name,
         bus=bus,
-        state=lambda samples: states({k: v.value for k, v in samples.items()}),
+        state=smap.sample_states,
         controller=ctl,
         reference=ref_fn,
         commands=spec.commands,
@@ -145,31 +146,52 @@ def limit(
 ) -> tuple[list[float], int, int]:
     """Confine u to [u_min, u_max] (the hard clip of eq. 19); a non-finite element becomes the
     safe command. Returns (values, number clipped, number non-finite)."""
-    out = []
-    clipped = bad = 0
-    for v, lo, hi, s in zip(u, u_min, u_max, safe):
-        try:
-            v = float(v)
-        except (TypeError, ValueError):
-            v = math.nan
-        if not math.isfinite(v):
-            bad += 1
-            v = s
-        elif v > hi:
-            clipped += 1
-            v = hi
-        elif v < lo:
-            clipped += 1
-            v = lo
-        out.append(v)
+    out = [0.0] * len(u_min)
+    clipped, bad = limit_into(u, u_min, u_max, safe, out)
     return out, clipped, bad
 
 
+def limit_into(
+    u: Sequence[float],
+    u_min: Sequence[float],
+    u_max: Sequence[float],
+    safe: Sequence[float],
+    out: list[float],
+) -> tuple[int, int]:
+    """`limit` into a preallocated ``out`` (the loop's per-axis command list); returns
+    (number clipped, number non-finite)."""
+    clipped = bad = 0
+    isfinite = math.isfinite
+    for j in range(len(out)):
+        v = u[j]
+        if v.__class__ is not float:
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                v = math.nan
+        if not isfinite(v):
+            bad += 1
+            v = safe[j]
+        elif v > u_max[j]:
+            clipped += 1
+            v = u_max[j]
+        elif v < u_min[j]:
+            clipped += 1
+            v = u_min[j]
+        out[j] = v
+    return clipped, bad
+
+
 class AxisRuntime:
-    """Loop-side runtime state of one axis."""
+    """Loop-side runtime state of one axis.
+
+    ``u`` (the limited commands, in command order) and ``cmd`` (command name → value, what
+    goes to ``Bus.write``) are preallocated and refilled every cycle: copy what you keep.
+    """
 
     __slots__ = (
         "clipped",
+        "cmd",
         "k_run",
         "names",
         "nonfinite",
@@ -203,6 +225,7 @@ class AxisRuntime:
         self.ref = None
         self.u_raw = None
         self.u = list(self.safe)
+        self.cmd = dict(self.safe_cmd)
         self.read_error: str | None = None
         self.write_errors = 0
         self.clipped = 0

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from grc_hil.errors import ConfigError
-from grc_hil.runtime.axis import AxisPorts, AxisRuntime, limit
+from grc_hil.runtime.axis import AxisPorts, AxisRuntime, limit_into
 from grc_hil.runtime.clock import Clock, MonotonicClock
 from grc_hil.runtime.handoff import Sink
 from grc_hil.runtime.records import AXIS, EVENT, LOOP, START, TIMING, AxisInfo
@@ -177,6 +177,7 @@ class Loop:
         self._timed = lockstep is None
         self.log = logger or log
         self._axes = [AxisRuntime(p) for p in axes]
+        self._verdicts: list[Fault | None] = [None] * len(self._axes)
         self.supervisor = Supervisor(
             [a.safety for a in self._axes],
             on_event=self._event,
@@ -284,8 +285,8 @@ class Loop:
                 a.read_error = f"{type(exc).__name__}: {exc}"
         t1 = clock.now()
         # update: health verdicts, transitions, control
-        verdicts = []
-        for a in axes:
+        verdicts = self._verdicts
+        for i, a in enumerate(axes):
             s = a.safety
             v = None
             if a.read_error is not None:
@@ -306,7 +307,7 @@ class Loop:
                 except Exception as exc:
                     v = Fault("state_error", f"state mapping failed: {type(exc).__name__}: {exc}", t1)
             a.verdict = v
-            verdicts.append(v)
+            verdicts[i] = v
         sup.take_requests()
         sup.transition(verdicts, t1)
         period = self.config.period
@@ -325,10 +326,12 @@ class Loop:
             except Exception as exc:
                 sup.fault(i, Fault("controller_error", f"{type(exc).__name__}: {exc}", t1))
         t2 = clock.now()
-        # write: limits enforced here, whatever the controller did
+        # write: limits enforced here, whatever the controller did; into the axis'
+        # preallocated command list and dict
         for i, a in enumerate(axes):
+            u = a.u
             if a.safety.state is RUNNING and a.u_raw is not None:
-                u, nclip, nbad = limit(a.u_raw, a.u_min, a.u_max, a.safe)
+                nclip, nbad = limit_into(a.u_raw, a.u_min, a.u_max, a.safe, u)
                 a.clipped = nclip
                 if nbad:
                     a.nonfinite += nbad
@@ -340,13 +343,15 @@ class Loop:
                             t2,
                         ),
                     )
-                    u = list(a.safe)
+                    u[:] = a.safe
             else:
-                u = list(a.safe)
+                u[:] = a.safe
                 a.clipped = 0
-            a.u = u
+            cmd = a.cmd
+            for j, name in enumerate(a.names):
+                cmd[name] = u[j]
             try:
-                a.p.bus.write(dict(zip(a.names, u)), t2)
+                a.p.bus.write(cmd, t2)
             except Exception as exc:
                 a.write_errors += 1
                 sup.fault(i, Fault("bus_write", f"write failed: {type(exc).__name__}: {exc}", t2))
@@ -586,7 +591,7 @@ class Loop:
         self.notifier.stopping(f"stopping: {reason}")
         self.supervisor.stop_all(reason)
         for _i, a in enumerate(self._axes):
-            a.u = list(a.safe)
+            a.u[:] = a.safe
             try:
                 a.p.bus.write(dict(a.safe_cmd), now)
             except Exception as exc:

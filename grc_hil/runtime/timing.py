@@ -7,12 +7,15 @@ Each `Stat` keeps two views of one duration series (seconds):
 * everything since start: count, min, max, sum, and a fixed log-spaced histogram (bins 1 %
   apart from 0.1 µs to 100 s) from which the p99 since start is read with ≤ 1 % error.
 
-Recording one value costs a few hundred nanoseconds and allocates nothing.
+Recording one value costs a few hundred nanoseconds, allocates nothing and calls no numpy:
+the ring and the histogram are ``array.array`` buffers, which the summaries (numpy, off the
+hot path) read without copying through ``np.frombuffer``.
 """
 
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 
@@ -20,6 +23,8 @@ _HIST_MIN = 1e-7  # s; everything below lands in bin 0
 _HIST_RATIO = 1.01  # adjacent bin edges 1 % apart
 _HIST_BINS = int(math.log(100.0 / _HIST_MIN) / math.log(_HIST_RATIO)) + 2
 _INV_LOG_RATIO = 1.0 / math.log(_HIST_RATIO)
+_INV_HIST_MIN = 1.0 / _HIST_MIN
+_log = math.log
 
 STAGES = ("read", "update", "write", "publish", "total", "wake")
 
@@ -27,28 +32,25 @@ STAGES = ("read", "update", "write", "publish", "total", "wake")
 class Stat:
     """One duration series: `add(seconds)` per cycle, `summary()` when reporting."""
 
-    __slots__ = ("_filled", "_hist", "_i", "_ring", "_size", "_sum", "count", "max", "min")
+    __slots__ = ("_hist", "_i", "_ring", "_size", "_sum", "count", "max", "min")
 
     def __init__(self, window: int = 10000):
         if window < 1:
             raise ValueError("window must be >= 1")
-        self._ring = np.zeros(window, dtype=np.float64)
+        self._ring = array("d", bytes(8 * window))
         self._size = window
         self._i = 0
-        self._filled = 0
         self.count = 0
         self.min = math.inf
         self.max = -math.inf
         self._sum = 0.0
-        self._hist = np.zeros(_HIST_BINS, dtype=np.int64)
+        self._hist = array("q", bytes(8 * _HIST_BINS))
 
     def add(self, v: float) -> None:
         i = self._i
         self._ring[i] = v
         i += 1
         self._i = 0 if i == self._size else i
-        if self._filled < self._size:
-            self._filled += 1
         self.count += 1
         self._sum += v
         if v < self.min:
@@ -58,17 +60,25 @@ class Stat:
         if v <= _HIST_MIN:
             self._hist[0] += 1
         else:
-            b = int(math.log(v / _HIST_MIN) * _INV_LOG_RATIO) + 1
+            b = int(_log(v * _INV_HIST_MIN) * _INV_LOG_RATIO) + 1
             self._hist[b if b < _HIST_BINS else _HIST_BINS - 1] += 1
+
+    @property
+    def _filled(self) -> int:
+        return self.count if self.count < self._size else self._size
+
+    def _ring_view(self) -> np.ndarray:
+        return np.frombuffer(self._ring, dtype=np.float64)
 
     def window_values(self) -> np.ndarray:
         """The last N values, oldest first."""
+        ring = self._ring_view()
         if self._filled < self._size:
-            return self._ring[: self._filled].copy()
-        return np.concatenate((self._ring[self._i :], self._ring[: self._i]))
+            return ring[: self._filled].copy()
+        return np.concatenate((ring[self._i :], ring[: self._i]))
 
     def _quantiles_since_start(self, qs) -> list[float]:
-        cum = np.cumsum(self._hist)
+        cum = np.cumsum(np.frombuffer(self._hist, dtype=np.int64))
         out = []
         for q in qs:
             b = int(np.searchsorted(cum, q * self.count, side="left"))
@@ -95,7 +105,7 @@ class Stat:
                 "p99": math.nan,
                 "max": math.nan,
             }
-        w = self._ring[:n]
+        w = self._ring_view()[:n]
         # nearest-rank percentiles
         k50, k99 = (n - 1) // 2, min(n - 1, math.ceil(0.99 * n) - 1)
         part = np.partition(w, (k50, k99))
