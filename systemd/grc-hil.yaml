@@ -24,6 +24,10 @@ realtime:
   switch_interval_s: 0.0002   # sys.setswitchinterval: a telemetry/log thread keeps the GIL from
                               # the loop <= 200 µs (when left out, `grc-hil run` uses 0.0005)
   timer_slack_ns: 1000        # sleeps end within 1 µs of the asked time (SCHED_OTHER: 50 µs)
+  # cpu_dma_latency_us: 0      # hold /dev/cpu_dma_latency at this many µs while running: idle
+                              # CPUs stay in shallow C-states and wake in ~1 µs instead of up to
+                              # ~1 ms, at the cost of power and heat (dedicated cores: 0). The
+                              # device is root-only: install systemd/60-grc-hil-cpu-dma-latency.rules
   required: false             # true: refuse to start when a setting cannot be applied
 
 axes:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import gc
 import os
+import struct
 import subprocess
 import sys
 import textwrap
@@ -206,3 +207,108 @@ def test_loop_runs_gc_in_idle_time_not_when_late():
     assert loop2.timing.gc_collections == 0 and loop2.timing.gc_deferred > 0
     assert loop2.summary()["gc"]["max_pending"] > gc.get_threshold()[0]
     assert gc.isenabled()
+
+
+# -- cpu_dma_latency -------------------------------------------------------------------
+
+DMA = "/dev/cpu_dma_latency"
+
+
+def _dma_now() -> int:
+    with open(DMA, "rb") as f:
+        return struct.unpack("=i", f.read(4))[0]
+
+
+def _dma_writable() -> bool:
+    return os.path.exists(DMA) and os.access(DMA, os.R_OK | os.W_OK)
+
+
+def test_cpu_dma_latency_validated():
+    assert RTConfig.from_dict({}).cpu_dma_latency_us is None
+    assert RTConfig.from_dict({"cpu_dma_latency_us": 0}).cpu_dma_latency_us == 0
+    for bad in (-1, "0", True, 1.5, 2**31):
+        with pytest.raises(ConfigError) as ei:
+            RTConfig.from_dict({"cpu_dma_latency_us": bad}, "grc-hil.yaml")
+        assert ei.value.path == "realtime.cpu_dma_latency_us" and "dedicated cores" in str(ei.value)
+
+
+def test_cpu_dma_latency_is_written_and_held_until_release(tmp_path):
+    dev = tmp_path / "cpu_dma_latency"
+    dev.write_bytes(struct.pack("=i", 2_000_000_000))
+    rep = apply(RTConfig(cpu_dma_latency_us=20), dma_latency_path=str(dev))
+    assert rep.ok and rep.applied["cpu_dma_latency_us"] == 20
+    assert dev.read_bytes() == struct.pack("=i", 20)  # the binary s32 the kernel takes
+    line = next(l for l in rep.lines if l.startswith("cpu_dma_latency:"))
+    assert "asked 20 µs, in effect 20 µs" in line and "held open" in line and "power" in line
+    (f,) = rep.held
+    assert not f.closed  # the request lasts as long as the file is open
+    rep.release()
+    assert f.closed and rep.held == []
+    # not asked: nothing opened, and the report says what that means
+    rep = apply(RTConfig(), dma_latency_path=str(dev))
+    assert rep.held == [] and any(l.startswith("cpu_dma_latency: not asked") for l in rep.lines)
+
+
+def test_cpu_dma_latency_unavailable_is_reported_not_a_crash(tmp_path):
+    missing = str(tmp_path / "no" / "cpu_dma_latency")
+    rep = apply(RTConfig(cpu_dma_latency_us=0), dma_latency_path=missing)
+    assert not rep.ok and rep.held == []
+    assert any(
+        l.startswith("warning: cpu_dma_latency: asked 0 µs: cannot open") and "No such file" in l
+        for l in rep.lines
+    )
+    with pytest.raises(RTError, match=r"^realtime: cpu_dma_latency: asked 0 µs: cannot open"):
+        apply(RTConfig(cpu_dma_latency_us=0, required=True), dma_latency_path=missing)
+
+
+@pytest.mark.skipif(not _dma_writable(), reason="needs read-write access to /dev/cpu_dma_latency (root)")
+def test_cpu_dma_latency_denied_to_an_unprivileged_process_names_the_fix():
+    code = textwrap.dedent("""
+        import os
+        from grc_hil.runtime.rt import RTConfig, apply
+        os.setgroups([]); os.setgid(65534); os.setuid(65534)
+        print("\\n".join(apply(RTConfig(cpu_dma_latency_us=0)).lines))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd="/")
+    assert out.returncode == 0 and "Traceback" not in out.stderr, out.stderr
+    line = next(l for l in out.stdout.splitlines() if "cpu_dma_latency" in l)
+    assert line.startswith("warning: cpu_dma_latency: asked 0 µs: cannot open /dev/cpu_dma_latency")
+    assert "udev rule" in line
+
+
+@pytest.mark.skipif(not _dma_writable(), reason="needs read-write access to /dev/cpu_dma_latency (root)")
+def test_daemon_holds_cpu_dma_latency_while_it_runs(tmp_path):
+    before = _dma_now()
+    if before <= 5:
+        pytest.skip(f"another process already holds /dev/cpu_dma_latency at {before} µs")
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(
+        textwrap.dedent(f"""
+            node: t
+            loop: {{rate_hz: 100}}
+            realtime: {{cpu_dma_latency_us: 5}}
+            axes:
+              - {{name: m, profile: universal_motor_eda, bus: "inproc:name=dma-{os.getpid()}"}}
+        """)
+    )
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    p = subprocess.Popen(
+        [sys.executable, "-m", "grc_hil.cli", "run", str(cfg), "--duration", "1.5"],
+        cwd=root,
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        line = ""
+        for line in p.stderr:  # reported at start with the other realtime settings
+            if "cpu_dma_latency" in line:
+                break
+        assert line.startswith("grc-hil run: realtime: cpu_dma_latency: asked 5 µs, in effect")
+        during = _dma_now()
+        rest = p.stderr.read()
+        assert p.wait(timeout=30) == 0, rest
+    finally:
+        p.kill()
+    assert during <= 5  # the system-wide request is the smallest one held
+    assert _dma_now() == before  # released when the daemon ends

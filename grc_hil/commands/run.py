@@ -364,6 +364,7 @@ def run(args):
         code = loop.run(duration_s=args.duration)
     finally:
         close_inputs(loop)
+        report.release()  # settings held open (cpu_dma_latency) end with the loop
     for out in loop.outputs:
         print(f"grc-hil run: {_written(out)}", file=sys.stderr)
     summary = loop.summary()

@@ -6,6 +6,7 @@ standard as profiles: one line naming the file, the key path and what is wrong.
            status_interval_s, reset_wait_s}
     realtime: {policy: other|fifo|rr, priority, cpus, mlockall, gc: auto|freeze|idle,
                switch_interval_s (default in `run`: 0.0005, sys.setswitchinterval), timer_slack_ns,
+               cpu_dma_latency_us (held in /dev/cpu_dma_latency; 0 for dedicated cores),
                required}
     axes:
       - {name, profile, bus, controller: grc, group, autostart, safety: {error_burst,

@@ -6,6 +6,14 @@ sched_setscheduler, ENOMEM/EPERM from mlockall under a small RLIMIT_MEMLOCK, EIN
 that do not exist) the line says why and what to change; with `required: true` the first such
 failure raises `RTError` (one line on the CLI, exit 2), otherwise it is a warning.
 
+CPU wake-up latency (`cpu_dma_latency_us`): the file ``/dev/cpu_dma_latency`` is held open
+with that value written for the daemon's lifetime (`RTReport.release` closes it). While it
+is open, the kernel keeps every CPU out of the idle states whose exit latency exceeds the
+value; 0 keeps them polling or in the shallowest state. A core that sleeps between cycles
+then wakes in about a microsecond instead of up to a millisecond, at the price of the power
+(and heat) of cores that never really idle: meant for dedicated real-time cores, not for a
+laptop on battery. Unset (default): the kernel's own idle policy.
+
 Garbage collection (`gc`):
 
 * ``auto``   — Python's collector as usual (a collection can land inside a cycle);
@@ -23,8 +31,10 @@ import errno as _errno
 import gc
 import os
 import resource
+import struct
 import sys
 from dataclasses import dataclass, field
+from typing import BinaryIO
 
 from grc_hil.errors import ConfigError, InputError
 
@@ -35,6 +45,8 @@ PR_GET_TIMERSLACK = 30
 
 _POLICIES = {"other": "SCHED_OTHER", "fifo": "SCHED_FIFO", "rr": "SCHED_RR"}
 GC_MODES = ("auto", "freeze", "idle")
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+MAX_DMA_LATENCY_US = 2_000_000_000  # the PM QoS request is a signed 32-bit count of µs
 
 
 class RTError(InputError):
@@ -53,6 +65,7 @@ class RTConfig:
     # (a sink) may keep the GIL from the woken loop
     timer_slack_ns: int | None = None  # prctl(PR_SET_TIMERSLACK): sleep overshoot the kernel
     # may add to coalesce wake-ups (SCHED_OTHER default 50 µs)
+    cpu_dma_latency_us: int | None = None  # held in /dev/cpu_dma_latency while running
     required: bool = False  # a setting that cannot be applied is fatal
 
     @classmethod
@@ -70,6 +83,7 @@ class RTConfig:
             "gc_min_slack_s",
             "switch_interval_s",
             "timer_slack_ns",
+            "cpu_dma_latency_us",
             "required",
         }
         for k in d:
@@ -131,6 +145,16 @@ class RTConfig:
         if ts is not None and (not isinstance(ts, int) or isinstance(ts, bool) or ts < 1):
             raise ConfigError(source, f"{keypath}.timer_slack_ns", f"must be an integer >= 1, got {ts!r}")
         cfg.timer_slack_ns = ts
+        dl = d.get("cpu_dma_latency_us")
+        if dl is not None and (
+            not isinstance(dl, int) or isinstance(dl, bool) or not 0 <= dl <= MAX_DMA_LATENCY_US
+        ):
+            raise ConfigError(
+                source,
+                f"{keypath}.cpu_dma_latency_us",
+                f"must be an integer number of µs >= 0 (0 for dedicated cores), got {dl!r}",
+            )
+        cfg.cpu_dma_latency_us = dl
         return cfg
 
 
@@ -139,10 +163,18 @@ class RTReport:
     lines: list[str] = field(default_factory=list)
     failures: list[str] = field(default_factory=list)
     applied: dict = field(default_factory=dict)
+    #: files that hold a setting while open (/dev/cpu_dma_latency); keep the report alive
+    #: for the daemon's lifetime and `release()` it at the end
+    held: list[BinaryIO] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
         return not self.failures
+
+    def release(self) -> None:
+        """Close what holds a setting (the CPU latency request ends with it)."""
+        while self.held:
+            self.held.pop().close()
 
 
 def _limit(res) -> str:
@@ -154,9 +186,11 @@ def _libc():
     return ctypes.CDLL(None, use_errno=True)
 
 
-def apply(cfg: RTConfig, *, osmod=os, libc=None, pid: int = 0) -> RTReport:
+def apply(
+    cfg: RTConfig, *, osmod=os, libc=None, pid: int = 0, dma_latency_path: str = CPU_DMA_LATENCY
+) -> RTReport:
     """Apply the settings to this process; return what was asked and what took effect.
-    `osmod`/`libc` are injectable for tests."""
+    `osmod`/`libc`/`dma_latency_path` are injectable for tests."""
     rep = RTReport()
 
     def fail(what: str) -> None:
@@ -253,6 +287,15 @@ def apply(cfg: RTConfig, *, osmod=os, libc=None, pid: int = 0) -> RTReport:
             rep.applied["timer_slack_ns"] = got
             rep.lines.append(f"timer slack: asked {cfg.timer_slack_ns} ns, in effect {got} ns")
 
+    # idle-state exit latency of every CPU, for as long as the file stays open
+    if cfg.cpu_dma_latency_us is not None:
+        _hold_dma_latency(cfg.cpu_dma_latency_us, dma_latency_path, rep, fail)
+    else:
+        rep.lines.append(
+            "cpu_dma_latency: not asked (idle CPUs may enter deep C-states; waking from one "
+            "can take hundreds of µs)"
+        )
+
     rep.lines.append(
         {
             "auto": "gc: auto (collections may run inside a cycle)",
@@ -262,6 +305,42 @@ def apply(cfg: RTConfig, *, osmod=os, libc=None, pid: int = 0) -> RTReport:
         }[cfg.gc]
     )
     return rep
+
+
+def _hold_dma_latency(us: int, path: str, rep: RTReport, fail) -> None:
+    try:
+        f = open(path, "r+b", buffering=0)  # held open: the request lasts while it is
+    except OSError as exc:
+        hint = (
+            "needs write access to it (root, or a udev rule giving the daemon's group "
+            "rw: systemd/60-grc-hil-cpu-dma-latency.rules)"
+            if exc.errno in (_errno.EACCES, _errno.EPERM)
+            else "this kernel has no PM QoS device"
+            if exc.errno == _errno.ENOENT
+            else ""
+        )
+        fail(
+            f"cpu_dma_latency: asked {us} µs: cannot open {path}: {exc.strerror}"
+            + (f"; {hint}" if hint else "")
+        )
+        return
+    try:
+        f.write(struct.pack("=i", us))
+        f.seek(0)
+        raw = f.read(4)
+    except OSError as exc:
+        f.close()
+        fail(f"cpu_dma_latency: asked {us} µs: writing {path} failed: {exc.strerror}")
+        return
+    rep.held.append(f)
+    got = struct.unpack("=i", raw)[0] if len(raw) == 4 else None
+    rep.applied["cpu_dma_latency_us"] = got
+    rep.lines.append(
+        f"cpu_dma_latency: asked {us} µs, in effect "
+        + (f"{got} µs" if got is not None else "unknown")
+        + f" ({path} held open while the daemon runs; idle CPUs stay out of deeper C-states, "
+        "which costs power and heat)"
+    )
 
 
 def _policy_name(p: int) -> str:
