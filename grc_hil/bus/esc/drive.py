@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import struct
 import threading
+from collections.abc import Mapping
 
 from grc_hil.bus import cia402
 from grc_hil.bus.base import DeviceBus, Health, Sample, wrap
@@ -174,7 +175,7 @@ class EscDevice(DeviceBus):
                     out[e.name] = Sample(e.safe, now)  # safe outputs are always current
             return out
 
-    def write_sensors(self, values: dict[str, float], now: float) -> None:
+    def write_sensors(self, values: Mapping[str, float], now: float) -> None:
         od = self.esc.od
         with self.app.lock:
             for e in self._ins:
