@@ -77,7 +77,7 @@ def foxglove_first_state(port, topic="/grc/wheel/state", max_frames=5000):
 
 
 # -- daemon watched live: top, Foxglove; then report ---------------------------------------------------
-def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs):  # noqa: F811
+def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs, check_mcap_schemas):  # noqa: F811
     pytest.importorskip("foxglove")
     prof = wheel_profile(tmp_path)
     port = free_port(socket.SOCK_DGRAM)
@@ -142,6 +142,35 @@ def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs):  # n
     assert pngs and os.path.exists(tmp_path / "rep" / "summary.md"), os.listdir(tmp_path / "rep")
     states = mcap_messages(log, "/grc/wheel/state")
     assert sum(1 for s in states if s["mode"] == "RUNNING") >= 20
+    # every message of the daemon's log validates against its channel's schema
+    counts = check_mcap_schemas(log)
+    assert {t.rsplit("/", 1)[-1] for t in counts} == {"state", "command", "loop", "events"}
+    # the loop's health counters in the log are the summary's
+    last = mcap_messages(log, "/grc/loop")[-1]
+    t = summary["timing"]
+    assert (last["overruns"], last["missed"], last["late"]) == (t["overruns"], t["missed"], t["late"])
+    assert summary["sink_drops"] == 0 and counts["/grc/loop"] == t["cycles"]
+
+
+@pytest.mark.slow
+def test_an_overrunning_daemon_logs_the_counts_of_its_summary(tmp_path, procs, check_mcap_schemas):  # noqa: F811
+    """At 20 kHz an ecat-udp round trip takes longer than a period: the loop overruns in most
+    cycles. The last `/grc/loop` message of its log carries the summary's counts."""
+    rate = 20000
+    prof = wheel_profile(tmp_path, rate=rate)
+    port = free_port(socket.SOCK_DGRAM)
+    cfg = write_config(tmp_path, prof, bus_of(port), rate=rate)
+    start_emulator(procs, prof, port)
+    log = tmp_path / "over.mcap"
+    d = start_daemon(procs, cfg, log, seconds=2)
+    out, _ = d.p.communicate(timeout=120)
+    assert d.p.returncode == 0, "".join(d.lines)
+    t = json.loads(out)["timing"]
+    assert t["overruns"] > 100 and t["missed"] > 100, t
+    counts = check_mcap_schemas(log)
+    assert counts["/grc/loop"] == t["cycles"]
+    last = mcap_messages(log, "/grc/loop")[-1]
+    assert (last["overruns"], last["missed"], last["late"]) == (t["overruns"], t["missed"], t["late"])
 
 
 # -- recovered from a killed daemon ------------------------------------------------------------------

@@ -63,13 +63,14 @@ class Message:
         return f"Message({self.kind!r}, {self.axis!r}, {self.wall!r})"
 
 
-def _names(prefix: str, n: int) -> tuple[str, ...]:
-    return tuple(f"{prefix}{j}" for j in range(n))
+def _names(prefix: str, n: int, first: int = 0) -> tuple[str, ...]:
+    return tuple(f"{prefix}{j}" for j in range(first, first + n))
 
 
 class Decoder:
     """Records → messages. Keeps what START said (node, rate, log-time offset, axes); a
-    record before any START is decoded with generic names (x0.., u0..) at 1 kHz."""
+    record before any START is decoded with generic names (x1.., u0.., as in the paper) at
+    1 kHz."""
 
     def __init__(self, node: str = "local", rename: Mapping[str, str] | None = None):
         self.node = node
@@ -122,7 +123,7 @@ class Decoder:
         mode = st.value
         running = mode == "RUNNING"
         x = x or ()
-        names = info.state_names if len(info.state_names) == len(x) else _names("x", len(x))
+        names = info.state_names if len(info.state_names) == len(x) else _names("x", len(x), 1)
         z, chi, uv, us = diag if len(diag) == 4 else ((), (), (), ())
         n_u = max(len(chi), len(uv), len(us))
         u_names = info.u_names if len(info.u_names) == n_u else _names("u", n_u)

@@ -1,0 +1,48 @@
+"""Shared fixtures."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+
+import pytest
+
+
+def _no_constant(c: str):
+    pytest.fail(f"{c} in a logged message (not JSON)")
+
+
+def _check_mcap_schemas(*paths) -> Counter:
+    """Validate every message of MCAP file(s) against the JSON Schema its channel declares
+    (draft-07); returns the message count per topic. Fails on the first invalid message,
+    naming topic, index and the validator's reason."""
+    import jsonschema
+    from mcap.reader import make_reader
+
+    counts: Counter = Counter()
+    validators: dict = {}
+    for path in paths:
+        with open(path, "rb") as f:
+            for schema, channel, msg in make_reader(f).iter_messages(log_time_order=False):
+                assert channel.message_encoding == "json", channel.topic
+                assert schema is not None and schema.encoding == "jsonschema", channel.topic
+                key = (str(path), schema.id)
+                v = validators.get(key)
+                if v is None:
+                    doc = json.loads(schema.data)
+                    jsonschema.Draft7Validator.check_schema(doc)
+                    v = validators[key] = jsonschema.Draft7Validator(doc)
+                body = json.loads(msg.data, parse_constant=_no_constant)
+                err = next(iter(v.iter_errors(body)), None)
+                assert err is None, (
+                    f"{path}: {channel.topic} message {counts[channel.topic]} fails {schema.name}: "
+                    f"{err.message} at {list(err.absolute_path)}"
+                )
+                counts[channel.topic] += 1
+    return counts
+
+
+@pytest.fixture
+def check_mcap_schemas():
+    """`check_mcap_schemas(path, ...)`: every message validates against its channel's schema."""
+    return _check_mcap_schemas
