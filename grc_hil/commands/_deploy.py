@@ -210,18 +210,26 @@ def install(
     staged = root != "/"
     example = config or os.path.join(data_dir("systemd"), "grc-hil.yaml")
     cfg = load_config(example)  # a bad config is one line before anything is written
-    package = package or source_dir() or f"grc-hil=={__version__}"
+    from grc_hil.bus.spec import parse_spec
 
+    for i, a in enumerate(cfg.axes):
+        parse_spec(a.bus, f"{cfg.source}: axes[{i}].bus")
+    links = can_links(cfg)
     venv_in_root = _in_root(root, venv)
+    # `VENV/bin/grc-hil service install`: grc-hil is already in the environment it runs from
+    here = os.path.realpath(sys.prefix) == os.path.realpath(venv_in_root) and source_dir() is None
+    package = package or source_dir() or (None if here else f"grc-hil=={__version__}")
     make_venv(venv_in_root, system_site_packages=system_site_packages, log=log)
-    pip_install(venv_in_root, package, no_deps=no_deps, log=log)
+    if package is None:
+        log(f"grc-hil {__version__} is already in {venv}")
+    else:
+        pip_install(venv_in_root, package, no_deps=no_deps, log=log)
     if staged:
         relocate_scripts(venv_in_root, venv)
     exe = os.path.join(venv, "bin", "grc-hil")
     if not os.path.isfile(_in_root(root, exe)):
         raise InputError(f"{_in_root(root, exe)} is missing after pip install {package}")
 
-    links = can_links(cfg)
     files: dict[str, str] = {}
     for name in UNITS:
         files[os.path.join(UNIT_DIR, name)] = unit_text(name, exe, list(links), _groups(cfg))
@@ -314,8 +322,3 @@ def uninstall(root: str = "/", venv: str = DEFAULT_VENV, *, log=print) -> list[s
     if root == "/":
         _run_quiet(["systemctl", "daemon-reload"], log)
     return removed
-
-
-def python_ok() -> None:
-    if sys.version_info < (3, 10):  # pragma: no cover - pip refuses the install first
-        raise InputError("grc-hil needs Python 3.10 or newer")

@@ -30,6 +30,9 @@ def _clean(v):
 
 
 def run(args) -> int:
+    from grc_hil.analysis.mpl import require
+
+    require("grc-hil report")
     from grc_hil.analysis.report import write_report
 
     summ = write_report(args.files, args.out)

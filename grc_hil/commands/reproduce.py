@@ -44,6 +44,9 @@ def run(args):
         raise InputError(f"--seeds must be ≥ 1, got {args.seeds}")
     if args.jobs < 1:
         raise InputError(f"--jobs must be ≥ 1, got {args.jobs}")
+    from grc_hil.analysis.mpl import require
+
+    require("grc-hil reproduce (its figures)")
     exps = tuple(e for e in rp.EXPERIMENTS if args.only in (None, e.key))
     command = (
         "grc-hil reproduce"

@@ -33,7 +33,9 @@ def add_arguments(p):
         action="store_true",
         help="let the environment use the distribution's Python packages (e.g. python3-numpy)",
     )
-    i.add_argument("--no-deps", action="store_true", help="pip install --no-deps (dependencies already there)")
+    i.add_argument(
+        "--no-deps", action="store_true", help="pip install --no-deps (dependencies already there)"
+    )
     u = sub.add_parser("uninstall", help="remove what install wrote (an edited config stays)")
     u.add_argument("--root", default="/", metavar="DIR")
     u.add_argument("--venv", default="/opt/grc-hil", metavar="DIR")
@@ -45,7 +47,9 @@ def run(args):
     from grc_hil.commands import _deploy
 
     if args.root == "/" and hasattr(os, "geteuid") and os.geteuid() != 0:
-        raise InputError("service install/uninstall writes to /etc and /opt: run it as root, or give --root DIR")
+        raise InputError(
+            "service install/uninstall writes to /etc and /opt: run it as root, or give --root DIR"
+        )
     log = lambda msg: print(msg, file=sys.stderr)
     if args.action == "install":
         _deploy.install(

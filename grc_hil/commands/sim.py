@@ -91,6 +91,9 @@ def run(args):
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
     if args.plot:
         check_plot_path(args.plot)
+        from grc_hil.analysis.mpl import require
+
+        require("--plot")
     bus = args.bus or sim.DEFAULT_BUS
     if not args.allow_real_bus:
         from grc_hil.bus.spec import real_bus_reason
