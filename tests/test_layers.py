@@ -1,6 +1,6 @@
 """The package is layered: each top-level unit imports only the units below it.
 
-The order is the README's layout section: errors and data (leaves) < control < inputs <
+The order is the README's layout section: errors, files and data (leaves) < control < inputs <
 bus < config < runtime < telemetry < emulation < analysis < commands < cli. A module-level
 or function-level import that reaches up (or across into a later layer) fails here, so no
 import cycle between units can form.
@@ -14,6 +14,7 @@ from pathlib import Path
 PKG = Path(__file__).resolve().parents[1] / "grc_hil"
 ORDER = [
     "errors",
+    "files",
     "data",
     "control",
     "inputs",
@@ -26,7 +27,13 @@ ORDER = [
     "commands",
     "cli",
 ]
-LEAVES = {"errors", "data", "__init__", "__version__"}  # version and errors: importable from everywhere
+LEAVES = {
+    "errors",
+    "files",
+    "data",
+    "__init__",
+    "__version__",
+}  # version and errors: importable from everywhere
 
 
 def unit_of(module: str) -> str:

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from grc_hil.errors import InputError
+from grc_hil.files import open_regular
 
 
 def read_messages(paths: Iterable[str | os.PathLike]):
@@ -27,9 +28,7 @@ def read_messages(paths: Iterable[str | os.PathLike]):
 
     for p in paths:
         p = Path(p)
-        if not p.is_file():
-            raise InputError(f"{p}: no such file")
-        with open(p, "rb") as f:
+        with open_regular(p, "MCAP log") as f:
             if f.read(8) != b"\x89MCAP0\r\n":
                 raise InputError(f"{p}: not an MCAP file (bad magic)")
             f.seek(0)

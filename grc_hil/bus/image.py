@@ -17,9 +17,8 @@ import math
 import struct
 from dataclasses import dataclass
 
-import yaml
-
 from grc_hil.errors import ConfigError
+from grc_hil.files import read_yaml
 
 TYPES = {  # name: (struct code, bits, raw min, raw max)
     "u8": ("B", 8, 0, 0xFF),
@@ -265,13 +264,5 @@ def image_from_dict(raw: dict, source: str = "image") -> ProcessImage:
 
 
 def load_image(path: str) -> ProcessImage:
-    try:
-        with open(path, encoding="utf-8") as f:
-            raw = yaml.safe_load(f)
-    except FileNotFoundError:
-        raise ConfigError(path, "", "process image file not found") from None
-    except OSError as exc:
-        raise ConfigError(path, "", f"cannot read: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(path, "", f"not valid YAML: {exc}") from None
+    _, raw = read_yaml(path, "process image file", empty_ok=True)
     return image_from_dict(raw, path)

@@ -31,10 +31,9 @@ import os
 import re
 from dataclasses import dataclass, field
 
-import yaml
-
 from grc_hil.data import data_dir
 from grc_hil.errors import ConfigError
+from grc_hil.files import read_yaml
 
 CAN_KINDS_EXTRA = ("can",)
 OTHER_KINDS = ("inproc", "ecat-udp", "pysoem", "ecat-eth")
@@ -273,14 +272,8 @@ def _check_types(spec: BusSpec, src: str) -> None:
 
 def load_devices() -> dict:
     path = os.path.join(drivers_dir(), "devices.yaml")
-    try:
-        with open(path, encoding="utf-8") as f:
-            data = yaml.safe_load(f) or {}
-    except OSError as exc:
-        raise ConfigError(path, "", f"cannot read: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(path, "", f"not valid YAML: {exc}") from None
-    return data
+    _, data = read_yaml(path, "device description", empty_ok=True)
+    return data or {}
 
 
 def device_files(kind_or_map, spec: BusSpec, src: str) -> dict:

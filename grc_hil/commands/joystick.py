@@ -16,6 +16,7 @@ import sys
 import time
 
 from grc_hil.errors import InputError
+from grc_hil.files import check_output
 
 NAME = "joystick"
 HELP = "record a joystick session from a device, or show / replay a recorded session"
@@ -94,8 +95,8 @@ def _show(args) -> int:
         from grc_hil.inputs.config import parse_joystick_config
         from grc_hil.inputs.reference import JoystickReference
 
-        if args.rate <= 0:
-            raise InputError("--rate must be > 0")
+        if not 0 < args.rate <= 10_000:
+            raise InputError(f"--rate must be within (0, 10000] Hz, got {args.rate:g}")
         eb = args.enable_button
         eb = None if str(eb).lower() == "none" else _int(eb, "--enable-button")
         cfg = {
@@ -167,10 +168,11 @@ def _record(args) -> int:
     fmt = args.format or ("jsonl" if args.out.endswith((".jsonl", ".json")) or kind != "js" else "raw")
     if fmt == "raw" and kind != "js":
         raise InputError("--format raw records js_event records: only from a /dev/input/jsN device")
-    if args.duration is not None and not args.duration > 0:
-        raise InputError("--duration must be > 0")
-    if not args.rate > 0:
-        raise InputError("--rate must be > 0")
+    if args.duration is not None and not 0 < args.duration <= 1e6:
+        raise InputError(f"--duration must be within (0, 1e6] s, got {args.duration:g}")
+    if not 0 < args.rate <= 10_000:
+        raise InputError(f"--rate must be within (0, 10000] Hz, got {args.rate:g}")
+    check_output(args.out, "--out")
     if fmt == "raw":
         summary = _record_raw(dev, args.out, args.duration)
     else:

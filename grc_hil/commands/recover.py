@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from grc_hil.errors import InputError
+from grc_hil.files import check_output
 
 NAME = "recover"
 HELP = "rebuild a valid MCAP file (summary, footer) from the completed chunks of a truncated log"
@@ -14,6 +15,7 @@ HELP = "rebuild a valid MCAP file (summary, footer) from the completed chunks of
 def add_arguments(p) -> None:
     p.add_argument("file", help="MCAP file left by a crashed or killed run")
     p.add_argument("-o", "--out", help="output file (default: FILE with .recovered.mcap)")
+    p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
     p.add_argument("--json", action="store_true", help="print one JSON object with the counts")
 
 
@@ -24,8 +26,7 @@ def run(args) -> int:
     out = Path(args.out) if args.out else src.with_name(src.stem + ".recovered.mcap")
     if out.exists() and out.resolve() == src.resolve():
         raise InputError(f"{out}: the output must differ from the input")
-    if not out.parent.is_dir():
-        raise InputError(f"{out.parent}: output directory does not exist")
+    check_output(out, "recovered MCAP", overwrite=args.force)
     res = recover(src, out)
     if args.json:
         print(json.dumps(res))

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 
+from grc_hil.files import check_output
+
 NAME = "report"
 HELP = "plots (PNG) and a markdown summary of a run from its MCAP log"
 
@@ -35,6 +37,7 @@ def run(args) -> int:
     require("grc-hil report")
     from grc_hil.analysis.report import write_report
 
+    check_output(args.out, "--out", directory=True)
     summ = write_report(args.files, args.out)
     if args.json:
         print(json.dumps(_clean(summ)))

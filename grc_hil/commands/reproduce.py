@@ -7,6 +7,7 @@ import os
 import sys
 
 from grc_hil.errors import InputError
+from grc_hil.files import check_output
 
 NAME = "reproduce"
 HELP = (
@@ -54,6 +55,7 @@ def run(args):
         + (f" --seeds {args.seeds}" if args.seeds is not None else "")
         + (f" --only {args.only}" if args.only else "")
     )
+    check_output(args.out, "--out", directory=True)
     try:
         os.makedirs(args.out, exist_ok=True)
     except OSError as exc:

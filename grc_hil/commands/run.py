@@ -9,6 +9,7 @@ import sys
 import time
 
 from grc_hil.errors import ConfigError, InputError, unknown_key
+from grc_hil.files import check_output
 
 log = logging.getLogger(__name__)
 
@@ -37,10 +38,11 @@ def _mcap_path(target: str, node: str, strict: bool = False) -> str:
     error before anything runs. From the config, a directory that cannot be made degrades
     logging (the logger's open fails, an event says so), never the loop."""
     if target.endswith(".mcap"):
-        parent = os.path.dirname(os.path.abspath(target))
-        if strict and not os.path.isdir(parent):
-            raise InputError(f"--mcap {target}: directory {parent} does not exist")
+        if strict:
+            return check_output(target, "--mcap")
         return target
+    if strict:
+        check_output(target, "--mcap (a log directory)", directory=True)
     try:
         os.makedirs(target, exist_ok=True)
     except OSError as exc:

@@ -8,6 +8,10 @@ import sys
 from grc_hil.config.profile import load_profile
 from grc_hil.control import CONTROLLER_NAMES
 from grc_hil.errors import InputError
+from grc_hil.files import check_output
+
+MAX_SIM_S = 1e5  # simulated seconds
+MAX_SIM_CYCLES = 2e7  # a few minutes of wall time in lockstep
 
 NAME = "sim"
 HELP = "run a controller against the plant emulator in simulated time (no hardware)"
@@ -87,13 +91,16 @@ def check_plot_path(path: str) -> None:
 def run(args):
     from grc_hil.analysis import sim
 
-    if args.duration is not None and not args.duration > 0:
-        raise InputError(f"--duration must be > 0, got {args.duration:g}")
+    if args.duration is not None and not 0 < args.duration <= MAX_SIM_S:
+        raise InputError(f"--duration must be within (0, {MAX_SIM_S:g}] s, got {args.duration:g}")
     if args.plot:
+        check_output(args.plot, "--plot")
         check_plot_path(args.plot)
         from grc_hil.analysis.mpl import require
 
         require("--plot")
+    if args.mcap:
+        check_output(args.mcap, "--mcap")
     bus = args.bus or sim.DEFAULT_BUS
     if not args.allow_real_bus:
         from grc_hil.bus.spec import real_bus_reason
@@ -105,6 +112,13 @@ def run(args):
                 "(give --allow-real-bus if that is what you want)"
             )
     profile = load_profile(args.profile)
+    duration = args.duration if args.duration is not None else profile.reference.duration + 1.0
+    cycles = duration * profile.control.rate_hz
+    if cycles > MAX_SIM_CYCLES:
+        raise InputError(
+            f"{profile.source}: {duration:g} s at {profile.control.rate_hz:g} Hz is {cycles:.3g} cycles, "
+            f"more than sim runs ({MAX_SIM_CYCLES:.0e}); pass a shorter --duration"
+        )
     reference = None
     if args.joystick:
         from grc_hil.inputs import session_reference  # recorded joystick → velocity reference

@@ -19,12 +19,17 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
-import yaml
-
 from grc_hil.control.spec import KINDS, ControlLaw, ControlSpec, SignalMap, StateSpec
 from grc_hil.data import data_dir
 from grc_hil.errors import ConfigError, did_you_mean
+from grc_hil.files import Loader, load_yaml  # noqa: F401 (re-exported)
+from grc_hil.files import read_yaml as _read_yaml
 from grc_hil.inputs.trajectory import Reference, build_reference
+
+MAX_RATE_HZ = 10_000.0  # a cycle of 100 µs: the most the loop (Python, one thread) can meaningfully run
+MAX_MAGNITUDE = 1e9  # any other number in a profile (limits, gains, offsets)
+SCALE_RANGE = (1e-9, 1e9)  # |scale| of a state
+MAX_AGE_MS = 60_000.0
 
 
 @dataclass(frozen=True)
@@ -71,7 +76,7 @@ class _V:
                 self.err(f"{path}.{k}" if path else str(k), f"unknown key{hint}")
         return d
 
-    def num(self, d, key, path, default=None, minimum=None, positive=False):
+    def num(self, d, key, path, default=None, minimum=None, positive=False, maximum=MAX_MAGNITUDE):
         p = f"{path}.{key}" if path else key
         if key not in d:
             if default is None:
@@ -80,12 +85,16 @@ class _V:
         v = d[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self.err(p, f"expected a number, got {type(v).__name__} {v!r}")
+        if isinstance(v, int) and abs(v) > 2**63:
+            self.err(p, "number out of range")
         if not math.isfinite(v):
             self.err(p, f"must be finite, got {v!r}")
         if positive and not v > 0:
             self.err(p, f"must be > 0, got {v!r}")
         if minimum is not None and v < minimum:
             self.err(p, f"must be ≥ {minimum}, got {v!r}")
+        if abs(v) > maximum:
+            self.err(p, f"must be within ±{maximum:g}, got {v!r}")
         return float(v)
 
     def text(self, d, key, path, default=None):
@@ -164,7 +173,7 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
     if kind_name not in KINDS:
         v.err("kind", f"unknown actuator kind {kind_name!r}; expected one of {sorted(KINDS)}")
     kind = KINDS[kind_name]
-    rate = v.num(raw, "rate_hz", "", positive=True)
+    rate = v.num(raw, "rate_hz", "", positive=True, maximum=MAX_RATE_HZ)
 
     # measured signals
     sig_raw = raw["signals"]
@@ -176,7 +185,7 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
         p = f"signals.{sname}"
         v.mapping(sdef, p, required=("unit", "max_age_ms"))
         signals[sname] = SignalSpec(
-            v.text(sdef, "unit", p), v.num(sdef, "max_age_ms", p, positive=True) / 1000.0
+            v.text(sdef, "unit", p), v.num(sdef, "max_age_ms", p, positive=True, maximum=MAX_AGE_MS) / 1000.0
         )
 
     # states x1..xn
@@ -189,9 +198,11 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
         sd = st_raw[key]
         v.mapping(sd, p, required=("name", "unit", "signal"), optional=("scale", "offset"))
         auto = sd.get("scale", "auto") == "auto"
-        scale = 1.0 if auto else v.num(sd, "scale", p)
-        if scale == 0:
-            v.err(f"{p}.scale", "must not be 0")
+        scale = 1.0 if auto else v.num(sd, "scale", p, maximum=SCALE_RANGE[1])
+        if not abs(scale) >= SCALE_RANGE[0]:
+            v.err(
+                f"{p}.scale", f"|scale| must be within {SCALE_RANGE[0]:g}..{SCALE_RANGE[1]:g}, got {scale!r}"
+            )
         states.append(
             StateSpec(
                 v.text(sd, "name", p),
@@ -296,28 +307,6 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
 PROFILE_DIR = data_dir("profiles")
 
 
-class Loader(yaml.SafeLoader):
-    """Safe YAML with YAML 1.2 floats: `2.0e4` and `1e-3` are numbers, not strings."""
-
-
-Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    __import__("re").compile(
-        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-    |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$""",
-        __import__("re").X,
-    ),
-    list("-+0123456789."),
-)
-
-
-def load_yaml(text: str):
-    return yaml.load(text, Loader=Loader)
-
-
 def resolve(path_or_name: str) -> str:
     """A profile path, or the name of a shipped profile (`pmsm_linear_eda`)."""
     if os.path.exists(path_or_name):
@@ -336,21 +325,8 @@ def resolve(path_or_name: str) -> str:
 
 
 def read_yaml(path: str):
-    """(text, parsed) of a YAML file; unreadable, invalid or empty → ConfigError naming it."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-    except OSError as exc:
-        raise ConfigError(path, "", f"cannot read: {exc.strerror}") from None
-    try:
-        raw = load_yaml(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark else ""
-        raise ConfigError(path, where, f"not valid YAML: {getattr(exc, 'problem', exc)}") from None
-    if raw is None:
-        raise ConfigError(path, "", "empty file")
-    return text, raw
+    """(text, parsed) of a YAML file (grc_hil.files: regular file, size, UTF-8, depth, numbers)."""
+    return _read_yaml(path)
 
 
 def load_profile(path_or_name: str) -> Profile:

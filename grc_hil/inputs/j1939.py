@@ -16,6 +16,7 @@ from typing import cast
 
 from grc_hil.data import data_dir
 from grc_hil.errors import ConfigError, InputError
+from grc_hil.files import read_text
 from grc_hil.inputs.base import ERROR, NOT_AVAILABLE, OK, InputHealth, JoystickSource, JoystickState
 
 PGN_BJM1 = 0xFDD6
@@ -59,13 +60,12 @@ class Bjm1Codec:
         import cantools
 
         path = Path(dbc) if dbc else DEFAULT_DBC
+        text = read_text(path, "DBC file")
         try:
-            db = cantools.database.load_file(str(path))
+            db = cantools.database.load_string(text, database_format="dbc")
             if not isinstance(db, cantools.database.can.Database):
                 raise ConfigError(str(path), "", "not a CAN database")
             self.message = db.get_message_by_name("BJM1")
-        except FileNotFoundError:
-            raise ConfigError(str(path), "", "DBC file not found") from None
         except KeyError:
             raise ConfigError(str(path), "BJM1", "the DBC has no message BJM1") from None
         except Exception as exc:  # cantools raises several parse error types

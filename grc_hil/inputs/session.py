@@ -28,10 +28,10 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TypeGuard
 
 from grc_hil.errors import ConfigError
+from grc_hil.files import MAX_DEPTH, decode_utf8, depth, read_bytes
 from grc_hil.inputs.base import OK, STATUSES, InputHealth, JoystickSource, JoystickState
 from grc_hil.inputs.jsdev import (
     AXIS_FULL_SCALE,
@@ -44,6 +44,8 @@ from grc_hil.inputs.jsdev import (
 )
 
 SCHEMA = "grc_hil.joystick_session/1"
+MAX_SESSION_BYTES = 256 * 1024 * 1024  # a day at 100 Hz with a dozen axes
+MAX_T_S = 1e6  # times, and any number in a session
 _HEADER_KEYS = {"schema", "axes", "buttons", "rate_hz", "device", "note", "recorded", "seed", "mapping"}
 # "mapping": how the recorded device is wired to a velocity reference, used by
 # `sim --joystick` when the profile gives no joystick shaping of its own
@@ -77,17 +79,16 @@ class Session:
 def load_session(path: str | os.PathLike) -> Session:
     """Read a session file in either format (auto-detected)."""
     p = str(path)
-    try:
-        data = Path(p).read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(p, "", "joystick session file not found") from None
-    except OSError as exc:
-        raise ConfigError(p, "", f"cannot read joystick session: {exc.strerror}") from None
+    data = read_bytes(p, "joystick session file", limit=MAX_SESSION_BYTES)
     if not data.strip():
         raise ConfigError(p, "", "empty joystick session file")
     if data.lstrip(b"\xef\xbb\xbf \t\r\n")[:1] == b"{":
-        return _load_jsonl(p, data)
-    return _load_raw(p, data)
+        sess = _load_jsonl(p, data)
+    else:
+        sess = _load_raw(p, data)
+    if sess.duration > MAX_T_S:
+        raise ConfigError(p, "", f"the session lasts {sess.duration:g} s, more than {MAX_T_S:g} s")
+    return sess
 
 
 def _no_constants(name):
@@ -95,10 +96,7 @@ def _no_constants(name):
 
 
 def _load_jsonl(p: str, data: bytes) -> Session:
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(p, "", f"not UTF-8 text (byte {exc.start})") from None
+    text = decode_utf8(data, p, "joystick session")
     header = None
     events: list[Snapshot] = []
     n_axes = n_buttons = 0
@@ -111,6 +109,10 @@ def _load_jsonl(p: str, data: bytes) -> Session:
             obj = json.loads(line, parse_constant=_no_constants)
         except ValueError as exc:
             raise ConfigError(p, where, f"not valid JSON: {exc}") from None
+        except RecursionError:
+            raise ConfigError(p, where, f"nested deeper than {MAX_DEPTH} levels") from None
+        if depth(obj) > 2:  # a header's mapping and an event's lists are the deepest
+            raise ConfigError(p, where, "nested deeper than a session line can be (2 levels)")
         if not isinstance(obj, dict):
             raise ConfigError(p, where, "expected a JSON object")
         if header is None:
@@ -131,8 +133,8 @@ def _load_jsonl(p: str, data: bytes) -> Session:
                 )
             n_axes = _count(p, where, obj, "axes", MAX_AXES)
             n_buttons = _count(p, where, obj, "buttons", 256)
-            if "rate_hz" in obj and not (_is_num(obj["rate_hz"]) and obj["rate_hz"] > 0):
-                raise ConfigError(p, where, "rate_hz must be a positive number")
+            if "rate_hz" in obj and not (_is_num(obj["rate_hz"]) and 0 < obj["rate_hz"] <= 10_000):
+                raise ConfigError(p, where, "rate_hz must be a number in (0, 10000]")
             continue
         unknown = set(obj) - _EVENT_KEYS
         if unknown:
@@ -191,7 +193,7 @@ def _count(p, where, obj, key, limit) -> int:
 
 
 def _is_num(v: object) -> TypeGuard[float]:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= MAX_T_S and math.isfinite(v)
 
 
 def _load_raw(p: str, data: bytes) -> Session:

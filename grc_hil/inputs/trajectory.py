@@ -22,6 +22,9 @@ from abc import ABC, abstractmethod
 
 from grc_hil.errors import ConfigError
 
+MAX_MAGNITUDE = 1e6  # positions, velocities, times of a reference (s, m, rad): a day is 86400 s
+MIN_POSITIVE = 1e-3  # durations, v_max, a_max: smaller ones make the quintic's 1/T⁵ overflow
+
 
 class Reference(ABC):
     duration: float = 0.0
@@ -159,10 +162,17 @@ def _num(d, key, where, source, default=None, positive=False):
             raise ConfigError(source, f"{where}.{key}", "missing required key")
         return float(default)
     v = d[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(source, f"{where}.{key}", f"expected a finite number, got {v!r}")
-    if positive and not v > 0:
-        raise ConfigError(source, f"{where}.{key}", f"must be > 0, got {v!r}")
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float))
+        or abs(v) > MAX_MAGNITUDE
+        or not math.isfinite(v)
+    ):
+        raise ConfigError(
+            source, f"{where}.{key}", f"expected a finite number within ±{MAX_MAGNITUDE:g}, got {v!r}"
+        )
+    if positive and not v >= MIN_POSITIVE:
+        raise ConfigError(source, f"{where}.{key}", f"must be ≥ {MIN_POSITIVE:g}, got {v!r}")
     return float(v)
 
 
@@ -216,8 +226,10 @@ def build_reference(section: dict, source: str, where: str = "reference") -> Ref
                 raise ConfigError(source, f"{pw}.{sorted(extra)[0]}", "unknown key")
             parsed.append([_num(p, "t", pw, source), _num(p, "q", pw, source), p.get("v"), p.get("a")])
         for i in range(1, len(parsed)):
-            if not parsed[i][0] > parsed[i - 1][0]:
-                raise ConfigError(source, f"{where}.points[{i}].t", "times must increase")
+            if not parsed[i][0] >= parsed[i - 1][0] + MIN_POSITIVE:
+                raise ConfigError(
+                    source, f"{where}.points[{i}].t", f"times must increase (by ≥ {MIN_POSITIVE:g} s)"
+                )
         n = len(parsed)
         for i, p in enumerate(parsed):
             pw = f"{where}.points[{i}]"
@@ -253,7 +265,11 @@ def build_reference(section: dict, source: str, where: str = "reference") -> Ref
             not isinstance(p, (list, tuple))
             or len(p) != 2
             or not all(
-                isinstance(q, (int, float)) and not isinstance(q, bool) and math.isfinite(q) for q in p
+                isinstance(q, (int, float))
+                and not isinstance(q, bool)
+                and abs(q) <= MAX_MAGNITUDE
+                and math.isfinite(q)
+                for q in p
             )
         ):
             raise ConfigError(source, f"{where}.points[{i}]", f"expected [t, v] numbers, got {p!r}")

@@ -40,7 +40,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+from grc_hil.config.profile import MAX_RATE_HZ  # the same bound as a profile's rate_hz
 from grc_hil.errors import ConfigError
+from grc_hil.files import bounded_number
 from grc_hil.runtime.axis import AxisPorts, AxisRuntime, limit_into
 from grc_hil.runtime.clock import Clock, MonotonicClock
 from grc_hil.runtime.handoff import Sink
@@ -60,6 +62,7 @@ SINK_MARGIN_S = 100e-6
 # ---------------------------------------------------------------------------------------
 # configuration
 OVERRUN_POLICIES = ("skip", "catch_up")
+MAX_STATS_WINDOW = 1_000_000  # cycles kept for the timing percentiles (16 min at 1 kHz)
 
 
 @dataclass
@@ -76,22 +79,27 @@ class LoopConfig:
     node: str = "grc"
 
     def __post_init__(self):
-        if not (isinstance(self.rate_hz, (int, float)) and math.isfinite(self.rate_hz) and self.rate_hz > 0):
-            raise ConfigError("loop", "rate_hz", f"must be > 0, got {self.rate_hz!r}")
+        def num(key, lo, hi, integer=False, lo_open=False):
+            v = bounded_number(getattr(self, key), "loop", key, lo, hi, integer=integer, lo_open=lo_open)
+            setattr(self, key, v)
+
+        num("rate_hz", 0.0, MAX_RATE_HZ, lo_open=True)
         if self.overrun not in OVERRUN_POLICIES:
             raise ConfigError(
                 "loop", "overrun", f"{self.overrun!r} is not one of {', '.join(OVERRUN_POLICIES)}"
             )
-        if self.spin_s < 0 or self.spin_s > 1.0 / self.rate_hz:
+        num("spin_s", 0.0, 1.0)
+        if self.spin_s > 1.0 / self.rate_hz:
             raise ConfigError(
                 "loop",
                 "spin_s",
                 f"must be within 0..period ({1e6 / self.rate_hz:.0f} µs), got {self.spin_s!r}",
             )
-        if self.catch_up_max < 0:
-            raise ConfigError("loop", "catch_up_max", "must be >= 0")
-        if self.stats_window < 1:
-            raise ConfigError("loop", "stats_window", "must be >= 1")
+        num("catch_up_max", 0, 10_000, integer=True)
+        num("stats_window", 1, MAX_STATS_WINDOW, integer=True)
+        num("status_interval_s", 0.0, 3600.0, lo_open=True)
+        num("overrun_log_interval_s", 0.0, 3600.0)
+        num("start_delay_s", 0.0, 3600.0)
         if not (
             isinstance(self.reset_wait_s, (int, float))
             and not isinstance(self.reset_wait_s, bool)

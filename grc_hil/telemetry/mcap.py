@@ -54,6 +54,7 @@ from mcap.writer import CompressionType, Writer
 
 from grc_hil import __version__
 from grc_hil.errors import InputError
+from grc_hil.files import open_regular
 from grc_hil.telemetry.encoding import dumps, to_foxglove_log, topic_of
 from grc_hil.telemetry.records import Message, MessageSink
 from grc_hil.telemetry.schemas import LOG_SCHEMA_NAME, channel_schema
@@ -510,12 +511,10 @@ def recover(src: str | os.PathLike, dst: str | os.PathLike, chunk_size: int = 25
     The output has a fresh summary and footer. Returns counts and whether `src` was truncated.
     """
     src, dst = Path(src), Path(dst)
-    if not src.is_file():
-        raise InputError(f"{src}: no such file")
+    with open_regular(src, "MCAP log") as f:
+        magic = f.read(8)
     if dst.exists() and src.resolve() == dst.resolve():
         raise InputError(f"{dst}: the output must differ from the input")
-    with open(src, "rb") as f:
-        magic = f.read(8)
     if magic != b"\x89MCAP0\r\n":
         raise InputError(f"{src}: not an MCAP file (bad magic)")
     result = {
@@ -534,7 +533,7 @@ def recover(src: str | os.PathLike, dst: str | os.PathLike, chunk_size: int = 25
     channel_map: dict[int, int] = {}
     pending_channels: dict[int, Channel] = {}
     tmp = dst.with_name(dst.name + ".part")
-    with open(src, "rb") as fin, open(tmp, "wb") as fout:
+    with open_regular(src, "MCAP log") as fin, open(tmp, "wb") as fout:
         w = Writer(fout, chunk_size=chunk_size, compression=CompressionType.LZ4)
         w.start(profile="", library=f"grc-hil {__version__} recover")
         in_summary = False

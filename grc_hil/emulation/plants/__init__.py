@@ -71,13 +71,12 @@ def presets() -> list[str]:
 
 def load_preset(name: str, source: str = "<preset>", path: str = "plant.preset") -> dict:
     """The plant section of a bundled preset (a fresh copy)."""
-    import yaml
+    from grc_hil.files import read_yaml
 
     f = PRESET_DIR / f"{name}.yaml"
     if not isinstance(name, str) or "/" in name or not f.is_file():
         raise ConfigError(source, path, f"unknown preset {name!r}; presets: {', '.join(presets())}")
-    with open(f, encoding="utf-8") as fh:
-        data = yaml.safe_load(fh)
+    _, data = read_yaml(f, "plant preset", empty_ok=True)
     if not isinstance(data, dict) or not isinstance(data.get("plant"), dict):
         raise ConfigError(str(f), "plant", "a preset file holds one mapping under the top key plant:")
     return copy.deepcopy(data["plant"])
