@@ -97,7 +97,8 @@ class LoopConfig:
             )
         num("catch_up_max", 0, 10_000, integer=True)
         num("stats_window", 1, MAX_STATS_WINDOW, integer=True)
-        num("status_interval_s", 0.0, 3600.0, lo_open=True)
+        if self.status_interval_s != math.inf:  # inf: never (lockstep simulation)
+            num("status_interval_s", 0.0, 3600.0, lo_open=True)
         num("overrun_log_interval_s", 0.0, 3600.0)
         num("start_delay_s", 0.0, 3600.0)
         if not (
