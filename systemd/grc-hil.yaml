@@ -95,5 +95,8 @@ logging:
   # rotate_s: 3600            # ... or after this many seconds
   fsync: chunk                # chunk: fsync every completed chunk (a SIGKILL loses at most the
                               # chunk in flight; `grc-hil recover FILE`) | interval | none
+  max_total_mb: 20000         # retention: the directory's *.mcap files stay under 20 GB ...
+  max_age_days: 30            # ... and under 30 days old; the oldest go first (at start, then
+                              # every minute), never the segment being written
   # A full disk or an unwritable directory degrades logging (event mcap.*, counters in the
   # status reply), never the loop.

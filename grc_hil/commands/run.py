@@ -254,6 +254,9 @@ def build(cfg, mcap_override=None, can_log=None):
             )
             outputs.append(sinks[-1])
             log.info("MCAP log: %s", sinks[-1].base)
+            keep = _retention(lg, target, sinks[-1])
+            if keep is not None:
+                closers.append(keep.close)
         tel = cfg.telemetry or {}
         zen = None
         if tel.get("zenoh") is not None:
@@ -326,6 +329,31 @@ def build(cfg, mcap_override=None, can_log=None):
 
         zen.set_reset_handler(reset)
     return loop, rt
+
+
+def _retention(lg: dict, target: str, logger):
+    """`logging.max_total_mb` / `max_age_days` on the MCAP directory: pruned now, then every
+    minute in a thread of its own, oldest files first, never the segment being written."""
+    mb, days = lg.get("max_total_mb"), lg.get("max_age_days")
+    if (mb is None and days is None) or target.endswith(".mcap"):
+        return None
+    from grc_hil.telemetry.retention import LogRetention
+
+    keep = LogRetention(
+        target,
+        max_bytes=mb * 1e6 if mb is not None else None,
+        max_age_s=days * 86400.0 if days is not None else None,
+        protect=lambda: [*logger.paths[-1:], logger.base],
+    )
+    keep.prune()
+    log.info(
+        "log retention in %s: %s%s%s, oldest first",
+        target,
+        f"at most {mb:g} MB" if mb is not None else "",
+        " and " if mb is not None and days is not None else "",
+        f"at most {days:g} days old" if days is not None else "",
+    )
+    return keep.start()
 
 
 def _written(out) -> str:

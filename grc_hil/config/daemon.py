@@ -15,7 +15,8 @@ standard as profiles: one line naming the file, the key path and what is wrong.
                      a_max, deadman_ms, enable_button, rearm_at_neutral}}   # optional
     telemetry: {zenoh: {config: FILE} | {mode, listen, connect},          # optional
                 foxglove: {enabled, host, port}}                          # optional
-    logging: {mcap: FILE or DIR, rotate_mb, rotate_s, fsync: chunk|interval|none}  # optional
+    logging: {mcap: FILE or DIR, rotate_mb, rotate_s, fsync: chunk|interval|none,
+              max_total_mb, max_age_days (retention of a DIR, oldest files first)}  # optional
 
 `axes[i].reference` (a joystick, grc_hil.inputs.config) replaces the profile's reference;
 without it, a profile whose `reference.remote.enabled` is true is driven from
@@ -64,7 +65,7 @@ _AXIS = {"name", "profile", "bus", "controller", "group", "autostart", "safety",
 _TELEMETRY = {"zenoh", "foxglove"}
 _FOXGLOVE = {"enabled", "host", "port"}
 _SAFETY = {"error_burst", "error_window", "lost_streak"}
-_LOGGING = {"mcap", "rotate_mb", "rotate_s", "fsync", "chunk_kb"}
+_LOGGING = {"mcap", "rotate_mb", "rotate_s", "fsync", "chunk_kb", "max_total_mb", "max_age_days"}
 
 
 def load_config(path: str) -> DaemonConfig:
@@ -159,6 +160,14 @@ def load_config(path: str) -> DaemonConfig:
         for k in logging_:
             if k not in _LOGGING:
                 raise ConfigError(path, f"logging.{k}", unknown_key(k, _LOGGING))
+        for k in ("max_total_mb", "max_age_days"):
+            v = logging_.get(k)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0):
+                raise ConfigError(path, f"logging.{k}", f"expected a number > 0, got {v!r}")
+            if v is not None and str(logging_.get("mcap", "")).endswith(".mcap"):
+                raise ConfigError(
+                    path, f"logging.{k}", "retention needs logging.mcap to be a directory, not a file"
+                )
     return DaemonConfig(
         path,
         text,
