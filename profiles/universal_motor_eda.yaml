@@ -2,17 +2,26 @@
 # 10:1 gearbox against 50 N·m ± 10 N·m. GRC at 1 kHz with the paper's EDA gains
 # (k = 35, ε = 1, γ = 0.001, δ = 0.01 in every subsystem); quintic 0 → 1.5 rad in 2 s.
 #
-# Scaling. GRC drops the derivative of each virtual control, so an inner layer must be
-# faster than the one it serves (tests/test_grc.py); with one k the state units set the
-# layer bandwidths ½k·α_j. The armature current responds at di/dt ≈ 1/L = 1.3e4 A/s per
-# V, so the current state is in units of 500 A (scale 0.002): current layer ≈ 440 1/s,
-# under the 1 kHz sampling limit. Near the 50 N·m operating point (≈ 49 A) the motor gives
-# ≈ 0.6 rad/s² per A at the load shaft. Without an integrator GRC holds the load with a
-# steady offset that is fixed in state units (z1 ≈ 6.4e-4 here: the held current and the
-# R·i voltage divided by (½k)²·½k), so the offset in radians shrinks as the position
-# and velocity units shrink: 5 rad and 5 rad/s (scale 0.2) give 3.2 mrad. Measured: 0.02
-# gives 32 mrad, 0.4 is still stable, from 0.8 on the velocity noise (0.01 rad/s) drives
-# the voltage hard and the error grows again.
+# Scaling (`grc-hil advise`, README "Scaling advisor"). With one k the state units set the
+# layer bandwidths ½k·α_j. The hand-set units this profile had before (5 rad, 500 A) put
+# the velocity layer at ≈ 1700 1/s, above the current layer (≈ 430 1/s): nominal RMS
+# 0.7 mrad, but a motor with its torque constant 30 % low lost tracking (RMS 375× nominal,
+# the current command pinned at its limit; the robustness harness, results.md). The advised
+# units keep the current layer at 0.8 per sample, the velocity layer 6.6× slower and the
+# position layer 6.9× slower again; every case of the harness passes. The price is the
+# steady offset under the 50 N·m load, fixed in state units: RMS 0.023 rad instead of
+# 0.0034 rad nominal.
+# Scales chosen by `grc-hil advise universal_motor_eda --out profiles/universal_motor_eda.yaml` from step tests (no plant model):
+# measured layer gains (physical units, ± step trials around the neutral):
+#   x1 theta: α = 1 rad/s per rad/s from x2 (by construction), decay 0 1/s, delay 0 samples, fit R² 1.000
+#   x2 omega: α = 0.6056 rad/s/s per A from x3, decay 29.2 1/s, delay 0 samples, fit R² 0.996
+#   x3 i: α = 1.309e+04 A/s per V from u2, decay 384 1/s, delay 0 samples, fit R² 0.997
+# bandwidths ½k·α in the chosen units [1/s]: x1 17.5, x2 121, x3 802
+# margins: spacing ratios 6.9, 6.6 (≥ 3); innermost g·dt 0.802 of its limit 2.02; closed-loop radius 0.9851
+#   x2 stays stable with its α × [0.1, 10]
+#   x3 stays stable with its α × [0.1, 2.5]
+#   g2 / (g0 + α/g1) = 45.7 (> 1 needed)
+# rate_ok: True
 name: universal_motor_eda
 description: series-wound universal motor EDA, 10:1 gearbox, 50 N·m rotary load
 kind: universal_motor
@@ -23,18 +32,18 @@ signals:                     # as the drive reports them (SI, load side); max ag
   velocity: {unit: rad/s, max_age_ms: 5}
   current: {unit: A, max_age_ms: 5}
 states:                      # x_j = scale · (signal − offset)
-  x1: {name: theta, unit: 5 rad, signal: position, scale: 0.2}
-  x2: {name: omega, unit: 5 rad/s, signal: velocity, scale: 0.2}
-  x3: {name: i, unit: 500 A, signal: current, scale: 0.002}
+  x1: {name: theta, unit: 25 rad, signal: position, scale: 0.04}
+  x2: {name: omega, unit: 25 rad/s, signal: velocity, scale: 0.04}
+  x3: {name: i, unit: 286 A, signal: current, scale: 0.0035}
 controls:                    # u_v limits in the unit shown; the real input in volts
-  u0: {unit: 5 rad/s, u_min: -6.0, u_max: 6.0, k: 35, eps: 1, gamma: 0.001, delta: 0.01}   # ±30 rad/s
-  u1: {unit: 500 A, u_min: -0.3, u_max: 0.3, k: 35, eps: 1, gamma: 0.001, delta: 0.01}      # ±150 A
+  u0: {unit: 25 rad/s, u_min: -1.2, u_max: 1.2, k: 35, eps: 1, gamma: 0.001, delta: 0.01}     # ±30 rad/s
+  u1: {unit: 286 A, u_min: -0.525, u_max: 0.525, k: 35, eps: 1, gamma: 0.001, delta: 0.01}    # ±150 A
   u2: {unit: V, u_min: -60.0, u_max: 60.0, k: 35, eps: 1, gamma: 0.001, delta: 0.01,
        command: voltage, safe: 0.0}
-reference:                   # quintic rest to rest at the load shaft, in the x1 unit (5 rad)
+reference:                   # quintic rest to rest at the load shaft, in the x1 unit (25 rad)
   kind: quintic
   q0: 0.0
-  q1: 0.3                    # 1.5 rad
+  q1: 0.06                   # 1.5 rad
   duration: 2.0
   t0: 0.5
   error_state: x1

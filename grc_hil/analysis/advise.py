@@ -578,6 +578,7 @@ def choose(
         candidates = [s_prof]  # a shared trajectory file stays in its units
     dr = drivers(spec)
     for s_pos in candidates:
+        s_pos = _round_sig(s_pos, 6)
         scales = {**_rescale_position(spec, h, alphas, ch, g_inner, s_pos), **zero}
         scales = {j: (v if j in (0, 1) else _round_sig(v, down=j == ch[-1])) for j, v in scales.items()}
         sc = [scales[j] for j in range(n)]
@@ -605,7 +606,7 @@ def choose(
         elif math.isclose(f, 1.0, rel_tol=1e-9):
             names[f"x{j + 1}"] = st.unit
         else:
-            names[f"x{j + 1}"] = _unit_name(sc[j], units[j]) if j >= 2 else f"{1.0 / f:.3g} {st.unit}"
+            names[f"x{j + 1}"] = _unit_name(sc[j], units[j])
     return Advice(
         profile=profile.name,
         rate_hz=spec.rate_hz,

@@ -573,6 +573,8 @@ def json_view(results: dict) -> dict:
         }
     out["claims"] = results["claims"]
     out["meta"] = results["meta"]
+    if results.get("harness"):
+        out["harness"] = results["harness"]
     return out
 
 
@@ -680,6 +682,11 @@ def results_markdown(results: dict, command: str) -> str:
         nums = json.dumps(c["numbers"], default=_fmt).replace("|", "/")
         L.append(f"| {c['experiment']} | {c['claim']} | {c['reading']} | **{c['verdict']}** | `{nums}` |")
     L.append("")
+    if results.get("harness"):
+        from grc_hil.analysis import robustness
+
+        h = results["meta"].get("harness", {})
+        L.append(robustness.markdown(results["harness"], h.get("plants", 0), h.get("search", False)))
     return "\n".join(L)
 
 

@@ -12,11 +12,14 @@ procedure, on a trajectory that is NOT the one `reproduce` reports:
     ramp to 0) over 24 s.
 * Cost (dimensionless, lower is better), on the nominal plant with sensor-noise seed S:
 
-      J = RMS(e)/y_ref + W_RATE · RMS(du/dt / span)      (W_RATE = 1e-4 s)
+      J = RMS(e)/y_ref + W_RATE · RMS(du/dt / span) + W_SAT · max(0, sat − SAT_BUDGET)
+      (W_RATE = 1e-4 s, W_SAT = 10, SAT_BUDGET = 0.10)
 
   y_ref is the excursion of the error state's reference (max |x_d − x_d(0)| or max |ẋ_d|);
   the second term is `command_rate_rms` of SimResult.metrics(), a small penalty on
-  chattering. A run whose error exceeds 5·y_ref (divergence), or that produces
+  chattering; the third keeps a tuning off its command limits (sat = fraction of cycles
+  with a command at a limit; the budget of 10 % leaves room under the 15 % that reported
+  runs are held to, as the reported trajectory differs). A run whose error exceeds 5·y_ref (divergence), or that produces
   non-finite values, is stopped and costs 10 + log10(1 + its error ratio).
 * Search, seeded (numpy default_rng(S)), in a unit cube mapped to log/linear ranges set
   by the profile's own scales (reference excursion, command span, limits), never by plant
@@ -41,6 +44,8 @@ from grc_hil.errors import ConfigError
 from grc_hil.inputs.trajectory import VelocityProgram, build_reference
 
 W_RATE = 1e-4
+W_SAT = 10.0
+SAT_BUDGET = 0.10
 DIVERGE_RATIO = 5.0
 TUNABLE = ("pid", "mfac", "bsmc")
 
@@ -336,7 +341,8 @@ def evaluate(profile, controller, tuning, reference, duration, seed, y_ref) -> t
     m = res.metrics()
     if not all(math.isfinite(m[k]) for k in ("rms_error", "command_rate_rms")):
         return 1e3, {"failed": "non-finite metrics"}
-    return m["rms_error"] / y_ref + W_RATE * m["command_rate_rms"], m
+    sat = max(0.0, m["saturated_fraction"] - SAT_BUDGET)
+    return m["rms_error"] / y_ref + W_RATE * m["command_rate_rms"] + W_SAT * sat, m
 
 
 @dataclass
@@ -450,7 +456,7 @@ def result_yaml(res: TuneResult, command: str) -> str:
         f"# {command}\n"
         f"# search: seed {res.seed}, {res.evaluations} evaluations of budget {res.budget}, on "
         f"{res.reference} ({res.duration:g} s)\n"
-        f"# cost J = RMS(e)/y_ref + {W_RATE:g}·RMS(command rate/span): "
+        f"# cost J = RMS(e)/y_ref + {W_RATE:g}·RMS(command rate/span) + {W_SAT:g}·max(0, sat − {SAT_BUDGET:g}): "
         f"{res.cost:.4g} (start {res.start_cost:.4g}); y_ref = {res.y_ref:.4g}\n"
     )
     body = yaml.safe_dump(

@@ -32,6 +32,14 @@ def add_arguments(p):
     p.add_argument("--only", choices=("exp1", "exp2"), help="run one experiment only")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
+        "--harness",
+        type=int,
+        default=None,
+        metavar="N",
+        help="robustness harness over every shipped profile with N seeded plants each "
+        "(default 32, with an adversarial search; off under --quick unless given, and then without the search; 0: off)",
+    )
+    p.add_argument(
         "--progress",
         action="store_true",
         help="progress with an ETA on stderr even when it is not a terminal (always shown on one)",
@@ -48,6 +56,9 @@ def run(args):
     from grc_hil.analysis.mpl import require
 
     require("grc-hil reproduce (its figures)")
+    n_h = args.harness if args.harness is not None else (0 if args.quick else 32)
+    if n_h < 0:
+        raise InputError(f"--harness must be ≥ 0, got {n_h}")
     exps = tuple(e for e in rp.EXPERIMENTS if args.only in (None, e.key))
     command = (
         "grc-hil reproduce"
@@ -76,6 +87,13 @@ def run(args):
         )
     finally:
         prog.close()
+    if n_h:
+        from grc_hil.analysis import robustness
+
+        search = not args.quick
+        results["harness"] = robustness.harness_all(n=n_h, search=search, jobs=args.jobs)
+        results["meta"]["harness"] = {"plants": n_h, "search": search}
+        command += f" --harness {n_h}" if args.harness is not None else ""
     files = rp.write_results(results, args.out, command)
     if args.json:
         view = rp.json_view(results)

@@ -1,0 +1,153 @@
+"""The robustness harness: seeded plant sets, the verdict, the adversarial search and the
+variations, on real runs of the emulator."""
+
+import dataclasses
+import math
+import re
+
+import numpy as np
+import pytest
+
+from grc_hil.analysis import robustness as rb
+from grc_hil.config.profile import PROFILE_DIR, load_profile, shipped_profiles
+
+#: shipped profiles whose own control section passes the whole harness (see results.md for
+#: the others and why they fail)
+PASSING = ("universal_motor_eda",)
+
+
+def test_plant_sets_are_seeded_and_inside_the_stated_box():
+    p = load_profile("hda_wheel_motor")
+    a, b = rb.plant_set(p, 32, seed=0), rb.plant_set(p, 32, seed=0)
+    assert a == b and len(a) == 32
+    assert rb.plant_set(p, 32, seed=1) != a
+    names = set(rb.UNCERTAIN["hydraulic_motor"])
+    for s in a:
+        assert set(s) == names | {"load"}
+        assert all(0.7 <= s[k] <= 1.3 for k in names)
+        assert 0.3 <= s["load"] <= 1.5
+    # the factors spread over the box, not a few corners
+    vals = np.array([[s[k] for k in sorted(names)] for s in a])
+    assert vals.std() > 0.1 and len(np.unique(vals.round(3))) > 100
+
+
+def _nominal():
+    return {"finite": True, "rms_error": 1.0, "max_error": 2.0}
+
+
+def _m(**kw):
+    m = {
+        "finite": True,
+        "rms_error": 1.0,
+        "max_error": 2.0,
+        "real_saturated": {"u": 0.0},
+        "real_switches": {"u": 0},
+        "virtual_saturated": {"u0": 0.0},
+        "virtual_switches": {"u0": 0},
+    }
+    m.update(kw)
+    return m
+
+
+def test_the_verdict_applies_each_stated_bound():
+    nom = _nominal()
+    assert rb.verdict(_m(rms_error=2.9, max_error=9.9), nom)["ok"]
+    assert not rb.verdict(_m(rms_error=3.1), nom)["ok"]
+    assert not rb.verdict(_m(max_error=10.1), nom)["ok"]
+    assert rb.verdict(_m(real_saturated={"u": 0.25}), nom)["ok"]
+    assert not rb.verdict(_m(real_saturated={"u": 0.26}), nom)["ok"]
+    v = rb.verdict(_m(virtual_saturated={"u0": 0.3}), nom)
+    assert not v["ok"] and "virtual u0" in v["reasons"][0]
+    v = rb.verdict(_m(virtual_switches={"u0": 11}), nom)
+    assert not v["ok"] and "limit-cycles" in v["reasons"][0]
+    assert not rb.verdict({"finite": False, "faults": ["non-finite state"]}, nom)["ok"]
+    # the score orders cases for the adversarial search: > 1 exactly when a bound fails
+    assert rb.verdict(_m(rms_error=2.0), nom)["score"] == pytest.approx(2.0 / 3.0)
+
+
+def _pmsm_with_id_scale(tmp_path, scale):
+    text = (PROFILE_DIR + "/pmsm_linear_eda.yaml").replace("", "")
+    text = open(text, encoding="utf-8").read()
+    text = re.sub(
+        r"(x4: \{name: i_d, unit: )[^,]+, (.*)scale: [0-9.e-]+\}", rf"\g<1>A, \g<2>scale: {scale}}}", text
+    )
+    path = tmp_path / f"pmsm_id_{scale}.yaml"
+    path.write_text(text, encoding="utf-8")
+    return load_profile(str(path))
+
+
+def test_a_limit_cycling_zero_holding_layer_fails_although_position_tracks(tmp_path):
+    """The i_d layer at twice the stiffness its sampling allows on a plant with L_d
+    × 0.7: u_d switches between its limits, the position error stays small; the
+    verdict fails it on the layer, not on the position."""
+    p = _pmsm_with_id_scale(tmp_path, 0.2)
+    nom = rb.run_metrics(p, "grc", {}, None)
+    m = rb.run_metrics(p, "grc", {}, {"L_d": 0.7})
+    v = rb.verdict(m, nom)
+    assert m["finite"] and v["rms_ratio"] < rb.RMS_FACTOR  # a position-only check passes
+    assert not v["ok"]
+    assert any("u_d limit-cycles" in r for r in v["reasons"]), v["reasons"]
+    # the stiffness the sampling allows (advise's choice for this layer) holds
+    q = _pmsm_with_id_scale(tmp_path, 0.07)
+    assert rb.verdict(rb.run_metrics(q, "grc", {}, {"L_d": 0.7}), rb.run_metrics(q, "grc", {}, None))["ok"]
+
+
+def test_the_adversarial_search_never_returns_a_better_plant():
+    p = load_profile("universal_motor_eda")
+    nom = rb.run_metrics(p, "grc", {}, None)
+    start = rb.plant_set(p, 1, seed=5)[0]
+    v0 = rb.verdict(rb.run_metrics(p, "grc", {}, start), nom)
+    adv = rb.coordinate_search(p, "grc", {}, start, nom)
+    assert adv["verdict"]["score"] >= v0["score"]
+    assert adv["evaluations"] == 1 + 2 * len(start)
+    for k, f in adv["scale"].items():
+        lo, hi = rb.LOAD_RANGE if k == "load" else (0.7, 1.3)
+        assert lo <= f <= hi
+
+
+def test_variations_cover_size_noise_and_rate():
+    p = load_profile("hda_wheel_motor")
+    nom = rb.run_metrics(p, "grc", {}, None, duration=2.0, keep_x=True)
+    names = [v[0] for v in rb.variations(p, nom["_x"])]
+    assert names[:3] == ["inertia ×2", "bore/displacement ×2", "larger actuator (both ×2)"]
+    assert names[3].startswith("noise") and names[4].startswith("half rate")
+    noisy = rb.variations(p, nom["_x"])[3][1]
+    sensors = noisy.plant["sensors"]
+    base = rb.noisy_profile  # the 16-bit quantum and ×3 noise reach the plant's sensors
+    assert sensors["velocity"]["noise_std"] == pytest.approx(3 * 0.05)
+    assert sensors["spool"]["quantum"] > 0 and base is not None
+    # the controller side of the noisy profile is untouched
+    assert noisy.control == p.control
+
+
+@pytest.mark.parametrize("name", PASSING)
+def test_shipped_profile_passes_a_seeded_sample(name):
+    """CI's share of the harness: 6 seeded plants, every variation, no search (the full
+    32 plants and the search run in `test_shipped_profile_passes_the_full_harness`)."""
+    p = load_profile(name)
+    res = rb.harness(p, "grc", n=6, search=False)
+    bad = [(r["plant"], r["verdict"]["reasons"]) for r in res["plants"] if not r["verdict"]["ok"]]
+    bad += [
+        (v["name"], v["verdict"]["reasons"])
+        for v in res["variations"]
+        if "verdict" in v and not v["verdict"]["ok"]
+    ]
+    assert res["ok"], bad
+    assert math.isfinite(res["nominal"]["rms_error"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", PASSING)
+def test_shipped_profile_passes_the_full_harness(name):
+    p = load_profile(name)
+    res = rb.harness(p, "grc", n=32, search=True, jobs=2)
+    assert res["n"] == 32
+    assert res["ok"], rb.summary_row(res)
+
+
+def test_every_shipped_profile_with_a_plant_is_known_to_the_harness():
+    for path in shipped_profiles():
+        p = load_profile(path)
+        if p.plant:
+            assert rb.plant_model(p) in rb.UNCERTAIN
+            assert dataclasses.replace(p).control is p.control
