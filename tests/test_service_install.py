@@ -210,3 +210,19 @@ def test_vcan_needs_no_bring_up(tmp_path):
         "  - {name: b, profile: pmsm_linear_eda, bus: 'socketcan:channel=can1,bitrate=500000'}\n"
     )
     assert list(_deploy.can_links(load_config(str(path)))) == ["can1"]
+
+
+def test_ip_allow_list_holds_the_configs_peers(tmp_path):
+    from grc_hil.config.daemon import load_config
+
+    path = tmp_path / "c.yaml"
+    path.write_text(
+        "node: x\naxes:\n"
+        "  - {name: a, profile: hda_wheel_motor, bus: 'ecat-udp:host=192.168.10.7,port=34980'}\n"
+        "  - {name: b, profile: hda_wheel_motor, bus: 'ecat-udp:host=127.0.0.1,port=34981'}\n"
+        "telemetry: {zenoh: {mode: client, connect: ['tcp/10.0.0.2:7447']}}\n"
+    )
+    peers = _deploy.ip_peers(load_config(str(path)))
+    assert peers == ["192.168.10.7", "10.0.0.2"]
+    text = _deploy.unit_text("grc-hil.service", "/opt/x/bin/grc-hil", [], [], peers)
+    assert "IPAddressDeny=any\nIPAddressAllow=localhost 192.168.10.7 10.0.0.2\n" in text

@@ -111,3 +111,35 @@ def test_example_config_fits_the_loop_settings():
     for a in cfg["axes"]:
         SafetyConfig(**a.get("safety", {}))
         assert a["profile"] and a["bus"]
+
+
+@pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze not installed (Debian: apt-get install systemd)")
+@pytest.mark.parametrize("unit", ["grc-hil.service", "grc-hil-emulator.service"])
+def test_exposure_score_at_most_2_5(unit):
+    env = dict(os.environ, SYSTEMD_LOG_COLOR="0", SYSTEMD_PAGER="", SYSTEMD_COLORS="0")
+    out = subprocess.run(
+        [ANALYZE, "security", "--offline=yes", str(UNITS / unit)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    import re
+
+    m = re.search(r"Overall exposure level for \S+: ([0-9.]+)", out.stdout + out.stderr)
+    assert m, out.stdout + out.stderr
+    assert float(m.group(1)) <= 2.5, out.stdout
+
+
+def test_units_filter_syscalls_devices_proc_and_peers():
+    for unit in ("grc-hil.service", "grc-hil-emulator.service"):
+        text = (UNITS / unit).read_text()
+        s = _service(unit)
+        assert "SystemCallFilter=@system-service" in text and "SystemCallFilter=~@privileged" in text
+        assert s["SystemCallArchitectures"] == "native" and s["SystemCallErrorNumber"] == "EPERM"
+        assert s["PrivateDevices"] == "yes" and s["ProtectProc"] == "invisible"
+        assert s["IPAddressDeny"] == "any" and s["IPAddressAllow"]
+    # the daemon keeps real-time scheduling and sees joysticks read-only, nothing else
+    d = _service("grc-hil.service")
+    assert d["RestrictRealtime"] == "no"
+    assert d["DeviceAllow"] == "char-input r" and d["BindReadOnlyPaths"] == "-/dev/input"

@@ -107,7 +107,7 @@ def network_file(channel: str, opts: dict) -> str:
     return "\n".join(lines)
 
 
-def unit_text(name: str, exe: str, links: list[str], groups: list[str]) -> str:
+def unit_text(name: str, exe: str, links: list[str], groups: list[str], peers: list[str] = ()) -> str:
     """A shipped unit with ExecStart at `exe`; the loop unit also bound to and ordered
     after the CAN devices, with supplementary groups for input devices."""
     with open(os.path.join(data_dir("systemd"), name), encoding="utf-8") as f:
@@ -125,6 +125,12 @@ def unit_text(name: str, exe: str, links: list[str], groups: list[str]) -> str:
                 f"BindsTo={devs}\nAfter={devs} systemd-networkd.service\n",
                 1,
             )
+        if peers:
+            text = text.replace(
+                "IPAddressAllow=localhost\n",
+                f"IPAddressAllow=localhost {' '.join(peers)}\n",
+                1,
+            )
         if groups:
             text = text.replace(
                 "#SupplementaryGroups=dialout\n",
@@ -132,6 +138,38 @@ def unit_text(name: str, exe: str, links: list[str], groups: list[str]) -> str:
                 1,
             )
     return text
+
+
+def ip_peers(cfg) -> list[str]:
+    """The IP addresses the daemon talks to, for the unit's IPAddressAllow=: every ecat-udp
+    slave's host and every Zenoh endpoint of an inline `telemetry.zenoh` (loopback is always
+    allowed). Host names are left out: the allow-list takes addresses only."""
+    import ipaddress
+
+    from grc_hil.bus.spec import parse_spec
+
+    hosts = []
+    for a in cfg.axes:
+        spec = parse_spec(a.bus)
+        if spec.kind == "ecat-udp":
+            hosts.append(str(spec.options.get("host", "")))
+    zen = (cfg.telemetry or {}).get("zenoh") or {}
+    if isinstance(zen, dict):
+        for key in ("connect", "listen"):
+            eps = zen.get(key) or []
+            for ep in [eps] if isinstance(eps, str) else eps:
+                # tcp/192.168.10.5:7447, tls/[fd00::1]:7447
+                addr = str(ep).split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+                hosts.append(addr)
+    out = []
+    for h in hosts:
+        try:
+            ip = ipaddress.ip_address(h)
+        except ValueError:
+            continue
+        if not ip.is_loopback and not ip.is_unspecified and str(ip) not in out:
+            out.append(str(ip))
+    return out
 
 
 def _groups(cfg) -> list[str]:
@@ -232,7 +270,7 @@ def install(
 
     files: dict[str, str] = {}
     for name in UNITS:
-        files[os.path.join(UNIT_DIR, name)] = unit_text(name, exe, list(links), _groups(cfg))
+        files[os.path.join(UNIT_DIR, name)] = unit_text(name, exe, list(links), _groups(cfg), ip_peers(cfg))
     with open(os.path.join(data_dir("systemd"), "grc-hil.sysusers.conf"), encoding="utf-8") as f:
         files[SYSUSERS] = f.read()
     readme = os.path.join(source_dir() or "", "README.md")
