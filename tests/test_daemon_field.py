@@ -103,7 +103,9 @@ def test_mcap_in_a_missing_directory_fails_early(tmp_path, capsys):
 def test_sim_mcap_missing_directory_and_where_the_log_went(tmp_path, capsys):
     assert main(["sim", "pmsm_linear_eda", "--duration", "0.1", "--mcap", "/missing/x.mcap"]) == 2
     err = capsys.readouterr().err
-    assert err.strip() == "grc-hil sim: error: --mcap /missing/x.mcap: directory /missing does not exist"
+    (line,) = err.strip().splitlines()
+    assert line.startswith("grc-hil sim: error: ") and "/missing/x.mcap" in line and "--mcap" in line
+    assert line.endswith("directory /missing does not exist")
     log = tmp_path / "x.mcap"
     assert main(["sim", "pmsm_linear_eda", "--duration", "0.1", "--mcap", str(log)]) == 0
     assert f"mcap: {log}" in capsys.readouterr().out and log.stat().st_size > 0

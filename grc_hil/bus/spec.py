@@ -27,6 +27,7 @@ from __future__ import annotations
 import functools
 import importlib
 import inspect
+import logging
 import os
 import re
 from dataclasses import dataclass, field
@@ -201,7 +202,13 @@ def interface_keys(interface: str) -> frozenset[str] | None:
         import can.interfaces
 
         module, cls_name = can.interfaces.BACKENDS[interface]
-        cls = getattr(importlib.import_module(module), cls_name)
+        quiet = logging.getLogger("can")
+        level = quiet.level
+        quiet.setLevel(logging.ERROR)  # vendor modules warn about their missing libraries on import
+        try:
+            cls = getattr(importlib.import_module(module), cls_name)
+        finally:
+            quiet.setLevel(level)
     except Exception:  # an optional vendor library missing: no way to know its keys
         return None
     keys = set()

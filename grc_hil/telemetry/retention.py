@@ -56,7 +56,7 @@ class LogRetention:
         self._thread: threading.Thread | None = None
 
     def _files(self) -> list[tuple[float, int, Path]]:
-        out = []
+        out: list[tuple[float, int, Path]] = []
         try:
             entries = list(self.directory.glob(self.pattern))
         except OSError:
