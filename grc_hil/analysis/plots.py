@@ -8,8 +8,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 
-def plot_sim(res, path: str, title: str | None = None) -> None:
-    """Reference vs measured (tracked state), its error, and every command with its limits."""
+def plot_sim(res, path: str, title: str | None = None, command_units: dict | None = None) -> None:
+    """Reference vs measured (tracked state), its error, and every command with its limits;
+    `command_units` ({command: unit}, e.g. from `command_units(profile.control)`) labels
+    the command axes (V for the PMSM's u_q and u_d)."""
+    units = command_units or {}
     j = res.error_state
     nr = res.u.shape[1]
     fig, axes = plt.subplots(2 + nr, 1, figsize=(9, 2.4 * (2 + nr)), sharex=True)
@@ -26,13 +29,21 @@ def plot_sim(res, path: str, title: str | None = None) -> None:
     for i in range(nr):
         ax = axes[2 + i]
         lo, hi = res.command_limits[i]
-        ax.plot(res.t, res.u[:, i], lw=0.8)
-        ax.axhline(lo, color="gray", ls=":", lw=1)
+        cname = res.command_names[i]
+        unit = units.get(cname, "")
+        ax.plot(res.t, res.u[:, i], lw=0.8, label=f"{cname} written")
+        ax.axhline(lo, color="gray", ls=":", lw=1, label=f"limits [{lo:g}, {hi:g}] {unit}".rstrip())
         ax.axhline(hi, color="gray", ls=":", lw=1)
-        ax.set_ylabel(res.command_names[i])
+        ax.set_ylabel(f"{cname} [{unit}]" if unit else cname)
+        ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("t [s]")
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def command_units(spec) -> dict[str, str]:
+    """{command: unit} of a ControlSpec's real inputs."""
+    return {spec.command_of(v): spec.controls[v].unit for v in spec.real_inputs}

@@ -1,9 +1,16 @@
 """Report of a run from its MCAP log(s): PNG plots (matplotlib Agg) and a markdown summary.
 
+`summary.md` starts with the run's metadata as `sim` and `run` write it into the log (the
+`grc_hil` metadata record: command, node, version, seed, and per axis its profile with the
+SHA-256 of the profile text, controller and bus). Times are seconds since the loop started
+(the `t` of the records; events are placed on it through their wall time).
+
 Per axis: reference vs measured per state (x vs x_d), tracking errors e, commands with their
-limits, adaptive gains chi_hat; for the loop: a histogram of the cycle time. The summary holds
-RMS and max |e| per state, the saturated fraction per command, loop timing p50/p99/max,
-overruns and missed cycles, and the events (faults, warnings) in order.
+limits, adaptive gains chi_hat; for the loop: the cycle time over the run and its histogram.
+FAULT periods are shaded in every plot over time, and every axis names its unit. The error
+and command statistics (RMS and max |e| per state, command range, saturated fraction) are
+computed over the RUNNING cycles only, and the summary says how many those were; loop timing
+covers every cycle. Events are listed in order with their time since the start.
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from collections import defaultdict
 from collections.abc import Iterable
 from pathlib import Path
@@ -21,19 +29,32 @@ import numpy as np
 from grc_hil.errors import InputError
 from grc_hil.files import open_regular
 
+FAULT_COLOR = "tab:red"
+
+
+def _open_reader(p: Path, f):
+    from mcap.reader import make_reader
+
+    if f.read(8) != b"\x89MCAP0\r\n":
+        raise InputError(f"{p}: not an MCAP file (bad magic)")
+    f.seek(0)
+    return make_reader(f)
+
+
+def _mcap_error(p: Path, exc: Exception) -> InputError:
+    return InputError(
+        f"{p}: cannot read MCAP ({type(exc).__name__}: {exc}); "
+        f"if the run was killed, try `grc-hil recover {p}`"
+    )
+
 
 def read_messages(paths: Iterable[str | os.PathLike]):
     """Yield (topic, log_time_ns, message dict) from MCAP files in order (rotated segments too)."""
-    from mcap.reader import make_reader
-
     for p in paths:
         p = Path(p)
         with open_regular(p, "MCAP log") as f:
-            if f.read(8) != b"\x89MCAP0\r\n":
-                raise InputError(f"{p}: not an MCAP file (bad magic)")
-            f.seek(0)
+            reader = _open_reader(p, f)
             try:
-                reader = make_reader(f)
                 for _, channel, msg in reader.iter_messages(log_time_order=False):
                     if channel.message_encoding != "json":
                         continue
@@ -44,10 +65,29 @@ def read_messages(paths: Iterable[str | os.PathLike]):
             except InputError:
                 raise
             except Exception as exc:
-                raise InputError(
-                    f"{p}: cannot read MCAP ({type(exc).__name__}: {exc}); "
-                    f"if the run was killed, try `grc-hil recover {p}`"
-                ) from None
+                raise _mcap_error(p, exc) from None
+
+
+def read_metadata(paths: Iterable[str | os.PathLike]) -> dict[str, str]:
+    """The `grc_hil` metadata record of the first segment that has one ({} for none)."""
+    from mcap.records import Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    for p in paths:
+        p = Path(p)
+        with open_regular(p, "MCAP log") as f:
+            _open_reader(p, f)  # checks the magic
+            f.seek(0)
+            try:  # the record follows the header: a scan from the start finds it at once,
+                # also in a killed run's file that has no summary section
+                for rec in StreamReader(f, skip_magic=False).records:
+                    if isinstance(rec, Metadata) and rec.name == "grc_hil":
+                        return dict(rec.metadata)
+                    if isinstance(rec, Message):
+                        break
+            except Exception as exc:
+                raise _mcap_error(p, exc) from None
+    return {}
 
 
 def vector(v: Any, names) -> list:
@@ -68,6 +108,19 @@ def _arr(rows: list[list[Any]]) -> np.ndarray:
     return out
 
 
+def periods(t: np.ndarray, mask: np.ndarray) -> list[tuple[float, float]]:
+    """Contiguous runs of `mask` over the sample times `t` as (start, end): a run ends at the
+    first sample after it, or at the last sample time."""
+    out: list[tuple[float, float]] = []
+    if not t.size:
+        return out
+    m = np.asarray(mask, bool)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], m.astype(np.int8), [0]))))
+    for a, b in zip(edges[::2], edges[1::2]):
+        out.append((float(t[a]), float(t[b]) if b < t.size else float(t[-1])))
+    return out
+
+
 class RunData:
     """The decoded content of a run, grouped per axis."""
 
@@ -79,12 +132,22 @@ class RunData:
         self.loop: dict[str, list] = defaultdict(list)
         self.events: list[dict] = []
         self.meta: dict[str, Any] = {}
+        self.run: dict[str, str] = {}  # the `grc_hil` metadata record
+        self.t0_wall: float | None = None  # Unix time of the loop's t = 0
 
     @classmethod
     def load(cls, paths: Iterable[str | os.PathLike]) -> RunData:
+        paths = list(paths)
         d = cls()
+        d.run = read_metadata(paths)
         for topic, ns, m in read_messages(paths):
             parts = topic.split("/")
+            if (
+                d.t0_wall is None
+                and isinstance(m.get("wall"), (int, float))
+                and isinstance(m.get("t"), (int, float))
+            ):
+                d.t0_wall = float(m["wall"]) - float(m["t"])
             if topic == "/grc/loop":
                 d.loop["t"].append(m.get("t", ns * 1e-9))
                 for k in ("total_us", "read_us", "update_us", "write_us", "publish_us", "wake_us"):
@@ -94,7 +157,7 @@ class RunData:
                 d.loop["late"].append(m.get("late", 0) or 0)
                 d.loop["drops"].append(m.get("drops") or {})
             elif topic == "/grc/events":
-                d.events.append(m)
+                d.events.append({**m, "_log_ns": ns})
             elif len(parts) == 4 and parts[3] == "state":
                 s = d.state[parts[2]]
                 s["t"].append(m.get("t", ns * 1e-9))
@@ -124,10 +187,53 @@ class RunData:
                     c["sat"][name].append(bool(v))
                 for name, lim in (m.get("limits") or {}).items():
                     c["limits"][name] = lim
+        if d.t0_wall is None and d.run.get("started_unix_ns", "").isdigit():
+            d.t0_wall = int(d.run["started_unix_ns"]) * 1e-9
         return d
 
     def axes(self) -> list[str]:
         return sorted(set(self.state) | set(self.command))
+
+    def axis_meta(self, axis: str, key: str) -> str | None:
+        """A run metadata value of an axis (`<axis>.key`, or the unprefixed one-axis form)."""
+        v = self.run.get(f"{axis}.{key}")
+        if v is None and len(self.axes()) == 1:
+            v = self.run.get(key)
+        return v
+
+    def command_units(self, axis: str) -> dict[str, str]:
+        raw = self.axis_meta(axis, "command_units")
+        try:
+            units = json.loads(raw) if raw else {}
+        except ValueError:
+            units = {}
+        return {str(k): str(v) for k, v in units.items()} if isinstance(units, dict) else {}
+
+    def running(self, axis: str) -> np.ndarray:
+        """Per state sample of `axis`: was the axis RUNNING."""
+        return np.array([m == "RUNNING" for m in self.state.get(axis, {}).get("mode", [])], bool)
+
+    def fault_periods(self, axis: str) -> list[tuple[float, float]]:
+        s = self.state.get(axis, {})
+        t = np.asarray(s.get("t", []), float)
+        return periods(t, np.array([m == "FAULT" for m in s.get("mode", [])], bool))
+
+    def running_at(self, axis: str, t: np.ndarray) -> np.ndarray:
+        """RUNNING at times `t` (the mode of the latest state sample at or before each)."""
+        st = np.asarray(self.state.get(axis, {}).get("t", []), float)
+        run = self.running(axis)
+        if not st.size:
+            return np.ones(t.shape, bool)  # no states logged: nothing to exclude by
+        i = np.searchsorted(st, t, side="right") - 1
+        return np.where(i >= 0, run[np.clip(i, 0, st.size - 1)], False)
+
+    def event_time(self, ev: dict) -> float | None:
+        """Seconds since the start of an event (a foxglove.Log with a wall timestamp)."""
+        ts = ev.get("timestamp") or {}
+        wall = ts.get("sec", 0) + ts.get("nsec", 0) * 1e-9 if ts else ev.get("_log_ns", 0) * 1e-9
+        if self.t0_wall is None or not wall:
+            return None
+        return wall - self.t0_wall
 
 
 def _pct(a: np.ndarray, q: float) -> float:
@@ -136,15 +242,38 @@ def _pct(a: np.ndarray, q: float) -> float:
 
 
 def summarise(d: RunData) -> dict[str, Any]:
-    out: dict[str, Any] = {"axes": {}, "loop": {}, "events": []}
+    out: dict[str, Any] = {
+        "run": dict(d.run),
+        "statistics_over": "RUNNING cycles only (error and command figures); loop timing over every cycle",
+        "axes": {},
+        "loop": {},
+        "events": [],
+    }
     for axis in d.axes():
         s = d.state.get(axis, {})
         e = _arr(s.get("e", []))
+        run = d.running(axis)
         names = d.meta.get(axis, {}).get("state_names") or [f"x{j + 1}" for j in range(e.shape[1])]
         units = d.meta.get(axis, {}).get("units") or [""] * len(names)
-        ax: dict[str, Any] = {"samples": int(e.shape[0]), "states": {}, "commands": {}}
+        t = np.asarray(s.get("t", []), float)
+        dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+        faults = d.fault_periods(axis)
+        ax: dict[str, Any] = {
+            "samples": int(e.shape[0]),
+            "running_samples": int(run.sum()),
+            "running_s": float(run.sum() * dt),
+            "fault_s": float(sum(b - a for a, b in faults)),
+            "fault_periods": [{"start_s": a, "end_s": b, "duration_s": b - a} for a, b in faults],
+            "profile": d.axis_meta(axis, "profile"),
+            "profile_sha256": d.axis_meta(axis, "profile_sha256"),
+            "controller": d.axis_meta(axis, "controller"),
+            "bus": d.axis_meta(axis, "bus"),
+            "states": {},
+            "commands": {},
+        }
+        er = e[run] if run.size == e.shape[0] else e[:0]
         for j in range(e.shape[1]):
-            col = e[:, j]
+            col = er[:, j]
             col = col[np.isfinite(col)]
             name = names[j] if j < len(names) else f"x{j + 1}"
             ax["states"][name] = {
@@ -157,14 +286,21 @@ def summarise(d: RunData) -> dict[str, Any]:
             ax["chi_hat_final"] = [None if not math.isfinite(v) else float(v) for v in chi[-1]]
         c = d.command.get(axis)
         if c:
+            cu = d.command_units(axis)
+            ct = np.asarray(c["t"], float)
+            crun = d.running_at(axis, ct)
             for name, vals in c["values"].items():
                 v = np.asarray(vals, dtype=float)
-                sat = c["sat"].get(name, [])
+                keep = crun[: v.size] if crun.size >= v.size else np.ones(v.size, bool)
+                vr = v[keep]
+                sat = np.asarray(c["sat"].get(name, []), bool)
+                sr = sat[keep[: sat.size]] if sat.size == v.size else sat
                 ax["commands"][name] = {
-                    "min": float(np.nanmin(v)) if v.size else math.nan,
-                    "max": float(np.nanmax(v)) if v.size else math.nan,
+                    "unit": cu.get(name, ""),
+                    "min": float(np.nanmin(vr)) if vr.size and np.isfinite(vr).any() else math.nan,
+                    "max": float(np.nanmax(vr)) if vr.size and np.isfinite(vr).any() else math.nan,
                     "limits": c["limits"].get(name),
-                    "saturated_fraction": (sum(sat) / len(sat)) if sat else 0.0,
+                    "saturated_fraction": float(sr.mean()) if sr.size else 0.0,
                 }
         out["axes"][axis] = ax
     if d.loop.get("total_us"):
@@ -184,15 +320,19 @@ def summarise(d: RunData) -> dict[str, Any]:
     levels = {1: "debug", 2: "info", 3: "warning", 4: "error", 5: "fatal"}
     for ev in d.events:
         ts = ev.get("timestamp") or {}
+        lvl = ev.get("level")
         out["events"].append(
             {
+                "t_s": d.event_time(ev),
                 "time": ts.get("sec", 0) + ts.get("nsec", 0) * 1e-9,
-                "level": levels.get(ev.get("level"), "unknown"),
+                "level": levels.get(lvl, "unknown") if isinstance(lvl, int) else "unknown",
                 "name": ev.get("name", ""),
                 "code": ev.get("file", ""),
                 "message": ev.get("message", ""),
             }
         )
+    out["events"].sort(key=lambda e: (e["t_s"] is None, e["t_s"] or 0.0))  # order of time
+    out["start_unix_s"] = d.t0_wall
     return out
 
 
@@ -202,6 +342,23 @@ def _fmt(v: Any) -> str:
     if isinstance(v, float):
         return "nan" if not math.isfinite(v) else f"{v:.4g}"
     return str(v)
+
+
+def _unit(u: str | None) -> str:
+    return f"[{u}]" if u else "[unit not logged]"
+
+
+def shade_faults(ax, spans: list[tuple[float, float]], label: bool = True) -> None:
+    """Shade FAULT periods on a time axis (one legend entry)."""
+    for i, (a, b) in enumerate(spans):
+        ax.axvspan(
+            a,
+            b if b > a else a + 1e-9,
+            color=FAULT_COLOR,
+            alpha=0.15,
+            lw=0,
+            label="FAULT" if label and i == 0 else None,
+        )
 
 
 def plot(d: RunData, out: Path) -> list[Path]:
@@ -219,9 +376,12 @@ def plot(d: RunData, out: Path) -> list[Path]:
         plt.close(fig)
         files.append(p)
 
+    all_faults: list[tuple[float, float]] = []
     for axis in d.axes():
         s = d.state.get(axis)
         meta = d.meta.get(axis, {})
+        faults = d.fault_periods(axis)
+        all_faults += faults
         if s and s["t"]:
             t = np.asarray(s["t"], float)
             x, xd, e = _arr(s["x"]), _arr(s["x_d"]), _arr(s["e"])
@@ -229,7 +389,7 @@ def plot(d: RunData, out: Path) -> list[Path]:
             names = meta.get("state_names") or [f"x{j + 1}" for j in range(n)]
             units = meta.get("units") or [""] * n
             lab = [
-                f"{names[j] if j < len(names) else f'x{j + 1}'} [{units[j] if j < len(units) else ''}]"
+                f"{names[j] if j < len(names) else f'x{j + 1}'} {_unit(units[j] if j < len(units) else '')}"
                 for j in range(n)
             ]
             fig, axs = plt.subplots(n, 1, figsize=(9, 2.2 * n), sharex=True, squeeze=False)
@@ -238,6 +398,7 @@ def plot(d: RunData, out: Path) -> list[Path]:
                 if xd.shape[1] > j:
                     a.plot(t, xd[:, j], "--", label="reference x_d", lw=1)
                 a.plot(t, x[:, j], label="measured x", lw=1)
+                shade_faults(a, faults)
                 a.set_ylabel(lab[j])
                 a.legend(loc="upper right", fontsize=7)
             axs[-1, 0].set_xlabel("t [s]")
@@ -248,7 +409,10 @@ def plot(d: RunData, out: Path) -> list[Path]:
             )
             for j in range(e.shape[1]):
                 axs[j, 0].plot(t, e[:, j], lw=1)
+                shade_faults(axs[j, 0], faults)
                 axs[j, 0].set_ylabel(f"e {lab[j] if j < len(lab) else j}")
+                if faults and j == 0:
+                    axs[j, 0].legend(loc="upper right", fontsize=7)
             axs[-1, 0].set_xlabel("t [s]")
             fig.suptitle(f"{axis}: tracking errors e = x - x_d")
             save(fig, f"{axis}_errors.png")
@@ -257,41 +421,94 @@ def plot(d: RunData, out: Path) -> list[Path]:
                 fig, a = plt.subplots(figsize=(9, 3))
                 for j in range(chi.shape[1]):
                     a.plot(t, chi[:, j], label=f"chi_hat_{j}", lw=1)
+                shade_faults(a, faults)
                 a.set_xlabel("t [s]")
+                a.set_ylabel("χ̂ [1] (dimensionless)")
                 a.legend(fontsize=7)
                 a.set_title(f"{axis}: adaptive gains chi_hat (eq. 22)")
                 save(fig, f"{axis}_chi_hat.png")
         c = d.command.get(axis)
         if c and c["values"]:
             names = list(c["values"])
+            cu = d.command_units(axis)
             fig, axs = plt.subplots(len(names), 1, figsize=(9, 2.4 * len(names)), sharex=True, squeeze=False)
             t = np.asarray(c["t"], float)
             for j, name in enumerate(names):
                 a = axs[j, 0]
                 v = np.asarray(c["values"][name], float)
+                unit = cu.get(name)
                 a.plot(t[: v.size], v, lw=1, label=name)
                 lim = c["limits"].get(name)
                 if lim and len(lim) == 2:
-                    a.axhline(lim[0], color="r", ls=":", lw=1, label="limits")
+                    a.axhline(
+                        lim[0],
+                        color="r",
+                        ls=":",
+                        lw=1,
+                        label=f"limits [{_fmt(lim[0])}, {_fmt(lim[1])}] {unit or ''}",
+                    )
                     a.axhline(lim[1], color="r", ls=":", lw=1)
                 sat = np.asarray(c["sat"].get(name, []), bool)
                 if sat.size == v.size and sat.any():
                     a.plot(t[: v.size][sat], v[sat], "r.", ms=2, label="saturated")
-                a.set_ylabel(name)
+                shade_faults(a, faults)
+                a.set_ylabel(f"{name} {_unit(unit)}")
                 a.legend(loc="upper right", fontsize=7)
             axs[-1, 0].set_xlabel("t [s]")
             fig.suptitle(f"{axis}: commands and limits")
             save(fig, f"{axis}_commands.png")
     if d.loop.get("total_us"):
-        tot = np.asarray(d.loop["total_us"], float)
-        tot = tot[np.isfinite(tot)]
-        fig, a = plt.subplots(figsize=(8, 3.5))
-        a.hist(tot, bins=100, log=True)
-        a.set_xlabel("cycle time read+update+write+publish [µs]")
-        a.set_ylabel("cycles")
-        a.set_title("loop timing")
+        lt = np.asarray(d.loop["t"], float)
+        tot_all = np.asarray(d.loop["total_us"], float)
+        tot = tot_all[np.isfinite(tot_all)]
+        fig, (a0, a1) = plt.subplots(2, 1, figsize=(9, 6))
+        a0.plot(lt, tot_all, lw=0.6)
+        shade_faults(a0, sorted(all_faults))
+        a0.set_xlabel("t [s]")
+        a0.set_ylabel("cycle time [µs]")
+        if (tot > 0).any():
+            a0.set_yscale("log")
+        if all_faults:
+            a0.legend(loc="upper right", fontsize=7)
+        a0.set_title("loop timing (FAULT of any axis shaded)")
+        a1.hist(tot, bins=100, log=True)
+        a1.set_xlabel("cycle time read+update+write+publish [µs]")
+        a1.set_ylabel("cycles [count]")
         save(fig, "loop_timing.png")
     return files
+
+
+def _iso(t: float | None) -> str:
+    if t is None:
+        return "-"
+    return time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(t))
+
+
+def _run_section(d: RunData, summ: dict) -> list[str]:
+    r = d.run
+    rows = [
+        ("command", r.get("command")),
+        ("node", r.get("node")),
+        ("grc-hil version", r.get("version")),
+        ("seed", r.get("seed")),
+        ("config", r.get("config")),
+        ("started", _iso(summ.get("start_unix_s"))),
+    ]
+    lines = ["## Run", "", "| | |", "|---|---|"]
+    lines += [f"| {k} | {v if v not in (None, '') else '-'} |" for k, v in rows]
+    lines += [
+        "",
+        "| axis | profile | profile SHA-256 | controller | bus |",
+        "|---|---|---|---|---|",
+    ]
+    for axis, ax in summ["axes"].items():
+        lines.append(
+            f"| {axis} | {ax['profile'] or '-'} | `{ax['profile_sha256'] or '-'}` | "
+            f"{ax['controller'] or '-'} | `{ax['bus'] or '-'}` |"
+        )
+    if not r:
+        lines += ["", "This log carries no run metadata (written by an older grc-hil)."]
+    return lines + [""]
 
 
 def write_report(paths: list[str | os.PathLike], out: str | os.PathLike) -> dict[str, Any]:
@@ -307,24 +524,42 @@ def write_report(paths: list[str | os.PathLike], out: str | os.PathLike) -> dict
     summ = summarise(d)
     files = plot(d, out)
     lines = [f"# Run report: {', '.join(Path(p).name for p in paths)}", ""]
+    lines += _run_section(d, summ)
+    lines += [
+        "Times are seconds since the loop started. Error and command statistics are computed "
+        "over RUNNING cycles only (not INIT, READY, FAULT or STOPPING); loop timing covers every "
+        "cycle. FAULT periods are shaded red in every plot over time.",
+        "",
+    ]
     for axis, ax in summ["axes"].items():
         lines += [
-            f"## Axis `{axis}` ({ax['samples']} samples)",
+            f"## Axis `{axis}`",
             "",
-            "| state | unit | RMS error | max abs error |",
+            f"{ax['samples']} samples, {ax['running_samples']} RUNNING ({ax['running_s']:.3f} s); "
+            f"FAULT {ax['fault_s']:.3f} s in {len(ax['fault_periods'])} period(s).",
+            "",
+            "| state | unit | RMS error (RUNNING) | max abs error (RUNNING) |",
             "|---|---|---|---|",
         ]
         for name, st in ax["states"].items():
             lines.append(f"| {name} | {st['unit']} | {_fmt(st['rms_error'])} | {_fmt(st['max_abs_error'])} |")
         if ax["commands"]:
-            lines += ["", "| command | min | max | limits | saturated |", "|---|---|---|---|---|"]
+            lines += [
+                "",
+                "| command | unit | min (RUNNING) | max (RUNNING) | limits | saturated (RUNNING) |",
+                "|---|---|---|---|---|---|",
+            ]
             for name, c in ax["commands"].items():
                 lim = c["limits"]
                 lims = f"[{_fmt(float(lim[0]))}, {_fmt(float(lim[1]))}]" if lim else "-"
                 lines.append(
-                    f"| {name} | {_fmt(c['min'])} | {_fmt(c['max'])} | {lims} | "
+                    f"| {name} | {c['unit'] or '-'} | {_fmt(c['min'])} | {_fmt(c['max'])} | {lims} | "
                     f"{100 * c['saturated_fraction']:.2f} % |"
                 )
+        if ax["fault_periods"]:
+            lines += ["", "| FAULT from [s] | to [s] | duration [s] |", "|---|---|---|"]
+            for fp in ax["fault_periods"]:
+                lines.append(f"| {fp['start_s']:.3f} | {fp['end_s']:.3f} | {fp['duration_s']:.3f} |")
         if "chi_hat_final" in ax:
             lines += ["", "Final chi_hat: " + ", ".join(_fmt(v) for v in ax["chi_hat_final"])]
         lines.append("")
@@ -335,7 +570,7 @@ def write_report(paths: list[str | os.PathLike], out: str | os.PathLike) -> dict
     lp = summ["loop"]
     if lp:
         lines += [
-            "## Loop timing",
+            "## Loop timing (every cycle)",
             "",
             "| cycles | p50 µs | p99 µs | max µs | wake p99 µs | overruns | missed |",
             "|---|---|---|---|---|---|---|",
@@ -349,11 +584,11 @@ def write_report(paths: list[str | os.PathLike], out: str | os.PathLike) -> dict
         ]
     lines += ["## Events", ""]
     if summ["events"]:
-        lines += ["| time | level | source | code | message |", "|---|---|---|---|---|"]
+        lines += ["| t [s] | level | source | code | message |", "|---|---|---|---|---|"]
         for ev in summ["events"]:
+            when = f"{ev['t_s']:.3f}" if ev["t_s"] is not None else "-"
             lines.append(
-                f"| {ev['time']:.3f} | {ev['level']} | {ev['name']} | {ev['code']} | "
-                f"{ev['message'].replace('|', '/')} |"
+                f"| {when} | {ev['level']} | {ev['name']} | {ev['code']} | {ev['message'].replace('|', '/')} |"
             )
     else:
         lines.append("No events.")

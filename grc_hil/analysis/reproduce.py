@@ -231,6 +231,7 @@ def _task(args):
         if mcap:  # the same channels as `sim --mcap` and the daemon: `grc-hil report` reads it
             from grc_hil.telemetry.mcap import McapLogger
             from grc_hil.telemetry.records import open_telemetry
+            from grc_hil.telemetry.runmeta import run_metadata
 
             recorder = open_telemetry(
                 [
@@ -239,7 +240,9 @@ def _task(args):
                         node="reproduce",
                         profile_text=profile.text,
                         profile_name=os.path.basename(path),
-                        metadata={"controller": controller, "seed": str(seed)},
+                        metadata=run_metadata(
+                            "reproduce", [(controller, profile, controller, "inproc")], seed=seed
+                        ),
                         start=False,
                     )
                 ],

@@ -230,6 +230,7 @@ def build(cfg, mcap_override=None, can_log=None):
         target = mcap_override or (cfg.logging or {}).get("mcap")
         if target:
             from grc_hil.telemetry.mcap import McapLogger
+            from grc_hil.telemetry.runmeta import run_metadata
 
             def on_event(ev):
                 # the writer's own trouble (it also goes into every telemetry output)
@@ -250,6 +251,9 @@ def build(cfg, mcap_override=None, can_log=None):
                     on_event=on_event,
                     strict=mcap_override is not None,
                     start=False,
+                    metadata=run_metadata(
+                        "run", [(a.name, a.profile, a.controller, a.bus) for a in cfg.axes], config=cfg.source
+                    ),
                 )
             )
             outputs.append(sinks[-1])

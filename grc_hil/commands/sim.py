@@ -134,6 +134,7 @@ def run(args):
             raise InputError(f"--mcap {args.mcap}: directory {parent} does not exist")
         from grc_hil.telemetry.mcap import McapLogger
         from grc_hil.telemetry.records import open_telemetry
+        from grc_hil.telemetry.runmeta import run_metadata
 
         # the daemon's pipeline, drained in every simulated cycle: the same channels as
         # `grc-hil run` (state, command, loop, events) on simulated time, nothing lost
@@ -142,7 +143,7 @@ def run(args):
             node="sim",
             profile_text=profile.text,
             profile_name=profile.name + ".yaml",
-            metadata={"controller": args.controller, "seed": str(args.seed)},
+            metadata=run_metadata("sim", [(profile.name, profile, args.controller, bus)], seed=args.seed),
             strict=True,  # no log, no point in running
             start=False,
         )
@@ -177,9 +178,9 @@ def run(args):
             trace.close()
     s = res.summary()
     if args.plot:
-        from grc_hil.analysis.plots import plot_sim
+        from grc_hil.analysis.plots import command_units, plot_sim
 
-        plot_sim(res, args.plot)
+        plot_sim(res, args.plot, command_units=command_units(profile.control))
     written = []
     if args.mcap:
         written.append(f"mcap: {', '.join(str(p) for p in log.paths) or args.mcap + ' (not written)'}")
