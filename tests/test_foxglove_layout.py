@@ -13,7 +13,7 @@ import pytest
 
 from grc_hil.cli import main
 from grc_hil.config.daemon import load_config
-from grc_hil.telemetry.zenoh import LOOP, SCHEMAS
+from grc_hil.telemetry.schemas import LOOP, SCHEMAS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TOOL = runpy.run_path(os.path.join(ROOT, "tools", "foxglove", "layout.py"))
@@ -82,13 +82,13 @@ def test_every_plotted_path_resolves_in_a_logged_run(tmp_path, capsys):
     checked = 0
     for p in _paths(lay):
         topic, _, fields = p.partition(".")
-        if topic in ("/grc/loop", "/grc/events"):
-            continue  # a sim logs no loop record nor events; checked against the schema above
         assert topic in last, (p, sorted(last))
-        v = _resolve(last[topic], fields)
-        assert isinstance(v, (int, float)) and not isinstance(v, bool), (p, v)
-        checked += 1
-    assert checked >= 10  # x, x_d of two states, four e, two commands, four chi_hat
+        if fields:  # a plotted field: a number in the logged message
+            v = _resolve(last[topic], fields)
+            assert isinstance(v, (int, float)) and not isinstance(v, bool), (p, v)
+            checked += 1
+    # x, x_d of two states, four e, two commands, four chi_hat, four loop fields
+    assert checked >= 18
 
 
 def _handshake(port: int, offer: str) -> str:

@@ -28,58 +28,42 @@ def _mode(i: int) -> str:
 
 
 def write_faulted_run(path, metadata=None):
+    from grc_hil.runtime.records import AxisInfo, axis_record, event_record, loop_record, start_record
+    from grc_hil.runtime.safety import AxisState, Fault
+
     prof = load_profile("pmsm_linear_eda")
+    spec = prof.control
+    info = AxisInfo.of("lift", spec.commands, *zip(*spec.command_limits), spec=spec)
     meta = metadata or run_metadata("run", [("lift", prof, "grc", "virtual:channel=rig")], config="rig.yaml")
+    stale = Fault("stale", "position is 6 ms old", 0.4)
     with McapLogger(path, node="rig", profile_text=prof.text, metadata=meta) as log:
+        log.offer(start_record([info], node="rig", rate_hz=1000.0, wall_offset=T0))
         for i in range(N):
             mode = _mode(i)
+            running = mode == "RUNNING"
             # a huge error outside RUNNING: it must not reach the statistics
-            e1 = (0.5 if i % 2 else -0.5) if mode == "RUNNING" else 100.0
+            e1 = (0.5 if i % 2 else -0.5) if running else 100.0
+            u = 170.0 if mode == "FAULT" else 10.0  # at the limit only in FAULT
             log.offer(
-                {
-                    "kind": "state",
-                    "axis": "lift",
-                    "t": i * 1e-3,
-                    "wall": T0 + i * 1e-3,
-                    "cycle": i,
-                    "mode": mode,
-                    "x": [e1, 0.0],
-                    "x_d": [0.0, 0.0],
-                    "e": [e1, 0.0],
-                    "chi_hat": [0.01, 0.02],
-                    "state_names": ["x_L", "v_L"],
-                    "units": ["cm", "cm/s"],
-                }
+                axis_record(
+                    i,
+                    i * 1e-3,
+                    state=getattr(AxisState, mode),
+                    fault=stale if mode == "FAULT" else None,
+                    x=[e1, 0.0, 0.0, 0.0],
+                    ref=[0.0, 0.0, 0.0],
+                    u_raw=[u, 0.0],
+                    u=[u, 0.0],
+                    diag=[(e1, 0.0, 0.0, 0.0), (0.01, 0.02, 0.0, 0.0), (0.0, 0.0, u, 0.0), (0.0, 0.0, u, 0.0)]
+                    if running
+                    else (),
+                )
             )
-            u = 170.0 if mode == "FAULT" else 10.0  # saturated only in FAULT
-            log.offer(
-                {
-                    "kind": "command",
-                    "axis": "lift",
-                    "t": i * 1e-3,
-                    "wall": T0 + i * 1e-3,
-                    "cycle": i,
-                    "commands": {"u_q": u, "u_d": 0.0},
-                    "limits": {"u_q": [-170.0, 170.0], "u_d": [-170.0, 170.0]},
-                    "saturated": {"u_q": mode == "FAULT", "u_d": False},
-                }
-            )
-            log.offer({"kind": "loop", "t": i * 1e-3, "wall": T0 + i * 1e-3, "cycle": i, "total_us": 40.0})
-        for t, level, code, msg in (
-            (0.4, "error", "stale", "RUNNING -> FAULT: stale: position is 6 ms old"),
-            (0.6, "info", "reset", "FAULT -> READY: reset"),
-        ):
-            log.offer(
-                {
-                    "kind": "event",
-                    "t": t,
-                    "wall": T0 + t,
-                    "level": level,
-                    "axis": "lift",
-                    "code": code,
-                    "message": msg,
-                }
-            )
+            log.offer(loop_record(i, i * 1e-3, total=40e-6))
+        log.offer(
+            event_record(0.4, "error", "lift", "stale", "RUNNING -> FAULT: stale: position is 6 ms old")
+        )
+        log.offer(event_record(0.6, "info", "lift", "reset", "FAULT -> READY: reset"))
     return prof, log.paths
 
 

@@ -187,3 +187,29 @@ def test_reset_request_round_trip_over_zenoh():
         s.close()
         plain.close()
         tel.close()
+
+
+def test_state_vectors_keyed_by_name_are_shown_in_order():
+    d = Dashboard()
+    for i in range(5):
+        msg = {
+            "schema": "grc_hil.state/2",
+            "t": i * 1e-3,
+            "cycle": i,
+            "mode": "FAULT" if i == 4 else "RUNNING",
+            "fault": "stale" if i == 4 else None,
+            "state_names": ["x_L", "v_L"],
+            "units": ["cm", "cm/s"],
+            "u_names": ["u0", "u1"],
+            "x": {"v_L": 2.0, "x_L": 1.0},
+            "x_d": {"x_L": 0.5, "v_L": 2.5},
+            "e": {"v_L": -0.5, "x_L": 0.5 + i},
+            "chi_hat": {"u1": 0.25, "u0": 0.125},
+        }
+        d.ingest("grc/rig/a/state", json.dumps(msg).encode())
+    out = d.render(120)
+    line = next(x for x in out.splitlines() if x.strip().startswith("x_L"))
+    assert line.split()[1:4] == ["1", "0.5", "4.5"], line
+    assert "chi_hat     0.125      0.25" in out
+    assert "e x_L" in out and "0.5..4.5 cm" in out
+    assert "mode FAULT" in out and "stale (latched" in out  # the state's own fault code

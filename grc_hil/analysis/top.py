@@ -136,6 +136,26 @@ def reset_text(node: str, axis: str, reply: dict | None) -> str:
     return f"{who}: {verdict}: {text}" if text else f"{who}: {verdict}"
 
 
+def _vectors(msg: dict) -> dict:
+    """State vectors as lists: objects keyed by name (grc_hil.state/2) in the order of
+    `state_names` (x, x_d, e, z) or `u_names` (chi_hat, u, u_sat, saturated)."""
+    xn, un = msg.get("state_names") or (), msg.get("u_names") or ()
+    for k, names in (
+        ("x", xn),
+        ("x_d", xn),
+        ("e", xn),
+        ("z", xn),
+        ("chi_hat", un),
+        ("u", un),
+        ("u_sat", un),
+        ("saturated", un),
+    ):
+        v = msg.get(k)
+        if isinstance(v, dict):
+            msg[k] = [v.get(n) for n in names] if names else list(v.values())
+    return msg
+
+
 class _Axis:
     def __init__(self) -> None:
         self.state: dict = {}
@@ -207,7 +227,7 @@ class Dashboard:
             elif len(parts) == 4 and parts[3] in ("state", "command"):
                 ax = node.axes.setdefault(parts[2], _Axis())
                 if parts[3] == "state":
-                    ax.state = msg
+                    ax.state = msg = _vectors(msg)
                     e = vector(msg, "e", "state_names")
                     j = msg.get("error_state", 0)
                     ax.err.append(_num(e[j]) if isinstance(j, int) and 0 <= j < len(e) else None)
@@ -294,7 +314,9 @@ class Dashboard:
             if ev.get("axis") == axis and ev.get("level") in ("error", "fatal"):
                 since = wall - ev["wall"] if _num(ev.get("wall")) is not None else None
                 return event_text(ev), since
-        return "reason not yet known", (wall - a.fault_seen) if a.fault_seen else None
+        code = a.state.get("fault")
+        reason = str(code) if isinstance(code, str) and code else "reason not yet known"
+        return reason, (wall - a.fault_seen) if a.fault_seen else None
 
     # -- rendering ---------------------------------------------------------------------------
     def lines(self, width: int = 100, flt: str = "") -> list:

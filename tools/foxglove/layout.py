@@ -3,7 +3,8 @@
     python tools/foxglove/layout.py systemd/grc-hil.yaml --out tools/foxglove/grc-hil-layout.json
     python tools/foxglove/layout.py --profile pmsm_linear_eda --out sim-layout.json
 
-Per axis: measured vs desired of the first two states, the tracking errors e, the commands
+Message paths follow the payloads (grc_hil.state/2: vectors keyed by state name, χ̂ by
+control name u0, u1, …). Per axis: measured vs desired of the first two states, the tracking errors e, the commands
 (the profile's names) and the adaptive gains chi_hat; for the node: the loop's cycle and
 wake-up times and the overrun and missed counters, the raw loop record, and the events
 (`/grc/events`, foxglove.Log) in a Log panel. The same layout opens a recorded MCAP file
@@ -69,8 +70,8 @@ def layout(axes: list[tuple[str, object]]) -> dict:
                 _plot(
                     f"{name}: {st[j].name}{unit}",
                     [
-                        (f"{topic}.x_d[{j}]", f"{st[j].name} desired"),
-                        (f"{topic}.x[{j}]", f"{st[j].name} measured"),
+                        (f"{topic}.x_d.{st[j].name}", f"{st[j].name} desired"),
+                        (f"{topic}.x.{st[j].name}", f"{st[j].name} measured"),
                     ],
                 ),
             )
@@ -78,7 +79,7 @@ def layout(axes: list[tuple[str, object]]) -> dict:
             "Plot",
             _plot(
                 f"{name}: tracking errors e",
-                [(f"{topic}.e[{j}]", f"e {s.name} [{s.unit}]") for j, s in enumerate(st)],
+                [(f"{topic}.e.{s.name}", f"e {s.name} [{s.unit}]") for s in st],
             ),
         )
         units = {spec.command_of(v): spec.controls[v].unit for v in spec.real_inputs}
@@ -93,7 +94,7 @@ def layout(axes: list[tuple[str, object]]) -> dict:
             "Plot",
             _plot(
                 f"{name}: chi_hat (eq. 22)",
-                [(f"{topic}.chi_hat[{j}]", f"chi_hat_{j}") for j in range(len(spec.controls))],
+                [(f"{topic}.chi_hat.u{c.v}", f"chi_hat_{c.v}") for c in spec.controls],
             ),
         )
         columns.append(_split(ids, "column"))
