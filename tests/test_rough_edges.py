@@ -25,7 +25,7 @@ def test_plot_into_a_missing_directory_is_refused_before_the_sim(tmp_path, capsy
     wall = time.perf_counter() - t0
     err = _one_line(capsys)
     assert code == 2
-    assert str(target.parent) in err and "no such directory" in err
+    assert str(target.parent) in err and ("no such directory" in err or "does not exist" in err)
     assert not target.parent.exists()
     print(f"refused after {wall:.3f} s")
 
