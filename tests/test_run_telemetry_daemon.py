@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import struct
@@ -309,14 +310,18 @@ def test_remote_reference_drives_the_wheel_and_garbage_never_moves_it(tmp_path, 
 
 
 # -- logger trouble becomes an event -------------------------------------------------------------------
-def test_an_unwritable_mcap_log_is_an_event_not_a_crash(tmp_path, procs):  # noqa: F811
+def test_an_mcap_log_that_becomes_unwritable_is_an_event_not_a_crash(tmp_path, procs):  # noqa: F811
+    # an output path that is wrong at start is refused before the run (test_bad_inputs);
+    # here the log directory disappears under a running daemon, so its next segment cannot open
     zport = free_port()
     prof = wheel_profile(tmp_path)
-    cfg = write_config(tmp_path, prof, "virtual", telemetry=zen_telemetry(zport))
-    blocker = tmp_path / "not_a_dir"
-    blocker.write_text("x")
-    d = start_daemon(procs, cfg, blocker / "run.mcap")
-    d.wait_for("logging:")
+    cfg = write_config(tmp_path, prof, "virtual", telemetry=zen_telemetry(zport), logging={"rotate_s": 0.5})
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    d = start_daemon(procs, cfg, logs / "run.mcap")
+    d.wait_for("MCAP log:")
+    shutil.rmtree(logs)
+    logs.write_text("no longer a directory")
     s = zenoh_session(zport)
     events = []
     try:
