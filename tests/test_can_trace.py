@@ -123,3 +123,50 @@ def test_sim_on_a_socketcan_link_that_is_not_vcan_is_refused(monkeypatch, capsys
     code = main(["sim", "pmsm_linear_eda", "--duration", "0.1", "--bus", "socketcan:channel=lo"])
     err = capsys.readouterr().err
     assert code == 2 and "lo" in err and "--allow-real-bus" in err
+
+
+@pytest.mark.vcan
+def test_sim_on_vcan0_traces_what_candump_sees(tmp_path):
+    """Over a real SocketCAN vcan0 (the vcan rig), the trace of a sim holds the frames
+    candump records on the interface."""
+    import shutil
+    import signal
+    import subprocess
+    import time
+
+    assert shutil.which("candump"), "can-utils missing in the rig"
+    dump_path = tmp_path / "candump.log"
+    trace = tmp_path / "trace.log"
+    with open(dump_path, "w") as out:
+        # a large receive buffer: the lockstep sim sends faster than real time
+        dump = subprocess.Popen(["stdbuf", "-oL", "candump", "-L", "-r", "8388608", "vcan0"], stdout=out)
+        try:
+            time.sleep(0.5)
+            code = main(
+                [
+                    "sim",
+                    "pmsm_linear_eda",
+                    "--duration",
+                    "0.3",
+                    "--bus",
+                    "socketcan:channel=vcan0",
+                    "--can-log",
+                    str(trace),
+                ]
+            )
+            time.sleep(0.5)
+        finally:
+            dump.send_signal(signal.SIGINT)  # candump flushes and exits
+            dump.wait(timeout=10)
+    assert code == 0
+
+    def frames(path):
+        return collections.Counter((m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(path)))
+
+    traced, dumped = frames(trace), frames(dump_path)
+    assert sum(traced.values()) > 1000
+    assert not traced - dumped  # nothing in the trace that was not on the bus
+    # the trace is the controller's view: the one sensor update the emulator sends after the
+    # last cycle, which nobody reads, is on the bus only
+    untraced = dumped - traced
+    assert sum(untraced.values()) <= 5 and all(0x180 <= fid <= 0x18F for fid, _ in untraced), untraced

@@ -170,3 +170,51 @@ def test_run_can_log_traces_the_daemons_frames(tmp_path):
     for msg in frames:
         values = db.decode_message(msg.arbitration_id, bytes(msg.data))
         assert values["u_q"] == 0.0 and values["u_d"] == 0.0  # the safe command
+
+
+@pytest.mark.vcan
+def test_run_can_log_over_vcan0_against_the_emulator(tmp_path):
+    """`run --can-log t.blf` against `grc-hil emulate` over vcan0 (two processes): the
+    BLF trace reads back in python-can and every frame decodes with the shipped DBC."""
+    import can
+    import cantools
+
+    from grc_hil.data import data_dir
+
+    rate = 125
+    prof = slow_profile(tmp_path, rate)
+    bus = "socketcan:channel=vcan0"
+    cfg = _config(tmp_path, bus, rate=rate, prof=prof)
+    emu = subprocess.Popen(
+        CMD + ["emulate", prof, "--bus", bus, "--duration", "30", "--quiet"],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=_env(),
+        cwd=tmp_path,
+    )
+    trace = tmp_path / "t.blf"
+    try:
+        run = subprocess.run(
+            CMD + ["run", cfg, "--duration", "2", "--can-log", str(trace)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env=_env(),
+            cwd=tmp_path,
+        )
+    finally:
+        emu.kill()
+        emu.wait(timeout=10)
+    assert run.returncode == 0, run.stderr
+    m = re.search(r"can-log: \S+ \((\d+) frames, 0 dropped\)", run.stderr)
+    assert m, run.stderr
+    db = cantools.database.load_file(os.path.join(data_dir("drivers"), "hydraulic_valve.dbc"))
+    frames = [f for f in can.BLFReader(str(trace)) if not f.is_error_frame]
+    assert len(frames) == int(m[1]) > 2 * rate
+    names = set()
+    for f in frames:
+        names.add(db.get_message_by_frame_id(f.arbitration_id).name)
+        db.decode_message(f.arbitration_id, bytes(f.data))
+    # both directions (python-can marks every frame sent from this host, the emulator's
+    # too, as not received on SocketCAN, so the names tell them apart here)
+    assert "CMD_VALVE" in names and "HV_STATUS" in names, names
