@@ -32,6 +32,16 @@ from grc_hil.control.baseline import TuningError
 from grc_hil.errors import ConfigError
 
 REPO_DIR = os.path.dirname(PROFILE_DIR)
+#: "slightly": the loser within this factor of the winner
+SLIGHTLY = 1.5
+#: GRC in the paper's literal form (README "Readings of the paper"), run as GRC
+LITERAL = "grc_literal"
+
+
+def law(controller: str) -> str:
+    """The controller law a reported name runs."""
+    return "grc" if controller == LITERAL else controller
+
 
 #: uncertain physical parameters perturbed by ±20 % in the robustness runs, per model
 PERTURBED = {
@@ -85,14 +95,14 @@ EXPERIMENTS = (
     Experiment(
         "exp1",
         "pmsm_linear_eda",
-        ("grc", "pid"),
+        ("grc", "grc_literal", "pid"),
         "Experiment 1: linear PMSM EDA, 73 kN load, quintic reference",
         None,
     ),
     Experiment(
         "exp2",
         "hda_wheel_motor",
-        ("grc", "pid", "mfac", "bsmc"),
+        ("grc", "grc_literal", "pid", "mfac", "bsmc"),
         "Experiment 2: valve-controlled hydraulic motor driving a wheel, joystick velocity",
         20.0,
     ),
@@ -106,6 +116,8 @@ def tuning_for(profile, controller: str) -> tuple[dict, str]:
     """(tuning, where it came from) for a controller on a profile."""
     if controller == "grc":
         return {}, "paper gains (profile controls section)"
+    if controller == LITERAL:
+        return {"literal": True}, "paper gains, the paper's literal form (u0 unsaturated; PDA x3d = ẍ_d)"
     given = profile.tuning.get(controller)
     if given:
         return dict(given), f"profile controllers.{controller}"
@@ -253,7 +265,7 @@ def _task(args):
         try:
             res = sim.run(
                 profile,
-                controller,
+                law(controller),
                 duration=duration,
                 seed=seed,
                 plant_scale=scale,
@@ -347,7 +359,7 @@ def run_all(
         tunings = {c: tuning_for(profile, c) for c in ex.controllers}
         for c, (t, where) in tunings.items():  # bad tuning: one clear error before any run
             try:
-                make_controller(c, profile.control, t)
+                make_controller(law(c), profile.control, t)
             except TuningError as exc:
                 src = profile.source if where.startswith("profile") else os.path.join(REPO_DIR, where)
                 raise exc.with_source(src) from None
@@ -506,12 +518,19 @@ def check_claims(results: dict) -> list[dict]:
             _claim(
                 "exp2",
                 "GRC slightly outperforms BSMC",
-                "GRC's plateau RMS error < BSMC's",
-                pl["grc"] < pl["bsmc"],
+                f"GRC's plateau RMS error < BSMC's, and BSMC's within {SLIGHTLY:g}× GRC's "
+                '("slightly": a larger gap is not this claim)',
+                pl["grc"] < pl["bsmc"] <= SLIGHTLY * pl["grc"],
                 {
                     "plateau_rms": {"grc": pl["grc"], "bsmc": pl["bsmc"]},
+                    "bsmc_over_grc": pl["bsmc"] / pl["grc"] if pl["grc"] > 0 else math.inf,
                     "robust_runs_holding": _robust_count(
-                        b, lambda r: r["grc"]["plateau_rms"] < r["bsmc"]["plateau_rms"]
+                        b,
+                        lambda r: (
+                            r["grc"]["plateau_rms"]
+                            < r["bsmc"]["plateau_rms"]
+                            <= SLIGHTLY * r["grc"]["plateau_rms"]
+                        ),
                     ),
                 },
             )
@@ -700,7 +719,13 @@ def write_figures(results: dict, out_dir: str) -> list[str]:
     import matplotlib.pyplot as plt
 
     files = []
-    colors = {"grc": "tab:blue", "pid": "tab:red", "mfac": "tab:green", "bsmc": "tab:purple"}
+    colors = {
+        "grc": "tab:blue",
+        "grc_literal": "tab:cyan",
+        "pid": "tab:red",
+        "mfac": "tab:green",
+        "bsmc": "tab:purple",
+    }
     for ex in ("exp1", "exp2"):
         if ex not in results:
             continue

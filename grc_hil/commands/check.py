@@ -26,6 +26,23 @@ def add_arguments(p):
     p.add_argument("--quiet", "-q", action="store_true", help="print only errors")
 
 
+#: every reading of the paper that departs from its letter (README "Readings of the paper")
+READINGS = (
+    "Sat (eq. 19): the printed case conditions are garbled; s1·u + s2 is read as a hard clip to "
+    "[u_min, u_max] (s1, s2 kept for analysis).",
+    "u0 is saturated like every control, where eq. 19's s10 = 1, s20 = 0 leave it "
+    "unsaturated (`literal: true` runs it unsaturated).",
+    "x_jd = Sat(u_{j-2}) for j >= 3, where Table 1 writes x3d = u1, x4d = u2 (the saturated "
+    "signal is what the layer can be asked to follow).",
+    "PDA rows: x3d = Sat(u1), the chain of every other row, where Table 1 writes x3d = ẍ_d "
+    "(`literal: true` uses ẍ_d).",
+    "z2 = x2 − ẋ_d − Sat(u0): eq. 20's e2 − u0 with x2d = ẋ_d of Table 1.",
+    "χ̂ (eq. 22) is integrated exactly over each sample with z held, not by Euler.",
+    "State scales are design parameters: the paper gives k, ε, γ, δ without units; here the "
+    "units of x_j set the layer bandwidths (chosen by `grc-hil advise`).",
+)
+
+
 def explain(profile, plant) -> list[str]:
     spec = profile.control
     kind = KINDS[spec.kind]
@@ -63,6 +80,10 @@ def explain(profile, plant) -> list[str]:
         f"  reference: {profile.reference_section.get('kind')}, "
         f"{getattr(profile.reference, 'duration', 0):g} s; error reported on {err.name} [{err.unit}]"
     )
+    lines.append("  readings of the paper that depart from its letter:")
+    lines += [f"    - {r}" for r in READINGS if profile.control.literal is False or "literal" not in r]
+    if profile.control.literal:
+        lines.append("    - this profile runs the literal form: u0 unsaturated; PDA x3d = ẍ_d")
     if plant is not None:
         lines.append(f"  plant (emulator only): model {plant.model}, outputs {list(plant.outputs)}")
     else:

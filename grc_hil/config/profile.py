@@ -133,7 +133,7 @@ def _reference_file(v: _V, section: dict) -> tuple[dict, str]:
 
 
 _TOP_REQUIRED = ("name", "kind", "rate_hz", "signals", "states", "controls", "reference")
-_TOP_OPTIONAL = ("description", "motion", "controllers", "bus", "plant")
+_TOP_OPTIONAL = ("description", "motion", "controllers", "bus", "plant", "literal")
 
 
 def _signal_map(v: _V, raw, path, signals) -> SignalMap:
@@ -288,7 +288,12 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
     if not isinstance(plant, dict):
         v.err("plant", "expected a mapping")
 
-    spec = ControlSpec(kind_name, rate, tuple(states), tuple(controls), kind.real, want.index(err_key))
+    literal = raw.get("literal", False)
+    if not isinstance(literal, bool):
+        v.err("literal", f"expected true or false, got {literal!r}")
+    spec = ControlSpec(
+        kind_name, rate, tuple(states), tuple(controls), kind.real, want.index(err_key), literal
+    )
     return Profile(
         name=name,
         description=str(raw.get("description", "")),

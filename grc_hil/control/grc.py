@@ -8,7 +8,10 @@ Subsystem j = 1..n (n = 3 or 4) has state x_j; control v = 0..n-1 drives subsyst
     u_1 = −½(k_1 + ε_1 χ̂_1) z_2 − z_1,   u_v = −½(k_v + ε_v χ̂_v) z_{v+1} otherwise (eq. 21)
     dχ̂_v/dt = −γ_v δ_v χ̂_v + ½ ε_v γ_v z_{v+1}²                          (eq. 22)
 
-Every u_v, virtual or real, is confined to [u_min, u_max] by Sat (eq. 19). The adaptive
+Every u_v, virtual or real, is confined to [u_min, u_max] by Sat (eq. 19). The literal
+form (`literal: true` in the profile, or the tuning {"literal": true}) leaves u_0
+unsaturated, as eq. 19's s_10 = 1, s_20 = 0 say, and gives the PDA rows x_3d = ẍ_d as
+Table 1 writes (the default chains x_3d = Sat(u_1) like every other row). The adaptive
 law is integrated exactly over each sample period with z held (zero-order hold), so it
 is stable for any rate. The controller is built from a ControlSpec only: it sees
 measurements, references, limits and gains, never plant parameters.
@@ -43,6 +46,20 @@ class GRC(Controller):
 
     def __init__(self, spec, tuning=None):
         super().__init__(spec, tuning)
+        tuning = dict(tuning or {})
+        unknown = set(tuning) - {"literal"}
+        if unknown:
+            raise ValueError(
+                f"GRC takes no tuning {sorted(unknown)} (its gains are in the profile's controls)"
+            )
+        lit = tuning.get("literal", spec.literal)
+        if not isinstance(lit, bool):
+            raise ValueError(f"GRC tuning literal must be true or false, got {lit!r}")
+        self.literal = lit
+        #: literal PDA: x_3d = ẍ_d (Table 1) instead of Sat(u_1)
+        self._acc_ref = lit and spec.kind in ("pda", "pda_valve")
+        # ẍ_d comes in x1 units/s²; x3 is the acceleration in its own units
+        self._acc_factor = spec.states[2].scale / spec.states[0].scale if spec.n >= 3 else 1.0
         n = spec.n
         laws = spec.controls
         self._n = n
@@ -84,7 +101,7 @@ class GRC(Controller):
         z[0] = z1
         u0 = -(hk[0] + he[0] * chi[0]) * z1
         u[0] = u0
-        us[0] = u0s = sat(u0, lo[0], hi[0])
+        us[0] = u0s = u0 if self.literal else sat(u0, lo[0], hi[0])
         # subsystem 2 → u_1
         z2 = x[1] - ref[1] - u0s
         z[1] = z2
@@ -96,6 +113,8 @@ class GRC(Controller):
         for j in range(2, self._n):
             d = desired[j]
             xjd = us[d] if type(d) is int else d
+            if j == 2 and self._acc_ref:
+                xjd = ref[2] * self._acc_factor
             zj = x[j] - xjd
             z[j] = zj
             uj = -(hk[j] + he[j] * chi[j]) * zj

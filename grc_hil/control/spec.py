@@ -114,6 +114,9 @@ class ControlSpec:
     controls: tuple[ControlLaw, ...]
     real_inputs: tuple[int, ...]
     error_state: int  # index of the state whose error the metrics report
+    #: the paper's literal form (README "Readings of the paper"): u_0 unsaturated (eq. 19's
+    #: s_10 = 1, s_20 = 0) and, for the PDA rows, x_3d = ẍ_d as Table 1 writes
+    literal: bool = False
 
     @property
     def n(self) -> int:
