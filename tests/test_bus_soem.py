@@ -8,6 +8,7 @@ import pytest
 from grc_hil.bus import cia402, drivers_dir
 from grc_hil.bus.image import load_image
 from grc_hil.bus.soem import RXPDO, SM2_ASSIGN, SM3_ASSIGN, TXPDO, SoemBus, pdo_mapping_sdos
+from grc_hil.errors import BusOpenError, InputError
 
 
 def _image():
@@ -48,32 +49,42 @@ class _FakeSlave:
 
 
 class _FakeMaster:
-    """Stands in for pysoem.Master: a CiA 402 drive behind send/receive_processdata."""
+    """Stands in for pysoem.Master: n CiA 402 drives behind send/receive_processdata, one
+    process-data frame per send. ``states``: what read_state finds (AL state, code)."""
 
-    def __init__(self, img):
+    def __init__(self, img, n=1):
         self.img = img
-        self.slaves = [_FakeSlave()]
-        self.sm = cia402.DriveStateMachine()
-        self.wkc = 3
-        self.expected_wkc = 3
+        self.slaves = [_FakeSlave() for _ in range(n)]
+        self.sms = [cia402.DriveStateMachine() for _ in range(n)]
+        self.sm = self.sms[0]
+        self.expected_wkc = 3 * n
+        self.wkc = self.expected_wkc
+        self.states = [(0x14, 0x001B)] * n
+        self.sent = self.received = self.state_reads = 0
+        self.closed = False
 
     def send_processdata(self):
-        out = self.img.unpack_outputs(self.slaves[0].output)
-        self.sm.process(out[self.img.out_index("controlword")])
-        raw = [0] * len(self.img.inputs)
-        raw[self.img.in_index("statusword")] = self.sm.statusword()
-        raw[self.img.in_index("position")] = 5000
-        self.slaves[0].input = self.img.pack_inputs(raw)
+        self.sent += 1
+        for k, (s, sm) in enumerate(zip(self.slaves, self.sms)):
+            out = self.img.unpack_outputs(s.output)
+            sm.process(out[self.img.out_index("controlword")])
+            raw = [0] * len(self.img.inputs)
+            raw[self.img.in_index("statusword")] = sm.statusword()
+            raw[self.img.in_index("position")] = 5000 * (k + 1)
+            s.input = self.img.pack_inputs(raw)
 
-    def receive_processdata(self, timeout):
+    def receive_processdata(self, timeout, release_gil=None):
+        self.received += 1
         return self.wkc
 
     def read_state(self):
-        self.slaves[0].state, self.slaves[0].al_status = 0x14, 0x001B
-        return 0x14
+        self.state_reads += 1
+        for s, (st, code) in zip(self.slaves, self.states):
+            s.state, s.al_status = st, code
+        return min(st for st, _ in self.states)
 
     def close(self):
-        pass
+        self.closed = True
 
 
 def test_soem_bus_sequences_the_drive_and_counts_wkc():
@@ -100,3 +111,93 @@ def test_soem_bus_sequences_the_drive_and_counts_wkc():
     # acknowledged (ecatcheck), and no second check within CHECK_EVERY cycles
     assert "SAFE-OP + ERROR, AL status code 0x001b (sync manager watchdog)" in bus.health.extra["drive_fault"]
     assert fake.slaves[0].written == [0x14] and bus.health.extra["al_checks"] == 1
+
+
+def _two_axes(img, ifname):
+    fake = _FakeMaster(img, n=2)
+    a = SoemBus(img, ifname, slave=0, master=fake)
+    b = SoemBus(img, ifname, slave=1, master=fake)
+    for s in fake.slaves:
+        s.config_func()
+    a.start()
+    b.start()
+    return fake, a, b
+
+
+def cycle(buses, now):
+    got = [bus.read(now) for bus in buses]
+    for bus in buses:
+        bus.write({"u_q": 1.0}, now)
+    return got
+
+
+def test_two_axes_on_one_segment_share_one_master_and_one_frame_per_cycle():
+    img = _image()
+    fake, a, b = _two_axes(img, "fake-two")
+    assert a.segment is b.segment and a.expected_wkc == b.expected_wkc == 6
+    assert [s.sdo for s in fake.slaves] == [pdo_mapping_sdos(img)] * 2
+    cycle([a, b], 0.0)
+    sent, received = fake.sent, fake.received
+    for k in range(1, 40):
+        cycle([a, b], float(k))
+    # one frame out and one in per cycle for both axes, not one per axis
+    assert fake.sent - sent == 39 and fake.received - received == 39
+    assert [sm.state for sm in fake.sms] == [cia402.OPERATION_ENABLED] * 2
+    got = cycle([a, b], 40.0)
+    # each axis reads its own slave's inputs of the same frame
+    assert got[0]["position"].value == pytest.approx(5000e-7)
+    assert got[1]["position"].value == pytest.approx(10000e-7)
+    assert a.health.frames_in == b.health.frames_in == 41 and a.health.errors == b.health.errors == 0
+    a.close()
+    assert not fake.closed  # b still uses the master
+    b.close()
+    assert fake.closed
+
+
+def test_a_wrong_wkc_goes_to_the_axis_whose_slave_the_al_check_finds_out_of_op():
+    img = _image()
+    fake, a, b = _two_axes(img, "fake-wkc")
+    for k in range(5):
+        cycle([a, b], float(k))
+    # slave 2 dropped to SAFE-OP + ERROR: its outputs no longer count (3 + 1)
+    fake.wkc, fake.states = 4, [(0x08, 0), (0x14, 0x001B)]
+    got = cycle([a, b], 5.0)
+    assert fake.state_reads == 1
+    assert (a.health.wkc_errors, b.health.wkc_errors) == (0, 1)
+    assert got[0]["position"].stamp == 5.0  # axis 1's inputs of the same frame are taken
+    assert got[1]["position"].stamp == 4.0
+    assert "slave 2 in SAFE-OP + ERROR, AL status code 0x001b" in b.health.extra["drive_fault"]
+    assert not a.health.extra["drive_fault"]
+    assert fake.slaves[1].written == [0x14] and fake.slaves[0].written == []  # ack, slave 2 only
+    for k in range(6, 10):  # the same episode: no new check, the same attribution
+        cycle([a, b], float(k))
+    assert fake.state_reads == 1 and (a.health.wkc_errors, b.health.wkc_errors) == (0, 5)
+    # every slave in OP and still a wrong count: the check cannot tell, both axes count it
+    fake.wkc, fake.states = 6, [(0x08, 0)] * 2
+    cycle([a, b], 10.0)
+    fake.wkc = 5
+    cycle([a, b], 11.0)
+    assert fake.state_reads == 2 and (a.health.wkc_errors, b.health.wkc_errors) == (1, 6)
+    # no frame at all: a lost cycle of both
+    fake.wkc = -1
+    cycle([a, b], 12.0)
+    assert a.health.lost_cycles == b.health.lost_cycles == 1
+    a.close()
+    b.close()
+
+
+def test_axes_on_one_segment_must_agree_and_claim_distinct_slaves():
+    img = _image()
+    fake = _FakeMaster(img, n=2)
+    a = SoemBus(img, "fake-agree", slave=0, master=fake)
+    with pytest.raises(InputError, match="slave 1 is already another axis"):
+        SoemBus(img, "fake-agree", slave=0, master=fake)
+    with pytest.raises(InputError, match="must give the same dc"):
+        SoemBus(img, "fake-agree", slave=1, master=fake, dc=True)
+    with pytest.raises(BusOpenError, match="no EtherCAT slave 3 found \\(2 on the segment\\)"):
+        SoemBus(img, "fake-agree", slave=2, master=fake)
+    a.start()
+    with pytest.raises(BusOpenError, match="already running"):
+        SoemBus(img, "fake-agree", slave=1, master=fake)
+    a.close()
+    assert fake.closed

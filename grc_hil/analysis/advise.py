@@ -274,6 +274,11 @@ class BusDevice:
         self.dt = 1.0 / profile.control.rate_hz
         self.rest_s = rest_s
         self.bus = open_bus(bus_spec, profile.control.kind, "controller", source="--bus")
+        try:
+            self.bus.start()
+        except BaseException:
+            self.bus.close()
+            raise
 
     def _cycle(self, t0, k, cmd, latest):
         deadline = t0 + k * self.dt

@@ -86,7 +86,9 @@ class Bus(_Endpoint):
     """Controller side of a bus.
 
     Optional capabilities, declared here with their defaults (a driver overrides what it
-    has): `fault_reset()` asks the device to clear a latched fault (CiA 402 masters);
+    has): `start()` finishes bringing the bus up once every bus of the process is open
+    (several axes on one EtherCAT segment share one master, configured once for all);
+    `fault_reset()` asks the device to clear a latched fault (CiA 402 masters);
     `enable()` brings the drive to Operation enabled; `service`, when set, is called while
     the driver waits for a reply, so a device side polled in the same thread can answer
     (lockstep simulation over ecat-udp); `select_signals()` lets a driver skip decoding what
@@ -99,6 +101,12 @@ class Bus(_Endpoint):
 
     #: called while waiting for a reply (None: nothing to poll)
     service: Callable[[], None] | None = None
+
+    def start(self) -> None:
+        """Called once after every bus of the process is open, before the first cycle: a bus
+        that shares its medium with other axes' buses (an EtherCAT segment) configures it
+        here, raising BusOpenError when it cannot. The default has nothing to do (the bus
+        was ready when opened)."""
 
     def fault_reset(self) -> bool:
         """Ask the device to clear a latched fault; False when this bus cannot (the default)."""

@@ -1,5 +1,14 @@
 """EtherCAT master on a real NIC through pysoem (SOEM), behind the same Bus interface.
 
+One master per network interface, as on a real EtherCAT segment: every ``soem:`` bus that
+names the same ``ifname`` is a view (:class:`SoemBus`, one axis, ``slave=N``, the 1-based
+position on the segment) of one :class:`SoemSegment`, opened by the first of them. The
+segment maps every slave into one process image and exchanges it in ONE process-data frame
+per loop cycle: the frame is sent once every view has written its outputs (the loop's write
+stage), and received on the first read of the next cycle; the other views of that cycle
+take their inputs from the same frame. The expected working counter is the segment's
+(summed over its slaves).
+
 The slave's PDO mapping is written from the same process image (``drivers/*.yaml``) the UDP
 master uses (:func:`pdo_mapping_sdos`: 0x1C12/0x1C13 assignment of 0x1600/0x1A00), so the
 bytes pysoem exchanges are decoded by the same codec. Needs ``pip install grc-hil[ethercat]``
@@ -11,6 +20,7 @@ from __future__ import annotations
 import logging
 import struct
 from collections.abc import Mapping
+from typing import Any
 
 from grc_hil.bus import cia402
 from grc_hil.bus.base import Bus, Health, Sample
@@ -54,112 +64,220 @@ _AL_NAMES = {0: "NONE", 1: "INIT", 2: "PRE-OP", 3: "BOOT", 4: "SAFE-OP", 8: "OP"
 _AL_ERROR = 0x10
 _AL_OP, _AL_SAFEOP = 0x08, 0x04
 
+#: a view's verdict on one exchange
+OK, LOST, WKC = "ok", "lost", "wkc"
+
 
 def al_state_text(state: int) -> str:
     return _AL_NAMES.get(state & 0x0F, f"{state & 0x0F:#x}") + (" + ERROR" if state & _AL_ERROR else "")
 
 
-class SoemBus(Cia402Master, Bus):
-    """Master on a NIC: one slave (``slave`` index) carrying the image; CiA 402 sequencing.
+#: the open segments of this process, by interface name
+_SEGMENTS: dict[str, SoemSegment] = {}
 
-    Startup: ``config_init`` (the slaves' identity from their SII, checked against the
-    device description the ESI is generated from, when one is given), the PDO mapping
-    through SDOs in the PRE-OP -> SAFE-OP hook, ``config_map``, optionally ``config_dc``,
-    SAFE-OP -> OP. Each cycle: ``write`` sends the process data, ``read`` receives it and
-    checks the working counter: no frame is a lost cycle, a wrong count a WKC error (both
-    bus errors of the safety budget). On either, the slaves' AL states are read, in the
-    manner of SOEM's ecatcheck: a slave out of OP puts its AL state and AL status code into
-    ``health.extra['drive_fault']`` (the fault text), and is brought back (an error
-    acknowledged, SAFE-OP -> OP, a lost slave recovered and reconfigured); the axis stays
-    faulted until a reset, which also resets the drive (CiA 402 fault reset).
+
+class SoemSegment:
+    """One pysoem master on one interface and the axes (views) that share it.
+
+    Bring-up, in two steps because several axes' buses are opened one after another:
+    opening (the first view) runs ``config_init`` and reads every slave's identity from its
+    SII; each view then claims its slave (identity checked against the device description
+    the ESI is generated from; its PDO mapping written through SDOs in the PRE-OP -> SAFE-OP
+    hook). :meth:`start` (``Bus.start``, called once every bus of the process is open, or on
+    the first exchange) runs ``config_map``, optionally ``config_dc``, and SAFE-OP -> OP for
+    the whole segment.
+
+    Each cycle is one frame: :meth:`put` stores a view's outputs and sends the frame when
+    every view has written; :meth:`verdict` receives it on the first read of the next cycle
+    (or sends it then, when some view did not write) and tells each view whether its slave's
+    inputs in that frame are valid. A wrong working counter reads the AL states in the
+    manner of SOEM's ecatcheck (at its first occurrence, then every :attr:`CHECK_EVERY`
+    exchanges while it stays wrong): the error goes to the views whose slaves are out of OP,
+    and to every view when the check cannot tell (all in OP, or the states unreadable); no
+    frame at all is a lost cycle of every view. A slave out of OP puts its AL state and AL
+    status code into its view's ``health.extra['drive_fault']`` (the fault text) and is
+    brought back (an error acknowledged, SAFE-OP -> OP, a lost slave recovered and
+    reconfigured), one slave at a time.
     """
 
-    #: cycles between two AL state checks while the working counter stays wrong
     CHECK_EVERY = 100
+    #: options that every view of one segment must agree on
+    SHARED = ("timeout_ms", "state_timeout_ms", "dc", "expected_wkc")
 
     def __init__(
         self,
-        image: ProcessImage,
         ifname: str,
         *,
-        slave: int = 0,
         timeout_ms: float = 2.0,
-        auto_enable: bool = True,
+        state_timeout_ms: float = 2000.0,
+        dc: bool = False,
         expected_wkc: int | None = None,
         master=None,
-        identity: tuple[int, int] | None = None,
-        dc: bool = False,
-        state_timeout_ms: float = 2000.0,
     ):
-        pysoem = _import_pysoem() if master is None else None
-        self.image = image
         self.ifname = ifname
-        self.health = Health()
-        self.health.extra.update(master_extra())
-        self.health.extra.update(al_state="unknown", al_status_code=0, al_checks=0, recoveries=0)
-        self.seq = cia402.MasterSequencer(auto_enable=auto_enable)
-        self._codec = MasterCodec(image, self.health, self.seq)
+        self.options = self.normalise(
+            timeout_ms=timeout_ms, state_timeout_ms=state_timeout_ms, dc=dc, expected_wkc=expected_wkc
+        )
         self._timeout_us = int(float(timeout_ms) * 1000)
         self._state_us = int(float(state_timeout_ms) * 1000)
-        self._last_commands: Mapping[str, float] = {}
-        self._sent = False
-        self._index = slave
-        self._cycles = 0
+        self.live = master is None
+        self.views: dict[int, SoemBus] = {}  # slave index (0-based) -> its view
+        self.started = False
+        self.failed: str | None = None
+        self.expected_wkc = 0
+        self.exchanges = 0  # frames received or found lost
+        self.frames_sent = 0
+        self.al_checks = 0
+        self.recoveries = 0
+        self.dc_slaves = False
+        self.last_wkc: int | None = None
+        self._in_flight = False
+        self._written: set[int] = set()
+        self._verdicts: dict[int, str] = {}
+        self._suspects: set[int] | None = None  # slaves out of OP at the last check
         self._next_check = 0
-        self._m = master if master is not None else pysoem.Master()
+        self._pysoem: Any = None
+        self._m = master
+        if master is not None:
+            return
+        pysoem = self._pysoem = _import_pysoem()
+        t = pysoem.settings.timeouts
+        # configuration frames and mailboxes: at least the state timeout's tenth
+        t.ret = max(t.ret, self._state_us // 100)
+        t.safe = max(t.safe, self._state_us // 40)
+        t.eeprom = max(t.eeprom, self._state_us // 40)
+        t.tx_mailbox = max(t.tx_mailbox, self._state_us // 10)
+        t.rx_mailbox = max(t.rx_mailbox, self._state_us // 4)
+        t.state = max(t.state, self._state_us)
+        self._m = pysoem.Master()
         try:
-            if master is None:
-                t = pysoem.settings.timeouts
-                # configuration frames and mailboxes: at least the state timeout's tenth
-                t.ret = max(t.ret, self._state_us // 100)
-                t.safe = max(t.safe, self._state_us // 40)
-                t.eeprom = max(t.eeprom, self._state_us // 40)
-                t.tx_mailbox = max(t.tx_mailbox, self._state_us // 10)
-                t.rx_mailbox = max(t.rx_mailbox, self._state_us // 4)
-                t.state = max(t.state, self._state_us)
-                self._m.open(ifname)
-                found = self._m.config_init()
-                if found <= slave:
-                    raise BusOpenError(
-                        f"soem {ifname}: no EtherCAT slave {slave + 1} found ({max(found, 0)} on the segment)"
-                    )
-            self._slave = self._m.slaves[slave]
-            if identity is not None and (self._slave.man, self._slave.id) != identity:
-                raise BusOpenError(
-                    f"soem {ifname}: slave {slave + 1} is vendor {self._slave.man:#010x} product "
-                    f"{self._slave.id:#010x}, the device description (and its ESI) says vendor "
-                    f"{identity[0]:#010x} product {identity[1]:#010x}"
-                )
-
-            def setup(_pos=None):
-                for index, sub, data in pdo_mapping_sdos(image):
-                    self._slave.sdo_write(index, sub, data)
-
-            self._slave.config_func = setup
-            if master is None:
-                self._m.config_map()
-                if len(self._slave.input) != image.in_size or len(self._slave.output) != image.out_size:
-                    raise BusOpenError(
-                        f"soem {ifname}: slave {slave + 1} maps {len(self._slave.output)} output and "
-                        f"{len(self._slave.input)} input bytes, the image {image.out_size} and {image.in_size}"
-                    )
-                if dc:
-                    self._m.config_dc()
-                self._op(pysoem)
-        except InputError:
-            self.close()
-            raise
+            self._m.open(ifname)
+            found = self._m.config_init()
         except Exception as exc:  # pysoem raises its own error types and OSError
             self.close()
             raise BusOpenError(f"soem {ifname}: cannot bring the bus up: {exc}") from None
-        if expected_wkc is not None:
-            self.expected_wkc = int(expected_wkc)
-        else:
-            self.expected_wkc = self._m.expected_wkc or image.expected_wkc
-        self.health.extra["al_state"] = "OP" if master is None else "unknown"
+        if found <= 0:
+            self.close()
+            raise BusOpenError(f"soem {ifname}: no EtherCAT slave found on the segment")
 
-    def _op(self, pysoem) -> None:
-        m = self._m
+    # -- the registry -------------------------------------------------------------------------
+    @staticmethod
+    def normalise(*, timeout_ms=2.0, state_timeout_ms=2000.0, dc=False, expected_wkc=None) -> dict:
+        return {
+            "timeout_ms": float(timeout_ms),
+            "state_timeout_ms": float(state_timeout_ms),
+            "dc": bool(dc),
+            "expected_wkc": None if expected_wkc is None else int(expected_wkc),
+        }
+
+    @classmethod
+    def join(cls, ifname: str, master=None, **options) -> SoemSegment:
+        """The open segment on ``ifname``, or a new one; its views must agree on ``options``."""
+        seg = _SEGMENTS.get(ifname)
+        if seg is None:
+            seg = cls(ifname, master=master, **options)
+            _SEGMENTS[ifname] = seg
+            return seg
+        mine = cls.normalise(**options)
+        for key in cls.SHARED:
+            if mine[key] != seg.options[key]:
+                raise InputError(
+                    f"soem {ifname}: the axes on one segment share one master and must give the "
+                    f"same {key} (one gives {seg.options[key]!r}, another {mine[key]!r})"
+                )
+        return seg
+
+    @property
+    def master(self):
+        return self._m
+
+    @property
+    def slave_count(self) -> int:
+        return len(self._m.slaves) if self._m is not None and self._m.slaves else 0
+
+    def attach(self, view: SoemBus, slave: int, identity: tuple[int, int] | None):
+        """Claim slave ``slave`` (0-based) for ``view``: identity check, PDO mapping hook."""
+        where = f"soem {self.ifname}"
+        if self.started or self.failed:
+            raise BusOpenError(
+                f"{where}: the segment is already running; open every axis on it before the first cycle"
+            )
+        if slave in self.views:
+            raise InputError(
+                f"{where}: slave {slave + 1} is already another axis' (give each axis its own slave=N)"
+            )
+        n = self.slave_count
+        if slave >= n:
+            raise BusOpenError(f"{where}: no EtherCAT slave {slave + 1} found ({n} on the segment)")
+        s = self._m.slaves[slave]
+        if identity is not None and (s.man, s.id) != identity:
+            raise BusOpenError(
+                f"{where}: slave {slave + 1} is vendor {s.man:#010x} product "
+                f"{s.id:#010x}, the device description (and its ESI) says vendor "
+                f"{identity[0]:#010x} product {identity[1]:#010x}"
+            )
+        image = view.image
+
+        def setup(_pos=None):
+            for index, sub, data in pdo_mapping_sdos(image):
+                s.sdo_write(index, sub, data)
+
+        s.config_func = setup
+        self.views[slave] = view
+        return s
+
+    def detach(self, view: SoemBus) -> None:
+        """A view closed; the last one closes the master."""
+        if self.views.get(view.slave) is view:
+            del self.views[view.slave]
+            self._written.discard(view.slave)
+        if not self.views:
+            self.close()
+
+    # -- bring-up -------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Map every slave, optionally configure DC, bring the segment to OP (once)."""
+        if self.started:
+            return
+        if self.failed:
+            raise BusOpenError(self.failed)
+        where = f"soem {self.ifname}"
+        try:
+            if self.live:
+                m = self._m
+                m.config_map()
+                for i, v in sorted(self.views.items()):
+                    s = m.slaves[i]
+                    if len(s.input) != v.image.in_size or len(s.output) != v.image.out_size:
+                        raise BusOpenError(
+                            f"{where}: slave {i + 1} maps {len(s.output)} output and {len(s.input)} "
+                            f"input bytes, the image {v.image.out_size} and {v.image.in_size}"
+                        )
+                if self.options["dc"]:
+                    self.dc_slaves = bool(m.config_dc())
+                    if not self.dc_slaves:
+                        raise BusOpenError(
+                            f"{where}: dc=true, but no slave on the segment has distributed clocks"
+                        )
+                self._op()
+        except BusOpenError as exc:
+            self.failed = str(exc)
+            raise
+        except Exception as exc:
+            self.failed = f"{where}: cannot bring the bus up: {exc}"
+            raise BusOpenError(self.failed) from None
+        wkc = self.options["expected_wkc"]
+        if wkc is None:
+            wkc = self._m.expected_wkc or sum(v.image.expected_wkc for v in self.views.values())
+        self.expected_wkc = int(wkc)
+        self.started = True
+        for v in self.views.values():
+            v.seen = self.exchanges
+            if self.live:
+                v.health.extra["al_state"] = "OP"
+
+    def _op(self) -> None:
+        pysoem, m = self._pysoem, self._m
         if m.state_check(pysoem.SAFEOP_STATE, self._state_us) != pysoem.SAFEOP_STATE:
             raise BusOpenError(f"soem {self.ifname}: slaves did not reach SAFE-OP ({self._states()})")
         m.state = pysoem.OP_STATE
@@ -180,73 +298,107 @@ class SoemBus(Cia402Master, Bus):
             for i, s in enumerate(self._m.slaves)
         )
 
-    def write(self, commands: Mapping[str, float], now: float) -> None:
-        if self._sent:
-            self.health.lost_cycles += 1
-        self._last_commands = commands
+    # -- one frame per cycle -----------------------------------------------------------------
+    def put(self, view: SoemBus, data: bytes) -> None:
+        """``view``'s outputs for the next frame; the frame goes once every view has written."""
+        view.slave_obj.output = data
+        self._written.add(view.slave)
+        if self.started and self._written >= self.views.keys():
+            self._send()
+
+    def _send(self) -> None:
+        if self._in_flight:
+            self._receive()  # a frame no view read: take it before the next goes out
+        self._written.clear()
         try:
-            self._slave.output = self._codec.outputs(commands)
             self._m.send_processdata()
-            self.health.frames_out += 1
-            self._sent = True
-        except Exception:
-            self.health.send_errors += 1
-            self._sent = False
+        except Exception as exc:
+            log.debug("soem %s: send failed: %s", self.ifname, exc)
+            for v in self.views.values():
+                v.health.send_errors += 1
+            return
+        self._in_flight = True
+        self.frames_sent += 1
+        for v in self.views.values():
+            v.health.frames_out += 1
 
-    def read(self, now: float) -> Mapping[str, Sample]:
-        if not self._sent:
-            self.write(self._last_commands, now)
-        if self._sent:
-            self._sent = False
-            self._cycles += 1
-            try:
-                wkc = self._m.receive_processdata(self._timeout_us)
-            except Exception:
-                wkc = -1
-            if wkc == self.expected_wkc:
-                self.health.frames_in += 1
-                data = bytes(self._slave.input)
-                if len(data) != self.image.in_size:
-                    self.health.decode_errors += 1
-                else:
-                    self._codec.inputs(data, 0, now)
+    def verdict(self, view: SoemBus) -> str:
+        """Whether ``view``'s slave's inputs of this cycle's frame are valid (:data:`OK`), or
+        the frame was lost (:data:`LOST`) or its working counter wrong for this slave
+        (:data:`WKC`). The first view to ask in a cycle receives the frame."""
+        if not self.started:
+            self.start()
+        if view.seen == self.exchanges:
+            if not self._in_flight:
+                for v in self.views.values():  # some view did not write: send what is there
+                    if v.slave not in self._written:
+                        v.refresh_outputs()
+                self._send()
+            if self._in_flight:
+                self._receive()
             else:
-                if wkc <= 0:
-                    self.health.lost_cycles += 1
-                else:
-                    self.health.wkc_errors += 1
-                if self._cycles >= self._next_check:
-                    self._next_check = self._cycles + self.CHECK_EVERY
-                    self.check_slaves()
-        return self._codec.samples
+                self.exchanges += 1
+                self._verdicts = dict.fromkeys(self.views, LOST)
+        view.seen = self.exchanges
+        return self._verdicts.get(view.slave, LOST)
 
-    def check_slaves(self) -> None:
-        """ecatcheck: read the AL states; report and bring back the slaves out of OP."""
-        x = self.health.extra
-        x["al_checks"] += 1
+    def _receive(self) -> None:
+        try:
+            wkc = self._m.receive_processdata(self._timeout_us, release_gil=True)
+        except Exception:
+            wkc = -1
+        self._in_flight = False
+        self.exchanges += 1
+        self.last_wkc = wkc
+        if wkc == self.expected_wkc:
+            self._suspects = None
+            self._verdicts = dict.fromkeys(self.views, OK)
+            return
+        if self._suspects is None or self.exchanges >= self._next_check:
+            self._next_check = self.exchanges + self.CHECK_EVERY
+            self._suspects = self.check_slaves()
+        if wkc <= 0:  # no frame came back: nobody's inputs are new
+            self._verdicts = dict.fromkeys(self.views, LOST)
+            return
+        s = self._suspects
+        self._verdicts = {i: (WKC if not s or i in s else OK) for i in self.views}
+
+    # -- ecatcheck -----------------------------------------------------------------------------
+    def check_slaves(self) -> set[int]:
+        """Read the AL states; report and bring back the slaves out of OP. Returns their
+        indices (empty: every slave in OP, or the states unreadable: the check cannot tell)."""
+        self.al_checks += 1
+        for v in self.views.values():
+            v.health.extra["al_checks"] = self.al_checks
         try:
             self._m.read_state()
         except Exception as exc:
-            x["drive_fault"] = f"AL states unreadable: {exc}"
-            return
+            for v in self.views.values():
+                v.health.extra["drive_fault"] = f"AL states unreadable: {exc}"
+            return set()
+        out = set()
         for i, s in enumerate(self._m.slaves):
             st = s.state
             if st == _AL_OP:
                 continue
+            out.add(i)
+            view = self.views.get(i)
             if st == 0:
                 text = f"slave {i + 1} lost (no answer to the AL status read)"
             else:
                 code = s.al_status
                 text = f"slave {i + 1} in {al_state_text(st)}, AL status code {code:#06x} ({al_status_text(code)})"
-                if i == self._index:
-                    x["al_status_code"] = code
+                if view is not None:
+                    view.health.extra["al_status_code"] = code
             log.warning("soem %s: %s", self.ifname, text)
-            if i == self._index:
-                x["al_state"] = al_state_text(st) if st else "lost"
-                x["drive_fault"] = text
-            self._recover(s, st)
+            if view is not None:
+                view.health.extra["al_state"] = al_state_text(st) if st else "lost"
+                view.health.extra["drive_fault"] = text
+            self._recover(s, st, view)
+        return out
 
-    def _recover(self, s, st: int) -> None:
+    def _recover(self, s, st: int, view: SoemBus | None) -> None:
+        ok = False
         try:
             if st == _AL_SAFEOP | _AL_ERROR:
                 s.state = _AL_SAFEOP | _AL_ERROR  # acknowledge the error
@@ -255,24 +407,133 @@ class SoemBus(Cia402Master, Bus):
                 s.state = _AL_OP
                 s.write_state()
             elif st == 0:
-                if s.recover(self._state_us // 1000):
-                    self.health.extra["recoveries"] += 1
-            elif s.reconfig(self._state_us // 1000):
-                self.health.extra["recoveries"] += 1
+                ok = bool(s.recover(self._state_us // 1000))
+            else:
+                ok = bool(s.reconfig(self._state_us // 1000))
         except Exception as exc:
             log.warning("soem %s: recovery failed: %s", self.ifname, exc)
-
-    def describe(self) -> str:
-        return f"soem {self.ifname} slave {self._index + 1}"
+        if ok:
+            self.recoveries += 1
+            if view is not None:
+                view.health.extra["recoveries"] += 1
 
     def close(self) -> None:
-        m = getattr(self, "_m", None)
+        if _SEGMENTS.get(self.ifname) is self:
+            del _SEGMENTS[self.ifname]
+        m, self._m = self._m, None
         if m is not None:
             try:
                 m.close()
             except Exception as exc:
-                log.warning("m.close() failed: %s", exc)
-            self._m = None
+                log.warning("soem %s: closing the master failed: %s", self.ifname, exc)
+
+
+class SoemBus(Cia402Master, Bus):
+    """One axis on an EtherCAT segment: slave ``slave`` (0-based index) of the
+    :class:`SoemSegment` on ``ifname`` carrying the image; CiA 402 sequencing.
+
+    ``write`` hands the cycle's outputs to the segment (which sends one frame for all its
+    axes), ``read`` takes this slave's inputs from the frame of the cycle: no frame is a lost
+    cycle, a working counter wrong for this slave a WKC error (both bus errors of the safety
+    budget); an AL state check that finds the slave out of OP puts its state and AL status
+    code into the fault text. The axis stays faulted until a reset, which also resets the
+    drive (CiA 402 fault reset). ``master``: a stand-in for ``pysoem.Master`` (tests)."""
+
+    def __init__(
+        self,
+        image: ProcessImage,
+        ifname: str,
+        *,
+        slave: int = 0,
+        timeout_ms: float = 2.0,
+        auto_enable: bool = True,
+        expected_wkc: int | None = None,
+        master=None,
+        identity: tuple[int, int] | None = None,
+        dc: bool = False,
+        state_timeout_ms: float = 2000.0,
+    ):
+        self.image = image
+        self.ifname = ifname
+        self.slave = slave
+        self.seen = 0
+        self.health = Health()
+        self.health.extra.update(master_extra())
+        self.health.extra.update(al_state="unknown", al_status_code=0, al_checks=0, recoveries=0)
+        self.seq = cia402.MasterSequencer(auto_enable=auto_enable)
+        self._codec = MasterCodec(image, self.health, self.seq)
+        self._last_commands: Mapping[str, float] = {}
+        self._segment: SoemSegment | None = None
+        seg = SoemSegment.join(
+            ifname,
+            master=master,
+            timeout_ms=timeout_ms,
+            state_timeout_ms=state_timeout_ms,
+            dc=dc,
+            expected_wkc=expected_wkc,
+        )
+        try:
+            self.slave_obj = seg.attach(self, slave, identity)
+        except BaseException:
+            if not seg.views:
+                seg.close()
+            raise
+        self._segment = seg
+
+    @property
+    def segment(self) -> SoemSegment:
+        if self._segment is None:
+            raise BusOpenError(f"soem {self.ifname}: slave {self.slave + 1} is closed")
+        return self._segment
+
+    @property
+    def expected_wkc(self) -> int:
+        """The segment's working counter (all its slaves)."""
+        return self.segment.expected_wkc
+
+    def start(self) -> None:
+        self.segment.start()
+
+    def refresh_outputs(self) -> None:
+        """Encode the last commands again (the sequencer's controlword moves on)."""
+        self.slave_obj.output = self._codec.outputs(self._last_commands)
+
+    def write(self, commands: Mapping[str, float], now: float) -> None:
+        self._last_commands = commands
+        try:
+            data = self._codec.outputs(commands)
+        except Exception:
+            self.health.send_errors += 1
+            return
+        self.segment.put(self, data)
+
+    def read(self, now: float) -> Mapping[str, Sample]:
+        v = self.segment.verdict(self)
+        h = self.health
+        if v == OK:
+            h.frames_in += 1
+            data = bytes(self.slave_obj.input)
+            if len(data) != self.image.in_size:
+                h.decode_errors += 1
+            else:
+                self._codec.inputs(data, 0, now)
+        elif v == LOST:
+            h.lost_cycles += 1
+        else:
+            h.wkc_errors += 1
+        return self._codec.samples
+
+    def check_slaves(self) -> None:
+        """ecatcheck on this axis' segment (every slave)."""
+        self.segment.check_slaves()
+
+    def describe(self) -> str:
+        return f"soem {self.ifname} slave {self.slave + 1}"
+
+    def close(self) -> None:
+        seg, self._segment = self._segment, None
+        if seg is not None:
+            seg.detach(self)
 
 
 def open_soem(opts: dict, image: ProcessImage, source: str, kind=None) -> SoemBus:
@@ -292,7 +553,7 @@ def open_soem(opts: dict, image: ProcessImage, source: str, kind=None) -> SoemBu
             identity = (d.vendor_id, d.product_code)
         except ConfigError:
             identity = None  # a device without an ESI here: no identity check
-    bus = SoemBus(
+    return SoemBus(
         image,
         str(ifname),
         slave=slave - 1,
@@ -303,4 +564,3 @@ def open_soem(opts: dict, image: ProcessImage, source: str, kind=None) -> SoemBu
         dc=bool(opts.get("dc", False)),
         state_timeout_ms=float(opts.get("state_timeout_ms", 2000.0)),
     )
-    return bus

@@ -227,6 +227,8 @@ def build(cfg, mcap_override=None, can_log=None):
             if tap is not None:
                 tap._state, port.state = port.state, tap  # the reference sees the measured x
             ports.append(port)
+        for b in buses:  # every bus open: shared segments are configured once, for all axes
+            b.start()
         target = mcap_override or (cfg.logging or {}).get("mcap")
         if target:
             from grc_hil.telemetry.mcap import McapLogger
