@@ -178,10 +178,24 @@ def test_a_wrong_wkc_goes_to_the_axis_whose_slave_the_al_check_finds_out_of_op()
     fake.wkc = 5
     cycle([a, b], 11.0)
     assert fake.state_reads == 2 and (a.health.wkc_errors, b.health.wkc_errors) == (1, 6)
-    # no frame at all: a lost cycle of both
-    fake.wkc = -1
+    # no frame at all: a lost cycle of both; slaves that do not answer the AL check are a
+    # diagnosis for the fault text, not a device fault (a transient loss stays in budget)
+    fake.wkc, fake.states = 6, [(0x08, 0)] * 2
     cycle([a, b], 12.0)
+    assert not a.health.extra["diagnosis"] and not b.health.extra["diagnosis"]
+    fake.wkc, fake.states = -1, [(0, 0)] * 2
+    a.segment.CHECK_EVERY = 3
+    cycle([a, b], 13.0)
     assert a.health.lost_cycles == b.health.lost_cycles == 1
+    # a silent segment: the lost-cycle budget first, the AL check (and recovery) only when
+    # the silence goes on
+    assert fake.state_reads == 2 and not a.health.extra["diagnosis"]
+    for k in range(14, 17):
+        cycle([a, b], float(k))
+    assert fake.state_reads == 3 and a.health.lost_cycles == b.health.lost_cycles == 4
+    assert a.health.extra["diagnosis"] == "slave 1 lost (no answer to the AL status read)"
+    assert b.health.extra["diagnosis"] == "slave 2 lost (no answer to the AL status read)"
+    assert not a.health.extra["drive_fault"] and not b.health.extra["drive_fault"]
     a.close()
     b.close()
 

@@ -93,11 +93,16 @@ class SoemSegment:
     inputs in that frame are valid. A wrong working counter reads the AL states in the
     manner of SOEM's ecatcheck (at its first occurrence, then every :attr:`CHECK_EVERY`
     exchanges while it stays wrong): the error goes to the views whose slaves are out of OP,
-    and to every view when the check cannot tell (all in OP, or the states unreadable); no
-    frame at all is a lost cycle of every view. A slave out of OP puts its AL state and AL
-    status code into its view's ``health.extra['drive_fault']`` (the fault text) and is
-    brought back (an error acknowledged, SAFE-OP -> OP, a lost slave recovered and
-    reconfigured), one slave at a time.
+    and to every view when the check cannot tell (all in OP, or the states unreadable). No
+    frame at all is a lost cycle of every view; the AL states are read only when that goes
+    on for :attr:`CHECK_EVERY` exchanges (a silent segment leaves the reads unanswered, and
+    their timeouts would stall the loop). A slave found in another AL state puts that
+    state and its AL status code into its view's ``health.extra['drive_fault']`` (the axis
+    faults, the code in the text); a slave that does not answer is named in
+    ``health.extra['diagnosis']``, which the safety budget's lost-cycle and bus-error faults
+    quote (a transient loss stays within the budget). Either is brought back (an error
+    acknowledged, SAFE-OP -> OP, a lost slave recovered and reconfigured), one slave at a
+    time.
     """
 
     CHECK_EVERY = 100
@@ -134,7 +139,8 @@ class SoemSegment:
         self._in_flight = False
         self._written: set[int] = set()
         self._verdicts: dict[int, str] = {}
-        self._suspects: set[int] | None = None  # slaves out of OP at the last check
+        self._episode = False  # the working counter has been wrong since the last right one
+        self._suspects: set[int] | None = None  # slaves out of OP at this episode's last check
         self._next_check = 0
         self._pysoem: Any = None
         self._m = master
@@ -351,17 +357,28 @@ class SoemSegment:
         self.exchanges += 1
         self.last_wkc = wkc
         if wkc == self.expected_wkc:
-            self._suspects = None
+            if self._episode:  # the end of an episode of wrong counts
+                self._episode = False
+                self._suspects = None
+                for v in self.views.values():
+                    v.health.extra["diagnosis"] = ""
             self._verdicts = dict.fromkeys(self.views, OK)
             return
-        if self._suspects is None or self.exchanges >= self._next_check:
+        lost = wkc <= 0
+        if not self._episode:
+            self._episode = True
+            # a silent segment would not answer the AL status reads either, and waiting for
+            # them would stall every axis of the loop: first the lost-cycle budget, then the
+            # check (recovery) if the silence goes on
+            self._next_check = self.exchanges + (self.CHECK_EVERY if lost else 0)
+        if (not lost and self._suspects is None) or self.exchanges >= self._next_check:
             self._next_check = self.exchanges + self.CHECK_EVERY
             self._suspects = self.check_slaves()
-        if wkc <= 0:  # no frame came back: nobody's inputs are new
+        if lost:  # no frame came back: nobody's inputs are new
             self._verdicts = dict.fromkeys(self.views, LOST)
             return
-        s = self._suspects
-        self._verdicts = {i: (WKC if not s or i in s else OK) for i in self.views}
+        sus = self._suspects
+        self._verdicts = {i: (WKC if not sus or i in sus else OK) for i in self.views}
 
     # -- ecatcheck -----------------------------------------------------------------------------
     def check_slaves(self) -> set[int]:
@@ -374,7 +391,7 @@ class SoemSegment:
             self._m.read_state()
         except Exception as exc:
             for v in self.views.values():
-                v.health.extra["drive_fault"] = f"AL states unreadable: {exc}"
+                v.health.extra["diagnosis"] = f"AL states unreadable: {exc}"
             return set()
         out = set()
         for i, s in enumerate(self._m.slaves):
@@ -383,17 +400,19 @@ class SoemSegment:
                 continue
             out.add(i)
             view = self.views.get(i)
+            x = view.health.extra if view is not None else {}
             if st == 0:
+                # no answer is what the lost frame already said: a diagnosis for the fault
+                # text of the lost-cycle budget, not a device state of its own
                 text = f"slave {i + 1} lost (no answer to the AL status read)"
             else:
                 code = s.al_status
                 text = f"slave {i + 1} in {al_state_text(st)}, AL status code {code:#06x} ({al_status_text(code)})"
-                if view is not None:
-                    view.health.extra["al_status_code"] = code
+                x["al_status_code"] = code
+                x["drive_fault"] = text  # the slave left OP: the axis faults with it
             log.warning("soem %s: %s", self.ifname, text)
-            if view is not None:
-                view.health.extra["al_state"] = al_state_text(st) if st else "lost"
-                view.health.extra["drive_fault"] = text
+            x["al_state"] = al_state_text(st) if st else "lost"
+            x["diagnosis"] = text
             self._recover(s, st, view)
         return out
 
@@ -459,7 +478,9 @@ class SoemBus(Cia402Master, Bus):
         self.seen = 0
         self.health = Health()
         self.health.extra.update(master_extra())
-        self.health.extra.update(al_state="unknown", al_status_code=0, al_checks=0, recoveries=0)
+        self.health.extra.update(
+            al_state="unknown", al_status_code=0, al_checks=0, recoveries=0, diagnosis=""
+        )
         self.seq = cia402.MasterSequencer(auto_enable=auto_enable)
         self._codec = MasterCodec(image, self.health, self.seq)
         self._last_commands: Mapping[str, float] = {}

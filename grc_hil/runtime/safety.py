@@ -22,7 +22,8 @@ Triggers, each checked every cycle so a fault is entered in the cycle that sees 
 * ``nonfinite_sensor`` / ``nonfinite_state`` / ``state_error`` — the samples or the state
   vector built from them are not finite, or the mapping failed;
 * ``bus_errors`` — more than N new errors (``Health.errors`` deltas) within the last M cycles;
-* ``lost_cycles`` — ``Health.lost_cycles`` grew in K consecutive cycles;
+* ``lost_cycles`` — ``Health.lost_cycles`` grew in K consecutive cycles (both quote the bus'
+  ``Health.extra['diagnosis']``, when it has one);
 * ``device_fault`` — the bus reports a device fault (``Health.extra['drive_fault']`` or any
   key in ``SafetyConfig.fault_keys``, truthy);
 * ``drive_disabled`` — the bus reports a drive that is not in Operation enabled
@@ -98,6 +99,13 @@ WAITING_CODES = frozenset({"no_data", "stale", "drive_disabled"})
 DEVICE_CODES = frozenset({"device_fault", "drive_disabled"})
 
 
+def _diagnosis(extra) -> str:
+    """What the bus found out about its errors (``Health.extra['diagnosis']``, e.g. an
+    EtherCAT slave that does not answer), for the fault text."""
+    d = extra.get("diagnosis") if extra else None
+    return f": {d}" if d else ""
+
+
 class AxisSafety:
     """The health checks of one axis. `check_bus` runs every cycle in every state, so the
     error window and the lost-cycle streak always reflect the recent past."""
@@ -161,14 +169,15 @@ class AxisSafety:
         if self._lost_run >= cfg.lost_streak:
             return Fault(
                 "lost_cycles",
-                f"lost cycles reported in {self._lost_run} consecutive cycles (limit {cfg.lost_streak})",
+                f"lost cycles reported in {self._lost_run} consecutive cycles (limit {cfg.lost_streak})"
+                + _diagnosis(extra),
                 now,
             )
         if self._win_sum > cfg.error_burst:
             return Fault(
                 "bus_errors",
                 f"{self._win_sum} bus errors within the last "
-                f"{cfg.error_window} cycles (limit {cfg.error_burst})",
+                f"{cfg.error_window} cycles (limit {cfg.error_burst})" + _diagnosis(extra),
                 now,
             )
         return None

@@ -1,0 +1,208 @@
+"""Several axes on one EtherCAT segment: `grc-hil run` with two axes over `soem:` buses that
+name one interface (slave=1, slave=2) against `grc-hil emulate --slaves 2` over ecat-eth on a
+veth pair. One master, one process-data frame per cycle for both slaves (counted on the
+master's end with a packet socket), both axes track as a single axis does, and killing the
+emulator faults both."""
+
+import json
+import select
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import yaml
+from test_ecat_eth_loop import errors
+from test_run_daemon import check_tracking, mcap_messages, mcap_states, slow_profile
+from test_run_joystick_daemon import MAX_AGE_PERIODS, SAFETY, SLAVE_WATCHDOG_MS
+from vethrig import ROOT, needs_veth, veth_pair
+
+from grc_hil.bus.esc.device import description_for
+
+pytest.importorskip("pysoem")
+
+CLI = [sys.executable, "-m", "grc_hil.cli"]
+RATE, SECONDS = 200, 4.0
+ETH_P_ALL, ETH_P_ECAT, PACKET_OUTGOING, LRW = 0x0003, 0x88A4, 4, 12
+
+
+class FrameCounter:
+    """Every EtherCAT frame the master sends on IF (a packet socket on the master's end):
+    the number of frames and, for each, its datagrams' (command, data length)."""
+
+    def __init__(self, ifname):
+        self.sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(ETH_P_ALL))
+        self.sock.bind((ifname, 0))
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.frames: list[list[tuple[int, int]]] = []
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            if not select.select([self.sock], [], [], 0.05)[0]:
+                continue
+            buf, addr = self.sock.recvfrom(2048)
+            if addr[2] != PACKET_OUTGOING or struct.unpack_from(">H", buf, 12)[0] != ETH_P_ECAT:
+                continue  # the slaves' replies (outgoing frames reach only an ETH_P_ALL socket)
+            dgs, pos = [], 16
+            while pos + 12 <= len(buf):
+                cmd, ln = buf[pos], struct.unpack_from("<H", buf, pos + 6)[0]
+                dgs.append((cmd, ln & 0x7FF))
+                pos += 12 + (ln & 0x7FF)
+                if not ln & 0x8000:
+                    break
+            self.frames.append(dgs)
+
+    def stop(self):
+        time.sleep(0.2)
+        self._stop.set()
+        self._t.join(timeout=5)
+        self.sock.close()
+        return self.frames
+
+
+def two_axis_config(tmp_path, master, prof, axes=("left", "right"), timeout_ms=20, lost_streak=None):
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(
+        yaml.safe_dump(
+            {
+                "node": "t",
+                "loop": {"rate_hz": RATE, "spin_s": 0.0},
+                "realtime": {"gc": "idle"},
+                "axes": [
+                    {
+                        "name": name,
+                        "profile": prof,
+                        "bus": f"soem:ifname={master},slave={k + 1},timeout_ms={timeout_ms}",
+                        "safety": {"lost_streak": lost_streak or SAFETY["lost_streak"]},
+                    }
+                    for k, name in enumerate(axes)
+                ],
+            }
+        )
+    )
+    return cfg
+
+
+def start_emulator(prof, slave_if, slaves, watchdog_ms=SLAVE_WATCHDOG_MS, seconds=SECONDS + 30):
+    emu = subprocess.Popen(
+        CLI
+        + ["emulate", prof, "--bus", f"ecat-eth:ifname={slave_if},watchdog_ms={watchdog_ms}"]
+        + ["--slaves", str(slaves), "--duration", str(seconds), "--json"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert emu.stderr.readline().startswith("emulating"), "emulator did not start"
+    return emu
+
+
+def run_daemon(cfg, log, seconds=SECONDS):
+    return subprocess.Popen(
+        CLI + ["run", str(cfg), "--duration", str(seconds), "--mcap", str(log), "--json"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def finish(run, emu, seconds=SECONDS):
+    out, err = run.communicate(timeout=seconds + 60)
+    if emu.poll() is None:
+        emu.send_signal(signal.SIGTERM)
+    emu.communicate(timeout=20)
+    assert run.returncode == 0, err
+    summary = json.loads(out)
+    summary["stderr"] = err
+    return summary
+
+
+def events(log):
+    return [
+        e.get("message", "")
+        for e in mcap_messages(log, "/grc/events")
+        if e.get("level", 0) >= 3 and "overrun" not in e.get("message", "")
+    ]
+
+
+@needs_veth
+@pytest.mark.slow
+def test_two_axes_share_one_segment_one_frame_per_cycle_and_track_like_one(tmp_path, capsys):
+    prof = slow_profile(tmp_path, RATE, MAX_AGE_PERIODS)
+    img = description_for("hda_motor_valve").image
+    log = tmp_path / "two.mcap"
+    with veth_pair() as (master, slave, _):
+        emu = start_emulator(prof, slave, 2)
+        counter = FrameCounter(master)
+        try:
+            summary = finish(run_daemon(two_axis_config(tmp_path, master, prof), log), emu)
+        finally:
+            frames = counter.stop()
+    summary["events"] = events(log)
+    medians = []
+    for axis in ("left", "right"):
+        check_tracking(
+            {**summary, "faults": {"wheel": summary["faults"][axis]}}, mcap_states(log, axis), RATE, SECONDS
+        )
+        medians.append(errors(capsys.readouterr().out)[1])
+    cycles = summary["timing"]["cycles"]
+    pd = [f for f in frames if any(cmd == LRW for cmd, _ in f)]
+    # every process-data frame is one LRW carrying both slaves' images
+    assert all(f == [(LRW, 2 * img.size)] for f in pd), {tuple(f) for f in pd}
+    # one frame per loop cycle for both axes (the bring-up's few exchanges and the frame of
+    # the stop besides); a master per axis would send two
+    assert cycles >= RATE and cycles <= len(pd) <= cycles + 25, (cycles, len(pd))
+
+    # the same profile as the only axis on its segment, in the same test
+    log1 = tmp_path / "one.mcap"
+    with veth_pair() as (master, slave, _):
+        emu = start_emulator(prof, slave, 1)
+        cfg = two_axis_config(tmp_path, master, prof, axes=("wheel",))
+        one = finish(run_daemon(cfg, log1), emu)
+    one["events"] = events(log1)
+    check_tracking(one, mcap_states(log1, "wheel"), RATE, SECONDS)
+    single = errors(capsys.readouterr().out)[1]
+    print(f"ground-speed error, median: two axes on one segment {medians}, one axis {single:.2f} cm/s")
+    print(f"{cycles} loop cycles, {len(pd)} process-data frames, {len(frames)} frames sent in all")
+    for m in medians:
+        assert m <= 1.5 * single + 0.3, (medians, single)
+
+
+@needs_veth
+@pytest.mark.slow
+def test_killing_the_emulator_faults_both_axes_of_the_segment(tmp_path):
+    # sensors stale only after 2 s: five lost cycles (20 ms receive timeout each) name the
+    # fault first by design, however the machine's load delays the loop
+    prof = slow_profile(tmp_path, RATE, 400)
+    log = tmp_path / "run.mcap"
+    seconds = 8.0
+    with veth_pair() as (master, slave, _):
+        emu = start_emulator(prof, slave, 2, watchdog_ms=1000, seconds=seconds + 30)
+        run = run_daemon(two_axis_config(tmp_path, master, prof, lost_streak=5), log, seconds)
+        time.sleep(2.5)
+        assert run.poll() is None, run.stderr.read()
+        emu.kill()
+        summary = finish(run, emu, seconds)
+    text = " | ".join(events(log))
+    print(text)
+    assert summary["faults"]["left"] >= 1 and summary["faults"]["right"] >= 1, (summary, text)
+    for axis in ("left", "right"):
+        first = [
+            e["file"]
+            for e in mcap_messages(log, "/grc/events")
+            if e.get("name") == f"t/{axis}" and e.get("level", 0) >= 4
+        ]
+        assert first and first[0] == "lost_cycles", (axis, first, text)
+    # the silence went on: the AL state check (ecatcheck) found both slaves gone
+    for k in (1, 2):
+        assert f"slave {k} lost (no answer to the AL status read)" in summary["stderr"], summary["stderr"][
+            -2000:
+        ]
