@@ -84,6 +84,9 @@ telemetry:
     listen: [tcp/127.0.0.1:7447]
     connect: []               # e.g. [tcp/10.0.0.1:7447] to reach a router
     # `grc-hil top --connect tcp/127.0.0.1:7447` watches it; grc/<node>/status answers queries
+    status: full              # full | dashboard: only node, state, faults, each axis's state and fault
+    # A plant network: {config: /etc/grc-hil/zenoh.json5, status: dashboard} with the client
+    # config of tools/zenoh/secure/ (mutual TLS, user/password, the router's ACL)
   foxglove:                   # live view, optional extra: pip install 'grc-hil[foxglove]'
     enabled: false            # true: a Foxglove WebSocket server with the MCAP channels
     host: 127.0.0.1           # keep it on loopback; reach it through an SSH tunnel

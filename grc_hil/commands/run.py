@@ -109,9 +109,19 @@ def _axis_reference(cfg, a, references, log):
     return None, None
 
 
+def _status_view(z, cfg) -> str:
+    """`telemetry.zenoh.status`: full (default) or dashboard (grc_hil.telemetry.zenoh.dashboard_view)."""
+    view = z.get("status", "full") if isinstance(z, dict) else "full"
+    if view not in ("full", "dashboard"):
+        raise ConfigError(cfg.source, "telemetry.zenoh.status", f"expected full or dashboard, got {view!r}")
+    return view
+
+
 def _zenoh_config(z, cfg):
     from grc_hil.telemetry.zenoh import zenoh_config_text
 
+    if isinstance(z, dict):
+        z = {k: v for k, v in z.items() if k != "status"}
     if isinstance(z, dict) and "config" in z:
         z = z["config"]
     if isinstance(z, str):
@@ -268,9 +278,12 @@ def build(cfg, mcap_override=None, can_log=None):
         if tel.get("zenoh") is not None:
             from grc_hil.telemetry.zenoh import ZenohTelemetry
 
-            zen = ZenohTelemetry(cfg.node, _zenoh_config(tel["zenoh"], cfg), references=references).start(
-                thread=False
-            )
+            zen = ZenohTelemetry(
+                cfg.node,
+                _zenoh_config(tel["zenoh"], cfg),
+                references=references,
+                status_view=_status_view(tel["zenoh"], cfg),
+            ).start(thread=False)
             sinks.append(zen)
         fg = tel.get("foxglove") or {}
         if fg.get("enabled", False):

@@ -13,7 +13,7 @@ standard as profiles: one line naming the file, the key path and what is wrong.
          error_window, lost_streak},
          reference: {kind: joystick, source: {...}, axis, invert, dead_band, expo, v_max,
                      a_max, deadman_ms, enable_button, rearm_at_neutral}}   # optional
-    telemetry: {zenoh: {config: FILE} | {mode, listen, connect},          # optional
+    telemetry: {zenoh: {config: FILE} | {mode, listen, connect}, + status: full|dashboard  # optional
                 foxglove: {enabled, host, port}}                          # optional
     logging: {mcap: FILE or DIR, rotate_mb, rotate_s, fsync: chunk|interval|none,
               max_total_mb, max_age_days (retention of a DIR, oldest files first)}  # optional
@@ -139,6 +139,13 @@ def load_config(path: str) -> DaemonConfig:
         if k not in _TELEMETRY:
             raise ConfigError(path, f"telemetry.{k}", unknown_key(k, _TELEMETRY))
     _check_foxglove(tel.get("foxglove"), path)
+    zen = tel.get("zenoh")
+    if isinstance(zen, dict) and zen.get("status", "full") not in ("full", "dashboard"):
+        raise ConfigError(
+            path,
+            "telemetry.zenoh.status",
+            f"expected full or dashboard (what grc/<node>/status tells), got {zen.get('status')!r}",
+        )
     if tel.get("zenoh") is None:
         for ax in axes:
             if ax.reference is not None and ax.reference.source["kind"] == "zenoh":

@@ -10,7 +10,9 @@ schemas: grc_hil.telemetry.schemas):
     grc/<node>/events          schema "grc_hil.event/1"
     grc/<node>/status          queryable, schema "grc_hil.status/1": what the daemon's status
                                callback returns (profile, state, faults, counters) plus
-                               "versions" and "telemetry" (publisher and reference counters)
+                               "versions" and "telemetry" (publisher and reference counters);
+                               with status_view "dashboard" only node, state, faults and each
+                               axis's state and fault (`dashboard_view`)
     grc/<node>/alive           liveliness token while the publisher is open
     grc/<node>/reset           queryable, only when the daemon gives a reset handler: a query
                                with an empty payload resets every faulted axis, with
@@ -110,6 +112,25 @@ def versions() -> dict[str, str]:
     return out
 
 
+STATUS_VIEWS = ("full", "dashboard")
+DASHBOARD_AXIS_KEYS = ("state", "fault")
+
+
+def dashboard_view(body: dict) -> dict:
+    """What a dashboard (`grc-hil top`) needs of a status reply: schema, node, overall state,
+    faults and each axis's state and fault; no versions, profiles, counters, references or
+    timing summary (`telemetry.zenoh.status: dashboard`)."""
+    out = {k: body[k] for k in ("schema", "node", "state", "faults") if k in body}
+    axes = body.get("axes")
+    if isinstance(axes, dict):
+        out["axes"] = {
+            a: {k: v[k] for k in DASHBOARD_AXIS_KEYS if k in v}
+            for a, v in axes.items()
+            if isinstance(v, dict)
+        }
+    return out
+
+
 class ZenohTelemetry(MessageSink):
     """Publishes the loop's records on Zenoh off the loop's time; status queryable; liveliness
     token.
@@ -142,6 +163,7 @@ class ZenohTelemetry(MessageSink):
         congestion: str = "block",
         express: bool = False,
         mode: str = "thread",
+        status_view: str = "full",
     ):
         super().__init__(check_name(node, "node"), ring_size, name=f"zenoh-{node}", mode=mode)
         self.node = node
@@ -156,6 +178,9 @@ class ZenohTelemetry(MessageSink):
             raise ConfigError("telemetry", "congestion", "must be 'block' or 'drop'")
         self._congestion = congestion
         self._express = express
+        if status_view not in STATUS_VIEWS:
+            raise ConfigError("telemetry", "zenoh.status", f"must be one of {', '.join(STATUS_VIEWS)}")
+        self._status_view = status_view
         self._session: Any = None
         self._pubs: dict[str, Any] = {}
         self._decls: list[Any] = []
@@ -262,6 +287,8 @@ class ZenohTelemetry(MessageSink):
                 **self._own_counters(),
                 "references": {a: r.counters for a, r in self.references.items()},
             }
+            if self._status_view == "dashboard":
+                body = dashboard_view(body)
             query.reply(
                 f"grc/{self.node}/status", dumps(body), encoding=self._zenoh.Encoding.APPLICATION_JSON
             )
