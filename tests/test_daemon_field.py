@@ -54,8 +54,10 @@ def test_silent_slave_is_named_once_a_second_with_journal_priority(tmp_path):
     silent = [ln for ln in out.stderr.splitlines() if f"no reply from 127.0.0.1:{port}" in ln]
     assert 2 <= len(silent) <= 4, out.stderr
     assert all(ln.startswith("<4>grc-hil run: WARNING ") for ln in silent), silent
-    logged = [ln for ln in out.stderr.splitlines() if re.match(r"^(<\d>)?grc-hil run: [A-Z]+ ", ln)]
-    assert logged and all(ln.startswith("<") for ln in logged), logged
+    # every line the daemon writes, logged or printed (realtime report, status), has its priority
+    lines = out.stderr.splitlines() + out.stdout.splitlines()
+    assert lines and all(re.match(r"^<[2-7]>", ln) for ln in lines), [ln for ln in lines if ln[:1] != "<"]
+    assert any(ln.startswith("<6>grc-hil run: realtime: ") for ln in lines)
 
 
 @pytest.mark.slow

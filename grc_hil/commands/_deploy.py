@@ -202,7 +202,10 @@ def pip_install(venv_dir: str, package: str, *, no_deps: bool, log) -> None:
     out = subprocess.run([*cmd, package], capture_output=True, text=True)
     if out.returncode != 0:
         tail = (out.stderr or out.stdout).strip().splitlines()[-1:] or ["(no output)"]
-        raise InputError(f"pip install {package} into {venv_dir} failed: {tail[0]}")
+        raise InputError(
+            f"pip install {package} into {venv_dir} failed: {tail[0]} "
+            "(--package WHEEL or DIR names what to install)"
+        )
 
 
 def relocate_scripts(staged_venv: str, final_venv: str) -> None:

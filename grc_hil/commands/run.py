@@ -407,7 +407,8 @@ def run(args):
     loop, rt = build(cfg, args.mcap, args.can_log)
     report = apply(rt)
     for line in report.lines:
-        print(f"grc-hil run: realtime: {line}", file=sys.stderr)
+        prio = 4 if line.startswith("warning") else 6
+        print(logsetup.journal_line(f"grc-hil run: realtime: {line}", prio), file=sys.stderr)
     install_signal_handlers(loop)
     try:
         code = loop.run(duration_s=args.duration)
@@ -415,10 +416,10 @@ def run(args):
         close_inputs(loop)
         report.release()  # settings held open (cpu_dma_latency) end with the loop
     for out in loop.outputs:
-        print(f"grc-hil run: {_written(out)}", file=sys.stderr)
+        print(logsetup.journal_line(f"grc-hil run: {_written(out)}"), file=sys.stderr)
     summary = loop.summary()
     if args.json:
         print(json.dumps(summary, default=str))
     else:
-        print(loop.status_line())
+        print(logsetup.journal_line(loop.status_line()))
     return code

@@ -47,6 +47,14 @@ def under_journal(environ: Mapping[str, str] | None = None) -> bool:
     return bool((os.environ if environ is None else environ).get("JOURNAL_STREAM"))
 
 
+def journal_line(text: str, prio: int = 6, environ: Mapping[str, str] | None = None) -> str:
+    """A line printed outside logging (a report line), with its priority prefix under the
+    journal, as it is otherwise."""
+    if not under_journal(environ):
+        return text
+    return "\n".join(f"<{prio}>{line}" for line in text.split("\n"))
+
+
 def setup(
     prog: str,
     level: int | str = logging.INFO,
