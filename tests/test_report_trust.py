@@ -210,3 +210,34 @@ def test_sim_plot_commands_in_volts_with_a_limits_legend(tmp_path):
         plt.Figure.savefig = real_save
     assert seen["u_q [V]"] == ["u_q written", "limits [-170, 170] V"]
     assert seen["u_d [V]"] == ["u_d written", "limits [-170, 170] V"]
+
+
+def test_names_survive_messages_sent_before_the_axis_was_set_up(monkeypatch):
+    """A daemon's first INIT messages name no states; the report keeps the names of the
+    others, and χ̂ is the last one the controller had (not the empty STOPPING cycles)."""
+    from grc_hil.analysis import report
+
+    def msg(i, mode, named):
+        names = ["s", "v"] if named else []
+        return {
+            "t": i * 0.01,
+            "mode": mode,
+            "state_names": names,
+            "units": ["cm", "cm/s"] if named else [],
+            "u_names": ["u0", "u1"] if named else [],
+            "x": {"s": 1.0, "v": 2.0},
+            "x_d": {"s": 0.5, "v": 2.0},
+            "e": {"s": 0.5, "v": 0.0},
+            "chi_hat": {"u0": 0.25 * i, "u1": 0.5} if mode == "RUNNING" else {},
+        }
+
+    msgs = (
+        [msg(0, "INIT", False)] + [msg(i, "RUNNING", True) for i in range(1, 5)] + [msg(5, "STOPPING", False)]
+    )
+    monkeypatch.setattr(report, "read_messages", lambda paths: (("/grc/a/state", 0, m) for m in msgs))
+    monkeypatch.setattr(report, "read_metadata", lambda paths: {})
+    summ = report.summarise(report.RunData.load(["x"]))
+    ax = summ["axes"]["a"]
+    assert list(ax["states"]) == ["s", "v"] and ax["states"]["s"]["unit"] == "cm"
+    assert ax["states"]["s"]["rms_error"] == pytest.approx(0.5) and ax["running_samples"] == 4
+    assert ax["chi_hat_final"] == [1.0, 0.5]

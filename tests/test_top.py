@@ -213,3 +213,13 @@ def test_state_vectors_keyed_by_name_are_shown_in_order():
     assert "chi_hat     0.125      0.25" in out
     assert "e x_L" in out and "0.5..4.5 cm" in out
     assert "mode FAULT" in out and "stale (latched" in out  # the state's own fault code
+
+
+def test_names_are_kept_when_a_message_names_none():
+    d = Dashboard()
+    named = {"mode": "RUNNING", "state_names": ["x_L"], "units": ["cm"], "x": {"x_L": 1.0}, "e": {"x_L": 0.5}}
+    d.ingest("grc/rig/a/state", json.dumps(named).encode())
+    bare = {"mode": "STOPPING", "state_names": [], "units": [], "x": {"x_L": 2.0}, "e": {"x_L": 0.25}}
+    d.ingest("grc/rig/a/state", json.dumps(bare).encode())
+    out = d.render(120)
+    assert "x_L" in out and "cm" in out and "mode STOPPING" in out

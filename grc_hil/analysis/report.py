@@ -161,7 +161,9 @@ class RunData:
             elif len(parts) == 4 and parts[3] == "state":
                 s = d.state[parts[2]]
                 s["t"].append(m.get("t", ns * 1e-9))
-                xn, un = m.get("state_names") or (), m.get("u_names") or ()
+                known = d.meta.get(parts[2], {})  # a message before the axis is set up names none
+                xn = m.get("state_names") or known.get("state_names") or ()
+                un = m.get("u_names") or known.get("u_names") or ()
                 for k, names in (
                     ("x", xn),
                     ("x_d", xn),
@@ -173,10 +175,10 @@ class RunData:
                     s[k].append(vector(m.get(k), names))
                 s["saturated"].append(vector(m.get("saturated"), un))
                 s["mode"].append(m.get("mode"))
-                if "state_names" in m:
+                if m.get("state_names"):
                     d.meta.setdefault(parts[2], {})["state_names"] = m["state_names"]
                     d.meta[parts[2]]["units"] = m.get("units", [])
-                if "u_names" in m:
+                if m.get("u_names"):
                     d.meta.setdefault(parts[2], {})["u_names"] = m["u_names"]
             elif len(parts) == 4 and parts[3] == "command":
                 c = d.command[parts[2]]
@@ -282,8 +284,9 @@ def summarise(d: RunData) -> dict[str, Any]:
                 "max_abs_error": float(np.max(np.abs(col))) if col.size else math.nan,
             }
         chi = _arr(s.get("chi_hat", []))
-        if chi.size:
-            ax["chi_hat_final"] = [None if not math.isfinite(v) else float(v) for v in chi[-1]]
+        rows = np.flatnonzero(np.isfinite(chi).any(axis=1)) if chi.size else []
+        if len(rows):  # the last cycle that had them (not the safe STOPPING ones)
+            ax["chi_hat_final"] = [None if not math.isfinite(v) else float(v) for v in chi[rows[-1]]]
         c = d.command.get(axis)
         if c:
             cu = d.command_units(axis)

@@ -163,6 +163,7 @@ class _Axis:
         self.err: deque = deque(maxlen=HISTORY)
         self.cmd: deque = deque(maxlen=HISTORY)
         self.fault_seen: float | None = None  # wall time top first saw it in FAULT
+        self.names: dict[str, list] = {}  # state_names, units, u_names last seen
 
 
 class _Node:
@@ -227,6 +228,11 @@ class Dashboard:
             elif len(parts) == 4 and parts[3] in ("state", "command"):
                 ax = node.axes.setdefault(parts[2], _Axis())
                 if parts[3] == "state":
+                    for k in ("state_names", "units", "u_names"):  # INIT/STOPPING may name none
+                        if msg.get(k):
+                            ax.names[k] = msg[k]
+                        elif k in ax.names:
+                            msg[k] = ax.names[k]
                     ax.state = msg = _vectors(msg)
                     e = vector(msg, "e", "state_names")
                     j = msg.get("error_state", 0)
