@@ -12,7 +12,7 @@ import time
 
 import pytest
 import yaml
-from test_run_daemon import free_udp_port, slow_profile
+from rig import free_udp_port, slow_profile
 
 from grc_hil.cli import main
 
@@ -159,12 +159,12 @@ def test_run_can_log_traces_the_daemons_frames(tmp_path):
 
     cfg = load_config(_config(tmp_path, f"virtual:channel=field-{os.getpid()}", prof="pmsm_linear_eda"))
     path = tmp_path / "run.log"
-    loop, _rt = run_cmd.build(cfg, can_log=str(path))
+    daemon = run_cmd.build(cfg, can_log=str(path))
     try:
-        loop.run(duration_s=0.3)
+        daemon.loop.run(duration_s=0.3)
     finally:
-        run_cmd.close_inputs(loop)
-    (trace,) = loop.outputs
+        daemon.close()
+    trace = daemon.outputs.trace_file
     assert trace.frames > 10 and trace.dropped == 0
     db = cantools.database.load_file(os.path.join(data_dir("drivers"), "electric_drive.dbc"))
     frames = list(can.LogReader(str(path)))

@@ -29,9 +29,14 @@ from grc_hil.inputs.feed import FeedSample
 class StateTap:
     """Wraps an axis' state mapping and keeps the last state vector it returned."""
 
-    def __init__(self, state):
+    def __init__(self, state=None):
         self._state = state
         self.x: Sequence[float] | None = None
+
+    def wrap(self, state) -> StateTap:
+        """Tap `state` (an axis' state mapping, samples → x); use the tap in its place."""
+        self._state = state
+        return self
 
     def __call__(self, samples):
         x = self._state(samples)

@@ -250,6 +250,12 @@ class Loop:
     def axis_fault(self, name: str) -> Fault | None:
         return self._axes[self.supervisor.index[name]].safety.fault
 
+    def axis_reference(self, name: str) -> tuple[float, float, float] | None:
+        """The reference (x_d, ẋ_d, ẍ_d) the axis' controller got in the last cycle; None
+        when it did not run (not RUNNING). Safe from other threads (one tuple, replaced)."""
+        ref = self._axes[self.supervisor.index[name]].ref
+        return tuple(ref) if ref is not None else None
+
     # -- callbacks ------------------------------------------------------------------------------
     def _event(self, level: str, axis: str | None, code: str, text: str) -> None:
         lvl = {"info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}[level]
