@@ -1,4 +1,5 @@
-"""Shared fixtures."""
+"""Shared fixtures. Shared helpers live in modules of their own: fakes.py (loop fakes),
+rig.py (daemon and emulator processes), wsclient.py (a WebSocket client)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import json
 from collections import Counter
 
 import pytest
+from rig import Proc
 
 
 def _no_constant(c: str):
@@ -46,3 +48,12 @@ def _check_mcap_schemas(*paths) -> Counter:
 def check_mcap_schemas():
     """`check_mcap_schemas(path, ...)`: every message validates against its channel's schema."""
     return _check_mcap_schemas
+
+
+@pytest.fixture
+def procs():
+    """Child processes (rig.Proc) a test starts; killed when it ends."""
+    started: list[Proc] = []
+    yield started
+    for p in reversed(started):
+        p.kill()

@@ -24,9 +24,7 @@ import os
 import time
 
 import pytest
-from test_loop_core import FakeController, make_axis
-from test_run_joystick_daemon import procs  # noqa: F401  (fixture)
-from test_safety_triggers import Driver
+from fakes import Driver, FakeController, make_axis
 
 from grc_hil.bus import cia402, drivers_dir, open_bus
 from grc_hil.bus.ecat import EcatUdpBus, EcatUdpSlave
@@ -291,7 +289,7 @@ def test_a_can_device_fault_latches_the_axis_in_the_loop():
 
 
 # -- two processes: the daemon stalls past the drive's watchdog ---------------------------------
-def test_a_stalled_daemon_faults_and_a_reset_brings_the_drive_back(tmp_path, procs):  # noqa: F811
+def test_a_stalled_daemon_faults_and_a_reset_brings_the_drive_back(tmp_path, procs):
     """`grc-hil run` against `grc-hil emulate` over ecat-udp; the daemon is stopped (SIGSTOP)
     for 400 ms, four times the drive's 100 ms fieldbus watchdog. The daemon must fault
     rather than run on: the reply it finds is 400 ms old (stale) and the drive is in Fault
@@ -300,7 +298,7 @@ def test_a_stalled_daemon_faults_and_a_reset_brings_the_drive_back(tmp_path, pro
     import signal
     import socket
 
-    from test_run_joystick_daemon import (
+    from rig import (
         bus_of,
         free_port,
         mcap_messages,
@@ -338,14 +336,14 @@ def test_a_stalled_daemon_faults_and_a_reset_brings_the_drive_back(tmp_path, pro
     assert modes[first_fault:].count("RUNNING") >= 100  # running again after the reset
 
 
-def test_a_drive_left_in_fault_by_a_previous_run_latches_at_start_until_reset(tmp_path, procs):  # noqa: F811
+def test_a_drive_left_in_fault_by_a_previous_run_latches_at_start_until_reset(tmp_path, procs):
     """The service restarts against a drive whose fieldbus watchdog tripped when the last
     daemon stopped: the fault is not reset behind the operator's back. The axis latches
     device_fault at start, and SIGUSR1 (after checking the drive) resets drive and axis."""
     import signal
     import socket
 
-    from test_run_joystick_daemon import (
+    from rig import (
         bus_of,
         free_port,
         mcap_messages,

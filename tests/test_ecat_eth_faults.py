@@ -14,8 +14,7 @@ import time
 
 import pytest
 import yaml
-from test_run_daemon import mcap_messages, slow_profile
-from test_run_joystick_daemon import MAX_AGE_PERIODS, SAFETY
+from rig import MAX_AGE_PERIODS, SAFETY, mcap_messages, slow_profile
 from vethrig import ROOT, needs_veth, veth_pair
 
 pytest.importorskip("pysoem")

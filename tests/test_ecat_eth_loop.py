@@ -2,8 +2,7 @@
 the loop closes and tracks as well as over ecat-udp at the same rate."""
 
 import pytest
-from test_run_daemon import check_tracking, closed_loop, free_udp_port
-from test_run_joystick_daemon import MAX_AGE_PERIODS, SAFETY, SLAVE_WATCHDOG_MS
+from rig import MAX_AGE_PERIODS, SAFETY, SLAVE_WATCHDOG_MS, check_tracking, closed_loop, free_udp_port
 from vethrig import needs_veth, veth_pair
 
 pytest.importorskip("pysoem")

@@ -11,7 +11,7 @@ import time
 import uuid
 
 import pytest
-from test_loop_core import FakeBus, FakeController, make_axis
+from fakes import FakeBus, FakeController, make_axis
 
 from grc_hil.runtime.clock import FakeClock, MonotonicClock
 from grc_hil.runtime.loop import Loop, LoopConfig

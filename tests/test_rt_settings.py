@@ -11,7 +11,7 @@ import sys
 import textwrap
 
 import pytest
-from test_loop_core import FakeController, make_axis
+from fakes import FakeController, make_axis
 
 from grc_hil.errors import ConfigError
 from grc_hil.runtime.clock import FakeClock

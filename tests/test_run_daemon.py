@@ -1,147 +1,15 @@
 """`grc-hil run` against `grc-hil emulate` as two processes, and config validation."""
 
-import json
-import math
 import os
-import socket
 import subprocess
-import sys
 
 import pytest
 import yaml
-from test_run_joystick_daemon import MAX_AGE_PERIODS, SAFETY, SLAVE_WATCHDOG_MS
+from rig import MAX_AGE_PERIODS, SAFETY, SLAVE_WATCHDOG_MS, check_tracking, closed_loop, free_udp_port
 
 from grc_hil.cli import main
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def free_udp_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def slow_profile(tmp_path, rate, max_age_periods=20):
-    """The wheel profile at a rate a loaded 2-core machine (or the vcan rig) sustains, with
-    sensor max ages of several periods."""
-    raw = yaml.safe_load(open(os.path.join(ROOT, "profiles", "hda_wheel_motor.yaml")))
-    raw["rate_hz"] = rate
-    for s in raw["signals"].values():
-        s["max_age_ms"] = max_age_periods * 1000.0 / rate
-    path = tmp_path / "wheel.yaml"
-    path.write_text(yaml.safe_dump(raw))
-    return str(path)
-
-
-def mcap_messages(path, topic):
-    from mcap.reader import make_reader
-
-    out = []
-    with open(path, "rb") as f:
-        for _schema, _channel, msg in make_reader(f).iter_messages(topics=[topic]):
-            out.append(positional(json.loads(msg.data)))
-    return out
-
-
-def positional(m):
-    """A state message (grc_hil.state/2: vectors keyed by name) with its vectors as lists in
-    the order of state_names / u_names, as these tests index them."""
-    if isinstance(m.get("x"), dict):
-        for k, names in (
-            ("x", "state_names"),
-            ("x_d", "state_names"),
-            ("e", "state_names"),
-            ("z", "state_names"),
-            ("chi_hat", "u_names"),
-            ("u", "u_names"),
-            ("u_sat", "u_names"),
-            ("saturated", "u_names"),
-        ):
-            if isinstance(m.get(k), dict):
-                m[k] = [m[k].get(n) for n in m.get(names, [])]
-    return m
-
-
-def mcap_states(path, axis):
-    return mcap_messages(path, f"/grc/{axis}/state")
-
-
-def closed_loop(
-    tmp_path,
-    emu_bus,
-    run_bus,
-    rate=200,
-    seconds=4.0,
-    max_age_periods=20,
-    before_run=None,
-    emu_args=(),
-    lost_streak=3,
-):
-    prof = slow_profile(tmp_path, rate, max_age_periods)
-    cfg = tmp_path / "run.yaml"
-    cfg.write_text(
-        yaml.safe_dump(
-            {
-                "node": "t",
-                "loop": {"rate_hz": rate, "spin_s": 0.0},
-                "realtime": {"gc": "idle"},
-                "axes": [
-                    {"name": "wheel", "profile": prof, "bus": run_bus, "safety": {"lost_streak": lost_streak}}
-                ],
-            }
-        )
-    )
-    log = tmp_path / "run.mcap"
-    cmd = [sys.executable, "-m", "grc_hil.cli"]
-    emu = subprocess.Popen(
-        cmd + ["emulate", prof, "--bus", emu_bus, "--duration", str(seconds + 8), *emu_args],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        # the emulator announces itself once its bus is open
-        assert emu.stdout.readline().startswith("emulating"), "emulator did not start"
-        if before_run:
-            before_run()
-        run = subprocess.run(
-            cmd + ["run", str(cfg), "--duration", str(seconds), "--mcap", str(log), "--json"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=seconds + 60,
-        )
-    finally:
-        emu.terminate()
-        emu.wait(timeout=10)
-    assert run.returncode == 0, run.stderr
-    summary = json.loads(run.stdout)
-    states = mcap_states(log, "wheel")
-    summary["events"] = [
-        e.get("message")
-        for e in mcap_messages(log, "/grc/events")
-        if e.get("level", 0) >= 3 and "overrun" not in e.get("message", "")
-    ]
-    return summary, states
-
-
-def check_tracking(summary, states, rate, seconds, max_faults=0, statistic="rms", bound=8.0):
-    """Ground-speed error (cm/s; the reference reaches 50 cm/s) over the second half of the
-    RUNNING cycles: its RMS, or its median magnitude where stalls of the host make a few
-    long excursions that say nothing about the controller."""
-    running = [s for s in states if s["mode"] == "RUNNING"]
-    # the loop closed for at least a second's worth of cycles (a loaded machine skips
-    # deadlines; the count, not the timing, is the point)
-    assert len(running) >= rate, (len(running), len(states), summary["events"])
-    assert summary["faults"]["wheel"] <= max_faults, (summary["faults"], summary["events"])
-    tail = running[len(running) // 2 :]
-    ev = sorted(abs(s["e"][1]) for s in tail if s["e"][1] is not None)
-    rms = math.sqrt(sum(e * e for e in ev) / len(ev))
-    median = ev[len(ev) // 2]
-    print(f"ground-speed error over {len(ev)} cycles: RMS {rms:.2f}, median {median:.2f} cm/s")
-    value = rms if statistic == "rms" else median
-    assert value < bound, (statistic, value, rms, median)
 
 
 def test_daemon_and_emulator_close_the_loop_over_ecat_udp(tmp_path):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import os
-import queue
 import socket
 import subprocess
 import sys
@@ -21,232 +20,24 @@ import time
 
 import pytest
 import yaml
+from rig import (
+    DEAD_BAND,
+    ROOT,
+    STICK,
+    bus_of,
+    check_followed_and_deadman,
+    free_port,
+    mcap_messages,
+    start_daemon,
+    start_emulator,
+    summary_of,
+    wheel_profile,
+    write_config,
+)
 
 from grc_hil.cli import main
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CLI = [sys.executable, "-m", "grc_hil.cli"]
-RATE = 200
-V_MAX, A_MAX = 150.0, 100.0  # the wheel profile's reference limits (cm/s, cm/s²)
-STICK = 0.6
-DEAD_BAND = 0.05
-TARGET = V_MAX * (STICK - DEAD_BAND) / (1 - DEAD_BAND)  # ≈ 86.8 cm/s
-
-
 # -- helpers shared with test_run_telemetry_daemon.py -------------------------------------------
-def free_port(kind=socket.SOCK_STREAM):
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-#: This shared 2-core machine stalls a process for up to ~100 ms now and then (measured in
-#: 3-minute daemon runs). These tests are about the reference inputs, so the sensor max age
-#: (40 periods = 200 ms), the lost-cycle streak and the emulated drive's fieldbus watchdog
-#: (1 s) sit above such stalls; the stale, lost-cycle and watchdog faults themselves are
-#: tested deterministically in test_safety_triggers.py, test_drive_faults_in_loop.py and
-#: test_bus_ecat.py.
-MAX_AGE_PERIODS = 40
-SLAVE_WATCHDOG_MS = 1000
-#: likewise, lost replies (20 ms timeout) in 20 consecutive cycles before a lost_cycles fault
-SAFETY = {"lost_streak": 20}
-
-
-def wheel_profile(tmp_path, rate=RATE, remote=None, name="wheel.yaml"):
-    """The wheel profile at a rate a loaded 2-core machine sustains (max ages of
-    MAX_AGE_PERIODS periods); `remote` sets reference.remote."""
-    raw = yaml.safe_load(open(os.path.join(ROOT, "profiles", "hda_wheel_motor.yaml")))
-    raw["rate_hz"] = rate
-    for s in raw["signals"].values():
-        s["max_age_ms"] = MAX_AGE_PERIODS * 1000.0 / rate
-    if remote is not None:
-        raw["reference"]["remote"] = remote
-    path = tmp_path / name
-    path.write_text(yaml.safe_dump(raw))
-    return str(path)
-
-
-def write_config(tmp_path, prof, bus, reference=None, telemetry=None, rate=RATE, node="t", **extra):
-    axis = {"name": "wheel", "profile": prof, "bus": bus, "safety": SAFETY}
-    if reference is not None:
-        axis["reference"] = reference
-    raw = {
-        "node": node,
-        "loop": {"rate_hz": rate, "spin_s": 0.0, "status_interval_s": 0.5},
-        "axes": [axis],
-        **extra,
-    }
-    if telemetry is not None:
-        raw["telemetry"] = telemetry
-    cfg = tmp_path / "run.yaml"
-    cfg.write_text(yaml.safe_dump(raw))
-    return str(cfg)
-
-
-class Proc:
-    """A child process whose stderr lines are collected by a thread (wait_for a line)."""
-
-    def __init__(self, args, stdout=subprocess.PIPE):
-        self.p = subprocess.Popen(args, cwd=ROOT, stdout=stdout, stderr=subprocess.PIPE, text=True)
-        self.lines: list[str] = []
-        self._q: queue.Queue = queue.Queue()
-        self._t = threading.Thread(target=self._read, daemon=True)
-        self._t.start()
-
-    def _read(self):
-        for line in self.p.stderr:
-            self.lines.append(line)
-            self._q.put(line)
-        self._q.put(None)
-
-    def wait_for(self, text, timeout=60.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            try:
-                line = self._q.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            if line is None:
-                break
-            if text in line:
-                return line
-        raise AssertionError(f"no {text!r} from {self.p.args[3:5]}; stderr:\n{''.join(self.lines)}")
-
-    def stop(self, sig=None, timeout=30):
-        if self.p.poll() is None:
-            if sig is None:
-                self.p.terminate()
-            else:
-                self.p.send_signal(sig)
-        try:
-            self.p.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.p.kill()
-            self.p.wait(timeout=10)
-        return self.p.returncode
-
-    def kill(self):
-        if self.p.poll() is None:
-            self.p.kill()
-            self.p.wait(timeout=10)
-
-
-@pytest.fixture
-def procs():
-    started: list[Proc] = []
-    yield started
-    for p in reversed(started):
-        p.kill()
-
-
-def start_emulator(procs, prof, port, seconds=90, watchdog_ms=SLAVE_WATCHDOG_MS):
-    emu = subprocess.Popen(
-        CLI
-        + [
-            "emulate",
-            prof,
-            "--bus",
-            f"ecat-udp:host=127.0.0.1,port={port},watchdog_ms={watchdog_ms}",
-            "--duration",
-            str(seconds),
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-
-    class _E(Proc):
-        def __init__(self, p):
-            self.p = p
-
-        def kill(self):
-            if self.p.poll() is None:
-                self.p.kill()
-                self.p.wait(timeout=10)
-
-    e = _E(emu)
-    procs.append(e)
-    assert emu.stdout.readline().startswith("emulating"), "emulator did not start"
-    return e
-
-
-def start_daemon(procs, cfg, mcap, seconds=90, extra=()):
-    d = Proc(CLI + ["run", cfg, "--duration", str(seconds), "--mcap", str(mcap), "--json", *extra])
-    procs.append(d)
-    return d
-
-
-def bus_of(port):
-    return f"ecat-udp:host=127.0.0.1,port={port},timeout_ms=20"
-
-
-def mcap_messages(path, topic):
-    from mcap.reader import make_reader
-
-    out = []
-    with open(path, "rb") as f:
-        for _s, _c, msg in make_reader(f).iter_messages(topics=[topic]):
-            out.append(positional(json.loads(msg.data)))
-    return out
-
-
-def positional(m):
-    """A state message (grc_hil.state/2: vectors keyed by name) with its vectors as lists in
-    the order of state_names / u_names, as these tests index them."""
-    if isinstance(m.get("x"), dict):
-        for k, names in (
-            ("x", "state_names"),
-            ("x_d", "state_names"),
-            ("e", "state_names"),
-            ("z", "state_names"),
-            ("chi_hat", "u_names"),
-            ("u", "u_names"),
-            ("u_sat", "u_names"),
-            ("saturated", "u_names"),
-        ):
-            if isinstance(m.get(k), dict):
-                m[k] = [m[k].get(n) for n in m.get(names, [])]
-    return m
-
-
-def check_followed_and_deadman(states, target=TARGET, rate=RATE, a_max=A_MAX):
-    """From the wheel's state records: the reference reached `target` and the wheel followed
-    it; after the input stopped, the reference ramped (|Δẋ_d| ≤ a_max·Δt) to exactly zero and
-    the wheel stopped."""
-    run = [s for s in states if s["mode"] == "RUNNING"]
-    assert len(run) >= 2 * rate, (len(run), len(states))
-    vref = [s["x_d"][1] for s in run]
-    top = max(range(len(run)), key=lambda i: vref[i])
-    assert abs(vref[top] - target) < 0.01, (vref[top], target)  # js quantises to 1/32767
-    plateau = [i for i, v in enumerate(vref) if abs(v - vref[top]) < 1e-9]
-    assert len(plateau) >= rate // 2, len(plateau)  # held for ≥ 0.5 s worth of cycles
-    # the wheel followed: measured ground speed in the second half of the plateau
-    late = plateau[len(plateau) // 2 :]
-    v_meas = [run[i]["x"][1] for i in late]
-    # (within 15 %: at 200 Hz on a loaded machine the spool layer chatters, see test_run_daemon)
-    assert abs(sum(v_meas) / len(v_meas) - target) < 0.15 * target, (sum(v_meas) / len(v_meas), target)
-    # deadman: after the plateau, ẋ_d only falls, within the acceleration bound, to zero
-    after = run[plateau[-1] :]
-    for a, b in zip(after, after[1:]):
-        dt = (b["cycle"] - a["cycle"]) / rate
-        assert b["x_d"][1] <= a["x_d"][1] + 1e-9, (a["x_d"][1], b["x_d"][1])
-        assert a["x_d"][1] - b["x_d"][1] <= a_max * dt * (1 + 1e-6) + 1e-9
-    zero = [s for s in after if s["x_d"][1] == 0.0]
-    assert len(zero) >= rate // 2, len(zero)
-    assert after[-1]["x_d"][1] == 0.0
-    tail = [s["x"][1] for s in after[-rate // 2 :]]
-    assert abs(sum(tail) / len(tail)) < 5.0, tail[-5:]
-    return run
-
-
-def summary_of(daemon):
-    """The daemon's --json summary, after checking that no axis faulted (a failure shows the
-    daemon's log, which says why)."""
-    out, _ = daemon.p.communicate(timeout=60)
-    assert daemon.p.returncode == 0, "".join(daemon.lines)
-    summary = json.loads(out)
-    assert not any(summary["faults"].values()), (summary["faults"], "".join(daemon.lines)[-4000:])
-    return summary
 
 
 # -- js device: a FIFO carrying js_event records ---------------------------------------------------
@@ -296,7 +87,7 @@ def test_wheel_follows_a_js_device_and_the_deadman_stops_it(tmp_path, procs):
 def test_wheel_follows_j1939_bjm1_and_the_deadman_stops_it(tmp_path, procs):
     import can
 
-    from grc_hil.commands.run import build, close_inputs
+    from grc_hil.commands.run import build
     from grc_hil.config.daemon import load_config
     from grc_hil.inputs.j1939 import Bjm1Codec, can_id
 
@@ -317,7 +108,8 @@ def test_wheel_follows_j1939_bjm1_and_the_deadman_stops_it(tmp_path, procs):
     )
     start_emulator(procs, prof, port)
     log = tmp_path / "run.mcap"
-    loop, _rt = build(load_config(cfg), str(log))
+    daemon = build(load_config(cfg), str(log))
+    loop = daemon.loop
     codec = Bjm1Codec()
     phase = {"sent": 0, "garbage": 0}
 
@@ -363,7 +155,7 @@ def test_wheel_follows_j1939_bjm1_and_the_deadman_stops_it(tmp_path, procs):
     try:
         loop.run(duration_s=90)
     finally:
-        close_inputs(loop)
+        daemon.close()
         th.join(timeout=30)
     check_followed_and_deadman(mcap_messages(log, "/grc/wheel/state"))
 

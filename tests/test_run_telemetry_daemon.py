@@ -16,13 +16,12 @@ import subprocess
 import time
 
 import pytest
-from test_run_joystick_daemon import (
+from rig import (
     CLI,
     ROOT,
     bus_of,
     free_port,
     mcap_messages,
-    procs,  # noqa: F401
     start_daemon,
     start_emulator,
     summary_of,
@@ -78,7 +77,7 @@ def foxglove_first_state(port, topic="/grc/wheel/state", max_frames=5000):
 
 
 # -- daemon watched live: top, Foxglove; then report ---------------------------------------------------
-def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs, check_mcap_schemas):  # noqa: F811
+def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs, check_mcap_schemas):
     pytest.importorskip("foxglove")
     prof = wheel_profile(tmp_path)
     port = free_port(socket.SOCK_DGRAM)
@@ -154,7 +153,7 @@ def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs, check
 
 
 @pytest.mark.slow
-def test_an_overrunning_daemon_logs_the_counts_of_its_summary(tmp_path, procs, check_mcap_schemas):  # noqa: F811
+def test_an_overrunning_daemon_logs_the_counts_of_its_summary(tmp_path, procs, check_mcap_schemas):
     """At 20 kHz an ecat-udp round trip takes longer than a period: the loop overruns in most
     cycles. The last `/grc/loop` message of its log carries the summary's counts."""
     rate = 20000
@@ -175,7 +174,7 @@ def test_an_overrunning_daemon_logs_the_counts_of_its_summary(tmp_path, procs, c
 
 
 # -- recovered from a killed daemon ------------------------------------------------------------------
-def test_mcap_of_a_sigkilled_daemon_is_recovered(tmp_path, procs):  # noqa: F811
+def test_mcap_of_a_sigkilled_daemon_is_recovered(tmp_path, procs):
     from mcap.reader import make_reader
 
     prof = wheel_profile(tmp_path)
@@ -226,7 +225,7 @@ REMOTE = {
 }
 
 
-def test_remote_reference_drives_the_wheel_and_garbage_never_moves_it(tmp_path, procs):  # noqa: F811
+def test_remote_reference_drives_the_wheel_and_garbage_never_moves_it(tmp_path, procs):
     from grc_hil.telemetry.zenoh import query_status
 
     prof = wheel_profile(tmp_path, remote=REMOTE)
@@ -310,7 +309,7 @@ def test_remote_reference_drives_the_wheel_and_garbage_never_moves_it(tmp_path, 
 
 
 # -- logger trouble becomes an event -------------------------------------------------------------------
-def test_an_mcap_log_that_becomes_unwritable_is_an_event_not_a_crash(tmp_path, procs):  # noqa: F811
+def test_an_mcap_log_that_becomes_unwritable_is_an_event_not_a_crash(tmp_path, procs):
     # an output path that is wrong at start is refused before the run (test_bad_inputs);
     # here the log directory disappears under a running daemon, so its next segment cannot open
     zport = free_port()

@@ -8,46 +8,12 @@ import os
 import signal
 
 import pytest
-from test_loop_core import FakeBus, FakeController, make_axis
+from fakes import Driver, FakeBus, FakeController, make_axis
 
-from grc_hil.runtime.clock import FakeClock
-from grc_hil.runtime.handoff import ListSink
-from grc_hil.runtime.loop import Loop, LoopConfig, install_signal_handlers
+from grc_hil.runtime.loop import install_signal_handlers
 from grc_hil.runtime.safety import AxisState, SafetyConfig
 
 SAFE = 0.5
-
-
-class Driver:
-    """Runs a loop cycle by cycle (max_cycles steps) on a fake clock, with a hook per cycle."""
-
-    def __init__(self, axes, **cfg):
-        self.clock = FakeClock(start=100.0)
-        self.sink = ListSink()
-        self.hooks = {}
-        self.loop = Loop(
-            axes,
-            LoopConfig(rate_hz=1000.0, spin_s=0.0, **cfg),
-            clock=self.clock,
-            sinks=[self.sink],
-            idle_hooks=[self._hook],
-        )
-        self.n = 0
-
-    def _hook(self, next_deadline):
-        self.n += 1
-        h = self.hooks.pop(self.n, None)
-        if h:
-            h()
-
-    def run(self, cycles):
-        self.loop.run(max_cycles=cycles)
-
-    def states(self, axis):
-        return [r["axes"][axis]["state"] for r in self.sink.of("cycle")]
-
-    def faults(self, axis):
-        return [r["axes"][axis]["fault"] for r in self.sink.of("cycle")]
 
 
 def _first(seq, value):

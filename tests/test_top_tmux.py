@@ -17,11 +17,10 @@ import sys
 import time
 
 import pytest
-from test_run_joystick_daemon import (
+from rig import (
     ROOT,
     bus_of,
     free_port,
-    procs,  # noqa: F401
     start_daemon,
     start_emulator,
     wheel_profile,
@@ -92,7 +91,7 @@ def _style_before(ansi: str, word: str) -> str:
     return m.group(1)
 
 
-def test_top_in_tmux_against_a_live_daemon(tmp_path, procs):  # noqa: F811
+def test_top_in_tmux_against_a_live_daemon(tmp_path, procs):
     prof = wheel_profile(tmp_path)
     port = free_port(socket.SOCK_DGRAM)
     zport = free_port()
