@@ -1,11 +1,14 @@
 """An SOEM master (pysoem) that knows nothing of grc-hil: scan, configure, run, report.
 
-Usage: python soem_scan.py IFNAME [--cycles N] [--remap]
+Usage: python soem_scan.py IFNAME [--cycles N] [--remap] [--dc]
 
 Scans the segment on IFNAME, reads each slave's identity from its SII (config_init) and
 over CoE (0x1018), lists its object dictionary through SDO information, uploads a string
 longer than a mailbox (segmented), provokes an SDO abort, optionally remaps the first
-slave's TxPDO through SDOs (ETG.1020 order) before config_map, brings the segment to OP,
+slave's TxPDO through SDOs (ETG.1020 order) before config_map, optionally configures
+distributed clocks (config_dc: receive times, offsets and delays; then the reference
+clock's system time in every frame) and reads back each slave's DC registers, brings the
+segment to OP,
 walks every CiA 402 drive to Operation enabled through the process data and counts the
 cycles whose working counter is the expected one. Prints one JSON object.
 
@@ -28,6 +31,7 @@ def main(argv):
     ifname = argv[0]
     cycles = int(argv[argv.index("--cycles") + 1]) if "--cycles" in argv else 2000
     remap = "--remap" in argv
+    dc = "--dc" in argv
     t = pysoem.settings.timeouts
     # a loaded 2-core machine: generous frame, mailbox and state timeouts (µs)
     t.ret, t.safe, t.eeprom = 50_000, 100_000, 100_000
@@ -73,6 +77,17 @@ def main(argv):
 
         first.config_func = setup
     out["iomap"] = m.config_map()
+    if dc:
+        out["dc"] = bool(m.config_dc())
+        regs = []
+        for s in m.slaves:
+            # 0x0900 receive times ports 0/1, 0x0918 processing unit, 0x0920 offset, 0x0928 delay
+            rt = struct.unpack("<II", s._fprd(0x0900, 8, 50_000))
+            unit, offset = struct.unpack("<QQ", s._fprd(0x0918, 16, 50_000))
+            (delay,) = struct.unpack("<I", s._fprd(0x0928, 4, 50_000))
+            regs.append({"receive": list(rt), "unit": unit, "offset": offset, "delay": delay})
+        out["dc_registers"] = regs
+        out["dc_times"] = []
     out["sizes"] = [(len(s.output), len(s.input)) for s in m.slaves]
     out["safeop"] = m.state_check(pysoem.SAFEOP_STATE, 5_000_000)
     m.state = pysoem.OP_STATE
@@ -99,12 +114,22 @@ def main(argv):
         m.send_processdata()
         if m.receive_processdata(50_000) == m.expected_wkc:
             good += 1
+        if dc and k % (cycles // 10 or 1) == 0:
+            out["dc_times"].append(m.dc_time)
         if k % 100 == 0:
             time.sleep(0.0005)
     statuswords = [struct.unpack_from("<H", bytes(s.input), 0)[0] for s in m.slaves]
     out["good_cycles"] = good
     out["statuswords"] = statuswords
     out["after"] = [(s.state, s.al_status) for s in m.slaves]
+    if dc:
+        # 0x092C system time difference: each slave's system time against the reference
+        # clock's, which every process-data frame distributed (bit 31: the sign)
+        diffs = []
+        for s in m.slaves:
+            (d,) = struct.unpack("<I", s._fprd(0x092C, 4, 50_000))
+            diffs.append(-(d & 0x7FFFFFFF) if d & 0x80000000 else d)
+        out["dc_diffs"] = diffs
     m.state = pysoem.INIT_STATE
     m.write_state()
     m.close()

@@ -206,3 +206,50 @@ def test_killing_the_emulator_faults_both_axes_of_the_segment(tmp_path):
         assert f"slave {k} lost (no answer to the AL status read)" in summary["stderr"], summary["stderr"][
             -2000:
         ]
+
+
+@needs_veth
+@pytest.mark.slow
+def test_daemon_master_with_dc_brings_two_axes_to_op_with_the_right_wkc(tmp_path):
+    from grc_hil.bus import cia402
+    from grc_hil.bus.soem import SoemBus
+
+    img = description_for("hda_motor_valve").image
+    identity = (description_for("hda_motor_valve").vendor_id, description_for("hda_motor_valve").product_code)
+    prof = slow_profile(tmp_path, RATE, MAX_AGE_PERIODS)
+    with veth_pair() as (master, slave, _):
+        emu = start_emulator(prof, slave, 2, watchdog_ms=3000)
+        try:
+            axes = [SoemBus(img, master, slave=k, timeout_ms=20, dc=True, identity=identity) for k in (0, 1)]
+            try:
+                for a in axes:
+                    a.start()
+                seg = axes[0].segment
+                assert seg is axes[1].segment and seg.dc_slaves
+                assert seg.expected_wkc == 6
+                times = []
+                for k in range(400):
+                    now = time.monotonic()
+                    for a in axes:
+                        a.read(now)
+                    for a in axes:
+                        a.write({}, now)
+                    if k % 50 == 0:
+                        times.append(seg.master.dc_time)
+                    time.sleep(0.002)
+                for a in axes:
+                    h = a.health
+                    # every exchange's working counter right: the DC datagram of each frame
+                    # (the reference clock's time to the others) changes nothing of that
+                    assert h.errors == 0 and h.frames_in == 400, h.as_dict()
+                    assert a.seq.state == cia402.OPERATION_ENABLED
+                assert all(b > a for a, b in zip(times, times[1:])), times
+                # one frame per cycle for both axes: the first read's, then each cycle's writes
+                # (the last one still in flight)
+                assert seg.exchanges == 400 and seg.frames_sent == 401
+            finally:
+                for a in axes:
+                    a.close()
+        finally:
+            emu.send_signal(signal.SIGTERM)
+            emu.communicate(timeout=20)

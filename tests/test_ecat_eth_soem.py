@@ -14,6 +14,7 @@ import pytest
 from vethrig import ROOT, in_netns, needs_veth, veth_pair
 
 from grc_hil.bus.esc.device import load_descriptions
+from grc_hil.bus.esc.segment import HOP_NS
 
 pytest.importorskip("pysoem")
 
@@ -161,3 +162,29 @@ def test_tshark_dissects_every_frame_on_the_master_interface(tmp_path):
     )
     cmds = {int(c, 0) for line in r.stdout.split() for c in line.split(",") if c}
     assert {1, 2, 4, 5, 7, 8, 12} <= cmds, cmds  # APRD APWR FPRD FPWR BRD BWR LRW
+
+
+@needs_veth
+@pytest.mark.slow
+def test_soem_configures_distributed_clocks_and_runs_in_op():
+    with veth_pair() as (master, slave, ns):
+        emu = start_emulator(slave, ns, slaves=2, extra=",watchdog_ms=3000")
+        try:
+            out = scan(master, "--cycles", "500", "--dc")
+        finally:
+            stop(emu)
+    assert out["dc"] is True  # config_dc found DC slaves (ESC feature bit 2)
+    regs = out["dc_registers"]
+    # the receive times SOEM latched give the propagation delay of one hop to the second
+    # slave; the first is the reference clock
+    assert [r["delay"] for r in regs] == [0, HOP_NS]
+    assert regs[0]["receive"][1] - regs[0]["receive"][0] == 2 * HOP_NS  # out and back
+    # offsets put every slave's system time on the master's clock at the latch
+    assert len({r["unit"] + r["offset"] for r in regs}) == 1
+    assert out["safeop"] == 4 and out["op"] == 8 and out["states"] == [8, 8]
+    assert out["good_cycles"] == 500  # the FRMW of the reference clock's time does not count
+    times = out["dc_times"]
+    assert all(b > a for a, b in zip(times, times[1:])), times  # read from the reference each frame
+    # the second slave's system time against the reference clock's distributed time
+    assert abs(out["dc_diffs"][1]) <= 10, out["dc_diffs"]
+    assert out["after"] == [[8, 0], [8, 0]]

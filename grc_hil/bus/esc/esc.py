@@ -384,7 +384,8 @@ class Esc:
             return None
         if ado < 0x1000:
             if ado < REG_DCSYSTIME + 8 and end > REG_DCSYSTIME:
-                _U64.pack_into(self.mem, REG_DCSYSTIME, self._system_time())
+                # latched as the frame passes (the reference clock's time in an FRMW)
+                _U64.pack_into(self.mem, REG_DCSYSTIME, self._system_time(self.frame_time_ns or None))
             return bytes(self.mem[ado:end])
         sm = self._sm_over(ado, end)
         if sm is None:
@@ -502,8 +503,13 @@ class Esc:
         mem[REG_RXERR] = min(mem[REG_RXERR] + 1, 0xFF)  # invalid frame counter port 0
 
     def _system_time(self, t: int | None = None) -> int:
+        """Local time + system time offset (0x0920), plus the system time delay (0x0928):
+        the ESC's drift control as converged, so every slave's system time is the reference
+        clock's at the same instant (all slaves here run on one host clock, so there is no
+        drift to control)."""
         (off,) = _U64.unpack_from(self.mem, REG_DCSYSOFFSET)
-        return (self.local_time_ns(t) + off) & 0xFFFFFFFFFFFFFFFF
+        (delay,) = _U32.unpack_from(self.mem, REG_DCSYSDELAY)
+        return (self.local_time_ns(t) + off + delay) & 0xFFFFFFFFFFFFFFFF
 
     def _latch_receive_times(self) -> None:
         mem = self.mem
@@ -514,13 +520,20 @@ class Esc:
         _U64.pack_into(mem, REG_DCSOF, t0 & 0xFFFFFFFFFFFFFFFF)
 
     def _system_time_written(self, data: bytes) -> None:
+        """A system time written to 0x0910 (the reference clock's, by the master's ARMW/FRMW):
+        0x092C gets the local copy minus the received time plus the system time delay, bit 31
+        set when the local copy is the smaller (ETG.1000.4 / ESC datasheet section DC)."""
         if len(data) < 4:
             return
-        mine = self._system_time(self.frame_time_ns)
+        mine = self._system_time(self.frame_time_ns or None)
+        (delay,) = _U32.unpack_from(self.mem, REG_DCSYSDELAY)
         got = (
             _U32.unpack_from(data.ljust(8, b"\x00"), 0)[0] if len(data) < 8 else _U64.unpack_from(data, 0)[0]
-        )
-        diff = (got - mine) if len(data) >= 8 else ((got - (mine & 0xFFFFFFFF) + 2**31) % 2**32 - 2**31)
+        ) + delay
+        if len(data) >= 8:
+            diff = mine - got
+        else:
+            diff = ((mine & 0xFFFFFFFF) - (got & 0xFFFFFFFF) + 2**31) % 2**32 - 2**31
         mag = min(abs(diff), 0x7FFFFFFF)
         _U32.pack_into(self.mem, REG_DCSYSDIFF, mag | (0x80000000 if diff < 0 else 0))
 
