@@ -18,7 +18,7 @@ from grc_hil.bus.esc.drive import Cia402Application
 from grc_hil.bus.esc.esi import build_esi
 from grc_hil.bus.esc.esi import main as esi_main
 from grc_hil.bus.esc.od import ObjectDictionary
-from grc_hil.bus.esc.segment import parse_frame, process_frame
+from grc_hil.bus.esc.segment import HOP_NS, parse_frame, process_frame
 from grc_hil.bus.esc.sii import (
     CAT_GENERAL,
     CAT_STRINGS,
@@ -51,11 +51,12 @@ def segment(n=3, kind="electric_drive", clock=None):
     return desc, out
 
 
-def xfer(slaves, *dgs):
-    """Send datagrams through the slaves; the returned datagrams (data, wkc)."""
+def xfer(slaves, *dgs, t_ns=0):
+    """Send datagrams through the slaves (the frame at the first at t_ns); the returned
+    datagrams (data, wkc)."""
     frame = bytearray(ETH + encode_frame(list(dgs)))
     _, parsed = parse_frame(frame, len(frame))
-    process_frame(slaves, frame, parsed, 0)
+    process_frame(slaves, frame, parsed, t_ns)
     return decode_frame(bytes(frame[14:]))
 
 
@@ -275,3 +276,124 @@ def test_esi_file_is_current_and_names_what_the_sii_says():
         assert rx == [e.index for e in desc.image.outputs] and tx == [e.index for e in desc.image.inputs]
         objs = {int(o.find("Index").text[2:], 16) for o in dev.findall("Profile/Dictionary/Objects/Object")}
         assert objs == set(ObjectDictionary(desc).objects)
+
+
+def _preop_with_mailbox(addr=0x1001):
+    desc, s = segment(1)
+    xfer(s, dg(E.APWR, 0, E.REG_STADR, struct.pack("<H", addr)))
+    configure_mailbox(s, desc)
+    assert al(s, E.AL_PREOP) == [(E.AL_PREOP, 0)]
+    return desc, s
+
+
+def _request(s, desc, addr, mbx_bytes):
+    start, size = desc.mailbox_out
+    (r,) = xfer(s, dg(E.FPWR, addr, start, mbx_bytes.ljust(size, b"\x00")))
+    return r.wkc
+
+
+def _read_sm1(s, desc, addr):
+    start, size = desc.mailbox_in
+    (r,) = xfer(s, dg(E.FPRD, addr, start, n=size))
+    return r.wkc, r.data
+
+
+def _repeat(s, addr):
+    """SOEM's ecx_mbxreceive after a lost mailbox: toggle the repeat request (0x080E bit 1,
+    written with the status as one word at 0x080D), then poll the repeat ack (0x080F bit 1)."""
+    (st,) = xfer(s, dg(E.FPRD, addr, E.REG_SM0 + 8 + 5, n=2))
+    word = struct.unpack("<H", st.data)[0] ^ 0x0200
+    (w,) = xfer(s, dg(E.FPWR, addr, E.REG_SM0 + 8 + 5, struct.pack("<H", word)))
+    (ack,) = xfer(s, dg(E.FPRD, addr, E.REG_SM0 + 8 + 7, n=1))
+    return w.wkc, (word >> 8) & 0x02, ack.data[0] & 0x02
+
+
+def _sm1_full(s, addr):
+    (st,) = xfer(s, dg(E.FPRD, addr, E.REG_SM0 + 8 + 5, n=1))
+    return bool(st.data[0] & 0x08)
+
+
+def test_mailbox_repeat_request_offers_the_lost_response_again_and_acknowledges():
+    addr = 0x1001
+    desc, s = _preop_with_mailbox(addr)
+    assert _request(s, desc, addr, sdo(0x40, 0x1018, 1, bytes(4))) == 1
+    assert _sm1_full(s, addr)
+    wkc, first = _read_sm1(s, desc, addr)
+    assert wkc == 1 and struct.unpack_from("<I", first, 12)[0] == desc.vendor_id
+    assert not _sm1_full(s, addr)
+    assert _read_sm1(s, desc, addr)[0] == 0  # read: the mailbox is empty, the read does not count
+    # the master lost that frame: it asks for a repeat; the slave acknowledges (the ack bit
+    # follows the request bit) and puts the same response into SM1 again
+    wkc, req, ack = _repeat(s, addr)
+    assert wkc == 1 and req == 0x02 and ack == req
+    assert _sm1_full(s, addr)
+    assert _read_sm1(s, desc, addr) == (1, first)
+    # a second repeat toggles the bit back, and is answered the same way
+    wkc, req, ack = _repeat(s, addr)
+    assert wkc == 1 and req == 0 and ack == 0
+    assert _read_sm1(s, desc, addr) == (1, first)
+    assert _read_sm1(s, desc, addr)[0] == 0
+
+
+def test_mailbox_repeat_with_a_newer_response_waiting_loses_neither():
+    addr = 0x1001
+    desc, s = _preop_with_mailbox(addr)
+    _request(s, desc, addr, sdo(0x40, 0x1018, 1, bytes(4)))
+    _, vendor = _read_sm1(s, desc, addr)
+    _request(
+        s,
+        desc,
+        addr,
+        sdo(
+            0x40,
+            0x1018,
+            2,
+            bytes(4),
+        ),
+    )
+    assert _sm1_full(s, addr)  # the product code's response waits in SM1, unread
+    wkc, req, ack = _repeat(s, addr)
+    assert wkc == 1 and ack == req == 0x02
+    # first the repeated response, then the one that was waiting, in that order
+    wkc1, again = _read_sm1(s, desc, addr)
+    wkc2, product = _read_sm1(s, desc, addr)
+    assert (wkc1, again) == (1, vendor) and wkc2 == 1
+    assert struct.unpack_from("<I", product, 12)[0] == desc.product_code
+    assert _read_sm1(s, desc, addr)[0] == 0
+
+
+def test_mailbox_repeat_before_any_response_only_acknowledges():
+    addr = 0x1001
+    desc, s = _preop_with_mailbox(addr)
+    wkc, req, ack = _repeat(s, addr)
+    assert wkc == 1 and ack == req == 0x02  # acknowledged, so the master does not wait forever
+    assert not _sm1_full(s, addr) and _read_sm1(s, desc, addr)[0] == 0
+
+
+def test_dc_system_time_difference_against_the_distributed_reference_time():
+    clock = Clock()
+    _, s = segment(2, clock=clock)
+    for k in range(2):
+        xfer(s, dg(E.APWR, -k, E.REG_STADR, struct.pack("<H", 0x1001 + k)))
+    # what SOEM's config_dc leaves behind: offsets, and the second slave's one-hop delay
+    xfer(s, dg(E.FPWR, 0x1001, E.REG_DCSYSOFFSET, struct.pack("<Q", 5_000_000)))
+    xfer(s, dg(E.FPWR, 0x1002, E.REG_DCSYSOFFSET, struct.pack("<Q", 7_000_000)))
+    xfer(s, dg(E.FPWR, 0x1002, E.REG_DCSYSDELAY, struct.pack("<I", 400)))
+
+    def diff(slave):
+        (r,) = xfer(s, dg(E.FPRD, 0x1002 if slave else 0x1001, E.REG_DCSYSDIFF, n=4))
+        v = struct.unpack("<I", r.data)[0]
+        return -(v & 0x7FFFFFFF) if v & 0x80000000 else v
+
+    # the reference clock's time, read by an FRMW as the frame passes it and written to
+    # the next: the second slave's local copy (offset 2 ms later, delay added) minus the
+    # received time plus the delay
+    clock.t += 1000  # 1 us after the ESCs' power-on
+    (r,) = xfer(s, dg(E.FRMW, 0x1001, E.REG_DCSYSTIME, n=8), t_ns=clock.t)
+    ref = struct.unpack("<Q", r.data)[0]
+    assert r.wkc == 2 and ref == 1000 + 5_000_000
+    # the frame reaches the second slave one hop later
+    assert diff(1) == (1000 + HOP_NS + 7_000_000 + 400) - (ref + 400)
+    # a received time ahead of the local copy sets bit 31
+    xfer(s, dg(E.FPWR, 0x1002, E.REG_DCSYSTIME, struct.pack("<Q", 9_000_000)), t_ns=clock.t)
+    assert diff(1) == (1000 + HOP_NS + 7_000_000 + 400) - (9_000_000 + 400)
