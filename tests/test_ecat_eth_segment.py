@@ -16,9 +16,16 @@ import time
 
 import pytest
 import yaml
+from rig import (
+    MAX_AGE_PERIODS,
+    SAFETY,
+    SLAVE_WATCHDOG_MS,
+    check_tracking,
+    mcap_messages,
+    mcap_states,
+    slow_profile,
+)
 from test_ecat_eth_loop import errors
-from test_run_daemon import check_tracking, mcap_messages, mcap_states, slow_profile
-from test_run_joystick_daemon import MAX_AGE_PERIODS, SAFETY, SLAVE_WATCHDOG_MS
 from vethrig import ROOT, needs_veth, veth_pair
 
 from grc_hil.bus.esc.device import description_for
