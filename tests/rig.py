@@ -329,3 +329,9 @@ def check_tracking(summary, states, rate, seconds, max_faults=0, statistic="rms"
     print(f"ground-speed error over {len(ev)} cycles: RMS {rms:.2f}, median {median:.2f} cm/s")
     value = rms if statistic == "rms" else median
     assert value < bound, (statistic, value, rms, median)
+
+
+def errors(printed: str) -> tuple[float, float]:
+    """RMS and median ground-speed error from check_tracking's line."""
+    line = printed.split("ground-speed error over ")[1]
+    return float(line.split("RMS ")[1].split(",")[0]), float(line.split("median ")[1].split(" ")[0])

@@ -2,18 +2,12 @@
 the loop closes and tracks as well as over ecat-udp at the same rate."""
 
 import pytest
-from rig import MAX_AGE_PERIODS, SAFETY, SLAVE_WATCHDOG_MS, check_tracking, closed_loop, free_udp_port
+from rig import MAX_AGE_PERIODS, SAFETY, SLAVE_WATCHDOG_MS, check_tracking, closed_loop, errors, free_udp_port
 from vethrig import needs_veth, veth_pair
 
 pytest.importorskip("pysoem")
 
 RATE, SECONDS = 200, 4.0
-
-
-def errors(printed: str) -> tuple[float, float]:
-    """RMS and median ground-speed error from check_tracking's line."""
-    line = printed.split("ground-speed error over ")[1]
-    return float(line.split("RMS ")[1].split(",")[0]), float(line.split("median ")[1].split(" ")[0])
 
 
 def soem_loop(tmp_path, **kw):

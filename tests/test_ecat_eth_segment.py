@@ -21,11 +21,11 @@ from rig import (
     SAFETY,
     SLAVE_WATCHDOG_MS,
     check_tracking,
+    errors,
     mcap_messages,
     mcap_states,
     slow_profile,
 )
-from test_ecat_eth_loop import errors
 from vethrig import ROOT, needs_veth, veth_pair
 
 from grc_hil.bus.esc.device import description_for
