@@ -41,6 +41,7 @@ _ECAT_MASTER_KEYS = {
     "watchdog_ms",
     "enable_timeout_s",
     "serve",
+    "master",
 }
 _INPROC_KEYS = {"name"}
 _SOEM_KEYS = {
@@ -119,7 +120,12 @@ def open_bus(spec, device_kind_or_map=None, side: str = "controller", *, source:
         if serve not in ("thread", "poll"):
             raise ConfigError(src, "serve", f"must be thread or poll, got {serve!r}")
         slave = EcatUdpSlave(
-            image, host, port, watchdog_ms=o.get("watchdog_ms", 100), logical_address=o.get("logical_address")
+            image,
+            host,
+            port,
+            watchdog_ms=o.get("watchdog_ms", 100),
+            logical_address=o.get("logical_address"),
+            master=o.get("master"),
         )
         if serve == "thread":
             slave.start()  # answers each frame at once, whatever the caller's pacing

@@ -148,6 +148,18 @@ def _count_frame_error(h: Health, exc: FrameError) -> None:
     h.extra[key] = h.extra.get(key, 0) + 1
 
 
+def _parse_master(text: str) -> tuple[str, int | None]:
+    """``master=HOST`` or ``HOST:PORT`` of a slave: the one master it accepts."""
+    host, _, port = str(text).partition(":")
+    try:
+        p = int(port) if port else None
+    except ValueError:
+        raise InputError(f"ecat-udp: master={text!r}: expected HOST or HOST:PORT") from None
+    if p is not None and not 0 < p < 65536:
+        raise InputError(f"ecat-udp: master={text!r}: port out of range")
+    return _resolve_ipv4(host), p
+
+
 def _resolve_ipv4(host: str) -> str:
     try:
         return socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)[0][4][0]
@@ -293,6 +305,7 @@ def master_extra() -> dict:
         refused_commands=0,
         not_available=0,
         foreign_frames=0,
+        reply_mismatch=0,
     )
 
 
@@ -474,7 +487,7 @@ class EcatUdpBus(Cia402Master, Bus):
         if n is None:
             n = len(buf)
         if addr != self.peer:
-            h.extra["foreign_frames"] += 1
+            h.extra["foreign_frames"] += 1  # not even from the slave's address: dropped
             return
         size = self.image.size
         # the expected reply: exactly one LRW datagram over this image
@@ -490,18 +503,37 @@ class EcatUdpBus(Cia402Master, Bus):
         except FrameError as exc:
             _count_frame_error(h, exc)
             return
-        for d in dgs:
-            if d.cmd == LRW and d.address == self.la and len(d.data) == size:
+        if len(dgs) == 1:
+            d = dgs[0]
+            if d.cmd == LRW and d.address == self.la and len(d.data) == size and not d.circulating:
                 self._take(d.idx, d.wkc, d.data, 0, now)
                 return
+        self._mismatch("frame_unexpected")
+
+    def _mismatch(self, kind: str) -> None:
+        """A frame from the slave's address that is not the reply to the datagram in
+        flight: dropped and counted (``foreign_frames``, ``reply_mismatch`` and the kind);
+        each one is a bus error, so a run of them faults the axis (SafetyConfig's
+        error_burst within error_window)."""
+        h = self.health
+        x = h.extra
+        x["foreign_frames"] += 1
+        x["reply_mismatch"] += 1
+        x[kind] = x.get(kind, 0) + 1
         h.decode_errors += 1
-        h.extra["frame_unexpected"] = h.extra.get("frame_unexpected", 0) + 1
 
     def _take(self, idx: int, wkc: int, data, at: int, now: float) -> None:
-        """The LRW datagram of a reply, its data at ``data[at:]``."""
+        """The LRW datagram of a reply, its data at ``data[at:]``: taken only when it is the
+        datagram in flight as the slave returns it — same idx, command, address and length
+        (checked by the caller), and the output bytes exactly as sent. A slave changes only
+        its input bytes, the working counter and the IRQ field."""
         h = self.health
         if idx != self._pending:
             h.stale_replies += 1
+            return
+        osz = self.image.out_size
+        if data[at : at + osz] != self._wbuf[12 : 12 + osz]:
+            self._mismatch("frame_outputs_changed")  # not what was sent: not the slave's answer
             return
         self._pending = None
         self._last_reply = time.monotonic()
@@ -555,8 +587,13 @@ class EcatUdpSlave(DeviceBus):
         watchdog_ms: float = 100.0,
         logical_address: int | None = None,
         defer: bool = False,
+        master: str | None = None,
     ):
         self.image = image
+        #: the one master this slave serves: ``master`` ("HOST" or "HOST:PORT") if given,
+        #: else the first sender of a valid frame while unbound (INIT); see _bound_to()
+        self._allowed = _parse_master(master) if master else None
+        self.master: tuple[str, int] | None = None
         #: poll mode only: hold each reply until the next write_sensors() fills in fresh
         #: inputs (lockstep simulation: the reply carries the values measured after the
         #: commands were applied, as CAN frames sent after the step do)
@@ -567,6 +604,8 @@ class EcatUdpSlave(DeviceBus):
             drive_state=cia402.NOT_READY,
             watchdog_trips=0,
             unaddressed=0,
+            foreign_frames=0,
+            master=None,
             mode_mismatch=0,
             sensor_not_available=0,
         )
@@ -636,12 +675,46 @@ class EcatUdpSlave(DeviceBus):
         return self._sock.getsockname()
 
     # -- frames ------------------------------------------------------------------------
+    def _from_master(self, addr) -> bool:
+        """True for a frame of the master this slave is bound to, or of the one that may
+        take it while unbound (INIT). Any other sender's frame is dropped and counted: no
+        state change, no output taken, no watchdog feed, no reply."""
+        m = self.master
+        if m is None:
+            a = self._allowed
+            if a is None or (addr[0] == a[0] and (a[1] is None or addr[1] == a[1])):
+                return True
+        elif addr == m:
+            return True
+        self.health.extra["foreign_frames"] += 1
+        return False
+
+    def _bind(self, addr) -> None:
+        """The first valid frame while unbound takes the slave out of INIT for its sender."""
+        if self.master is None:
+            self.master = (addr[0], addr[1])
+            self.health.extra["master"] = f"{addr[0]}:{addr[1]}"
+            log.info("ecat-udp slave bound to master %s:%d", addr[0], addr[1])
+
+    def release(self) -> None:
+        """Back to INIT: the next valid frame's sender (within ``master=``) becomes the master."""
+        with self._lock:
+            self._release()
+
+    def _release(self) -> None:
+        if self.master is not None:
+            log.info("ecat-udp slave released master %s:%d", *self.master)
+        self.master = None
+        self.health.extra["master"] = None
+
     def _handle(self, buf, addr, n: int | None = None) -> None:
         """One received frame (``buf[:n]``): answered, or counted and dropped."""
         h = self.health
         h.frames_in += 1
         if n is None:
             n = len(buf)
+        if not self._from_master(addr):
+            return
         img = self.image
         if n == self._flen:
             hdr, cmd, _idx, adr, lenf = self._head.unpack_from(buf, 0)
@@ -650,6 +723,7 @@ class EcatUdpSlave(DeviceBus):
                     self._rbuf[:n] = buf
                     buf = self._rbuf
                 with self._lock:
+                    self._bind(addr)
                     self._take_outputs(img.unpack_outputs(buf, 12))
                     self._valid += 1
                 _U16.pack_into(buf, n - 2, (_U16.unpack_from(buf, n - 2)[0] + 3) & 0xFFFF)
@@ -671,6 +745,7 @@ class EcatUdpSlave(DeviceBus):
                 h.extra["unaddressed"] += 1  # passes through untouched, WKC unchanged
                 continue
             with self._lock:
+                self._bind(addr)
                 self._take_outputs(img.unpack_outputs(d.data))
                 self._valid += 1
             d.wkc = (d.wkc + 3) & 0xFFFF  # +1 inputs written, +2 outputs read
@@ -772,6 +847,7 @@ class EcatUdpSlave(DeviceBus):
                 self._wd_since = now
             elif self._wd_since is not None and now - self._wd_since > self.watchdog:
                 self._wd_since = None  # re-armed by the next valid frame
+                self._release()  # the master went quiet: back to INIT, another may take over
                 if self.sm.state not in (cia402.FAULT, cia402.FAULT_REACTION):
                     self.sm.fault(cia402.ERR_FIELDBUS)
                     self.health.timeouts += 1

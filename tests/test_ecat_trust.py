@@ -1,0 +1,211 @@
+"""EtherCAT over UDP trusts no sender: forged replies and foreign masters.
+
+* Master: a reply from the slave's own address and port with the next idx, but not the
+  datagram in flight as a slave returns it (outputs changed: a forger does not know this
+  cycle's commands), is dropped and counted, never taken as sensor values; a run of them is
+  a bus error that faults the axis.
+* Slave: bound to one master (the first to take it out of INIT, or `master=`); frames of any
+  other sender change no state, apply no command, feed no watchdog and get no reply; a new
+  master takes over only after the slave went back to INIT (watchdog expiry or release()).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+import pytest
+
+from grc_hil.bus import cia402, drivers_dir, open_bus
+from grc_hil.bus.ecat import CMD, LRW, Datagram, EcatUdpBus, EcatUdpSlave, decode_frame, encode_frame
+from grc_hil.bus.image import load_image
+from grc_hil.runtime.safety import AxisSafety, SafetyConfig
+
+VALVE = os.path.join(drivers_dir(), "cia402_valve.yaml")
+DRIVE = os.path.join(drivers_dir(), "cia402_drive.yaml")
+
+
+class _Slave:
+    """A socket at the slave's address: the genuine replies and the forged ones leave from
+    the same address and port, as a forger on the segment would send them."""
+
+    def __init__(self):
+        self.s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.s.bind(("127.0.0.1", 0))
+        self.s.settimeout(2.0)
+        self.port = self.s.getsockname()[1]
+
+    def recv(self):
+        buf, addr = self.s.recvfrom(2048)
+        return decode_frame(buf)[0], addr
+
+    def close(self):
+        self.s.close()
+
+
+def _inputs(img, sw: int, position: float) -> bytes:
+    raw = [0] * len(img.inputs)
+    raw[img.in_index("statusword")] = sw
+    raw[img.in_index("position")] = round(position / 1e-7)
+    return img.pack_inputs(raw)
+
+
+def test_forged_replies_with_the_next_idx_are_never_taken():
+    img = load_image(DRIVE)
+    fake = _Slave()
+    bus = EcatUdpBus(img, port=fake.port, timeout_ms=300)
+    safety = AxisSafety("x", {"position": 1.0}, SafetyConfig(error_burst=10, error_window=100))
+    try:
+        taken = []
+        fault = None
+        for cycle in range(40):
+            bus.write({"u_q": 0.0}, float(cycle))
+            dg, addr = fake.recv()
+            # the forger predicts the idx but not the outputs of this cycle
+            forged = Datagram(LRW, dg.idx, dg.address, bytes(img.out_size) + _inputs(img, 0x0250, 0.5), wkc=3)
+            forged.data = bytes([dg.data[0] ^ 0xFF]) + forged.data[1:]
+            fake.s.sendto(encode_frame([forged]), addr)
+            genuine = Datagram(
+                LRW, dg.idx, dg.address, dg.data[: img.out_size] + _inputs(img, 0x0237, 0.01), wkc=3
+            )
+            fake.s.sendto(encode_frame([genuine]), addr)
+            got = bus.read(float(cycle))
+            taken.append(got["position"].value)
+            fault = fault or safety.check_bus(bus.health, float(cycle))
+        assert all(v == pytest.approx(0.01) for v in taken), taken  # never the forged 0.5
+        assert bus.health.extra["foreign_frames"] == 40 and bus.health.extra["reply_mismatch"] == 40
+        assert bus.health.lost_cycles == 0
+        # a run of mismatches is a bus error: more than 10 within 100 cycles faults the axis
+        assert fault is not None and fault.code == "bus_errors", fault
+    finally:
+        bus.close()
+        fake.close()
+
+
+def test_reply_to_another_command_address_or_length_is_not_taken():
+    img = load_image(DRIVE)
+    fake = _Slave()
+    bus = EcatUdpBus(img, port=fake.port, timeout_ms=200)
+    try:
+        bus.write({}, 0.0)
+        dg, addr = fake.recv()
+        data = dg.data[: img.out_size] + _inputs(img, 0x0250, 0.3)
+        for forged in (
+            [Datagram(CMD["LRD"], dg.idx, dg.address, data, wkc=3)],
+            [Datagram(LRW, dg.idx, dg.address + 1, data, wkc=3)],
+            [Datagram(LRW, dg.idx, dg.address, data + b"\0", wkc=3)],
+            [Datagram(LRW, dg.idx, dg.address, data, wkc=3), Datagram(LRW, dg.idx, dg.address, data, wkc=3)],
+        ):
+            fake.s.sendto(encode_frame(forged), addr)
+        got = bus.read(0.0)  # nothing valid arrived: a lost cycle, no value
+        assert "position" not in got or got["position"].value != pytest.approx(0.3)
+        assert bus.health.lost_cycles == 1 and bus.health.extra["reply_mismatch"] == 4
+    finally:
+        bus.close()
+        fake.close()
+
+
+def _lrw(img, la, idx, cw, valve_v):
+    raw = [0] * len(img.outputs)
+    raw[img.out_index("controlword")] = cw
+    raw[img.out_index("modes_of_operation")] = img.mode
+    raw[img.outputs.index(img.out_signals[0])] = round(valve_v / 1e-3)
+    data = img.pack_outputs(raw) + bytes(img.in_size)
+    return encode_frame([Datagram(LRW, idx, la, data)])
+
+
+@pytest.fixture
+def bound_valve():
+    img = load_image(VALVE)
+    dev = EcatUdpSlave(img, port=0, watchdog_ms=150)
+    dev.start()
+    bus = open_bus(f"ecat-udp:port={dev.address[1]},timeout_ms=500", "hydraulic_valve")
+    intruder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    intruder.bind(("127.0.0.1", 0))
+    intruder.settimeout(0.05)
+    try:
+        bus.enable(timeout_s=10.0)
+        yield img, dev, bus, intruder
+    finally:
+        intruder.close()
+        bus.close()
+        dev.close()
+
+
+def test_a_foreign_master_changes_nothing_and_gets_no_reply(bound_valve):
+    img, dev, bus, intruder = bound_valve
+    replies = 0
+    for i in range(30):
+        bus.write({"valve": 1.0}, 0.0)
+        bus.read(0.0)
+        # +10 V, then a controlword of 0 (disable voltage), from another process's socket
+        intruder.sendto(_lrw(img, dev.la, i, 0x000F if i % 2 else 0x0000, 10.0), dev.address)
+        try:
+            intruder.recvfrom(2048)
+            replies += 1
+        except TimeoutError:
+            pass
+    time.sleep(0.05)
+    assert replies == 0
+    assert dev.sm.state == cia402.OPERATION_ENABLED
+    assert dev.read_commands(0.0)["valve"].value == pytest.approx(1.0)  # never the intruder's 10 V
+    assert dev.health.extra["foreign_frames"] >= 30
+    assert bus.health.extra["enabled"] is True
+
+
+def test_foreign_frames_do_not_feed_the_watchdog_and_takeover_needs_init(bound_valve):
+    img, dev, bus, intruder = bound_valve
+    bus.write({"valve": 1.0}, 0.0)
+    bus.read(0.0)
+    # the master goes quiet; only the intruder keeps sending
+    t_end = time.monotonic() + 0.6
+    i = 0
+    while time.monotonic() < t_end:
+        intruder.sendto(_lrw(img, dev.la, i, 0x000F, 10.0), dev.address)
+        i += 1
+        time.sleep(0.005)
+        if dev.health.extra["watchdog_trips"]:
+            break
+    assert dev.health.extra["watchdog_trips"] == 1  # the intruder did not keep it alive
+    assert dev.sm.state in (cia402.FAULT, cia402.FAULT_REACTION)
+    assert dev.master is None  # back to INIT: a master may take it now
+    # the next valid frame's sender takes it: here the intruder, which gets replies from now on
+    intruder.sendto(_lrw(img, dev.la, 0, 0x0000, 0.0), dev.address)
+    buf, _ = intruder.recvfrom(2048)
+    assert decode_frame(buf)[0].wkc == 3
+    assert dev.master == intruder.getsockname()
+    # and the old master is now the foreign one
+    before = dev.health.extra["foreign_frames"]
+    bus.write({}, 0.0)
+    bus.read(0.0)
+    assert dev.health.extra["foreign_frames"] == before + 1
+
+
+def test_configured_master_is_the_only_one_served():
+    img = load_image(VALVE)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind(("127.0.0.1", 0))
+    stranger.settimeout(0.2)
+    ours = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ours.bind(("127.0.0.1", 0))
+    ours.settimeout(2.0)
+    dev = open_bus(f"ecat-udp:port=0,master=127.0.0.1:{ours.getsockname()[1]}", "hydraulic_valve", "device")
+    try:
+        # unbound (INIT), yet a stranger cannot take it: it is not the configured master
+        stranger.sendto(_lrw(img, dev.la, 0, 0x0006, 5.0), dev.address)
+        with pytest.raises(TimeoutError):
+            stranger.recvfrom(2048)
+        assert dev.master is None and dev.health.extra["foreign_frames"] == 1
+        ours.sendto(_lrw(img, dev.la, 0, 0x0006, 0.0), dev.address)
+        ours.recvfrom(2048)
+        assert dev.master == ours.getsockname()
+    finally:
+        dev.close()
+        stranger.close()
+        ours.close()
+
+
+def test_master_spec_is_checked():
+    with pytest.raises(Exception, match="master="):
+        open_bus("ecat-udp:port=0,master=127.0.0.1:notaport", "hydraulic_valve", "device")
