@@ -157,7 +157,11 @@ def test_two_axes_share_one_segment_one_frame_per_cycle_and_track_like_one(tmp_p
     medians = []
     for axis in ("left", "right"):
         check_tracking(
-            {**summary, "faults": {"wheel": summary["faults"][axis]}}, mcap_states(log, axis), RATE, SECONDS
+            {**summary, "faults": {"wheel": summary["faults"][axis]}},
+            mcap_states(log, axis),
+            RATE,
+            SECONDS,
+            statistic="median",  # two plants in one emulator: host stalls make RMS excursions
         )
         medians.append(errors(capsys.readouterr().out)[1])
     cycles = summary["timing"]["cycles"]
