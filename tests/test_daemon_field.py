@@ -62,34 +62,57 @@ def test_silent_slave_is_named_once_a_second_with_journal_priority(tmp_path):
 
 @pytest.mark.slow
 def test_a_fault_is_an_error_line_with_priority_3(tmp_path):
+    import queue
+    import threading
+
     rate = 200
     prof = slow_profile(tmp_path, rate, max_age_periods=10)
     port = free_udp_port()
     bus = f"ecat-udp:host=127.0.0.1,port={port}"
     cfg = _config(tmp_path, bus, rate=rate, prof=prof)
     emu = subprocess.Popen(
-        CMD + ["emulate", prof, "--bus", bus, "--duration", "30", "--quiet"],
+        CMD + ["emulate", prof, "--bus", bus, "--duration", "60"],
         stdout=subprocess.PIPE,
         text=True,
         env=_env(),
         cwd=tmp_path,
     )
+    lines: queue.Queue = queue.Queue()
+    err: list[str] = []
     try:
+        assert emu.stdout.readline().startswith("emulating"), "emulator did not start"
         run = subprocess.Popen(
-            CMD + ["run", cfg, "--duration", "4"],
+            CMD + ["run", cfg, "--duration", "20"],
             stderr=subprocess.PIPE,
             text=True,
             env=_env(JOURNAL_STREAM="8:4242"),
             cwd=tmp_path,
         )
-        time.sleep(2.0)
+        threading.Thread(target=lambda: [lines.put(ln) for ln in run.stderr], daemon=True).start()
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:  # until the axis runs
+            try:
+                err.append(lines.get(timeout=1))
+            except queue.Empty:
+                continue
+            if "RUNNING" in err[-1] or "ready:" in err[-1]:
+                break
+        else:
+            pytest.fail("the daemon never got ready:\n" + "".join(err))
         emu.send_signal(signal.SIGKILL)  # the drive goes silent: stale sensors -> FAULT
-        _, err = run.communicate(timeout=60)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not any(ln.startswith("<3>") for ln in err):
+            try:
+                err.append(lines.get(timeout=1))
+            except queue.Empty:
+                continue
+        run.send_signal(signal.SIGTERM)
+        run.wait(timeout=30)
     finally:
         emu.kill()
         emu.wait(timeout=10)
-    errors = [ln for ln in err.splitlines() if ln.startswith("<3>")]
-    assert any("FAULT" in ln or "stale" in ln for ln in errors), err
+    errors = [ln for ln in err if ln.startswith("<3>")]
+    assert any("FAULT" in ln or "stale" in ln for ln in errors), "".join(err)
 
 
 def test_mcap_in_a_missing_directory_fails_early(tmp_path, capsys):
