@@ -29,6 +29,7 @@ import re
 import shutil
 import subprocess
 import sys
+from collections.abc import Sequence
 
 from grc_hil import __version__
 from grc_hil.data import data_dir
@@ -107,7 +108,7 @@ def network_file(channel: str, opts: dict) -> str:
     return "\n".join(lines)
 
 
-def unit_text(name: str, exe: str, links: list[str], groups: list[str], peers: list[str] = ()) -> str:
+def unit_text(name: str, exe: str, links: list[str], groups: list[str], peers: Sequence[str] = ()) -> str:
     """A shipped unit with ExecStart at `exe`; the loop unit also bound to and ordered
     after the CAN devices, with supplementary groups for input devices."""
     with open(os.path.join(data_dir("systemd"), name), encoding="utf-8") as f:
