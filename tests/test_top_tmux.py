@@ -115,6 +115,16 @@ def test_top_in_tmux_against_a_live_daemon(tmp_path, procs):
             assert not x or x[0] == " " or x.startswith(("grc-hil top", "== node", "t/wheel: ", "reset: ")), x
         assert any(x.endswith("…") for x in screen.splitlines()) or max(map(len, screen.splitlines())) < WIDTH
         running = _style_before(pane.text("-e"), "RUNNING")
+        # a narrower terminal: the view follows, still one line per item, cut with "…"
+        pane.tmux("resize-window", "-t", "top", "-x", "72", "-y", str(HEIGHT))
+        time.sleep(1.5)  # a redraw or two
+        narrow = pane.text()
+        # the app cut the long loop line itself at the new width (tmux alone would not add "…")
+        loop_line = next(x for x in narrow.splitlines() if "loop  cycle" in x)
+        assert loop_line.rstrip().endswith("…") and len(loop_line.rstrip()) <= 72, narrow
+        assert re.search(r"^   overruns \d+  missed \d+", narrow, re.M), narrow
+        assert "== node t RUNNING" in narrow and "axis wheel  mode RUNNING" in narrow, narrow
+        pane.tmux("resize-window", "-t", "top", "-x", str(WIDTH), "-y", str(HEIGHT))
 
         # the emulator stops answering: the axis latches FAULT, with its reason and age
         emu.kill()
