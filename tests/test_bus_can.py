@@ -8,7 +8,7 @@ import can
 import pytest
 
 from grc_hil.bus import drivers_dir, open_bus
-from grc_hil.bus.can import CanBus, CanDevice, load_dbc
+from grc_hil.bus.can import CanBus, CanDevice, e2e_crc, load_dbc
 
 _ch = itertools.count()
 
@@ -180,6 +180,17 @@ def _send(raw, arb, data, **kw):
     raw.send(can.Message(arbitration_id=arb, data=bytes(data), is_extended_id=False, **kw))
 
 
+def _sealed(m, values: dict, arb: int | None = None) -> bytes:
+    """A frame of message `m` as its sender puts it on the wire: with its E2E CRC byte."""
+    crc = [s for s in m.signals if s.name.endswith("_crc")]
+    if not crc:
+        return m.encode(values, strict=False)
+    data = bytearray(m.encode({**values, crc[0].name: 0}, strict=False))
+    cb = crc[0].start // 8
+    data[cb] = e2e_crc(m.frame_id if arb is None else arb, bytes(data), cb)
+    return bytes(data)
+
+
 def test_wrong_dlc_unknown_id_error_and_remote_frames_are_counted(drive):
     bus, dev, raw = drive
     dev.write_sensors({"position": 0.5}, 0.0)
@@ -201,9 +212,7 @@ def test_out_of_range_and_not_available_codes_are_never_taken(drive):
     dev.write_sensors({"position": 0.5, "theta_e": 1.0}, 0.0)
     bus.read(0.0)
     # theta_e raw 65000 = 6.5 rad > max 6.2832; position is the not-available code
-    _send(
-        raw, 0x180, m.encode({"position": -214.7483648, "theta_e": 6.5, "position_counter": 7}, strict=False)
-    )
+    _send(raw, 0x180, _sealed(m, {"position": -214.7483648, "theta_e": 6.5, "position_counter": 1}))
     got = bus.read(1.0)
     assert bus.health.out_of_range == 1
     assert bus.health.extra["not_available"] >= 1
@@ -211,18 +220,21 @@ def test_out_of_range_and_not_available_codes_are_never_taken(drive):
     assert got["theta_e"].stamp == 0.0  # last good value keeps its age
 
 
-def test_counter_repeat_means_frozen_sender_and_skip_is_counted(drive):
+def test_counter_repeat_and_skip_frames_are_discarded_and_counted(drive):
     bus, _dev, raw = drive
     m = load_dbc(os.path.join(drivers_dir(), "electric_drive.dbc")).get_message_by_name("DRIVE_POSITION")
-    enc = lambda p, c: m.encode({"position": p, "theta_e": 0.0, "position_counter": c})
+    enc = lambda p, c: _sealed(m, {"position": p, "theta_e": 0.0, "position_counter": c})
     _send(raw, 0x180, enc(0.1, 3))
     assert bus.read(1.0)["position"].value == pytest.approx(0.1)
     _send(raw, 0x180, enc(0.2, 3))  # same counter: stale
     assert bus.read(2.0)["position"].stamp == 1.0
     assert bus.health.extra["counter_repeats"] == 1
-    _send(raw, 0x180, enc(0.3, 6))  # two frames missing
-    assert bus.read(3.0)["position"].value == pytest.approx(0.3)
+    _send(raw, 0x180, enc(0.3, 6))  # two frames missing: this one is not used
+    got = bus.read(3.0)
+    assert got["position"].value == pytest.approx(0.1) and got["position"].stamp == 1.0
     assert bus.health.extra["counter_skips"] == 1
+    _send(raw, 0x180, enc(0.4, 7))  # in sequence again
+    assert bus.read(4.0)["position"].value == pytest.approx(0.4)
 
 
 def test_garbage_burst_is_drained_bounded_and_counted():
@@ -246,10 +258,10 @@ def test_device_clamps_out_of_range_commands_and_counts():
     bus, dev, raw = _pair("hydraulic_valve")
     try:
         m = load_dbc(os.path.join(drivers_dir(), "hydraulic_valve.dbc")).get_message_by_name("CMD_VALVE")
-        _send(raw, 0x200, m.encode({"valve": 25.0, "valve_counter": 0}, strict=False))
+        _send(raw, 0x200, _sealed(m, {"valve": 25.0, "valve_counter": 0}))
         assert dev.read_commands(0.0)["valve"].value == 10.0
         assert dev.health.out_of_range == 1
-        _send(raw, 0x200, m.encode({"valve": -32.768, "valve_counter": 1}, strict=False))  # n/a code
+        _send(raw, 0x200, _sealed(m, {"valve": -32.768, "valve_counter": 1}))  # n/a code
         assert dev.read_commands(1.0)["valve"].value == 10.0
         assert dev.health.extra["not_available"] == 1
     finally:
@@ -388,5 +400,5 @@ def test_selected_signals_only_but_counters_and_faults_still_checked(drive):
     _send(raw, 0x181, enc(0.7, 9))  # repeat: a frozen sender
     _send(raw, 0x181, enc(0.9, 12))  # two lost
     got = bus.read(3.0)
-    assert got["velocity"].value == pytest.approx(0.9)
-    assert bus.health.extra["counter_repeats"] == 1 and bus.health.extra["counter_skips"] >= 1
+    assert got["velocity"].stamp == 2.0  # none of the three was in sequence: none taken
+    assert bus.health.extra["counter_repeats"] == 1 and bus.health.extra["counter_skips"] >= 2

@@ -47,6 +47,7 @@ from can.interfaces.virtual import VirtualBus
 
 from grc_hil.bus.base import Bus, DeviceBus, Health, MultiTurn, Sample, wrap
 from grc_hil.errors import ConfigError, InputError
+from grc_hil.files import read_text
 
 log = logging.getLogger(__name__)
 
@@ -59,11 +60,25 @@ _FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 class _Sig:
     """One DBC signal, compiled for the hot path."""
 
-    __slots__ = ("counter", "fault", "hi", "initial", "lo", "modulo", "na", "name", "period", "tol", "unwrap")
+    __slots__ = (
+        "counter",
+        "crc",
+        "fault",
+        "hi",
+        "initial",
+        "lo",
+        "modulo",
+        "na",
+        "name",
+        "period",
+        "tol",
+        "unwrap",
+    )
 
     def __init__(self, s):
         self.name = s.name
         self.counter = s.name.endswith("_counter")
+        self.crc = s.name.endswith("_crc")
         self.modulo = 1 << s.length
         if s.is_float:
             lo_raw, hi_raw = -math.inf, math.inf
@@ -171,6 +186,9 @@ class _Msg:
         "cname",
         "counter",
         "counters",
+        "crc_byte",
+        "crc_name",
+        "crc_seed",
         "decode",
         "encode",
         "extended",
@@ -202,8 +220,28 @@ class _Msg:
         self.key = _key(self.wire_id, self.extended)
         self.fd = fd or m.is_fd
         self.sigs = [_Sig(s) for s in m.signals]
-        self.values = [s for s in self.sigs if not s.counter]
+        self.values = [s for s in self.sigs if not s.counter and not s.crc]
         self.counters = [s for s in self.sigs if s.counter]
+        # E2E: a `*_crc` signal, one byte-aligned little-endian byte: CRC-8 (SAE J1850, as
+        # AUTOSAR E2E profile 1) over the wire ID and every other payload byte
+        crcs = [s for s in m.signals if s.name.endswith("_crc")]
+        self.crc_byte: int | None = None
+        self.crc_name: str | None = None
+        self.crc_seed = 0
+        if crcs:
+            s = crcs[0]
+            if (
+                len(crcs) > 1
+                or s.length != 8
+                or s.start % 8
+                or s.byte_order != "little_endian"
+                or s.is_signed
+            ):
+                raise ValueError(
+                    f"{m.name}: a *_crc signal is one unsigned, byte-aligned, little-endian byte"
+                )
+            self.crc_byte, self.crc_name = s.start // 8, s.name
+            self.crc_seed = crc8_update(CRC8_INIT, self.wire_id.to_bytes(4, "little"))
         self.counter = 0
         self.last_counter: int | None = None
         self.names = tuple(s.name for s in self.values)
@@ -254,6 +292,41 @@ class _Msg:
         self.rx = tuple(rx)
 
 
+CRC8_INIT = 0xFF
+_CRC8_TABLE = []
+for _b in range(256):
+    _c = _b
+    for _ in range(8):
+        _c = ((_c << 1) ^ 0x1D) & 0xFF if _c & 0x80 else (_c << 1) & 0xFF
+    _CRC8_TABLE.append(_c)
+CRC8_TABLE = bytes(_CRC8_TABLE)
+
+
+def crc8_update(crc: int, data) -> int:
+    """CRC-8 SAE J1850 (poly 0x1D), the state after ``data`` (init 0xFF, final XOR 0xFF
+    applied by the caller): AUTOSAR E2E profile 1's CRC."""
+    t = CRC8_TABLE
+    for b in data:
+        crc = t[crc ^ b]
+    return crc
+
+
+def e2e_crc(wire_id: int, payload: bytes, crc_byte: int) -> int:
+    """The E2E CRC of a frame: over the 4-byte little-endian wire ID and every payload byte
+    but the CRC's own."""
+    crc = crc8_update(CRC8_INIT, wire_id.to_bytes(4, "little"))
+    crc = crc8_update(crc8_update(crc, payload[:crc_byte]), payload[crc_byte + 1 :])
+    return crc ^ 0xFF
+
+
+def _with_crc(mm, payload: bytes) -> bytes:
+    cb = mm.crc_byte
+    if cb is None:
+        return payload
+    crc = crc8_update(crc8_update(mm.crc_seed, payload[:cb]), payload[cb + 1 :]) ^ 0xFF
+    return payload[:cb] + bytes((crc,)) + payload[cb + 1 :]
+
+
 def _key(arbitration_id: int, extended: bool) -> int:
     """One int per (ID, frame format): standard IDs as they are, extended ones with bit 30 set."""
     return arbitration_id | 0x40000000 if extended else arbitration_id
@@ -280,12 +353,10 @@ def _receiver(bus: can.BusABC) -> Callable[[], can.Message | None]:
 
 
 def load_dbc(path: str):
+    """A DBC file read through grc_hil.files (regular file, size, UTF-8), parsed strictly."""
+    text = read_text(path, "DBC file")
     try:
-        return cantools.database.load_file(path, strict=True)
-    except FileNotFoundError:
-        raise ConfigError(path, "", "DBC file not found") from None
-    except OSError as exc:
-        raise ConfigError(path, "", f"cannot read DBC file: {exc.strerror}") from None
+        return cantools.database.load_string(text, database_format="dbc", strict=True)
     except Exception as exc:  # cantools raises several parser error types
         raise ConfigError(path, "", f"not a valid DBC file: {exc}") from None
 
@@ -314,6 +385,7 @@ class _CanEndpoint:
         self.health.extra.update(
             counter_skips=0,
             counter_repeats=0,
+            crc_errors=0,
             not_available=0,
             remote_frames=0,
             refused_commands=0,
@@ -348,8 +420,11 @@ class _CanEndpoint:
                     f"id_offset {id_offset:#x} moves {m.name} ({m.frame_id:#x}) outside the CAN ID range",
                 )
         tx, rx = (commands, sensors) if self.role == "controller" else (sensors, commands)
-        self._tx = [_Msg(m, id_offset, fd) for m in tx]
-        self._rx = {mm.key: mm for mm in (_Msg(m, id_offset, fd) for m in rx)}
+        try:
+            self._tx = [_Msg(m, id_offset, fd) for m in tx]
+            self._rx = {mm.key: mm for mm in (_Msg(m, id_offset, fd) for m in rx)}
+        except ValueError as exc:
+            raise ConfigError(source, "", str(exc)) from None
         self._recv = _receiver(bus)
         #: one preallocated Sample per received signal, updated in place
         self._slots: dict[str, Sample] = {}
@@ -422,6 +497,15 @@ class _CanEndpoint:
             if len(data) != mm.length:
                 h.decode_errors += 1
                 continue
+            cb = mm.crc_byte
+            if (
+                cb is not None
+                and data[cb] != crc8_update(crc8_update(mm.crc_seed, data[:cb]), data[cb + 1 :]) ^ 0xFF
+            ):
+                # corrupted or not from the device: never decoded, a bus error
+                x["crc_errors"] += 1
+                h.decode_errors += 1
+                continue
             fast = mm.fast
             if fast is not None:
                 raw = int.from_bytes(data, "little")
@@ -444,14 +528,22 @@ class _CanEndpoint:
                     c = int(decoded[mm.cname])
                 last = mm.last_counter
                 mm.last_counter = c
-                if last is not None:
+                if last is None:
+                    # the first frame: taken; its fault code only if a CRC vouches for it
+                    in_sequence = cb is not None
+                else:
                     step = (c - last) % mm.cmod
                     if step == 0:
                         # a frozen sender repeats its frame: its values are not fresh
                         x["counter_repeats"] += 1
                         continue
                     if step != 1:
+                        # frames lost, or one that is not the device's: this one is not used
                         x["counter_skips"] += 1
+                        continue
+                    in_sequence = True
+            else:
+                in_sequence = True
             # values: in place into their slots
             for name, start, mask, sign, scale, offset, lo, hi, sig, slot in mm.rx:
                 if decoded is None:
@@ -473,7 +565,8 @@ class _CanEndpoint:
                 slot.value = v
                 slot.stamp = now
                 samples[name] = slot
-                if sig.fault:
+                if sig.fault and in_sequence:
+                    # believed only from a frame whose counter (and CRC) hold
                     x["drive_fault"] = f"{name} {int(v):#06x}" if v else 0
         else:
             x["drain_limit_hits"] += 1
@@ -502,8 +595,10 @@ class _CanEndpoint:
                 data[name] = v
             if mm.cname is not None:
                 data[mm.cname] = mm.counter % mm.cmod
+            if mm.crc_name is not None:
+                data[mm.crc_name] = 0
             try:
-                return mm.encode(data)
+                return _with_crc(mm, mm.encode(data))
             except Exception:  # cantools: EncodeError, ValueError, struct errors
                 return None
         acc = 0
@@ -522,6 +617,8 @@ class _CanEndpoint:
         if mm.cfield:
             start, mask, _, scale, offset = mm.cfield
             acc |= (round((mm.counter % mm.cmod - offset) / scale) & mask) << start
+        if mm.crc_byte is not None:
+            return _with_crc(mm, acc.to_bytes(mm.length, "little"))
         return acc.to_bytes(mm.length, "little")
 
     def _send(self, values: Mapping[str, float], now: float) -> None:
