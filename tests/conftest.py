@@ -57,3 +57,15 @@ def procs():
     yield started
     for p in reversed(started):
         p.kill()
+
+
+def pytest_collection_modifyitems(config, items):
+    """vcan tests need a real vcan0 and run only when asked for (`-m vcan`, inside
+    tools/vcan-rig): another -m expression (`-m "not slow"`) replaces the configured
+    `-m 'not vcan'`, so they are deselected here unless the expression names them."""
+    if "vcan" in (config.getoption("markexpr") or ""):
+        return
+    keep = [it for it in items if it.get_closest_marker("vcan") is None]
+    if len(keep) < len(items):
+        config.hook.pytest_deselected(items=[it for it in items if it.get_closest_marker("vcan")])
+        items[:] = keep

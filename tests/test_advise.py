@@ -82,6 +82,7 @@ def test_a_rate_where_the_layers_cannot_fit_is_refused_with_the_reason(capsys):
     assert len(cap.err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_advise_on_a_new_actuator_size_writes_a_profile_that_tracks(tmp_path, capsys):
     heavy = _heavy_auto_profile(tmp_path)
     assert main(["check", str(heavy)]) == 0

@@ -465,6 +465,7 @@ def _pcap(path, payloads, dport=34980):
             f.write(struct.pack("<IIII", i, 0, len(ip + udp), len(ip + udp)) + ip + udp)
 
 
+@pytest.mark.slow
 def test_tshark_decodes_the_frames_of_a_real_exchange(tmp_path):
     if shutil.which("tshark") is None:
         pytest.skip("tshark not installed (apt-get install tshark) - wire format not cross-checked")
@@ -573,6 +574,7 @@ dev.close()
 """
 
 
+@pytest.mark.slow
 def test_slave_in_a_separate_process():
     import subprocess
     import sys

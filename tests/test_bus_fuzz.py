@@ -62,6 +62,7 @@ MULTITURN = {"position"}  # GrcMultiTurn in every device DBC
     batch=frames,
     near=st.lists(st.tuples(st.integers(0, 15), st.binary(min_size=8, max_size=32)), max_size=20),
 )
+@pytest.mark.slow
 def test_can_decoders_take_only_values_inside_the_dbc_range(dbc, cls, batch, near):
     db = load_dbc(os.path.join(drivers_dir(), dbc))
     ranges = _ranges(db)
@@ -191,6 +192,7 @@ def sockets():
     cws=st.lists(st.integers(0, 0xFFFF), max_size=8),
     data=st.data(),
 )
+@pytest.mark.slow
 def test_ecat_slave_never_applies_a_command_outside_the_image(name, sockets, payloads, cws, data):
     img = load_image(os.path.join(drivers_dir(), name))
     dev = EcatUdpSlave(img, port=0)
@@ -214,6 +216,7 @@ def test_ecat_slave_never_applies_a_command_outside_the_image(name, sockets, pay
         dev.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", IMAGES)
 @SETTINGS
 @given(replies=st.lists(st.binary(max_size=200), max_size=6), inputs=st.data())

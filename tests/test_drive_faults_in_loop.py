@@ -289,6 +289,7 @@ def test_a_can_device_fault_latches_the_axis_in_the_loop():
 
 
 # -- two processes: the daemon stalls past the drive's watchdog ---------------------------------
+@pytest.mark.slow
 def test_a_stalled_daemon_faults_and_a_reset_brings_the_drive_back(tmp_path, procs):
     """`grc-hil run` against `grc-hil emulate` over ecat-udp; the daemon is stopped (SIGSTOP)
     for 400 ms, four times the drive's 100 ms fieldbus watchdog. The daemon must fault
@@ -336,6 +337,7 @@ def test_a_stalled_daemon_faults_and_a_reset_brings_the_drive_back(tmp_path, pro
     assert modes[first_fault:].count("RUNNING") >= 100  # running again after the reset
 
 
+@pytest.mark.slow
 def test_a_drive_left_in_fault_by_a_previous_run_latches_at_start_until_reset(tmp_path, procs):
     """The service restarts against a drive whose fieldbus watchdog tripped when the last
     daemon stopped: the fault is not reset behind the operator's back. The axis latches

@@ -56,6 +56,7 @@ def test_any_bytes_as_a_profile(tmp_path, data):
     which=st.lists(st.integers(0, len(SPOTS) - 1), min_size=1, max_size=4),
     values=st.lists(numbers, min_size=4),
 )
+@pytest.mark.slow
 def test_any_number_in_any_field_of_a_profile(tmp_path, which, values):
     text = TEXT
     # from the end, so that the earlier spans stay valid
@@ -103,6 +104,7 @@ yaml_atoms = st.sampled_from(
 )
 
 
+@pytest.mark.slow
 @settings(FUZZ, max_examples=CASES["yaml_text"])
 @given(parts=st.lists(st.one_of(yaml_atoms, st.text(max_size=8)), max_size=200))
 def test_any_yaml_text_loads_or_fails_in_one_error(parts):
@@ -126,6 +128,7 @@ session_lines = st.one_of(
 )
 
 
+@pytest.mark.slow
 @settings(FUZZ, max_examples=CASES["session"])
 @given(lines=st.lists(session_lines, max_size=12), raw=st.binary(max_size=64))
 def test_any_session_loads_or_fails_in_one_error(tmp_path, lines, raw):

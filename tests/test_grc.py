@@ -154,6 +154,7 @@ def _chain_sup_error(k, seed=0, T=6.0, rate=2000.0):
     return max(errs)
 
 
+@pytest.mark.slow
 def test_tracking_error_ball_shrinks_as_k_grows():
     for seed in (0, 1, 2):
         sups = [_chain_sup_error(k, seed=seed) for k in (2.0, 4.0, 8.0)]

@@ -60,6 +60,7 @@ def test_plain_without_journal(restore_root):
     assert buf.getvalue() == "grc-hil run: ERROR bad\n"
 
 
+@pytest.mark.slow
 def test_run_under_journal_stream_prints_error_with_prefix(tmp_path):
     """The daemon itself: an error line (here the realtime setting it cannot apply, logged
     at startup by a failing bus) starts with <3> when JOURNAL_STREAM is set."""

@@ -32,6 +32,7 @@ def messages(path, topic):
         return [(m.log_time, json.loads(m.data)) for _, _, m in make_reader(f).iter_messages(topics=[topic])]
 
 
+@pytest.mark.slow
 def test_sim_log_has_the_daemons_channels_on_simulated_time(tmp_path, capsys, check_mcap_schemas):
     p = tmp_path / "sim.mcap"
     assert (

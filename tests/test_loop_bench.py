@@ -9,12 +9,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 TOOLS = Path(__file__).resolve().parent.parent / "tools"
 sys.path.insert(0, str(TOOLS))
 
 import bench_loop  # noqa: E402
 
 
+@pytest.mark.slow
 def test_run_bench_keys_and_frames():
     res = bench_loop.run_bench(axes=(1, 2), rate=500.0, seconds=0.05, rate_seconds=0.02, rounds=2)
     json.dumps(res)
@@ -32,6 +35,7 @@ def test_run_bench_keys_and_frames():
         assert isinstance(res[k], float) and res[k] >= 0, k
 
 
+@pytest.mark.slow
 def test_cli_rejects_bad_axes():
     out = subprocess.run(
         [sys.executable, str(TOOLS / "bench_loop.py"), "--axes", "0,x"],

@@ -25,6 +25,7 @@ from grc_hil.runtime.timing import Stat
 
 # ---------------------------------------------------------------------------------------
 # deadlines
+@pytest.mark.slow
 def test_deadlines_are_absolute_over_hours_with_jitter():
     """12 h at 2 Hz with random late wake-ups of up to half a period: the cycle count is
     exact and cycle k is scheduled at start + k·period (no accumulated drift; a loop
@@ -55,6 +56,7 @@ def test_deadlines_are_absolute_over_hours_with_jitter():
     assert clock.now() - (start + (n - 1) * 0.5) < 0.5
 
 
+@pytest.mark.slow
 def test_wake_is_exactly_on_deadline_when_jitter_within_spin_window():
     rng = random.Random(2)
     clock = FakeClock(start=0.0, jitter=lambda: rng.uniform(0.0, 40e-6))

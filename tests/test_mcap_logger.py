@@ -109,6 +109,7 @@ def test_channels_schemas_and_attachments(tmp_path):
     assert abs(lt[("/grc/loop", 10)] - lt[("/grc/x/state", 10)]) < 1_000_000
 
 
+@pytest.mark.slow
 def test_rotation_by_size_makes_self_contained_files(tmp_path):
     p = tmp_path / "rot.mcap"
     with McapLogger(p, node="n1", profile_text="p: 1\n", chunk_size=2048, rotate_bytes=8192) as log:

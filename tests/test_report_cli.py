@@ -47,6 +47,7 @@ def write_run(path, n=400):
     return log.paths
 
 
+@pytest.mark.slow
 def test_report_figures_and_plots(tmp_path, capsys):
     paths = write_run(tmp_path / "run.mcap")
     assert len(paths) > 1  # rotated segments are read as one run

@@ -136,6 +136,7 @@ def test_nominal_metrics_match_the_sim_command(quick, capsys):
             assert s[k] == pytest.approx(view["exp1"][c]["metrics"][k], rel=1e-12, abs=1e-15)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["pid", "mfac", "bsmc"])
 def test_sim_logs_a_baseline_run_to_mcap(tmp_path, controller, capsys):
     """Baselines report scalar diagnostics; the log takes them as well as GRC's vectors."""

@@ -92,6 +92,7 @@ def test_a_limit_cycling_zero_holding_layer_fails_although_position_tracks(tmp_p
     assert rb.verdict(rb.run_metrics(q, "grc", {}, {"L_d": 0.7}), rb.run_metrics(q, "grc", {}, None))["ok"]
 
 
+@pytest.mark.slow
 def test_the_adversarial_search_never_returns_a_better_plant():
     p = load_profile("universal_motor_eda")
     nom = rb.run_metrics(p, "grc", {}, None)
@@ -120,6 +121,7 @@ def test_variations_cover_size_noise_and_rate():
     assert noisy.control == p.control
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", PASSING)
 def test_shipped_profile_passes_a_seeded_sample(name):
     """CI's share of the harness: 6 seeded plants, every variation, no search (the full

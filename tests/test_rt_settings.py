@@ -111,6 +111,7 @@ def test_defaults_report_without_changing_anything():
     assert os.sched_getaffinity(0) == before
 
 
+@pytest.mark.slow
 def test_affinity_applied_for_real():
     cpus = sorted(os.sched_getaffinity(0))
     code = textwrap.dedent(f"""
@@ -123,6 +124,7 @@ def test_affinity_applied_for_real():
     assert out.stdout.strip() == f"affinity: asked CPUs {cpus[0]}, in effect {cpus[0]}"
 
 
+@pytest.mark.slow
 def test_switch_interval_and_timer_slack_applied_for_real():
     code = textwrap.dedent("""
         from grc_hil.runtime.rt import RTConfig, apply
@@ -135,6 +137,7 @@ def test_switch_interval_and_timer_slack_applied_for_real():
     assert "timer slack: asked 1000 ns, in effect 1000 ns" in out.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(os.geteuid() != 0, reason="needs root to drop to an unprivileged user")
 def test_unprivileged_process_gets_a_clear_message():
     """A real EPERM: the child drops to nobody, then asks for SCHED_FIFO and mlockall."""
@@ -261,6 +264,7 @@ def test_cpu_dma_latency_unavailable_is_reported_not_a_crash(tmp_path):
         apply(RTConfig(cpu_dma_latency_us=0, required=True), dma_latency_path=missing)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not _dma_writable(), reason="needs read-write access to /dev/cpu_dma_latency (root)")
 def test_cpu_dma_latency_denied_to_an_unprivileged_process_names_the_fix():
     code = textwrap.dedent("""
@@ -276,6 +280,7 @@ def test_cpu_dma_latency_denied_to_an_unprivileged_process_names_the_fix():
     assert "udev rule" in line
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not _dma_writable(), reason="needs read-write access to /dev/cpu_dma_latency (root)")
 def test_daemon_holds_cpu_dma_latency_while_it_runs(tmp_path):
     before = _dma_now()

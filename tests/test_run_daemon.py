@@ -12,6 +12,7 @@ from grc_hil.cli import main
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
+@pytest.mark.slow
 def test_daemon_and_emulator_close_the_loop_over_ecat_udp(tmp_path):
     port = free_udp_port()
     bus = f"ecat-udp:host=127.0.0.1,port={port}"
@@ -27,6 +28,7 @@ def test_daemon_and_emulator_close_the_loop_over_ecat_udp(tmp_path):
     check_tracking(summary, states, 200, 4.0)
 
 
+@pytest.mark.slow
 @pytest.mark.vcan
 def test_daemon_and_emulator_close_the_loop_over_vcan0(tmp_path):
     """Two processes over a real SocketCAN vcan0 at 125 Hz (what the rig sustains), traffic recorded by candump

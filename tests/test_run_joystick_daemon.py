@@ -41,6 +41,7 @@ from grc_hil.cli import main
 
 
 # -- js device: a FIFO carrying js_event records ---------------------------------------------------
+@pytest.mark.slow
 def test_wheel_follows_a_js_device_and_the_deadman_stops_it(tmp_path, procs):
     from grc_hil.inputs.jsdev import JS_EVENT_AXIS, JS_EVENT_BUTTON, JS_EVENT_INIT, encode
 
@@ -84,6 +85,7 @@ def test_wheel_follows_a_js_device_and_the_deadman_stops_it(tmp_path, procs):
 
 
 # -- J1939 BJM1 over CAN (python-can virtual bus, daemon built in this process) ----------------------
+@pytest.mark.slow
 def test_wheel_follows_j1939_bjm1_and_the_deadman_stops_it(tmp_path, procs):
     import can
 
@@ -161,6 +163,7 @@ def test_wheel_follows_j1939_bjm1_and_the_deadman_stops_it(tmp_path, procs):
 
 
 # -- the Zenoh reference topic --------------------------------------------------------------------
+@pytest.mark.slow
 def test_wheel_follows_the_zenoh_reference_topic_and_the_deadman_stops_it(tmp_path, procs):
     import zenoh
 
@@ -208,6 +211,7 @@ def test_wheel_follows_the_zenoh_reference_topic_and_the_deadman_stops_it(tmp_pa
 
 
 # -- sim --joystick -----------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_sim_replays_the_recorded_session_end_to_end(tmp_path, capsys):
     session = os.path.join(ROOT, "tests", "data", "joystick", "exp2_session.jsonl")
     log = tmp_path / "sim.mcap"
@@ -313,6 +317,7 @@ bus.shutdown()
 """
 
 
+@pytest.mark.slow
 @pytest.mark.vcan
 def test_wheel_follows_a_j1939_joystick_process_on_vcan0(tmp_path, procs):
     prof = wheel_profile(tmp_path)

@@ -77,6 +77,7 @@ def foxglove_first_state(port, topic="/grc/wheel/state", max_frames=5000):
 
 
 # -- daemon watched live: top, Foxglove; then report ---------------------------------------------------
+@pytest.mark.slow
 def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs, check_mcap_schemas):
     pytest.importorskip("foxglove")
     prof = wheel_profile(tmp_path)
@@ -174,6 +175,7 @@ def test_an_overrunning_daemon_logs_the_counts_of_its_summary(tmp_path, procs, c
 
 
 # -- recovered from a killed daemon ------------------------------------------------------------------
+@pytest.mark.slow
 def test_mcap_of_a_sigkilled_daemon_is_recovered(tmp_path, procs):
     from mcap.reader import make_reader
 
@@ -225,6 +227,7 @@ REMOTE = {
 }
 
 
+@pytest.mark.slow
 def test_remote_reference_drives_the_wheel_and_garbage_never_moves_it(tmp_path, procs):
     from grc_hil.telemetry.zenoh import query_status
 
@@ -309,6 +312,7 @@ def test_remote_reference_drives_the_wheel_and_garbage_never_moves_it(tmp_path, 
 
 
 # -- logger trouble becomes an event -------------------------------------------------------------------
+@pytest.mark.slow
 def test_an_mcap_log_that_becomes_unwritable_is_an_event_not_a_crash(tmp_path, procs):
     # an output path that is wrong at start is refused before the run (test_bad_inputs);
     # here the log directory disappears under a running daemon, so its next segment cannot open

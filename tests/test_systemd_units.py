@@ -37,6 +37,7 @@ def _binary(tmp_path: Path) -> str:
     return str(stub)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze not installed (Debian: apt-get install systemd)")
 @pytest.mark.parametrize("unit", ["grc-hil.service", "grc-hil-emulator.service"])
 def test_unit_verifies_clean(tmp_path, unit):
@@ -56,6 +57,7 @@ def test_unit_verifies_clean(tmp_path, unit):
     assert out.returncode == 0
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("systemd-sysusers") is None, reason="systemd-sysusers missing")
 def test_sysusers_creates_the_service_user(tmp_path):
     out = subprocess.run(
@@ -113,6 +115,7 @@ def test_example_config_fits_the_loop_settings():
         assert a["profile"] and a["bus"]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze not installed (Debian: apt-get install systemd)")
 @pytest.mark.parametrize("unit", ["grc-hil.service", "grc-hil-emulator.service"])
 def test_exposure_score_at_most_2_5(unit):

@@ -107,6 +107,7 @@ def test_flood_is_limited():
     ),
     st.floats(min_value=1e-4, max_value=0.5),
 )
+@pytest.mark.slow
 def test_output_always_within_limits_and_rate(payloads, dt):
     ref, _clock = make(max_msgs_per_s=1e6)
     t, prev = 0.0, ref.value(0.0)

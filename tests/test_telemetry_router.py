@@ -85,6 +85,7 @@ def plant():
             p.wait(timeout=10)
 
 
+@pytest.mark.slow
 def test_observer_sees_both_nodes_through_the_router(plant):
     ep, procs = plant
     obs = zenoh.open(zenoh.Config.from_json5(zenoh_config_text("client", connect=[ep])))
