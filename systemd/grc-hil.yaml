@@ -33,9 +33,9 @@ realtime:
 axes:
   - name: x
     profile: pmsm_linear_eda  # a shipped profile name or a path, e.g. /etc/grc-hil/profiles/x.yaml
-    # CAN FD, 1 Mbit/s arbitration and 5 Mbit/s data phase, as systemd/80-grc-hil-can0.network
-    # brings can0 up (socketcan takes its bitrates from the interface; the spec states them
-    # for `grc-hil check`). One PMSM axis sends 6 frames per 1 ms cycle: 81 % of a classical
+    # CAN FD, 1 Mbit/s arbitration and 5 Mbit/s data phase: `grc-hil service install` writes
+    # /etc/systemd/network/80-grc-hil-can0.network, which brings can0 up at these rates
+    # (socketcan takes them from the interface; the spec states them for `grc-hil check`). One PMSM axis sends 6 frames per 1 ms cycle: 81 % of a classical
     # 1 Mbit/s bus in the worst case, 22 % of this one; `grc-hil check` prints the load per bus.
     bus: socketcan:channel=can0,fd=true,bitrate=1000000,data_bitrate=5000000
     group: gantry             # a fault in one axis of a group faults the whole group

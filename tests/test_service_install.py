@@ -226,3 +226,25 @@ def test_ip_allow_list_holds_the_configs_peers(tmp_path):
     assert peers == ["192.168.10.7", "10.0.0.2"]
     text = _deploy.unit_text("grc-hil.service", "/opt/x/bin/grc-hil", [], [], peers)
     assert "IPAddressDeny=any\nIPAddressAllow=localhost 192.168.10.7 10.0.0.2\n" in text
+
+
+@pytest.mark.slow
+def test_install_again_follows_the_edited_config(staged, tmp_path):
+    root = tmp_path / "root"
+    shutil.copytree(staged, root, symlinks=True, ignore=shutil.ignore_patterns("system"))
+    shutil.copytree(staged / "etc/systemd/system", root / "etc/systemd/system")
+    cfg = root / "etc/grc-hil/grc-hil.yaml"
+    raw = yaml.safe_load(cfg.read_text())
+    for a in raw["axes"]:
+        if "can0" in a["bus"]:
+            a["bus"] = (
+                a["bus"].replace("can0", "can1").replace(",data_bitrate=5000000", "").replace(",fd=true", "")
+            )
+    cfg.write_text(yaml.safe_dump(raw))
+    code = main(["service", "install", "--root", str(root), "--system-site-packages", "--no-deps"])
+    assert code == 0
+    assert not (root / "etc/systemd/network/80-grc-hil-can0.network").exists()
+    assert "FDMode" not in (root / "etc/systemd/network/80-grc-hil-can1.network").read_text()
+    unit = (root / "etc/systemd/system/grc-hil.service").read_text()
+    assert "BindsTo=sys-subsystem-net-devices-can1.device" in unit and "can0" not in unit
+    assert yaml.safe_load(cfg.read_text()) == raw  # the edited config is kept

@@ -11,7 +11,7 @@ Into ROOT (``/``, or a staging tree for packaging):
   device;
 * ``/usr/lib/sysusers.d/grc-hil.conf`` (the service user);
 * ``/etc/grc-hil/grc-hil.yaml`` (the example config, or ``--config FILE``; an existing one
-  is kept);
+  is kept, and the units and ``.network`` files follow it: install again after editing it);
 * ``/etc/systemd/network/80-grc-hil-CHANNEL.network`` for every SocketCAN interface of the
   config: systemd-networkd brings it up with the spec's bitrate, data bitrate and FD mode;
 * ``/usr/share/doc/grc-hil/README.md`` (the units' ``Documentation=``).
@@ -250,7 +250,11 @@ def install(
         raise InputError(f"--venv {venv}: give an absolute path (where it lives at run time)")
     root = os.path.abspath(root)
     staged = root != "/"
-    example = config or os.path.join(data_dir("systemd"), "grc-hil.yaml")
+    # the config the units and .network files follow: --config, else the one installed
+    # already (install again after editing it), else the example
+    installed = _in_root(root, CONFIG)
+    example = config or (installed if os.path.isfile(installed) else None)
+    example = example or os.path.join(data_dir("systemd"), "grc-hil.yaml")
     cfg = load_config(example)  # a bad config is one line before anything is written
     from grc_hil.bus.spec import parse_spec
 
@@ -287,6 +291,12 @@ def install(
     with open(example, encoding="utf-8") as f:
         config_text = f.read()
 
+    mpath = os.path.join(venv_in_root, MANIFEST)
+    try:  # an earlier install into this environment
+        with open(mpath, encoding="utf-8") as f:
+            before: dict[str, str] = json.load(f).get("files", {})
+    except (OSError, ValueError):
+        before = {}
     written: dict[str, str] = {}
     for path, text in files.items():
         dst = _in_root(root, path)
@@ -297,14 +307,20 @@ def install(
     cdst = _in_root(root, CONFIG)
     if os.path.exists(cdst):
         log(f"keeping the existing {CONFIG}")
+        if CONFIG in before:
+            written[CONFIG] = before[CONFIG]  # still ours to remove while unedited
     else:
         os.makedirs(os.path.dirname(cdst), exist_ok=True)
         with open(cdst, "w", encoding="utf-8") as f:
             f.write(config_text)
         os.chmod(cdst, 0o640)
         written[CONFIG] = _sha(cdst)
+    for path, digest in before.items():  # what the last install wrote and this one does not
+        dst = _in_root(root, path)
+        if path not in written and os.path.isfile(dst) and _sha(dst) == digest:
+            os.remove(dst)
+            log(f"  removed {path} (no longer in the config)")
     manifest = {"version": __version__, "venv": venv, "files": written}
-    mpath = os.path.join(venv_in_root, MANIFEST)
     os.makedirs(os.path.dirname(mpath), exist_ok=True)
     with open(mpath, "w", encoding="utf-8") as f:
         json.dump(manifest, f, indent=1)
