@@ -11,7 +11,10 @@ from grc_hil.data import data_dir
 from grc_hil.errors import InputError
 
 NAME = "bench"
-HELP = "measure GRC update cost, emulator speed and the loop's cost and wake-up latency"
+HELP = (
+    "measure GRC update cost, emulator speed, the loop's cost against raw I/O and a "
+    "hand-written ceiling, its scaling with axes and rate, and wake-up latency"
+)
 
 _TOOLS = data_dir("tools")
 
@@ -51,7 +54,11 @@ def run(args):
         if args.only in (None, "core"):
             out["core"] = core(seconds=1.0 if args.quick else 2.0, progress=prog.advance)
         if mod is not None:
-            res = mod["run_bench"](seconds=1.0 if args.quick else 2.0, progress=prog.advance)
+            res = mod["run_bench"](
+                seconds=1.0 if args.quick else 2.0,
+                scale_seconds=0.25 if args.quick else 0.5,
+                progress=prog.advance,
+            )
             out.update(res)
             out["loop_table"] = mod["table"](res)
     finally:
