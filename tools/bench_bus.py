@@ -8,7 +8,8 @@ Rows (all from one run, so ratios are meaningful on a noisy shared machine):
   frames, controller decodes them). No transport: this is the cost the drivers add.
 * DBC codec alone: the drivers' compiled signal codecs on the same frames (no python-can).
 * cantools only: the same frames through cantools encode/decode, for comparison.
-* python-can virtual: raw send + recv of the same frames on a virtual channel.
+* python-can virtual: raw send + recv of the same frames on a virtual channel, as the
+  drivers send them (``bytes`` payloads).
 * ecat-udp exchange: master write() + read() against the emulated slave in another process.
 * udp echo, same size: a bare UDP echo of a datagram of the same size, same process layout.
 * ecat-udp lockstep: master and slave polled in one thread (what `grc-hil sim` does).
@@ -142,13 +143,12 @@ def bench_virtual(cycles: int) -> dict:
         "DRIVE_STATUS",
     ):
         m = db.get_message_by_name(n)
-        frames.append(
-            can.Message(
-                arbitration_id=m.frame_id,
-                is_extended_id=False,
-                data=m.encode({s.name: vals.get(s.name, 0) for s in m.signals}, strict=False),
-            )
-        )
+        f = can.Message(arbitration_id=m.frame_id, is_extended_id=False, check=False)
+        # immutable bytes, as the drivers send them (the constructor would make a bytearray,
+        # which the virtual bus deep-copies at two to three times the cost)
+        f.data = m.encode({s.name: vals.get(s.name, 0) for s in m.signals}, strict=False)
+        f.dlc = len(f.data)
+        frames.append(f)
     ch = f"bench-{os.getpid()}"
     tx = can.Bus(interface="virtual", channel=ch)
     rx = can.Bus(interface="virtual", channel=ch)
