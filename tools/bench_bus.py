@@ -14,7 +14,7 @@ Rows (all from one run, so ratios are meaningful on a noisy shared machine):
 * udp echo, same size: a bare UDP echo of a datagram of the same size, same process layout.
 * ecat-udp lockstep: master and slave polled in one thread (what `grc-hil sim` does).
 
-    python tools/bench_bus.py [--cycles N] [--json]
+    python tools/bench_bus.py [--cycles N] [--json] [--dma-latency US]
 """
 
 from __future__ import annotations
@@ -263,7 +263,32 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=5000)
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument(
+        "--dma-latency",
+        type=int,
+        metavar="US",
+        default=None,
+        help="hold /dev/cpu_dma_latency at US µs during the run (the exchange waits on other "
+        "processes' wake-ups, which an idle CPU in a deep C-state slows down)",
+    )
     a = ap.parse_args(argv)
+    held = None
+    if a.dma_latency is not None:
+        from grc_hil.runtime.rt import RTConfig, RTError, apply
+
+        try:
+            held = apply(RTConfig(cpu_dma_latency_us=a.dma_latency, required=True))
+        except RTError as exc:
+            print(f"bench_bus: error: {exc}", file=sys.stderr)
+            return 2
+    try:
+        return _run(a)
+    finally:
+        if held is not None:
+            held.release()
+
+
+def _run(a) -> int:
     codec, ref, fast, nframes = bench_codec(a.cycles)
     virt = bench_virtual(a.cycles)
     ecat, echo, lock, lost, size = bench_ecat(a.cycles)
@@ -284,6 +309,8 @@ def main(argv=None) -> int:
         "ecat_over_echo_p50": round(ecat["p50_us"] / echo["p50_us"], 2) if echo["p50_us"] else None,
         "ecat_over_echo_p99": round(ecat["p99_us"] / echo["p99_us"], 2) if echo["p99_us"] else None,
         "ecat_udp_lockstep_cycle": lock,
+        "cpu_dma_latency_us": a.dma_latency,
+        "load_avg_1min": os.getloadavg()[0],
     }
     if a.json:
         print(json.dumps(res))

@@ -529,7 +529,7 @@ def measure_axes(n: int, rate: float, seconds: float, profile: str, rounds: int 
     }
 
 
-LADDER = (250, 500, 1000, 2000, 4000, 8000, 16000, 32000)
+LADDER = (250, 500, 1000, 2000, 4000, 8000)  # doubling, within loop.rate_hz's limit
 
 
 def max_rate(
@@ -909,14 +909,11 @@ def main(argv=None) -> int:
         from grc_hil.runtime.rt import RTConfig, RTError, apply
 
         try:
-            held = apply(
-                RTConfig(
-                    policy="fifo" if a.fifo is not None else "other",
-                    priority=a.fifo or 0,
-                    cpu_dma_latency_us=a.dma_latency,
-                    required=True,
-                )
-            )
+            rt = RTConfig(policy="fifo" if a.fifo is not None else "other", priority=a.fifo or 0)
+            rt.required = True
+            if a.dma_latency is not None:
+                rt.cpu_dma_latency_us = a.dma_latency
+            held = apply(rt)
         except RTError as exc:
             print(f"bench_loop: error: {exc}", file=sys.stderr)
             return 2
@@ -943,7 +940,7 @@ def main(argv=None) -> int:
     res = run_bench(**kw)
     res["scheduler"] = f"SCHED_FIFO {a.fifo}" if a.fifo is not None else "SCHED_OTHER"
     res["cpu_dma_latency_us"] = a.dma_latency
-    if held is not None:
+    if a.dma_latency is not None:
         held.release()
     print(json.dumps(res) if a.json else table(res))
     return 0

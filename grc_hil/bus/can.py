@@ -516,7 +516,8 @@ class _CanEndpoint:
                 except Exception:  # cantools: DecodeError, ValueError, struct errors
                     h.decode_errors += 1
                     continue
-            # rolling counter: skips are lost frames, a repeat is a frozen sender
+            # integrity before any value is taken. Rolling counter: skips are lost frames, a
+            # repeat is a frozen sender
             if mm.cname is not None:
                 if decoded is None:
                     start, mask, sign, scale, offset = mm.cfield
