@@ -92,8 +92,8 @@ def test_ceiling_sends_the_loops_commands():
 def test_cyclictest_histogram_percentiles():
     p = bench_loop._hist_pcts({3: 50, 7: 45, 40: 5}, 100, 41)
     assert (p["p50"], p["p99"], p["max"], p["n"]) == (3.0, 40.0, 41.0, 100)
-    # overflows (samples above the last bin) push a percentile past every bin
-    assert bench_loop._hist_pcts({3: 10}, 100, 9000)["p50"] == math.inf
+    # a percentile among the overflows (samples above the last bin) is the maximum
+    assert bench_loop._hist_pcts({3: 10}, 100, 9000)["p50"] == 9000.0
 
 
 @pytest.mark.slow

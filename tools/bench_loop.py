@@ -657,19 +657,20 @@ def _cyclictest(rate: float, seconds: float, prio: int | None) -> dict | None:
 
 
 def _hist_pcts(hist: dict, total: int, maxv) -> dict:
-    """p50/p99 (µs) from a {µs: count} histogram of `total` samples (overflows count as
-    above every bin)."""
+    """p50/p99 (µs) from a {µs: count} histogram of `total` samples; a percentile among
+    the overflows (above the last bin) is the maximum."""
     out = {}
     keys = sorted(hist)
+    top = float(maxv) if maxv is not None else (float(keys[-1]) if keys else math.nan)
     for name, q in (("p50", 0.50), ("p99", 0.99)):
-        need, acc, val = q * total, 0, math.inf
+        need, acc, val = q * total, 0, top
         for k in keys:
             acc += hist[k]
             if acc >= need:
                 val = float(k)
                 break
         out[name] = val
-    out["max"] = float(maxv) if maxv is not None else (float(keys[-1]) if keys else math.nan)
+    out["max"] = top
     out["n"] = total
     return out
 
