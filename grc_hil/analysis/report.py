@@ -284,7 +284,7 @@ def summarise(d: RunData) -> dict[str, Any]:
                 "max_abs_error": float(np.max(np.abs(col))) if col.size else math.nan,
             }
         chi = _arr(s.get("chi_hat", []))
-        rows = np.flatnonzero(np.isfinite(chi).any(axis=1)) if chi.size else []
+        rows = np.flatnonzero(np.isfinite(chi).any(axis=1)) if chi.size else np.zeros(0, int)
         if len(rows):  # the last cycle that had them (not the safe STOPPING ones)
             ax["chi_hat_final"] = [None if not math.isfinite(v) else float(v) for v in chi[rows[-1]]]
         c = d.command.get(axis)
