@@ -36,6 +36,31 @@ MAX_AGE_MS = 60_000.0
 class SignalSpec:
     unit: str
     max_age_s: float
+    #: physical bounds and the largest rate of change (unit/s) a real sample can have;
+    #: None: not checked (grc_hil.runtime.safety's `implausible` trigger)
+    lo: float | None = None
+    hi: float | None = None
+    max_rate: float | None = None
+
+
+@dataclass(frozen=True)
+class PositionVelocity:
+    """A position that must agree with its integrated velocity: over every `window_s`,
+    |Δposition − ∫velocity dt| ≤ `tolerance` (the position's unit)."""
+
+    position: str
+    velocity: str
+    tolerance: float
+    window_s: float
+
+
+@dataclass(frozen=True)
+class Plausibility:
+    """`plausibility:` of a profile: `reject_streak` implausible samples in a row fault the
+    axis; each `position_velocity` pair is checked for agreement."""
+
+    reject_streak: int = 3
+    position_velocity: tuple[PositionVelocity, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -51,6 +76,7 @@ class Profile:
     bus: Any
     plant: MappingProxyType = field(repr=False)  # emulator only
     text: str = field(default="", repr=False)
+    plausibility: Plausibility = field(default_factory=Plausibility)
 
 
 # --- validation helpers -----------------------------------------------------------------
@@ -133,7 +159,7 @@ def _reference_file(v: _V, section: dict) -> tuple[dict, str]:
 
 
 _TOP_REQUIRED = ("name", "kind", "rate_hz", "signals", "states", "controls", "reference")
-_TOP_OPTIONAL = ("description", "motion", "controllers", "bus", "plant", "literal")
+_TOP_OPTIONAL = ("description", "motion", "controllers", "bus", "plant", "literal", "plausibility")
 
 
 def _signal_map(v: _V, raw, path, signals) -> SignalMap:
@@ -183,9 +209,17 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
     signals = {}
     for sname, sdef in sig_raw.items():
         p = f"signals.{sname}"
-        v.mapping(sdef, p, required=("unit", "max_age_ms"))
+        v.mapping(sdef, p, required=("unit", "max_age_ms"), optional=("min", "max", "max_rate"))
+        lo = v.num(sdef, "min", p) if "min" in sdef else None
+        hi = v.num(sdef, "max", p) if "max" in sdef else None
+        if lo is not None and hi is not None and not lo < hi:
+            v.err(p, f"min ({lo:g}) must be < max ({hi:g})")
         signals[sname] = SignalSpec(
-            v.text(sdef, "unit", p), v.num(sdef, "max_age_ms", p, positive=True, maximum=MAX_AGE_MS) / 1000.0
+            v.text(sdef, "unit", p),
+            v.num(sdef, "max_age_ms", p, positive=True, maximum=MAX_AGE_MS) / 1000.0,
+            lo,
+            hi,
+            v.num(sdef, "max_rate", p, positive=True) if "max_rate" in sdef else None,
         )
 
     # states x1..xn
@@ -291,6 +325,8 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
     literal = raw.get("literal", False)
     if not isinstance(literal, bool):
         v.err("literal", f"expected true or false, got {literal!r}")
+    plausibility = _plausibility(v, raw.get("plausibility"), signals)
+
     spec = ControlSpec(
         kind_name, rate, tuple(states), tuple(controls), kind.real, want.index(err_key), literal
     )
@@ -306,7 +342,40 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
         bus=raw.get("bus"),
         plant=MappingProxyType(plant),
         text=text,
+        plausibility=plausibility,
     )
+
+
+def _plausibility(v: _V, raw, signals) -> Plausibility:
+    """`plausibility: {reject_streak: N, position_velocity: {position, velocity, tolerance,
+    window_ms}}` (or a list of such pairs)."""
+    if raw is None:
+        return Plausibility()
+    v.mapping(raw, "plausibility", optional=("reject_streak", "position_velocity"))
+    streak = raw.get("reject_streak", 3)
+    if isinstance(streak, bool) or not isinstance(streak, int) or not 1 <= streak <= 10_000:
+        v.err("plausibility.reject_streak", f"expected an integer 1..10000, got {streak!r}")
+    pairs = raw.get("position_velocity") or []
+    if isinstance(pairs, dict):
+        pairs = [pairs]
+    if not isinstance(pairs, list):
+        v.err("plausibility.position_velocity", "expected a mapping or a list of mappings")
+    out = []
+    for i, pv in enumerate(pairs):
+        p = f"plausibility.position_velocity[{i}]"
+        v.mapping(pv, p, required=("position", "velocity", "tolerance", "window_ms"))
+        for k in ("position", "velocity"):
+            if pv[k] not in signals:
+                v.err(f"{p}.{k}", f"signal {pv[k]!r} is not declared under 'signals'")
+        out.append(
+            PositionVelocity(
+                pv["position"],
+                pv["velocity"],
+                v.num(pv, "tolerance", p, positive=True),
+                v.num(pv, "window_ms", p, positive=True, maximum=MAX_AGE_MS) / 1000.0,
+            )
+        )
+    return Plausibility(streak, tuple(out))
 
 
 PROFILE_DIR = data_dir("profiles")

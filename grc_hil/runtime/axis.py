@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from grc_hil.errors import ConfigError
-from grc_hil.runtime.safety import AxisSafety, Fault, SafetyConfig
+from grc_hil.runtime.safety import Agreement, AxisSafety, Bounds, Fault, SafetyConfig
 
 
 class ControllerLike(Protocol):
@@ -47,6 +47,10 @@ class AxisPorts:
     diagnostics: bool = True  # include controller.snapshot() in cycle records
     spec: Any = None  # the ControlSpec, when known: names the numbers of the records
     source: str = ""  # where it came from, for error messages
+    #: the profile's plausibility (grc_hil.config.profile.Plausibility and the signals'
+    #: bounds), or None: nothing checked beyond max age and finiteness
+    plausibility: Any = None
+    signals: Mapping[str, Any] | None = None
 
     def __post_init__(self):
         src = self.source or f"axis {self.name}"
@@ -138,7 +142,26 @@ def axis_from_profile(
         diagnostics=diagnostics,
         spec=spec,
         source=profile.source,
+        plausibility=profile.plausibility,
+        signals=profile.signals,
     )
+
+
+def _plausibility(p: AxisPorts):
+    """(Bounds, Agreements, reject streak) of an axis from its profile's declarations."""
+    bounds = []
+    for name, sig in (p.signals or {}).items():
+        lo, hi, rate = sig.lo, sig.hi, sig.max_rate
+        if lo is None and hi is None and rate is None:
+            continue
+        bounds.append(Bounds(name, -math.inf if lo is None else lo, math.inf if hi is None else hi, rate))
+    pl = p.plausibility
+    agreements = (
+        [Agreement(a.position, a.velocity, a.tolerance, a.window_s) for a in pl.position_velocity]
+        if pl
+        else []
+    )
+    return bounds, agreements, (pl.reject_streak if pl else 3)
 
 
 def limit(
@@ -213,7 +236,17 @@ class AxisRuntime:
 
     def __init__(self, p: AxisPorts):
         self.p = p
-        self.safety = AxisSafety(p.name, p.max_age, p.safety, p.group, p.autostart)
+        bounds, agreements, streak = _plausibility(p)
+        self.safety = AxisSafety(
+            p.name,
+            p.max_age,
+            p.safety,
+            p.group,
+            p.autostart,
+            bounds=bounds,
+            agreements=agreements,
+            reject_streak=streak,
+        )
         self.names = p.commands
         self.u_min = p.u_min
         self.u_max = p.u_max

@@ -32,7 +32,12 @@ Triggers, each checked every cycle so a fault is entered in the cycle that sees 
   ignores the commands (quick stop, switched off, or a fault the drive cleared itself);
 * ``bus_read`` / ``bus_write`` — the driver raised;
 * ``controller_error`` / ``nonfinite_command`` — raised by the loop from the update stage;
-* ``group`` — another axis of the same group faulted.
+* ``group`` — another axis of the same group faulted;
+* ``implausible`` — `reject_streak` samples in a row of one signal outside its profile
+  bounds [min, max] or changing faster than its `max_rate` (each such sample is discarded:
+  the slot goes back to the last plausible sample, whose age keeps growing; counted in
+  `implausible`), or a position that disagrees with its integrated velocity beyond the
+  profile's tolerance over its window. The text names the signal and the value.
 
 Only the loop thread changes states. Other threads (telemetry, signal handlers) queue requests
 with `Supervisor.request_reset` / `request_start`; they are applied at the start of the next
@@ -117,8 +122,15 @@ class AxisSafety:
         config: SafetyConfig | None = None,
         group: str | None = None,
         autostart: bool = True,
+        bounds: list[Bounds] | None = None,
+        agreements: list[Agreement] | None = None,
+        reject_streak: int = 3,
     ):
         self.name = name
+        self.bounds = tuple(bounds or ())
+        self.agreements = tuple(agreements or ())
+        self.reject_streak = int(reject_streak)
+        self.implausible = 0  # samples discarded as implausible since start
         self.max_age = dict(max_age)
         self.config = config or SafetyConfig()
         self.group = group
@@ -183,7 +195,17 @@ class AxisSafety:
         return None
 
     def check_samples(self, samples, now: float) -> Fault | None:
-        """Every signal present, younger than its max age, finite."""
+        """Implausible samples discarded (and a streak of them, or a position that disagrees
+        with its velocity, a fault); then every signal present, younger than its max age,
+        finite."""
+        if self.bounds:
+            f = self._check_bounds(samples, now)
+            if f is not None:
+                return f
+        if self.agreements:
+            f = self._check_agreement(samples, now)
+            if f is not None:
+                return f
         for sig, max_age in self._signals:
             s = samples.get(sig)
             if s is None:
@@ -194,6 +216,62 @@ class AxisSafety:
             v = s.value
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 return Fault("nonfinite_sensor", f"{sig} = {v!r}", now)
+        return None
+
+    def _check_bounds(self, samples, now: float) -> Fault | None:
+        fault = None
+        for b in self.bounds:
+            s = samples.get(b.signal)
+            if s is None or s.stamp == b.seen:
+                continue
+            v = s.value
+            why = None
+            if not b.lo <= v <= b.hi:  # also NaN
+                why = f"{b.signal} = {v!r} outside [{b.lo:g}, {b.hi:g}]"
+            elif b.max_rate is not None and b.good_t is not None and s.stamp > b.good_t:
+                rate = abs(v - b.good_v) / (s.stamp - b.good_t)
+                if rate > b.max_rate:
+                    why = f"{b.signal} = {v!r} changes at {rate:.4g}/s (max {b.max_rate:g}/s)"
+            if why is None:
+                b.seen = s.stamp
+                b.good_v, b.good_t, b.streak = v, s.stamp, 0
+                continue
+            b.streak += 1
+            b.rejected += 1
+            self.implausible += 1
+            # discarded: the slot goes back to the last plausible sample (its age keeps
+            # growing, so the max-age check still sees a signal that stays implausible)
+            if b.good_t is not None:
+                s.value, s.stamp = b.good_v, b.good_t
+            else:  # nothing plausible yet: infinitely old, so the axis waits (stale)
+                s.value, s.stamp = math.nan, -math.inf
+            b.seen = s.stamp
+            if b.streak >= self.reject_streak and fault is None:
+                fault = Fault("implausible", f"{why}; {b.streak} such samples in a row", now)
+        return fault
+
+    def _check_agreement(self, samples, now: float) -> Fault | None:
+        for g in self.agreements:
+            sp, sv = samples.get(g.position), samples.get(g.velocity)
+            if sp is None or sv is None or sp.stamp == g.seen:
+                continue
+            g.seen = t = sp.stamp
+            p, v = sp.value, sv.value
+            if g.t0 is None or not (math.isfinite(p) and math.isfinite(v)):
+                g.t0, g.p0, g.integral, g.t_prev, g.v_prev = t, p, 0.0, t, v
+                continue
+            g.integral += 0.5 * (g.v_prev + v) * (t - g.t_prev)
+            g.t_prev, g.v_prev = t, v
+            if t - g.t0 >= g.window_s:
+                moved, integ = p - g.p0, g.integral
+                g.t0, g.p0, g.integral = t, p, 0.0
+                if abs(moved - integ) > g.tolerance:
+                    return Fault(
+                        "implausible",
+                        f"{g.position} = {p!r} moved {moved:.6g} in {g.window_s:g} s but {g.velocity} "
+                        f"integrates to {integ:.6g} (tolerance {g.tolerance:g})",
+                        now,
+                    )
         return None
 
     @staticmethod
@@ -207,6 +285,43 @@ class AxisSafety:
         self._win = [0] * self.config.error_window
         self._win_sum = 0
         self._lost_run = 0
+        for b in self.bounds:
+            b.streak = 0
+            b.good_t = None
+        for g in self.agreements:
+            g.t0 = None
+
+
+@dataclass(slots=True)
+class Bounds:
+    """A signal's plausibility: physical bounds and the largest rate of change (unit/s)."""
+
+    signal: str
+    lo: float = -math.inf
+    hi: float = math.inf
+    max_rate: float | None = None
+    # state: the stamp last looked at, the last plausible sample, the streak of rejects
+    seen: float = math.nan
+    good_v: float = math.nan
+    good_t: float | None = None
+    streak: int = 0
+    rejected: int = 0
+
+
+@dataclass(slots=True)
+class Agreement:
+    """Position vs integrated velocity (trapezoid rule on the sample stamps)."""
+
+    position: str
+    velocity: str
+    tolerance: float
+    window_s: float
+    t0: float | None = None
+    p0: float = 0.0
+    integral: float = 0.0
+    t_prev: float = 0.0
+    v_prev: float = 0.0
+    seen: float = math.nan
 
 
 @dataclass
