@@ -175,17 +175,27 @@ def _layout(db, name: str):
 
 class Ceiling:
     """The hand-written ceiling of one axis: python-can ``recv``/``send`` of the same frames,
-    the layouts as shifts and masks, the state mapping, GRC (eqs. 20–22) and the limit written
-    out inline, no safety, no timing, no telemetry. Constants come from the DBC and the profile
-    at set-up; nothing per cycle. Direct and difference states, chained GRC only (the loop
-    benchmark's profiles).
+    the layouts as shifts and masks, the E2E CRC-8 of the DBC's ``*_crc`` signals (checked on
+    receive, written on send, with the driver's table), the state mapping, GRC (eqs. 20–22)
+    and the limit written out inline; no counters, safety, timing or telemetry. Constants
+    come from the DBC and the profile at set-up; nothing per cycle. Direct and difference
+    states, chained GRC only (the loop benchmark's profiles).
     """
 
     def __init__(self, profile, ctl):
         import can
 
-        from grc_hil.bus.can import load_dbc
+        from grc_hil.bus.can import CRC8_INIT, CRC8_TABLE, crc8_update, load_dbc
         from grc_hil.bus.spec import device_files, parse_spec
+
+        def crc_of(m):
+            """(byte index, seed over the little-endian ID) of a message's CRC, or None."""
+            c = [x for x in m.signals if x.name.endswith("_crc")]
+            if not c:
+                return None
+            return c[0].start // 8, crc8_update(CRC8_INIT, m.frame_id.to_bytes(4, "little"))
+
+        self.table = CRC8_TABLE
 
         spec = profile.control
         self.ctl = ctl
@@ -201,6 +211,7 @@ class Ceiling:
                 (i, s.start, (1 << s.length) - 1, sign, float(s.scale), float(s.offset))
             )
         self.rx = {k: tuple(v) for k, v in rx.items()}
+        self.rx_crc = {m.frame_id: crc_of(m) for m in db.messages if m.frame_id in rx}
         self.states = []
         for st in spec.states:
             src = st.signal.sources
@@ -235,6 +246,7 @@ class Ceiling:
         lim = 1 << (s.length - 1) if s.is_signed else 0
         self.cmd_raw = (-lim, lim - 1) if s.is_signed else (0, (1 << s.length) - 1)
         self.counter_field = (c.start, (1 << c.length) - 1)
+        self.tx_crc = crc_of(m)
         self.length = m.length
         self.frame = can.Message(arbitration_id=m.frame_id, is_extended_id=False, check=False)
         self.counter = 0
@@ -246,7 +258,7 @@ class Ceiling:
     def cycle(self, t: float) -> float:
         """One cycle at control time t: drain, decode, GRC, limit, encode, send; the command."""
         recv = self.ctl.recv
-        vals, rx = self.vals, self.rx
+        vals, rx, table = self.vals, self.rx, self.table
         while True:
             m = recv(timeout=0)
             if m is None:
@@ -254,7 +266,16 @@ class Ceiling:
             fields = rx.get(m.arbitration_id)
             if fields is None:
                 continue
-            raw = int.from_bytes(m.data, "little")
+            data = m.data
+            crc = self.rx_crc[m.arbitration_id]
+            if crc is not None:
+                cb, c = crc
+                for j, b in enumerate(data):
+                    if j != cb:
+                        c = table[c ^ b]
+                if data[cb] != c ^ 0xFF:
+                    continue
+            raw = int.from_bytes(data, "little")
             for i, start, mask, sign, scale, offset in fields:
                 r = (raw >> start) & mask
                 if r & sign:
@@ -289,8 +310,15 @@ class Ceiling:
         cstart, cmask = self.counter_field
         acc = ((r & mask) << start) | ((self.counter & cmask) << cstart)
         self.counter += 1
+        payload = acc.to_bytes(self.length, "little")
+        if self.tx_crc is not None:
+            cb, c = self.tx_crc
+            for j, b in enumerate(payload):
+                if j != cb:
+                    c = table[c ^ b]
+            payload = payload[:cb] + bytes((c ^ 0xFF,)) + payload[cb + 1 :]
         f = self.frame
-        f.data = acc.to_bytes(self.length, "little")
+        f.data = payload
         f.dlc = self.length
         self.ctl.send(f)
         return u
