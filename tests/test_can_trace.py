@@ -141,7 +141,13 @@ def test_sim_on_vcan0_traces_what_candump_sees(tmp_path):
         # a large receive buffer: the lockstep sim sends faster than real time
         dump = subprocess.Popen(["stdbuf", "-oL", "candump", "-L", "-r", "8388608", "vcan0"], stdout=out)
         try:
-            time.sleep(0.5)
+            # candump is listening once it records a marker frame (0x7FF, not in the DBC)
+            with can.Bus(interface="socketcan", channel="vcan0") as marker:
+                deadline = time.monotonic() + 20
+                while "7FF#" not in dump_path.read_text():
+                    assert time.monotonic() < deadline, "candump never started"
+                    marker.send(can.Message(arbitration_id=0x7FF, is_extended_id=False, data=b"\x01"))
+                    time.sleep(0.2)
             code = main(
                 [
                     "sim",
@@ -161,7 +167,9 @@ def test_sim_on_vcan0_traces_what_candump_sees(tmp_path):
     assert code == 0
 
     def frames(path):
-        return collections.Counter((m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(path)))
+        return collections.Counter(
+            (m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(path)) if m.arbitration_id != 0x7FF
+        )
 
     traced, dumped = frames(trace), frames(dump_path)
     assert sum(traced.values()) > 1000

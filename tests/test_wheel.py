@@ -164,3 +164,49 @@ def test_wheel_in_a_fresh_environment_runs_sim_outside_the_checkout(wheel, pytho
     )
     out = grc("run", str(cfg), "--duration", "0.5")
     assert out.returncode == 0, out.stderr
+
+
+@pytest.mark.slow
+def test_service_install_from_the_installed_wheel(wheel, tmp_path):
+    """`grc-hil service install` run from an installed wheel (no checkout anywhere): units,
+    example config and README come from the environment's share/grc-hil/."""
+    venv = tmp_path / "venv"
+    subprocess.run(
+        [sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True, timeout=300
+    )
+    r = subprocess.run(
+        [
+            str(venv / "bin/python"),
+            "-m",
+            "pip",
+            "install",
+            "-q",
+            "--no-deps",
+            "--disable-pip-version-check",
+            wheel,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=_env(),
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    root = tmp_path / "root"
+    out = subprocess.run(
+        [str(venv / "bin/grc-hil"), "service", "install", "--root", str(root), "--package", wheel,
+         "--system-site-packages", "--no-deps"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=_env(),
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    shipped_readme = (venv / "share/grc-hil/doc/README.md").read_text()
+    assert (root / "usr/share/doc/grc-hil/README.md").read_text() == shipped_readme
+    assert (root / "etc/grc-hil/grc-hil.yaml").read_text() == (
+        venv / "share/grc-hil/systemd/grc-hil.yaml"
+    ).read_text()
+    unit = (root / "etc/systemd/system/grc-hil.service").read_text()
+    assert "ExecStart=/opt/grc-hil/bin/grc-hil run /etc/grc-hil/grc-hil.yaml" in unit
+    assert (root / "opt/grc-hil/bin/grc-hil").is_file()

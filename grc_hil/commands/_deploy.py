@@ -281,9 +281,11 @@ def install(
         files[os.path.join(UNIT_DIR, name)] = unit_text(name, exe, list(links), _groups(cfg), ip_peers(cfg))
     with open(os.path.join(data_dir("systemd"), "grc-hil.sysusers.conf"), encoding="utf-8") as f:
         files[SYSUSERS] = f.read()
-    readme = os.path.join(source_dir() or "", "README.md")
+    checkout = source_dir()
+    # the checkout's README, else the copy the wheel installs under share/grc-hil/doc
+    readme = os.path.join(checkout or data_dir("doc"), "README.md")
     if not os.path.isfile(readme):
-        readme = os.path.join(data_dir("doc"), "README.md")
+        raise InputError(f"{readme} is missing: the units' Documentation= would name nothing")
     with open(readme, encoding="utf-8") as f:
         files[DOC] = f.read()
     for ch, opts in links.items():
