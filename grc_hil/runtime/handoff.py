@@ -135,7 +135,10 @@ class RingSink(Sink):
 
     idle_s = 0.002  # thread mode: poll period when the ring is empty; gated: longest wait
     batch = 256  # records per batch (thread and inline modes)
-    gated_batch = 4  # gated mode: records per step, so a step ends well inside the window
+    gated_batch = 2  # gated mode: records per step, so a step ends well inside the window
+    # gated: from the window's end to the loop's next deadline (the loop's SINK_MARGIN_S plus
+    # its default spin_s); a step ending later could hold the GIL while a cycle runs
+    guard_s = 300e-6
 
     def __init__(self, ring_size: int = 65536, name: str = "sink", mode: str = "thread"):
         if mode not in MODES:
@@ -151,6 +154,11 @@ class RingSink(Sink):
         self.handler_errors = 0
         self.last_handler_error = ""
         self.windows = 0  # gated/inline: idle windows granted by the loop
+        # gated: steps that ended after their window, and by how much at most (s): how long
+        # the consumer could hold the GIL into the loop's margin before its next wake-up
+        self.steps_past = 0
+        self.steps_into_cycle = 0  # ... and past the loop's next deadline (guard_s after the window)
+        self.max_past_s = 0.0
 
     # -- loop side ----------------------------------------------------------------------
     def idle(self, until: float, now: Callable[[], float]) -> None:
@@ -194,12 +202,25 @@ class RingSink(Sink):
 
     def _run_gated(self) -> None:
         ring, clock, step = self._ring, time.monotonic, self.gated_batch
+        cost = 0.0  # running estimate of one step's duration: no step starts that would not fit
         while not self._stop.is_set():
             self._wake.wait(self.idle_s)
             self._wake.clear()
-            while clock() < self._until and len(ring):
+            until = self._until
+            t = clock()
+            while t + cost < until and len(ring):
                 self._safe(self._handle, ring.get_batch(step))
-            if clock() < self._until:
+                t1 = clock()
+                cost += 0.125 * (t1 - t - cost)
+                t = t1
+                past = t - until
+                if past > 0.0:  # the step ran into the loop's margin
+                    self.steps_past += 1
+                    if past > self.guard_s:
+                        self.steps_into_cycle += 1
+                    if past > self.max_past_s:
+                        self.max_past_s = past
+            if t + cost < until:
                 self._safe(self._idle)
 
     def _drain_all(self) -> None:

@@ -67,6 +67,40 @@ def _names(prefix: str, n: int, first: int = 0) -> tuple[str, ...]:
     return tuple(f"{prefix}{j}" for j in range(first, first + n))
 
 
+_NO_DIAG: tuple = ((), (), (), ())
+
+
+class _Plan:
+    """What every message of one axis shares, worked out once: names (generic ones when the
+    record's lengths differ from the axis' description), how each x_jd is found, limits."""
+
+    def __init__(self, info: AxisInfo, nx: int, nu: int):
+        self.info = info
+        self.axis = info.name
+        self.names = info.state_names if len(info.state_names) == nx else _names("x", nx, 1)
+        self.u_names = info.u_names if len(info.u_names) == nu else _names("u", nu)
+        self.names_list, self.u_names_list = list(self.names), list(self.u_names)
+        self.units = list(info.units) if len(info.units) == nx else [""] * nx
+        desired = info.desired if len(info.desired) == nx else ("ref",) * nx
+        # (j, kind, value): 0 = the reference chain (x_1d, x_2d), 1 = Sat(u_d), 2 = a constant
+        self.desired = [
+            (j, 0, None)
+            if j < 2
+            else (j, 1, d)
+            if type(d) is int
+            else (j, 2, d)
+            if d != "ref"
+            else (j, 2, None)
+            for j, d in enumerate(desired)
+        ]
+        ok = len(info.u_lo) == len(info.u_hi) == nu
+        self.lo, self.hi = (info.u_lo, info.u_hi) if ok else ((), ())
+        self.cmds = info.commands
+        inf = (-math.inf, math.inf)
+        self.cmd_limits = [info.limits.get(c, inf) for c in self.cmds]
+        self.limits = {c: list(lim) for c, lim in info.limits.items()}
+
+
 class Decoder:
     """Records → messages. Keeps what START said (node, rate, log-time offset, axes); a
     record before any START is decoded with generic names (x1.., u0.., as in the paper) at
@@ -80,6 +114,7 @@ class Decoder:
         self.start = 0.0
         self.infos: Sequence[AxisInfo] = ()
         self._generic: dict[int, AxisInfo] = {}
+        self._plans: dict[tuple[int, int, int], _Plan] = {}
         self.records = 0
         self.unknown = 0
 
@@ -111,40 +146,43 @@ class Decoder:
                 )
                 self.node = node or self.node
                 self.period = 1.0 / rate
+                self._plans.clear()
             else:
                 self.unknown += 1
         return out
 
+    def _plan(self, i: int, nx: int, nu: int, n_cmd: int) -> _Plan:
+        key = (i, nx, nu)
+        p = self._plans.get(key)
+        if p is None:
+            p = self._plans[key] = _Plan(self.info(i, n_cmd), nx, nu)
+        return p
+
     def _axis(self, r: tuple, out: list[Message]) -> None:
         _, k, wake, i, k_run, st, fault, clipped, x, ref, u_raw, u, diag = r
-        info = self.info(i, len(u))
+        x = x or ()
+        z, chi, uv, us = diag if len(diag) == 4 else _NO_DIAG
+        p = self._plan(i, len(x), max(len(chi), len(uv), len(us)), len(u))
         wall = wake + self.offset
         t = k * self.period
         mode = st.value
         running = mode == "RUNNING"
-        x = x or ()
-        names = info.state_names if len(info.state_names) == len(x) else _names("x", len(x), 1)
-        z, chi, uv, us = diag if len(diag) == 4 else ((), (), (), ())
-        n_u = max(len(chi), len(uv), len(us))
-        u_names = info.u_names if len(info.u_names) == n_u else _names("u", n_u)
-        x_d: list[float | None] = []
-        desired = info.desired if len(info.desired) == len(x) else ("ref",) * min(2, len(x))
-        for j, d in enumerate(desired):
-            if j < 2:
-                x_d.append(ref[j] if ref is not None and running else None)
-            elif type(d) is int:
-                x_d.append(us[d] if running and len(us) > d else None)
-            else:
-                x_d.append(d)
-        x_d += [None] * (len(x) - len(x_d))
+        names, u_names = p.names, p.u_names
+        if running:
+            x_d = [
+                (ref[j] if ref is not None else None)
+                if kind == 0
+                else (us[d] if len(us) > d else None)
+                if kind == 1
+                else d
+                for j, kind, d in p.desired
+            ]
+        else:
+            x_d = [d if kind == 2 else None for _j, kind, d in p.desired]
         e = [None if di is None else xi - di for xi, di in zip(x, x_d)]
-        lo, hi = info.u_lo, info.u_hi
-        sat = (
-            {n: not (lo[v] < uv[v] < hi[v]) for v, n in enumerate(u_names)}
-            if len(uv) == len(lo) == len(u_names)
-            else {}
-        )
-        node, axis = self.node, info.name
+        lo, hi = p.lo, p.hi
+        sat = {n: not (lo[v] < uv[v] < hi[v]) for v, n in enumerate(u_names)} if len(uv) == len(lo) else {}
+        node, axis = self.node, p.axis
         out.append(
             Message(
                 "state",
@@ -168,15 +206,14 @@ class Decoder:
                     "u": dict(zip(u_names, uv)),
                     "u_sat": dict(zip(u_names, us)),
                     "saturated": sat,
-                    "state_names": list(names),
-                    "units": list(info.units) if len(info.units) == len(names) else [""] * len(names),
-                    "u_names": list(u_names),
+                    "state_names": p.names_list,
+                    "units": p.units,
+                    "u_names": p.u_names_list,
                 },
-                info,
+                p.info,
             )
         )
-        cmds = info.commands
-        limits = info.limits
+        cmds, cl = p.cmds, p.cmd_limits
         out.append(
             Message(
                 "command",
@@ -191,13 +228,11 @@ class Decoder:
                     "wall": wall,
                     "commands": dict(zip(cmds, u)),
                     "u_raw": dict(zip(cmds, u_raw)) if u_raw is not None else {},
-                    "limits": {c: list(lim) for c, lim in limits.items()},
-                    "saturated": {
-                        c: not (limits[c][0] < v < limits[c][1]) for c, v in zip(cmds, u) if c in limits
-                    },
+                    "limits": p.limits,
+                    "saturated": {c: not (a < v < b) for c, v, (a, b) in zip(cmds, u, cl)},
                     "clipped": clipped,
                 },
-                info,
+                p.info,
             )
         )
 
