@@ -46,7 +46,7 @@ def run(args):
             )
         mod = runpy.run_path(path)
     steps = (len(shipped_profiles()) if args.only in (None, "core") else 0) + (
-        len(mod["AXES"]) + 1 if mod else 0
+        len(mod["AXES"]) + 2 if mod else 0
     )
     prog = Progress.for_command(steps, "bench", force=args.progress, unit="steps")
     prog.show("starting", force=True)
@@ -61,10 +61,13 @@ def run(args):
             )
             out.update(res)
             out["loop_table"] = mod["table"](res)
+            out["loop_telemetry"], out["loop_telemetry_table"] = loop_telemetry(args.quick)
+            prog.advance()
     finally:
         prog.close()
     if args.json:
         out.pop("loop_table", None)
+        out.pop("loop_telemetry_table", None)
         print(json.dumps(out, default=float))
     else:
         if "core" in out:
@@ -72,4 +75,20 @@ def run(args):
         if "loop_table" in out:
             print()
             print(out["loop_table"])
+        if "loop_telemetry_table" in out:
+            print()
+            print(out["loop_telemetry_table"])
     return 0
+
+
+def loop_telemetry(quick: bool = False) -> tuple[dict, str]:
+    """8 axes at 1 kHz with the daemon's full telemetry (gated MCAP + Zenoh) against the same
+    loop without it, interleaved (tools/bench_telemetry.py); returns (figures, table)."""
+    path = os.path.join(_TOOLS, "bench_telemetry.py")
+    if not os.path.exists(path):
+        raise InputError("the telemetry benchmark is tools/bench_telemetry.py of a checkout")
+    mod = runpy.run_path(path)
+    res = mod["loop_telemetry"](
+        axes=8, rate=1000.0, seconds=1.0 if quick else 3.0, rounds=2 if quick else 6, modes=("gated",)
+    )
+    return res, mod["table"](res)
