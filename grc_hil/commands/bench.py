@@ -35,7 +35,7 @@ def run(args):
     from grc_hil.analysis.progress import Progress
     from grc_hil.config.profile import shipped_profiles
 
-    out = {}
+    out: dict = {}
     path = os.path.join(_TOOLS, "bench_loop.py")
     mod = None
     if args.only in (None, "loop"):

@@ -83,7 +83,7 @@ class _Plan:
         self.units = list(info.units) if len(info.units) == nx else [""] * nx
         desired = info.desired if len(info.desired) == nx else ("ref",) * nx
         # (j, kind, value): 0 = the reference chain (x_1d, x_2d), 1 = Sat(u_d), 2 = a constant
-        self.desired = [
+        self.desired: list[tuple[int, int, Any]] = [
             (j, 0, None)
             if j < 2
             else (j, 1, d)
