@@ -145,4 +145,6 @@ def test_units_filter_syscalls_devices_proc_and_peers():
     # the daemon keeps real-time scheduling and sees joysticks read-only, nothing else
     d = _service("grc-hil.service")
     assert d["RestrictRealtime"] == "no"
-    assert d["DeviceAllow"] == "char-input r" and d["BindReadOnlyPaths"] == "-/dev/input"
+    text = (UNITS / "grc-hil.service").read_text()
+    assert "DeviceAllow=char-input r\n" in text and d["BindReadOnlyPaths"] == "-/dev/input"
+    assert "DeviceAllow=/dev/cpu_dma_latency rw\n" in text  # realtime.cpu_dma_latency_us
