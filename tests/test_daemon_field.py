@@ -243,3 +243,12 @@ def test_run_can_log_over_vcan0_against_the_emulator(tmp_path):
     # both directions (python-can marks every frame sent from this host, the emulator's
     # too, as not received on SocketCAN, so the names tell them apart here)
     assert "CMD_VALVE" in names and "HV_STATUS" in names, names
+
+
+@pytest.mark.parametrize("name,msg", [("missing/t.blf", "does not exist"), ("t.xyz", "unknown trace format")])
+def test_run_can_log_bad_file_fails_early(tmp_path, capsys, name, msg):
+    cfg = _config(tmp_path, "ecat-udp:host=127.0.0.1,port=1")
+    t0 = time.monotonic()
+    assert main(["run", cfg, "--duration", "5", "--can-log", str(tmp_path / name)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert time.monotonic() - t0 < 5 and msg in err[-1] and not any("Traceback" in ln for ln in err)

@@ -101,6 +101,8 @@ def run(args):
         require("--plot")
     if args.mcap:
         check_output(args.mcap, "--mcap")
+    if args.can_log:
+        check_output(args.can_log, "--can-log")
     bus = args.bus or sim.DEFAULT_BUS
     if not args.allow_real_bus:
         from grc_hil.bus.spec import real_bus_reason
