@@ -97,7 +97,8 @@ class Bus(_Endpoint):
     ``read`` may return the same mapping on every call, with its `Sample` objects updated in
     place (the drivers here do: no allocation per signal or per cycle). A consumer that keeps
     values beyond the cycle copies them (``s.value``, ``s.stamp``) instead of keeping the
-    mapping or its samples; nobody but the driver changes them."""
+    mapping or its samples. Besides the driver, only the safety supervisor writes them (an
+    implausible sample goes back to the last plausible one, runtime/safety.py)."""
 
     #: called while waiting for a reply (None: nothing to poll)
     service: Callable[[], None] | None = None
