@@ -20,6 +20,8 @@ outputs:
   - {object: 0x2001, signal: u_d, type: i32, scale: 1.0e-4, unit: V, min: -1000, max: 1000}
   - {object: 0x2002, signal: u_q, type: i32, scale: 1.0e-4, unit: V, min: -1000, max: 1000}
   - {object: 0x2003, signal: voltage, type: i32, scale: 1.0e-4, unit: V, min: -1000, max: 1000}
+  - {object: 0x2004, signal: i_q_ref, type: i32, scale: 1.0e-4, unit: A, min: -1000, max: 1000}   # a drive closing its current loops
+  - {object: 0x2005, signal: i_d_ref, type: i32, scale: 1.0e-4, unit: A, min: -1000, max: 1000}
 inputs:
   - {object: 0x6041, name: statusword, type: u16}
   - {object: 0x6061, name: modes_of_operation_display, type: i8}

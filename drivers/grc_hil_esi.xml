@@ -43,8 +43,8 @@
                 <BitSize>216</BitSize>
               </DataType>
               <DataType>
-                <Name>STRING(433)</Name>
-                <BitSize>3464</BitSize>
+                <Name>STRING(477)</Name>
+                <BitSize>3816</BitSize>
               </DataType>
               <DataType>
                 <Name>UDINT</Name>
@@ -958,7 +958,7 @@
                   <SubItem>
                     <Name>Number of entries</Name>
                     <Info>
-                      <DefaultData>06</DefaultData>
+                      <DefaultData>08</DefaultData>
                     </Info>
                   </SubItem>
                   <SubItem>
@@ -1000,13 +1000,13 @@
                   <SubItem>
                     <Name>Mapping entry 7</Name>
                     <Info>
-                      <DefaultData>00000000</DefaultData>
+                      <DefaultData>20000420</DefaultData>
                     </Info>
                   </SubItem>
                   <SubItem>
                     <Name>Mapping entry 8</Name>
                     <Info>
-                      <DefaultData>00000000</DefaultData>
+                      <DefaultData>20000520</DefaultData>
                     </Info>
                   </SubItem>
                   <SubItem>
@@ -1457,10 +1457,10 @@
               <Object>
                 <Index>#x2FFF</Index>
                 <Name>Process image</Name>
-                <Type>STRING(433)</Type>
-                <BitSize>3464</BitSize>
+                <Type>STRING(477)</Type>
+                <BitSize>3816</BitSize>
                 <Info>
-                  <DefaultData>3078363034303A3020636F6E74726F6C776F7264207531363B203078363036303A30206D6F6465735F6F665F6F7065726174696F6E2069383B203078363037313A30207461726765745F746F72717565206931363B203078323030313A3020755F64206933323B203078323030323A3020755F71206933323B203078323030333A3020766F6C74616765206933323B203078363034313A3020737461747573776F7264207531363B203078363036313A30206D6F6465735F6F665F6F7065726174696F6E5F646973706C61792069383B203078363033663A30206572726F725F636F6465207531363B203078363036343A3020706F736974696F6E206933323B203078363036633A302076656C6F63697479206933323B203078363037373A3020746F72717565206931363B203078323031303A3020695F61206933323B203078323031313A3020695F62206933323B203078323031323A3020695F63206933323B203078323031333A302074686574615F65207531363B203078323031343A3020695F64206933323B203078323031353A3020695F71206933323B203078323031363A302063757272656E7420693332</DefaultData>
+                  <DefaultData>3078363034303A3020636F6E74726F6C776F7264207531363B203078363036303A30206D6F6465735F6F665F6F7065726174696F6E2069383B203078363037313A30207461726765745F746F72717565206931363B203078323030313A3020755F64206933323B203078323030323A3020755F71206933323B203078323030333A3020766F6C74616765206933323B203078323030343A3020695F715F726566206933323B203078323030353A3020695F645F726566206933323B203078363034313A3020737461747573776F7264207531363B203078363036313A30206D6F6465735F6F665F6F7065726174696F6E5F646973706C61792069383B203078363033663A30206572726F725F636F6465207531363B203078363036343A3020706F736974696F6E206933323B203078363036633A302076656C6F63697479206933323B203078363037373A3020746F72717565206931363B203078323031303A3020695F61206933323B203078323031313A3020695F62206933323B203078323031323A3020695F63206933323B203078323031333A302074686574615F65207531363B203078323031343A3020695F64206933323B203078323031353A3020695F71206933323B203078323031363A302063757272656E7420693332</DefaultData>
                 </Info>
                 <Flags>
                   <Access>ro</Access>
@@ -1507,6 +1507,32 @@
               <Object>
                 <Index>#x2003</Index>
                 <Name>voltage</Name>
+                <Type>DINT</Type>
+                <BitSize>32</BitSize>
+                <Info>
+                  <DefaultData>00000000</DefaultData>
+                </Info>
+                <Flags>
+                  <Access>rw</Access>
+                  <PdoMapping>R</PdoMapping>
+                </Flags>
+              </Object>
+              <Object>
+                <Index>#x2004</Index>
+                <Name>i_q_ref</Name>
+                <Type>DINT</Type>
+                <BitSize>32</BitSize>
+                <Info>
+                  <DefaultData>00000000</DefaultData>
+                </Info>
+                <Flags>
+                  <Access>rw</Access>
+                  <PdoMapping>R</PdoMapping>
+                </Flags>
+              </Object>
+              <Object>
+                <Index>#x2005</Index>
+                <Name>i_d_ref</Name>
                 <Type>DINT</Type>
                 <BitSize>32</BitSize>
                 <Info>
@@ -1759,7 +1785,7 @@
         <Fmmu>MBoxState</Fmmu>
         <Sm DefaultSize="128" StartAddress="#x1000" ControlByte="#x26" Enable="1">MBoxOut</Sm>
         <Sm DefaultSize="128" StartAddress="#x1080" ControlByte="#x22" Enable="1">MBoxIn</Sm>
-        <Sm DefaultSize="17" StartAddress="#x1100" ControlByte="#x64" Enable="1">Outputs</Sm>
+        <Sm DefaultSize="25" StartAddress="#x1100" ControlByte="#x64" Enable="1">Outputs</Sm>
         <Sm DefaultSize="41" StartAddress="#x1400" ControlByte="#x20" Enable="1">Inputs</Sm>
         <RxPdo Fixed="0" Mandatory="1" Sm="2">
           <Index>#x1600</Index>
@@ -1804,6 +1830,20 @@
             <SubIndex>0</SubIndex>
             <BitLen>32</BitLen>
             <Name>voltage</Name>
+            <DataType>DINT</DataType>
+          </Entry>
+          <Entry>
+            <Index>#x2004</Index>
+            <SubIndex>0</SubIndex>
+            <BitLen>32</BitLen>
+            <Name>i_q_ref</Name>
+            <DataType>DINT</DataType>
+          </Entry>
+          <Entry>
+            <Index>#x2005</Index>
+            <SubIndex>0</SubIndex>
+            <BitLen>32</BitLen>
+            <Name>i_d_ref</Name>
             <DataType>DINT</DataType>
           </Entry>
         </RxPdo>

@@ -72,10 +72,14 @@ controllers:                 # baselines (issue: reproduce); GRC keeps the paper
   # cost J = RMS(e)/y_ref + 1e-4·RMS(command rate/span), y_ref = 108.
   # pid: 0.03173, the search found nothing better than the defaults
   pid: {k: 1.0, ti: 1.0, td: 0.0, n: 10.0, b: 1.0, c: 0.0, anti_windup: true, direction: 1}
-  # mfac: 0.0459 (start 0.07182)
-  mfac: {phi0: 0.001816, eta: 0.02174, rho: 0.01, decimation: 1, lam: 7.393e-09, mu: 0.5274}
-  # bsmc: 0.04406 (start 0.04778)
-  bsmc: {c: 300.0, c_ratio: 1.468, tau_f: 0.005449, tde: true, g: [0.012, 0.188, 250.0],
-         phi: 1.114, eta: 150.5}
+  # mfac and bsmc: grc-hil tune hda_wheel_motor --controller NAME --budget 120 --seed 1,
+  # whose cost also holds the fraction of cycles at a command limit under 10 %
+  # (+ 10·max(0, sat − 0.1)); the tunings found without that term sat at the valve limit
+  # 84 % (MFAC) and 45 % (BSMC) of the reported run.
+  # mfac: 0.05853 (start 7.368)
+  mfac: {phi0: 7.765, eta: 0.01, rho: 0.2223, decimation: 50, lam: 7.354, mu: 8.281e-05}
+  # bsmc: 0.03408 (start 3.429)
+  bsmc: {c: 9.019, c_ratio: 3.313, tau_f: 0.02512, tde: true, g: [44.26, 24.11, 149.7],
+         phi: 5.0, eta: 96.38}
 plant:                       # emulator only: the controller never reads this section
   preset: hda_wheel_motor    # grc_hil/plants/presets/hda_wheel_motor.yaml, sources inside

@@ -92,7 +92,8 @@ class Bus(_Endpoint):
     `enable()` brings the drive to Operation enabled; `service`, when set, is called while
     the driver waits for a reply, so a device side polled in the same thread can answer
     (lockstep simulation over ecat-udp); `select_signals()` lets a driver skip decoding what
-    no axis uses.
+    no axis uses; `command_names()` names the commands its device description carries
+    (None: any name).
 
     ``read`` may return the same mapping on every call, with its `Sample` objects updated in
     place (the drivers here do: no allocation per signal or per cycle). A consumer that keeps
@@ -124,6 +125,10 @@ class Bus(_Endpoint):
     @abstractmethod
     def write(self, commands: Mapping[str, float], now: float) -> None:
         """Send one cycle's commands (already limited by the caller)."""
+
+    def command_names(self) -> frozenset[str] | None:
+        """The commands this bus can carry to its device, or None when it takes any name."""
+        return None
 
     def select_signals(self, names: Iterable[str]) -> None:
         """Optional: from now on ``read`` needs to deliver only these signals (the union

@@ -690,6 +690,9 @@ class CanBus(_CanEndpoint, Bus):
 
     role = "controller"
 
+    def command_names(self) -> frozenset[str] | None:
+        return frozenset(n for mm in self._tx for n in mm.names)
+
     def read(self, now: float) -> Mapping[str, Sample]:
         return self._drain(now)
 

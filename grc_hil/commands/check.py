@@ -60,6 +60,12 @@ def explain(profile, plant) -> list[str]:
         )
         scale = "auto (1 until advised)" if s.auto else f"{s.scale:g}"
         lines.append(f"    x{j} = {s.name} [{s.unit}] ← {src} × {scale}; desired {want}")
+    if spec.closed_by_device is not None:
+        j = spec.closed_by_device
+        lines.append(
+            f"  x{j + 1} and after are closed by the device itself: GRC runs layers 1..{j} and "
+            f"writes Sat(u{j - 1}) as the device's set-point ({spec.controls[j - 1].command})"
+        )
     lines.append("  controls (u_v = −½(k + ε·χ̂)·z_{v+1}; limits in the unit shown):")
     for c in spec.controls:
         role = f"real → {c.command} = {c.neutral:g} + u{c.v} (safe {c.safe:g})" if c.command else "virtual"

@@ -103,7 +103,9 @@ def run(args):
         check_output(args.mcap, "--mcap")
     if args.can_log:
         check_output(args.can_log, "--can-log")
-    bus = args.bus or sim.DEFAULT_BUS
+    profile = load_profile(args.profile)
+    # a profile may name the bus its device description needs
+    bus = args.bus or (profile.bus if isinstance(profile.bus, str) else None) or sim.DEFAULT_BUS
     if not args.allow_real_bus:
         from grc_hil.bus.spec import real_bus_reason
 
@@ -113,7 +115,6 @@ def run(args):
                 f"--bus {bus}: {why}; the emulated drive would send its frames there "
                 "(give --allow-real-bus if that is what you want)"
             )
-    profile = load_profile(args.profile)
     duration = args.duration if args.duration is not None else profile.reference.duration + 1.0
     cycles = duration * profile.control.rate_hz
     if cycles > MAX_SIM_CYCLES:

@@ -13,6 +13,7 @@ the chain; the real inputs are in the command's physical unit (V).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
@@ -159,7 +160,16 @@ def _reference_file(v: _V, section: dict) -> tuple[dict, str]:
 
 
 _TOP_REQUIRED = ("name", "kind", "rate_hz", "signals", "states", "controls", "reference")
-_TOP_OPTIONAL = ("description", "motion", "controllers", "bus", "plant", "literal", "plausibility")
+_TOP_OPTIONAL = (
+    "description",
+    "motion",
+    "controllers",
+    "bus",
+    "plant",
+    "literal",
+    "plausibility",
+    "closed_by_device",
+)
 
 
 def _signal_map(v: _V, raw, path, signals) -> SignalMap:
@@ -199,6 +209,18 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
     if kind_name not in KINDS:
         v.err("kind", f"unknown actuator kind {kind_name!r}; expected one of {sorted(KINDS)}")
     kind = KINDS[kind_name]
+    # layers closed by the device (a drive's current loop, a valve's spool loop): GRC runs
+    # layers 1..j−1 and its u_{j−2} is the device's set-point for x_j
+    closed = raw.get("closed_by_device")
+    if closed is not None:
+        ok = [f"x{j}" for j in range(3, kind.n + 1)]
+        if closed not in ok:
+            v.err(
+                "closed_by_device",
+                f"expected one of {ok} (the first state the device closes), got {closed!r}",
+            )
+        j = int(closed[1:])
+        kind = dataclasses.replace(kind, n=j - 1, desired=kind.desired[: j - 1], real=(j - 2,))
     rate = v.num(raw, "rate_hz", "", positive=True, maximum=MAX_RATE_HZ)
 
     # measured signals
@@ -328,7 +350,14 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
     plausibility = _plausibility(v, raw.get("plausibility"), signals)
 
     spec = ControlSpec(
-        kind_name, rate, tuple(states), tuple(controls), kind.real, want.index(err_key), literal
+        kind_name,
+        rate,
+        tuple(states),
+        tuple(controls),
+        kind.real,
+        want.index(err_key),
+        literal,
+        None if closed is None else int(closed[1:]) - 1,
     )
     return Profile(
         name=name,

@@ -117,6 +117,9 @@ class ControlSpec:
     #: the paper's literal form (README "Readings of the paper"): u_0 unsaturated (eq. 19's
     #: s_10 = 1, s_20 = 0) and, for the PDA rows, x_3d = ẍ_d as Table 1 writes
     literal: bool = False
+    #: index of the first state a device closes itself (its current or spool loop), or
+    #: None: GRC then runs the layers before it and its last u is the device's set-point
+    closed_by_device: int | None = None
 
     @property
     def n(self) -> int:

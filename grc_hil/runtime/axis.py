@@ -123,6 +123,14 @@ def axis_from_profile(
         if sig not in profile.signals:
             raise ConfigError(profile.source, f"signals.{sig}", "used by a state but not declared")
         max_age[sig] = profile.signals[sig].max_age_s
+    carried = bus.command_names()
+    missing = [c for c in spec.commands if carried is not None and c not in carried]
+    if missing:
+        raise ConfigError(
+            profile.source,
+            "controls",
+            f"the bus's device description carries no command {missing} (it has {sorted(carried or ())})",
+        )
     # the driver may skip decoding what this axis never looks at
     bus.select_signals({*spec.signals_used, *profile.signals})
     return AxisPorts(

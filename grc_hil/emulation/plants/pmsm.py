@@ -16,6 +16,12 @@ gearbox), x_L = r·θ_m:
     J_eq ẍ_L = η τ_m / r − b_eq ẋ_L − k_eq x_L − f_eq f_L − F_c S_f(ẋ_L)
     J_eq = J_load + J_m / r²,   b_eq = b_load + b_m / r²
 
+With `current_loop: true` the drive closes its own PI current loops (a CiA 402 drive in
+cyclic synchronous torque mode): inputs i_q_ref, i_d_ref (A) instead of u_q, u_d; a PI per
+axis, designed by the drive from its own motor data (IMC: K_p = L ω_c, K_i = R ω_c,
+ω_c = 2π·current_bandwidth_hz), updated every integration sub-step (its own rate,
+1/step_s), its integrator clamped while the voltage vector is at the inverter limit.
+
 The inverter limits the voltage vector: |u_dq| <= u_dc/√3 (space-vector modulation,
 linear range); the vector is scaled down, keeping its direction, when longer.
 
@@ -43,7 +49,7 @@ class PMSM(PhysicalPlant):
     model = "pmsm"
     SUMMARY = "PMSM d-q model (eqs. 3-5) through a ball screw (eq. 6) or gearbox (eq. 6')"
     LOAD_UNIT = "N (ball screw) or N·m (gearbox) at the load"
-    inputs = ("u_d", "u_q")
+    inputs = ("u_d", "u_q", "i_d_ref", "i_q_ref")
     outputs = (
         "position",
         "velocity",
@@ -86,6 +92,8 @@ class PMSM(PhysicalPlant):
         P("F_c", "N or N·m", "load-side Coulomb friction", 0.0, "nonneg"),
         P("v_s", "m/s or rad/s", "Coulomb smoothing speed (tanh(v/v_s))", 1e-3),
         P("u_dc", "V", "inverter DC-link voltage; |u_dq| <= u_dc/√3"),
+        P("current_loop", "-", "the drive closes PI current loops (inputs i_q_ref, i_d_ref)", False, "bool"),
+        P("current_bandwidth_hz", "Hz", "bandwidth of the drive's PI current loops", 800.0),
     )
     INITIAL = (
         P("position", "m or rad", "load position", 0.0, "any"),
@@ -114,6 +122,12 @@ class PMSM(PhysicalPlant):
         self.u_lim = p["u_dc"] / math.sqrt(3.0)
         self.ud = self.uq = 0.0
         self.tau = 0.0
+        self.cl = bool(p["current_loop"])
+        wc = 2.0 * math.pi * p["current_bandwidth_hz"]
+        self.kp_d, self.ki_d = self.Ldt * wc, self.Rt * wc
+        self.kp_q, self.ki_q = self.Lqt * wc, self.Rt * wc
+        self.int_d = self.int_q = 0.0
+        self.id_ref = self.iq_ref = 0.0
 
     def fastest_rate(self):
         # electromechanical mode (CN handles the electrical self/rotation terms):
@@ -132,6 +146,10 @@ class PMSM(PhysicalPlant):
         self.th0 = init["theta_m"] - init["position"] / self.r
 
     def _set_inputs(self, c):
+        if self.cl:
+            self.id_ref = c.get("i_d_ref", self.id_ref)
+            self.iq_ref = c.get("i_q_ref", self.iq_ref)
+            return
         ud = c.get("u_d", self.ud)
         uq = c.get("u_q", self.uq)
         mag = math.hypot(ud, uq)
@@ -142,6 +160,32 @@ class PMSM(PhysicalPlant):
         self.ud, self.uq = ud, uq
 
     def _advance(self, n, h, sf):
+        if self.cl:
+            for _ in range(n):
+                self._current_loop(h, sf)
+                self._advance_v(1, h, sf)
+            return
+        self._advance_v(n, h, sf)
+
+    def _current_loop(self, h, sf):
+        """The drive's PI current loops, one update per sub-step (voltages held over it)."""
+        ed = self.id_ref - self.i_d
+        eq = self.iq_ref - self.i_q
+        ud = self.kp_d * ed + self.int_d
+        uq = self.kp_q * eq + self.int_q
+        mag = math.hypot(ud, uq)
+        lim = self.u_lim * sf
+        if mag > lim:
+            s = lim / mag
+            ud *= s
+            uq *= s
+        else:  # integrate only off the limit (anti-windup)
+            self.int_d += self.ki_d * ed * h
+            self.int_q += self.ki_q * eq * h
+        # _advance_v multiplies by the supply factor: the drive's duty already compensates
+        self.ud, self.uq = ud / sf if sf else ud, uq / sf if sf else uq
+
+    def _advance_v(self, n, h, sf):
         p = self.p
         R, Ld, Lq, psi, npp = self.Rt, self.Ldt, self.Lqt, self.psit, p["n_p"]
         r, M, B = self.r, self.M, self.B

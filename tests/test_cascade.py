@@ -1,0 +1,72 @@
+"""Inner loops closed by the device: GRC runs the outer layers and commands Sat(u_{j−1}) as
+the device's set-point; the emulated drive closes its own PI current loops."""
+
+import os
+
+import numpy as np
+import pytest
+
+from grc_hil.analysis import sim
+from grc_hil.bus import drivers_dir
+from grc_hil.cli import main
+from grc_hil.config.profile import PROFILE_DIR, load_profile
+from grc_hil.control import make_controller
+from grc_hil.emulation.plants import build_plant
+
+
+def test_a_cascade_profile_gives_grc_the_outer_layers_only():
+    p = load_profile("pmsm_linear_eda_cst")
+    spec = p.control
+    assert spec.n == 2 and spec.real_inputs == (1,) and spec.closed_by_device == 2
+    assert spec.commands == ("i_q_ref",)
+    c = make_controller("grc", spec)
+    (u,) = c.update([0.0, 0.0], (500.0, 0.0, 0.0))  # far from the reference: the set-point saturates
+    assert u == spec.controls[1].u_max
+
+
+def test_the_drive_holds_i_d_on_the_salient_motor_while_moving():
+    p = load_profile("pmsm_linear_eda_cst")
+    plant = build_plant(dict(p.plant), p.source, seed=0)
+    assert plant.Ldt < plant.Lqt  # the preset's salient motor
+    peak_id = 0.0
+    for k in range(3000):  # 0.3 s at 100 A: the actuator lifts and speeds up
+        plant.step({"i_q_ref": 150.0}, 1e-4)
+        if k > 100:
+            peak_id = max(peak_id, abs(plant.i_d))
+    assert plant.v > 0.01  # moving up against 73 kN, back-EMF and the coupling present
+    assert plant.i_q == pytest.approx(150.0, abs=5.0)
+    assert peak_id < 2.0
+
+
+def test_grc_tracks_experiment_1_at_1_khz_in_cascade_form():
+    p = load_profile("pmsm_linear_eda_cst")
+    res = sim.run(p, bus="inproc")
+    m = res.metrics()
+    to_mm = 1000.0 / p.control.states[0].scale
+    assert np.isfinite(res.x).all() and not res.faults
+    assert m["max_error"] * to_mm < 0.1
+    assert m["saturated_fraction"] == 0.0
+
+
+def test_the_set_point_goes_over_can_and_ethercat_frames():
+    p = load_profile("pmsm_linear_eda_cst")
+    ref = sim.run(p, bus="inproc", duration=1.0).metrics()
+    for bus in ("virtual", "ecat-udp"):
+        m = sim.run(p, bus=bus, duration=1.0).metrics()
+        assert m["max_error"] == pytest.approx(ref["max_error"], rel=0.05, abs=0.05), bus
+
+
+def test_a_bus_that_cannot_carry_the_set_point_is_one_clear_error(capsys):
+    dbc = os.path.join(drivers_dir(), "hydraulic_valve.dbc")
+    assert main(["sim", "pmsm_linear_eda_cst", "--bus", f"virtual:dbc={dbc}", "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "i_q_ref" in err[0]
+
+
+def test_closed_by_device_must_name_a_state_after_x2(tmp_path, capsys):
+    text = open(f"{PROFILE_DIR}/pmsm_linear_eda_cst.yaml", encoding="utf-8").read()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("closed_by_device: x3", "closed_by_device: x2"), encoding="utf-8")
+    assert main(["check", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "closed_by_device" in err[0]
