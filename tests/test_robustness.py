@@ -66,8 +66,13 @@ def test_the_verdict_applies_each_stated_bound():
 
 
 def _pmsm_with_id_scale(tmp_path, scale):
-    text = (PROFILE_DIR + "/pmsm_linear_eda.yaml").replace("", "")
-    text = open(text, encoding="utf-8").read()
+    """Experiment 1's profile at 1 kHz on a non-salient motor (L_d = L_q), i_d scale given."""
+    text = open(PROFILE_DIR + "/pmsm_linear_eda.yaml", encoding="utf-8").read()
+    text = text.replace("rate_hz: 6000", "rate_hz: 1000")
+    text = text.replace(
+        "  preset: pmsm_linear_eda    #", "  params: {L_d: 1.2e-3}\n  preset: pmsm_linear_eda    #"
+    )
+    assert "rate_hz: 1000" in text and "L_d: 1.2e-3" in text
     text = re.sub(
         r"(x4: \{name: i_d, unit: )[^,]+, (.*)scale: [0-9.e-]+\}", rf"\g<1>A, \g<2>scale: {scale}}}", text
     )
