@@ -42,7 +42,17 @@ def write_run(path, n=400):
                     diag=[(e1, 0.0, 0.0), (0.01 * i, 0.0), (0.0, 0.0, 30.0), (0.0, 0.0, 24.0)],
                 )
             )
-            log.offer(loop_record(i, i * 1e-3, total=(i % 100) * 1e-6, wake_latency=50e-6, overruns=i // 200))
+            log.offer(
+                loop_record(
+                    i,
+                    i * 1e-3,
+                    total=(i % 100) * 1e-6,
+                    wake_latency=50e-6,
+                    overruns=i // 200,
+                    missed=i // 100,
+                    late=i // 300,
+                )
+            )
         log.offer(event_record(0.3, "error", "lift", "sensor.stale", "position sensor stale"))
     return log.paths
 
@@ -64,6 +74,7 @@ def test_report_figures_and_plots(tmp_path, capsys):
     assert ax["chi_hat_final"][0] == pytest.approx(3.99)
     lp = summ["loop"]
     assert lp["cycles"] == 400 and lp["total_us_max"] == pytest.approx(99.0) and lp["overruns"] == 1
+    assert (lp["missed"], lp["late"]) == (3, 1)  # the counts of the last loop message
     assert lp["total_us_p50"] == pytest.approx(49.5)
     assert summ["events"][0]["code"] == "sensor.stale" and summ["events"][0]["level"] == "error"
     for name in (
@@ -77,6 +88,7 @@ def test_report_figures_and_plots(tmp_path, capsys):
     md = (out / "summary.md").read_text()
     assert "| position | m | 0.5 | 0.5 |" in md and "25.00 %" in md and "sensor.stale" in md
     assert "![loop timing](loop_timing.png)" in md
+    assert "| overruns | missed | late |" in md and "| 1 | 3 | 1 |" in md
 
 
 def test_report_bad_input(tmp_path, capsys):

@@ -401,6 +401,7 @@ def loop_telemetry(
                 r["total"].append(t.total.window_values())
                 r["over"] += t.overruns
                 r["deadlines"] += t.cycles + t.missed
+                r.setdefault("per_round", []).append(round(t.overruns / max(1, t.cycles + t.missed), 4))
                 r["drops"] += loop.sink_drops
                 # messages the subscriber should see: state + command per axis and cycle, loop, events
                 if mode in ("gated", "thread", "inline"):
@@ -469,6 +470,7 @@ def loop_telemetry(
             "cycle_p99_us": round(_pct(tot, 99) * 1e6, 1),
             "overrun_fraction": round(frac(r), 5),
             "overrun_points_above_without": round(100 * (frac(r) - none_frac), 3),
+            "overrun_fraction_per_round": r.get("per_round", []),
             "records_dropped": r["drops"],
             "mcap_messages": in_files,
             "zenoh_published": r.get("zenoh_published", 0),
@@ -483,6 +485,7 @@ def loop_telemetry(
         "publish_p50_us_per_axis": out_modes[first]["publish_p50_us_per_axis"],
         "overrun_fraction_with": out_modes[first]["overrun_fraction"],
         "overrun_fraction_without": round(none_frac, 5),
+        "overrun_fraction_without_per_round": base.get("per_round", []),
         "cycle_p50_us_without": round(_pct(tot0, 50) * 1e6, 1),
         "cycle_p99_us_without": round(_pct(tot0, 99) * 1e6, 1),
         "seconds_per_run": seconds,
@@ -515,6 +518,16 @@ def table(r: dict) -> str:
             f"{x['overrun_points_above_without']:>+9.2f} {x['records_dropped']:>8} {x['mcap_messages']:>10} "
             f"{x['zenoh_published']:>7}/{x['zenoh_received']:<8}"
         )
+    lines.append(
+        "overruns per round: without "
+        + " ".join(f"{100 * v:.1f}" for v in r["overrun_fraction_without_per_round"])
+        + "; "
+        + "; ".join(
+            f"{m} " + " ".join(f"{100 * v:.1f}" for v in x["overrun_fraction_per_round"])
+            for m, x in r["modes"].items()
+        )
+        + " (%)"
+    )
     g = r["gated_consumer"]
     lines.append(
         f"gated consumer: {g['windows']} windows; {g['steps_past_window']} steps ended past their window, "

@@ -575,10 +575,11 @@ def write_report(paths: list[str | os.PathLike], out: str | os.PathLike) -> dict
         lines += [
             "## Loop timing (every cycle)",
             "",
-            "| cycles | p50 µs | p99 µs | max µs | wake p99 µs | overruns | missed |",
-            "|---|---|---|---|---|---|---|",
+            "| cycles | p50 µs | p99 µs | max µs | wake p99 µs | overruns | missed | late |",
+            "|---|---|---|---|---|---|---|---|",
             f"| {lp['cycles']} | {_fmt(lp['total_us_p50'])} | {_fmt(lp['total_us_p99'])} | "
-            f"{_fmt(lp['total_us_max'])} | {_fmt(lp['wake_us_p99'])} | {lp['overruns']} | {lp['missed']} |",
+            f"{_fmt(lp['total_us_max'])} | {_fmt(lp['wake_us_p99'])} | {lp['overruns']} | {lp['missed']} "
+            f"| {lp['late']} |",
             "",
             f"Hand-off drops: {json.dumps(lp['drops'])}",
             "",
