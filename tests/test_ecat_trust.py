@@ -18,7 +18,18 @@ import time
 import pytest
 
 from grc_hil.bus import cia402, drivers_dir, open_bus
-from grc_hil.bus.ecat import CMD, LRW, Datagram, EcatUdpBus, EcatUdpSlave, decode_frame, encode_frame
+from grc_hil.bus.ecat import (
+    CMD,
+    LRW,
+    TRAILER,
+    Datagram,
+    EcatUdpBus,
+    EcatUdpSlave,
+    decode_frame,
+    encode_frame,
+    frame_tag,
+    load_key,
+)
 from grc_hil.bus.image import load_image
 from grc_hil.runtime.safety import AxisSafety, SafetyConfig
 
@@ -209,3 +220,81 @@ def test_configured_master_is_the_only_one_served():
 def test_master_spec_is_checked():
     with pytest.raises(Exception, match="master="):
         open_bus("ecat-udp:port=0,master=127.0.0.1:notaport", "hydraulic_valve", "device")
+
+
+# -- optional authentication tag (shared key) ------------------------------------------------
+
+
+@pytest.fixture
+def keyed(tmp_path):
+    kf = tmp_path / "ecat.key"
+    kf.write_text("00112233445566778899aabbccddeeff\n")
+    dev = open_bus(f"ecat-udp:port=0,auth_key_file={kf},watchdog_ms=2000", "hydraulic_valve", "device")
+    bus = open_bus(f"ecat-udp:port={dev.address[1]},timeout_ms=500,auth_key_file={kf}", "hydraulic_valve")
+    try:
+        bus.enable(timeout_s=10.0)
+        yield dev, bus, kf
+    finally:
+        bus.close()
+        dev.close()
+
+
+def test_keyed_link_runs_and_refuses_untagged_and_replayed_frames(keyed, tmp_path):
+    dev, bus, kf = keyed
+    img = dev.image
+    key = load_key(str(kf))
+    for _ in range(5):
+        bus.write({"valve": 2.0}, 0.0)
+        bus.read(0.0)
+    assert dev.read_commands(0.0)["valve"].value == pytest.approx(2.0)
+    assert bus.health.lost_cycles == 0
+    # a master without the key: dropped before anything is taken (it is even the bound
+    # master's address family; here a stranger whose frames the slave would not take anyway)
+    dev.release()
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(0.2)
+    try:
+        s.sendto(_lrw(img, dev.la, 0, 0x0000, 10.0), dev.address)
+        with pytest.raises(TimeoutError):
+            s.recvfrom(2048)
+        assert dev.health.extra["bad_tags"] == 1 and dev.master is None
+        # a replay of a genuine request (its sequence number already taken) is refused too
+        frame = _lrw(img, dev.la, 1, 0x000F, 10.0)
+        seq = dev._last_seq
+        s.sendto(frame + TRAILER.pack(seq, frame_tag(key, b"M", seq, frame)), dev.address)
+        with pytest.raises(TimeoutError):
+            s.recvfrom(2048)
+        assert dev.health.extra["bad_tags"] == 2
+    finally:
+        s.close()
+
+
+def test_keyed_master_takes_no_reply_without_the_right_tag(tmp_path):
+    img = load_image(DRIVE)
+    fake = _Slave()
+    bus = EcatUdpBus(img, port=fake.port, timeout_ms=200, key=b"k" * 16)
+    try:
+        bus.write({}, 0.0)
+        buf, addr = fake.s.recvfrom(2048)
+        frame = buf[: -TRAILER.size]
+        dg = decode_frame(frame)[0]
+        genuine = encode_frame(
+            [Datagram(LRW, dg.idx, dg.address, dg.data[: img.out_size] + _inputs(img, 0x0237, 0.2), wkc=3)]
+        )
+        seq, _ = TRAILER.unpack_from(buf, len(frame))
+        fake.s.sendto(genuine, addr)  # untagged
+        fake.s.sendto(genuine + TRAILER.pack(seq, bytes(16)), addr)  # a wrong tag
+        got = bus.read(0.0)
+        assert "position" not in got and bus.health.extra["reply_mismatch"] == 2
+        assert bus.health.extra["frame_bad_tag"] == 2
+    finally:
+        bus.close()
+        fake.close()
+
+
+def test_short_key_is_refused(tmp_path):
+    kf = tmp_path / "k"
+    kf.write_text("abcd")
+    with pytest.raises(Exception, match="at least 16 bytes"):
+        open_bus(f"ecat-udp:port=0,auth_key_file={kf}", "hydraulic_valve", "device")

@@ -42,6 +42,7 @@ _ECAT_MASTER_KEYS = {
     "enable_timeout_s",
     "serve",
     "master",
+    "auth_key_file",
 }
 _INPROC_KEYS = {"name"}
 _SOEM_KEYS = {
@@ -101,8 +102,9 @@ def open_bus(spec, device_kind_or_map=None, side: str = "controller", *, source:
     image = load_image(files["image"])
     if spec.kind == "ecat-udp":
         _check_keys(spec, _ECAT_MASTER_KEYS, src)
-        from grc_hil.bus.ecat import PORT, EcatUdpBus, EcatUdpSlave
+        from grc_hil.bus.ecat import PORT, EcatUdpBus, EcatUdpSlave, load_key
 
+        key = load_key(str(o["auth_key_file"])) if o.get("auth_key_file") else None
         host = str(o.get("host", "127.0.0.1"))
         port = int(o.get("port", PORT))
         if side == "controller":
@@ -115,6 +117,7 @@ def open_bus(spec, device_kind_or_map=None, side: str = "controller", *, source:
                 auto_enable=o.get("auto_enable", True),
                 expected_wkc=o.get("expected_wkc"),
                 logical_address=o.get("logical_address"),
+                key=key,
             )
         serve = o.get("serve", "thread")
         if serve not in ("thread", "poll"):
@@ -126,6 +129,7 @@ def open_bus(spec, device_kind_or_map=None, side: str = "controller", *, source:
             watchdog_ms=o.get("watchdog_ms", 100),
             logical_address=o.get("logical_address"),
             master=o.get("master"),
+            key=key,
         )
         if serve == "thread":
             slave.start()  # answers each frame at once, whatever the caller's pacing

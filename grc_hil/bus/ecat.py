@@ -23,6 +23,7 @@ machine and a fieldbus watchdog. It can be polled in the caller's thread (``serv
 
 from __future__ import annotations
 
+import hmac
 import logging
 import math
 import select
@@ -146,6 +147,32 @@ def _count_frame_error(h: Health, exc: FrameError) -> None:
     h.decode_errors += 1
     key = f"frame_{exc.reason}"
     h.extra[key] = h.extra.get(key, 0) + 1
+
+
+TAG_LEN = 16  # HMAC-SHA256, truncated
+TRAILER = struct.Struct("<Q16s")  # sequence number, tag: after the EtherCAT frame in the UDP payload
+MIN_KEY = 16
+
+
+def load_key(path: str) -> bytes:
+    """The shared key of ``auth_key_file=PATH``: the file's bytes (at least 16; a hex text
+    of at least 32 digits is decoded)."""
+    from grc_hil.files import read_bytes
+
+    raw = read_bytes(path, "ecat-udp key file", limit=4096).strip()
+    try:
+        key = bytes.fromhex(raw.decode("ascii"))
+    except (UnicodeDecodeError, ValueError):
+        key = raw
+    if len(key) < MIN_KEY:
+        raise InputError(f"{path}: an ecat-udp key needs at least {MIN_KEY} bytes, got {len(key)}")
+    return key
+
+
+def frame_tag(key: bytes, direction: bytes, seq: int, frame) -> bytes:
+    """The frame's authentication tag: HMAC-SHA256 over direction (b"M" requests, b"S"
+    replies), the 64-bit sequence number and the EtherCAT frame, truncated to 16 bytes."""
+    return hmac.digest(key, direction + seq.to_bytes(8, "little") + bytes(frame), "sha256")[:TAG_LEN]
 
 
 def _parse_master(text: str) -> tuple[str, int | None]:
@@ -386,10 +413,16 @@ class EcatUdpBus(Cia402Master, Bus):
         expected_wkc: int | None = None,
         logical_address: int | None = None,
         service=None,
+        key: bytes | None = None,
     ):
         self.image = image
         self.health = Health()
         self.health.extra.update(master_extra())
+        #: optional shared key: every request and reply carries a sequence number and an
+        #: HMAC tag (see frame_tag); a reply is taken only with a valid tag for the request's number
+        self._key = key
+        self._seq = time.time_ns()  # grows across restarts, so a slave can refuse replays
+        self._pending_seq = 0
         self.peer = (_resolve_ipv4(host), int(port))
         self.timeout = float(timeout_ms) / 1000.0
         self.expected_wkc = image.expected_wkc if expected_wkc is None else int(expected_wkc)
@@ -441,7 +474,14 @@ class EcatUdpBus(Cia402Master, Bus):
         buf = self._wbuf
         self._req.pack_into(buf, 0, self._hdr_v, LRW, idx, self.la, self.image.size, 0, *raw, 0)
         try:
-            self._sock.sendto(buf, self.peer)
+            if self._key is None:
+                self._sock.sendto(buf, self.peer)
+            else:
+                self._seq += 1
+                self._pending_seq = seq = self._seq
+                self._sock.sendto(
+                    bytes(buf) + TRAILER.pack(seq, frame_tag(self._key, b"M", seq, buf)), self.peer
+                )
         except OSError:
             h.send_errors += 1
             return
@@ -489,6 +529,17 @@ class EcatUdpBus(Cia402Master, Bus):
         if addr != self.peer:
             h.extra["foreign_frames"] += 1  # not even from the slave's address: dropped
             return
+        if self._key is not None:
+            if n < 2 + TRAILER.size:
+                self._mismatch("frame_bad_tag")
+                return
+            n -= TRAILER.size
+            seq, tag = TRAILER.unpack_from(buf, n)
+            if seq != self._pending_seq or not hmac.compare_digest(
+                tag, frame_tag(self._key, b"S", seq, buf[:n])
+            ):
+                self._mismatch("frame_bad_tag")
+                return
         size = self.image.size
         # the expected reply: exactly one LRW datagram over this image
         if n == self._reply_len:
@@ -588,8 +639,13 @@ class EcatUdpSlave(DeviceBus):
         logical_address: int | None = None,
         defer: bool = False,
         master: str | None = None,
+        key: bytes | None = None,
     ):
         self.image = image
+        #: optional shared key (as the master's): a request counts only with a valid tag and
+        #: a sequence number above the last one taken (no replays); replies carry its number
+        self._key = key
+        self._last_seq = -1
         #: the one master this slave serves: ``master`` ("HOST" or "HOST:PORT") if given,
         #: else the first sender of a valid frame while unbound (INIT); see _bound_to()
         self._allowed = _parse_master(master) if master else None
@@ -605,6 +661,7 @@ class EcatUdpSlave(DeviceBus):
             watchdog_trips=0,
             unaddressed=0,
             foreign_frames=0,
+            bad_tags=0,
             master=None,
             mode_mismatch=0,
             sensor_not_available=0,
@@ -715,6 +772,19 @@ class EcatUdpSlave(DeviceBus):
             n = len(buf)
         if not self._from_master(addr):
             return
+        seq = 0
+        if self._key is not None:
+            if n < 2 + TRAILER.size:
+                h.extra["bad_tags"] += 1
+                return
+            n -= TRAILER.size
+            seq, tag = TRAILER.unpack_from(buf, n)
+            if seq <= self._last_seq or not hmac.compare_digest(
+                tag, frame_tag(self._key, b"M", seq, buf[:n])
+            ):
+                h.extra["bad_tags"] += 1  # forged, corrupted or replayed: no state change, no reply
+                return
+            self._last_seq = seq
         img = self.image
         if n == self._flen:
             hdr, cmd, _idx, adr, lenf = self._head.unpack_from(buf, 0)
@@ -730,9 +800,9 @@ class EcatUdpSlave(DeviceBus):
                 if self.defer:
                     self._flush()  # at most one frame waits for its inputs
                     self._hbuf[:] = memoryview(buf)[:n]
-                    self._held = ("one", self._hbuf, addr)
+                    self._held = ("one", self._hbuf, addr, seq)
                     return
-                self._reply_one(buf, addr)
+                self._reply_one(buf, addr, seq)
                 return
         try:
             dgs = decode_frame(bytes(buf[:n]))
@@ -752,9 +822,9 @@ class EcatUdpSlave(DeviceBus):
             mine.append(d)
         if self.defer and mine:
             self._flush()  # at most one frame waits for its inputs
-            self._held = ("frames", dgs, mine, addr)
+            self._held = ("frames", dgs, mine, addr, seq)
             return
-        self._reply(dgs, mine, addr)
+        self._reply(dgs, mine, addr, seq)
 
     def _raw_inputs(self) -> list:
         """The input objects' raw values, with the drive's state objects (lock held)."""
@@ -767,24 +837,29 @@ class EcatUdpSlave(DeviceBus):
             raw[self._md_i] = self._mode if self._mode is not None else 0
         return raw
 
-    def _reply_one(self, buf, addr) -> None:
+    def _sendto(self, frame, addr, seq: int) -> None:
+        if self._key is not None:
+            frame = bytes(frame) + TRAILER.pack(seq, frame_tag(self._key, b"S", seq, frame))
+        self._sock.sendto(frame, addr)
+
+    def _reply_one(self, buf, addr, seq: int = 0) -> None:
         """Answer the one-LRW frame in ``buf`` (working counter already counted) in place."""
         with self._lock:
             self.image.pack_inputs_into(buf, 12 + self.image.out_size, self._raw_inputs())
         try:
-            self._sock.sendto(memoryview(buf)[: self._flen], addr)
+            self._sendto(memoryview(buf)[: self._flen], addr, seq)
             self.health.frames_out += 1
         except (OSError, ValueError):
             self.health.send_errors += 1
 
-    def _reply(self, dgs, mine, addr) -> None:
+    def _reply(self, dgs, mine, addr, seq: int = 0) -> None:
         img = self.image
         with self._lock:
             inputs = img.pack_inputs(self._raw_inputs())
         for d in mine:
             d.data = d.data[: img.out_size] + inputs
         try:
-            self._sock.sendto(encode_frame(dgs), addr)
+            self._sendto(encode_frame(dgs), addr, seq)
             self.health.frames_out += 1
         except (OSError, ValueError):
             self.health.send_errors += 1
@@ -794,7 +869,7 @@ class EcatUdpSlave(DeviceBus):
         if held is None:
             return
         if held[0] == "one":
-            self._reply_one(held[1], held[2])
+            self._reply_one(held[1], held[2], held[3])
         else:
             self._reply(*held[1:])
 
