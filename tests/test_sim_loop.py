@@ -180,3 +180,21 @@ def test_an_observer_sees_every_running_cycle_and_may_end_the_run(pmsm):
         sim.run(pmsm, duration=1.0, bus="inproc", sinks=[obs])
     assert [k for k, _ in seen] == list(range(100))
     assert seen[-1][1] == pytest.approx(99 * 1e-3)
+
+
+def test_the_plot_is_drawn_by_a_child_and_its_errors_come_back(pmsm, tmp_path):
+    from grc_hil.analysis.plotworker import PlotWorker
+    from grc_hil.errors import InputError
+
+    res = sim.run(pmsm, duration=0.2, bus="inproc")
+    w = PlotWorker()
+    w.plot_sim(res, str(tmp_path / "a.png"), pmsm.control)
+    assert (tmp_path / "a.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    w = PlotWorker()
+    with pytest.raises(InputError, match="gone"):  # the child's error, one line
+        w.plot_sim(res, str(tmp_path / "gone" / "b.png"), pmsm.control)
+    import multiprocessing
+
+    w = PlotWorker()  # never asked to plot: closing ends the child
+    w.close()
+    assert not [p for p in multiprocessing.active_children() if p.name == "grc-hil-plot"]

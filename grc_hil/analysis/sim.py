@@ -180,7 +180,7 @@ class _Lockstep:
         self.axis: Any = None
         self.controller: Any = None
         self.grc: GRC | None = None
-        self.X, self.R, self.U, self.UR, self.US, self.CH, self.RUN = [], [], [], [], [], [], []
+        self.data: list[tuple] = []  # per row: x, ref, u_raw, u, running, u_sat, chi_hat
         self.rows = 0
         self.state = "INIT"  # the axis' state after the last cycle (before the loop's stop)
         self.faults: list[dict] = []
@@ -219,29 +219,31 @@ class _Lockstep:
                 return
         elif self.state != "RUNNING":
             self.state = "RUNNING"
-        # copies: the loop refills its command lists in place every cycle
+        # one tuple per row; copies, as the loop refills its command lists in place
         x, r, ur = a.x, a.ref, a.u_raw
-        self.X.append(x if x is not None else self.nan_x)
-        self.R.append(r if r is not None else _NAN3)
-        self.UR.append(tuple(ur) if ur is not None else self.nan_u)
-        self.U.append(tuple(a.u))
-        self.RUN.append(running)
-        ctl = self.controller
         diag = None
         if not running:
-            self.US.append(None)
-            self.CH.append(None)
+            us = ch = None
         elif self.grc is not None:  # GRC's own vectors, without building its diagnostics
-            self.US.append(tuple(self.grc.u_sat))
-            self.CH.append(tuple(self.grc.chi_hat))
+            us, ch = tuple(self.grc.u_sat), tuple(self.grc.chi_hat)
         else:
-            diag = ctl.diagnostics()
-            self.US.append(diag.get("u_sat"))
-            self.CH.append(diag.get("chi_hat"))
+            diag = self.controller.diagnostics()
+            us, ch = diag.get("u_sat"), diag.get("chi_hat")
+        self.data.append(
+            (
+                x if x is not None else self.nan_x,
+                r if r is not None else _NAN3,
+                tuple(ur) if ur is not None else self.nan_u,
+                tuple(a.u),
+                running,
+                us,
+                ch,
+            )
+        )
         row = self.rows
         if running and self.observers:
             if diag is None:
-                diag = ctl.diagnostics()
+                diag = self.controller.diagnostics()
             u = [v - n for v, n in zip(ur, self.neutral)]
             cmd = dict(zip(a.names, a.u))
             for obs in self.observers:
@@ -344,17 +346,18 @@ def run(
         dev.close()
     n = ls.rows
     st = spec.states[spec.error_state]
-    X = np.array(ls.X, dtype=float).reshape(-1, spec.n)
-    R = np.array(ls.R, dtype=float).reshape(-1, 3)
+    cols = list(zip(*ls.data)) if ls.data else [()] * 7
+    X = np.array(cols[0], dtype=float).reshape(-1, spec.n)
+    R = np.array(cols[1], dtype=float).reshape(-1, 3)
     D = np.empty_like(X)
     D[:, 0], D[:, 1] = R[:, 0], R[:, 1]
-    US = ls.US
+    US = cols[5]
     for j in range(2, spec.n):
         d = spec.states[j].desired
         D[:, j] = [row[d] if row is not None else math.nan for row in US] if type(d) is int else d
-    CH = np.array([c if c is not None else [0.0] * spec.n for c in ls.CH], dtype=float).reshape(-1, spec.n)
-    U = np.array(ls.U, dtype=float).reshape(n, -1)
-    UR = np.array(ls.UR, dtype=float).reshape(n, -1)
+    CH = np.array([c if c is not None else [0.0] * spec.n for c in cols[6]], dtype=float).reshape(-1, spec.n)
+    U = np.array(cols[3], dtype=float).reshape(n, -1)
+    UR = np.array(cols[2], dtype=float).reshape(n, -1)
     return SimResult(
         profile=profile.name,
         controller=controller,
@@ -377,7 +380,7 @@ def run(
         state_units=tuple(s.unit for s in spec.states),
         command_names=spec.commands,
         command_limits=spec.command_limits,
-        running=np.array(ls.RUN, dtype=bool),
+        running=np.array(cols[4], dtype=bool),
         final_state=ls.state,
         faults=tuple(ls.faults),
         loop=loop.summary(),

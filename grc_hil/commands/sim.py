@@ -115,6 +115,21 @@ def run(args):
                 f"--bus {bus}: {why}; the emulated drive would send its frames there "
                 "(give --allow-real-bus if that is what you want)"
             )
+    plotter = None
+    if args.plot:  # matplotlib's import runs in a child while this process simulates
+        from grc_hil.analysis.plotworker import PlotWorker
+
+        plotter = PlotWorker()
+    try:
+        return _run(args, bus, profile, plotter)
+    finally:
+        if plotter is not None:
+            plotter.close()
+
+
+def _run(args, bus, profile, plotter):
+    from grc_hil.analysis import sim
+
     duration = args.duration if args.duration is not None else profile.reference.duration + 1.0
     cycles = duration * profile.control.rate_hz
     if cycles > MAX_SIM_CYCLES:
@@ -180,10 +195,8 @@ def run(args):
         if trace is not None:
             trace.close()
     s = res.summary()
-    if args.plot:
-        from grc_hil.analysis.plots import command_units, plot_sim
-
-        plot_sim(res, args.plot, command_units=command_units(profile.control))
+    if plotter is not None:
+        plotter.plot_sim(res, args.plot, profile.control)
     written = []
     if args.mcap:
         written.append(f"mcap: {', '.join(str(p) for p in log.paths) or args.mcap + ' (not written)'}")

@@ -206,16 +206,21 @@ class AxisSafety:
             f = self._check_agreement(samples, now)
             if f is not None:
                 return f
+        get = samples.get
         for sig, max_age in self._signals:
-            s = samples.get(sig)
+            s = get(sig)
             if s is None:
                 return Fault("no_data", f"{sig} never received", now)
             age = now - s.stamp
             if age > max_age:
                 return Fault("stale", f"{sig} is {age * 1e3:.1f} ms old (max {max_age * 1e3:.1f} ms)", now)
             v = s.value
-            if not (isinstance(v, (int, float)) and math.isfinite(v)):
-                return Fault("nonfinite_sensor", f"{sig} = {v!r}", now)
+            if v.__class__ is float:  # the common case, without the generic checks
+                if v - v == 0.0:  # finite (NaN and ±inf give NaN)
+                    continue
+            elif isinstance(v, (int, float)) and math.isfinite(v):
+                continue
+            return Fault("nonfinite_sensor", f"{sig} = {v!r}", now)
         return None
 
     def _check_bounds(self, samples, now: float) -> Fault | None:
@@ -276,8 +281,9 @@ class AxisSafety:
 
     @staticmethod
     def check_state(x, now: float) -> Fault | None:
+        isfinite = math.isfinite
         for j, v in enumerate(x):
-            if not math.isfinite(v):
+            if not isfinite(v):
                 return Fault("nonfinite_state", f"x{j + 1} = {v!r}", now)
         return None
 
