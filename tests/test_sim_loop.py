@@ -78,8 +78,9 @@ def test_sim_drives_the_daemons_loop(pmsm, monkeypatch):
     monkeypatch.setattr(Loop, "run", spy)
     res = sim.run(pmsm, duration=0.5, bus="inproc")
     assert len(loops) == 1 and loops[0].lockstep is not None
-    # INIT -> READY in cycle 0, RUNNING from cycle 1: 500 rows after one start-up cycle
-    assert res.cycles == 500 and res.loop["timing"]["cycles"] == 501
+    # INIT -> READY in cycle 0, RUNNING from cycle 1: 0.5 s of rows after one start-up cycle
+    n = round(0.5 * pmsm.control.rate_hz)
+    assert res.cycles == n and res.loop["timing"]["cycles"] == n + 1
     assert res.final_state == "RUNNING" and res.faults == () and res.running.all()
     assert res.loop["states"] == {"pmsm_linear_eda": "STOPPING"}  # the loop's own shutdown
 
@@ -110,7 +111,7 @@ def test_a_non_finite_sensor_faults_the_axis_as_in_the_daemon(pmsm, monkeypatch)
     # running until the sensor broke, then the safe command every cycle
     k = int(np.argmin(res.running))
     assert res.running[:k].all() and not res.running[k:].any()
-    assert k == pytest.approx(300, abs=2)
+    assert k * res.dt == pytest.approx(0.3, abs=2 * res.dt)
     safe = [pmsm.control.safe_command[c] for c in res.command_names]
     assert np.all(res.u[k:] == safe)
     assert np.all(np.isnan(res.ref[k:]))
@@ -138,7 +139,8 @@ def test_sim_json_keeps_its_fields_and_says_how_the_axis_ended(capsys):
     assert rc == 0
     s = json.loads(capsys.readouterr().out)
     assert SIM_JSON_FIELDS <= set(s)
-    assert s["cycles"] == 300 and s["final_state"] == "RUNNING" and s["faults"] == []
+    rate = load_profile("pmsm_linear_eda").control.rate_hz
+    assert s["cycles"] == round(0.3 * rate) and s["final_state"] == "RUNNING" and s["faults"] == []
 
 
 def test_a_faulted_sim_json_is_valid_json(monkeypatch, capsys):
@@ -179,7 +181,7 @@ def test_an_observer_sees_every_running_cycle_and_may_end_the_run(pmsm):
     with pytest.raises(Stop):
         sim.run(pmsm, duration=1.0, bus="inproc", sinks=[obs])
     assert [k for k, _ in seen] == list(range(100))
-    assert seen[-1][1] == pytest.approx(99 * 1e-3)
+    assert seen[-1][1] == pytest.approx(99 / pmsm.control.rate_hz)
 
 
 def test_the_plot_is_drawn_by_a_child_and_its_errors_come_back(pmsm, tmp_path):
