@@ -178,3 +178,18 @@ def test_sim_on_vcan0_traces_what_candump_sees(tmp_path):
     # last cycle, which nobody reads, is on the bus only
     untraced = dumped - traced
     assert sum(untraced.values()) <= 5 and all(0x180 <= fid <= 0x18F for fid, _ in untraced), untraced
+
+
+def test_mf4_trace_needs_asammdf_or_reads_back(tmp_path, capsys):
+    """.mf4 goes through python-can's MF4Writer where asammdf is installed (the mf4 extra);
+    without it the command says what to install, in one line, before the run."""
+    import importlib.util
+
+    path = tmp_path / "t.mf4"
+    code, out = _sim(tmp_path, capsys, "--can-log", str(path))
+    if importlib.util.find_spec("asammdf") is None:
+        assert code == 2 and "asammdf" in out.err and len(out.err.strip().splitlines()) == 1
+        assert not path.exists()
+    else:
+        assert code == 0, out.err
+        assert sum(1 for _ in can.MF4Reader(str(path))) > 0
