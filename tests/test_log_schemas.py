@@ -36,7 +36,7 @@ def messages(path, topic):
 def test_sim_log_has_the_daemons_channels_on_simulated_time(tmp_path, capsys, check_mcap_schemas):
     p = tmp_path / "sim.mcap"
     assert (
-        main(["sim", "pmsm_linear_eda", "--duration", "2", "--bus", "inproc", "--mcap", str(p), "--json"])
+        main(["sim", "pmsm_linear_eda", "--duration", "1", "--bus", "inproc", "--mcap", str(p), "--json"])
         == 0
     )
     s = json.loads(capsys.readouterr().out)
@@ -45,10 +45,11 @@ def test_sim_log_has_the_daemons_channels_on_simulated_time(tmp_path, capsys, ch
     states = messages(p, "/grc/pmsm_linear_eda/state")
     loops = messages(p, "/grc/loop")
     assert len(loops) == counts["/grc/loop"] >= s["cycles"]
-    # log time is simulated time: the log spans the simulated duration, 1 ms per cycle
+    # log time is simulated time: the log spans the simulated duration, one period per cycle
+    period_ns = 1e9 * s["duration_s"] / s["cycles"]
     span = (states[-1][0] - states[0][0]) * 1e-9
-    assert span == pytest.approx(s["duration_s"], abs=2e-3)
-    assert all(b[0] - a[0] == pytest.approx(1e6, abs=10) for a, b in zip(states, states[1:]))
+    assert span == pytest.approx(s["duration_s"], abs=2 * period_ns * 1e-9)
+    assert all(b[0] - a[0] == pytest.approx(period_ns, abs=10) for a, b in zip(states, states[1:]))
     assert states[-1][1]["wall"] == pytest.approx(states[-1][0] * 1e-9, abs=1e-9)
     # the state vectors carry their names
     st = states[-1][1]

@@ -256,6 +256,7 @@ def _task(args):
                             "reproduce", [(controller, profile, controller, "inproc")], seed=seed
                         ),
                         start=False,
+                        fsync="none",  # rerun, not recovered: closing fsyncs once
                     )
                 ],
                 "reproduce",

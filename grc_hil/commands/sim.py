@@ -164,6 +164,7 @@ def _run(args, bus, profile, plotter):
             metadata=run_metadata("sim", [(profile.name, profile, args.controller, bus)], seed=args.seed),
             strict=True,  # no log, no point in running
             start=False,
+            fsync="none",  # a sim is rerun, not recovered: closing fsyncs once
         )
         logger = open_telemetry([log], "sim", mode="inline")
         sinks.append(logger)
