@@ -250,3 +250,27 @@ def test_recover_fifo(fifo):
 
 def test_report_dev_zero(tmp_path):
     assert "character device" in one_line_exit_2("report", "/dev/zero", "--out", tmp_path / "r")
+
+
+# -- DBC and process-image overrides, Zenoh configs ----------------------------------------------
+
+
+def test_dbc_override_fifo(fifo):
+    line = one_line_exit_2("sim", "pmsm_linear_eda", "--bus", f"virtual:dbc={fifo}")
+    assert "DBC file is a FIFO" in line
+
+
+def test_dbc_override_not_utf8(tmp_path):
+    dbc = (ROOT / "drivers" / "electric_drive.dbc").read_bytes().replace(b"Device fault", b"Ger\xe4t", 1)
+    p = tmp_path / "latin1.dbc"
+    p.write_bytes(dbc)
+    assert "byte 0xe4" in one_line_exit_2("sim", "pmsm_linear_eda", "--bus", f"virtual:dbc={p}")
+
+
+def test_process_image_on_dev_zero():
+    line = one_line_exit_2("sim", "hda_wheel_motor", "--bus", "ecat-udp:image=/dev/zero")
+    assert "process image file is a character device" in line
+
+
+def test_zenoh_config_fifo(fifo):
+    assert "Zenoh config file is a FIFO" in one_line_exit_2("top", "--zenoh-config", fifo, "--once")

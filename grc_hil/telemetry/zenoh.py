@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import platform
 import re
 import threading
@@ -36,6 +35,7 @@ from typing import Any
 
 from grc_hil import __version__
 from grc_hil.errors import ConfigError
+from grc_hil.files import read_text
 from grc_hil.inputs.remote import RemoteReference
 from grc_hil.telemetry.encoding import dumps, key_of
 from grc_hil.telemetry.records import Message, MessageSink
@@ -90,8 +90,7 @@ def load_zenoh_config(config: Any):
             return zenoh.Config.from_json5(json.dumps(dict(config)))
         text = str(config)
         if not text.lstrip().startswith("{"):
-            if not os.path.exists(text):
-                raise ConfigError(text, "", "Zenoh config file not found")
+            read_text(text, "Zenoh config file")  # a regular file of sane size, UTF-8 (no FIFO hang)
             return zenoh.Config.from_file(text)
         return zenoh.Config.from_json5(text)
     except ConfigError:

@@ -10,11 +10,10 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 
-import yaml
-
 from grc_hil.bus.image import ProcessImage, load_image
 from grc_hil.bus.spec import drivers_dir
 from grc_hil.errors import ConfigError
+from grc_hil.files import read_yaml
 
 #: image type -> (CoE data type code, ETG.1000.6 table 64, bits, ESI type name)
 COE_TYPES = {
@@ -85,20 +84,13 @@ def _int(d: dict, key: str, source: str, where: str, lo=0, hi=0xFFFFFFFF) -> int
 def load_descriptions(path: str | None = None) -> dict[str, SlaveDescription]:
     """Every device of ``drivers/esc.yaml``, keyed by device kind."""
     path = path or os.path.join(drivers_dir(), DESCRIPTION_FILE)
-    try:
-        with open(path, encoding="utf-8") as f:
-            raw = yaml.safe_load(f)
-    except FileNotFoundError:
-        raise ConfigError(path, "", "EtherCAT slave description not found") from None
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(path, "", f"cannot read: {exc}") from None
+    _, raw = read_yaml(path, "EtherCAT slave description", empty_ok=True)
     if not isinstance(raw, dict):
         raise ConfigError(path, "", "must be a mapping")
     for sec in ("vendor", "esc", "mailbox", "process_data", "watchdog", "devices"):
         if not isinstance(raw.get(sec), dict):
             raise ConfigError(path, sec, "missing section")
-    with open(os.path.join(drivers_dir(), "devices.yaml"), encoding="utf-8") as f:
-        kinds = yaml.safe_load(f)
+    _, kinds = read_yaml(os.path.join(drivers_dir(), "devices.yaml"), "device description")
     mb = raw["mailbox"]
     mbo = (
         _int(mb.get("out", {}), "start", path, "mailbox.out", 0x1000, 0xFFFF),
@@ -167,8 +159,7 @@ def description_for(kind_or_alias: str, path: str | None = None) -> SlaveDescrip
     descs = load_descriptions(path)
     if kind_or_alias in descs:
         return descs[kind_or_alias]
-    with open(os.path.join(drivers_dir(), "devices.yaml"), encoding="utf-8") as f:
-        kinds = yaml.safe_load(f)
+    _, kinds = read_yaml(os.path.join(drivers_dir(), "devices.yaml"), "device description")
     for kind, d in kinds.items():
         if kind_or_alias in (d.get("aliases") or []) and kind in descs:
             return descs[kind]
