@@ -76,22 +76,22 @@ def test_nesting_20000_deep(tmp_path):
 
 
 def test_rate_hz_10_pow_400(tmp_path):
-    p = profile_with(tmp_path, r"^rate_hz: 1000", "rate_hz: " + "1" + "0" * 400)
+    p = profile_with(tmp_path, r"^rate_hz: [0-9.e]+", "rate_hz: " + "1" + "0" * 400)
     assert "out of range" in one_line_exit_2("check", p)
 
 
 def test_integer_of_5000_digits(tmp_path):
-    p = profile_with(tmp_path, r"^rate_hz: 1000", "rate_hz: " + "9" * 5000)
+    p = profile_with(tmp_path, r"^rate_hz: [0-9.e]+", "rate_hz: " + "9" * 5000)
     assert "out of range" in one_line_exit_2("check", p)
 
 
 def test_float_overflow(tmp_path):
-    p = profile_with(tmp_path, r"^rate_hz: 1000", "rate_hz: 1e400")
+    p = profile_with(tmp_path, r"^rate_hz: [0-9.e]+", "rate_hz: 1e400")
     assert "overflows" in one_line_exit_2("check", p)
 
 
 def test_rate_hz_1e9_rejected_by_check_and_sim(tmp_path):
-    p = profile_with(tmp_path, r"^rate_hz: 1000", "rate_hz: 1e9")
+    p = profile_with(tmp_path, r"^rate_hz: [0-9.e]+", "rate_hz: 1e9")
     assert "rate_hz: must be within ±10000" in one_line_exit_2("check", p)
     assert "rate_hz: must be within ±10000" in one_line_exit_2("sim", p, "--bus", "inproc", "--json")
 
