@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """`grc-hil sim` speed, this tree against a baseline revision, measured in one run.
 
-For each bus (`inproc`, python-can's `virtual`) the same simulation (`pmsm_linear_eda`,
-GRC, seed 0, `--duration` s) runs in a fresh process of this tree and of the baseline
-(`git archive REV`, default the commit before `sim` ran through the daemon's loop),
-alternating, `--rounds` times; the real-time factor is the simulated time over the wall time
+For each bus (`inproc`, python-can's `virtual`) the same simulation (GRC, seed 0,
+`--duration` s, one profile file for both: `--profile`, by default the baseline's own
+`profiles/pmsm_linear_eda.yaml`, so both trees simulate the same plant at the same rate)
+runs in a fresh process of this tree and of the baseline (`git archive REV`, default the
+commit before `sim` ran through the daemon's loop), alternating, `--rounds` times; the real-time factor is the simulated time over the wall time
 of `sim.run` (imports excluded). Then the quick start's first command,
 `grc-hil sim pmsm_linear_eda --plot FILE`, is timed end to end (interpreter start and
 imports included) in both trees. Prints medians and the ratios this/baseline; the machine is
@@ -34,7 +35,7 @@ _ONE = """
 import json, sys
 from grc_hil.analysis import sim
 from grc_hil.config.profile import load_profile
-p = load_profile({profile!r})
+p = load_profile({profile!r})  # one file for both trees
 sim.run(p, duration=0.2, bus={bus!r})  # warm: first-use costs are not the loop's
 r = sim.run(p, duration={duration!r}, seed=0, bus={bus!r})
 print(json.dumps({{"rtf": r.duration_s / r.wall_s, "rms": r.metrics()["rms_error"]}}))
@@ -48,9 +49,9 @@ def export(rev: str, into: str) -> str:
     return into
 
 
-def one(tree: str, bus: str, duration: float) -> dict:
+def one(tree: str, profile: str, bus: str, duration: float) -> dict:
     env = {**os.environ, "PYTHONPATH": tree}
-    code = _ONE.format(profile=PROFILE, bus=bus, duration=duration)
+    code = _ONE.format(profile=profile, bus=bus, duration=duration)
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tree, capture_output=True, text=True)
     if out.returncode != 0:
         raise SystemExit(f"bench_sim: {tree}: {out.stderr.strip().splitlines()[-1]}")
@@ -70,6 +71,10 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", default=BASELINE, help=f"git revision to compare with (default {BASELINE})")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
+    ap.add_argument(
+        "--profile",
+        help="profile file both trees simulate (default: the baseline's profiles/pmsm_linear_eda.yaml)",
+    )
     ap.add_argument("--bus", action="append", choices=BUSES, help="only this bus (repeatable)")
     ap.add_argument("--no-quick-start", action="store_true", help="skip the end-to-end command")
     ap.add_argument("--json", action="store_true")
@@ -79,6 +84,9 @@ def main(argv=None) -> int:
         base = os.path.join(tmp, "base")
         os.mkdir(base)
         export(a.baseline, base)
+        profile = (
+            os.path.abspath(a.profile) if a.profile else os.path.join(base, "profiles", PROFILE + ".yaml")
+        )
         trees = {"this": ROOT, "baseline": base}
         rtf: dict = {t: {b: [] for b in buses} for t in trees}
         rms: dict = {t: {} for t in trees}
@@ -87,13 +95,18 @@ def main(argv=None) -> int:
         for _ in range(a.rounds):
             for bus in buses:
                 for t, tree in trees.items():
-                    r = one(tree, bus, a.duration)
+                    r = one(tree, profile, bus, a.duration)
                     rtf[t][bus].append(r["rtf"])
                     rms[t][bus] = r["rms"]
             for t, tree in trees.items():
                 if not a.no_quick_start:
                     qs[t].append(quick_start(tree, png))
-    res = {"baseline": a.baseline, "profile": PROFILE, "duration_s": a.duration, "rounds": a.rounds}
+    res = {
+        "baseline": a.baseline,
+        "profile": a.profile or f"{a.baseline}:profiles/{PROFILE}.yaml",
+        "duration_s": a.duration,
+        "rounds": a.rounds,
+    }
     for bus in buses:
         this, before = statistics.median(rtf["this"][bus]), statistics.median(rtf["baseline"][bus])
         res[bus] = {
@@ -109,7 +122,7 @@ def main(argv=None) -> int:
     if a.json:
         print(json.dumps(res))
         return 0
-    print(f"{PROFILE}, {a.duration:g} s simulated, median of {a.rounds} rounds; baseline {a.baseline}")
+    print(f"{res['profile']}, {a.duration:g} s simulated, median of {a.rounds} rounds; baseline {a.baseline}")
     print(f"{'bus':<10}{'this × real time':>18}{'baseline ×':>12}{'this/baseline':>15}")
     for bus in buses:
         r = res[bus]
@@ -119,7 +132,7 @@ def main(argv=None) -> int:
     q = res.get("quick_start_s")
     if q:
         print(
-            f"quick start `grc-hil sim {PROFILE} --plot F`: {q['this']:.2f} s "
+            f"quick start `grc-hil sim {PROFILE} --plot F` (each tree's own profile): {q['this']:.2f} s "
             f"(baseline {q['baseline']:.2f} s, ratio {q['ratio']:.2f})"
         )
     return 0

@@ -342,10 +342,6 @@ class Cia402Master:
     seq: cia402.MasterSequencer
     service = None
 
-    @property
-    def drive_state(self) -> str:
-        return self.seq.state
-
     def fault_reset(self) -> bool:
         """Ask for a fault reset (rising edge of controlword bit 7) on the next cycles."""
         self.seq.request_fault_reset()

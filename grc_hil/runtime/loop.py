@@ -240,10 +240,6 @@ class Loop:
         left it. Read it between cycles (a `Lockstep`, an idle hook); never write it."""
         return tuple(self._axes)
 
-    @property
-    def axis_names(self) -> list[str]:
-        return [a.p.name for a in self._axes]
-
     def axis_state(self, name: str) -> AxisState:
         return self._axes[self.supervisor.index[name]].safety.state
 
