@@ -324,6 +324,7 @@ def loop_telemetry(
     modes=("gated", "process"),
     profile: str = PROFILE,
     out_dir: str | None = None,
+    switch_interval: float = 0.0005,
 ) -> dict:
     """Overruns of the loop with `axes` axes at `rate` with full telemetry (each mode) and
     without, in alternating rounds; the publish stage per axis. See the module docstring."""
@@ -338,7 +339,7 @@ def loop_telemetry(
 
     logging.getLogger("grc_hil.runtime.loop").setLevel(logging.ERROR)
     prev_si = sys.getswitchinterval()
-    sys.setswitchinterval(0.0005)  # what `grc-hil run` sets (realtime.switch_interval_s)
+    sys.setswitchinterval(switch_interval)  # `grc-hil run` sets 0.5 ms (realtime.switch_interval_s)
     out = Path(out_dir or tempfile.mkdtemp(prefix="bench_telemetry_"))
     out.mkdir(parents=True, exist_ok=True)
     ep = f"tcp/127.0.0.1:{free_port()}"
@@ -399,6 +400,7 @@ def loop_telemetry(
                 t = loop.timing
                 r["publish"].append(t.publish.window_values() / axes)
                 r["total"].append(t.total.window_values())
+                r.setdefault("wake", []).append(t.wake.window_values())
                 r["over"] += t.overruns
                 r["deadlines"] += t.cycles + t.missed
                 r.setdefault("per_round", []).append(round(t.overruns / max(1, t.cycles + t.missed), 4))
@@ -468,6 +470,7 @@ def loop_telemetry(
             "publish_p99_us_per_axis": round(_pct(pub, 99) * 1e6, 3),
             "cycle_p50_us": round(_pct(tot, 50) * 1e6, 1),
             "cycle_p99_us": round(_pct(tot, 99) * 1e6, 1),
+            "wake_p99_us": round(_pct(np.concatenate(r["wake"]), 99) * 1e6, 1),
             "overrun_fraction": round(frac(r), 5),
             "overrun_points_above_without": round(100 * (frac(r) - none_frac), 3),
             "overrun_fraction_per_round": r.get("per_round", []),
@@ -488,9 +491,10 @@ def loop_telemetry(
         "overrun_fraction_without_per_round": base.get("per_round", []),
         "cycle_p50_us_without": round(_pct(tot0, 50) * 1e6, 1),
         "cycle_p99_us_without": round(_pct(tot0, 99) * 1e6, 1),
+        "wake_p99_us_without": round(_pct(np.concatenate(base["wake"]), 99) * 1e6, 1),
         "seconds_per_run": seconds,
         "rounds": rounds,
-        "switch_interval_s": 0.0005,
+        "switch_interval_s": switch_interval,
         "load_avg_1min": os.getloadavg()[0],
         "modes": out_modes,
         "gated_consumer": {
@@ -507,14 +511,14 @@ def table(r: dict) -> str:
         f"loop telemetry: {r['axes']} axes at {r['rate_hz']:g} Hz, {r['rounds']} rounds of "
         f"{r['seconds_per_run']:g} s per configuration (load {r['load_avg_1min']:.1f}); without telemetry: "
         f"cycle p50 {r['cycle_p50_us_without']:.0f} µs, p99 {r['cycle_p99_us_without']:.0f} µs, "
-        f"overruns {100 * r['overrun_fraction_without']:.2f} % of deadlines",
-        f"{'mode':>8} {'publish/axis p50':>17} {'cycle p50':>10} {'cycle p99':>10} {'overruns':>9} "
+        f"wake p99 {r['wake_p99_us_without']:.0f} µs, overruns {100 * r['overrun_fraction_without']:.2f} % of deadlines",
+        f"{'mode':>8} {'publish/axis p50':>17} {'cycle p50':>10} {'cycle p99':>10} {'wake p99':>9} {'overruns':>9} "
         f"{'Δ points':>9} {'dropped':>8} {'MCAP msgs':>10} {'Zenoh pub/recv':>16}",
     ]
     for m, x in r["modes"].items():
         lines.append(
             f"{m:>8} {x['publish_p50_us_per_axis']:>14.2f} µs {x['cycle_p50_us']:>7.0f} µs "
-            f"{x['cycle_p99_us']:>7.0f} µs {100 * x['overrun_fraction']:>7.2f} % "
+            f"{x['cycle_p99_us']:>7.0f} µs {x['wake_p99_us']:>6.0f} µs {100 * x['overrun_fraction']:>7.2f} % "
             f"{x['overrun_points_above_without']:>+9.2f} {x['records_dropped']:>8} {x['mcap_messages']:>10} "
             f"{x['zenoh_published']:>7}/{x['zenoh_received']:<8}"
         )
@@ -532,7 +536,8 @@ def table(r: dict) -> str:
     lines.append(
         f"gated consumer: {g['windows']} windows; {g['steps_past_window']} steps ended past their window, "
         f"{g['steps_past_next_deadline']} past the loop's next deadline (300 µs after the window), at most "
-        f"{g['max_past_window_us']:.0f} µs past (OS preemption of the consumer included); switch interval 500 µs"
+        f"{g['max_past_window_us']:.0f} µs past (OS preemption of the consumer included); switch interval "
+        f"{1e6 * r['switch_interval_s']:.0f} µs"
     )
     return "\n".join(lines)
 
@@ -548,6 +553,12 @@ def main(argv=None) -> int:
         "--modes", default="gated,process", help="comma-separated: gated, process, thread, inline"
     )
     ap.add_argument("--out", help="directory for the MCAP files (default: a temporary one)")
+    ap.add_argument(
+        "--switch-interval",
+        type=float,
+        default=0.0005,
+        help="sys.setswitchinterval for the run, s (default 0.0005, as `grc-hil run`; CPython's own is 0.005)",
+    )
     ap.add_argument("--subscriber", metavar="ENDPOINT", help=argparse.SUPPRESS)
     ap.add_argument("--timeout", type=float, default=600.0, help=argparse.SUPPRESS)
     ap.add_argument("--shm-child", nargs=4, metavar=("NAME", "SLOTS", "EP", "MCAP"), help=argparse.SUPPRESS)
@@ -562,7 +573,9 @@ def main(argv=None) -> int:
     if bad or not modes:
         print(f"bench_telemetry: error: unknown mode(s) {bad or a.modes!r}", file=sys.stderr)
         return 2
-    r = loop_telemetry(a.axes, a.rate, a.seconds, a.rounds, modes, out_dir=a.out)
+    r = loop_telemetry(
+        a.axes, a.rate, a.seconds, a.rounds, modes, out_dir=a.out, switch_interval=a.switch_interval
+    )
     print(json.dumps(r) if a.json else table(r))
     return 0
 
