@@ -50,8 +50,8 @@ def test_quick_writes_every_file(quick):
         assert f"| {c} |" in md
     assert "The paper's claims" in md and "Robustness" in md
     on_disk = json.loads((out / "results.json").read_text())
-    assert set(on_disk["exp1"]["controllers"]) == {"grc", "pid"}
-    assert set(on_disk["exp2"]["controllers"]) == {"grc", "pid", "mfac", "bsmc"}
+    assert set(on_disk["exp1"]["controllers"]) == {"grc", "grc_literal", "pid"}
+    assert set(on_disk["exp2"]["controllers"]) == {"grc", "grc_literal", "pid", "mfac", "bsmc"}
 
 
 @pytest.mark.slow

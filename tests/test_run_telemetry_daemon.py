@@ -155,9 +155,10 @@ def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs, check
 
 @pytest.mark.slow
 def test_an_overrunning_daemon_logs_the_counts_of_its_summary(tmp_path, procs, check_mcap_schemas):
-    """At 20 kHz an ecat-udp round trip takes longer than a period: the loop overruns in most
-    cycles. The last `/grc/loop` message of its log carries the summary's counts."""
-    rate = 20000
+    """At 10 kHz (the highest rate a profile may ask for) an ecat-udp round trip between two
+    processes plus the cycle take longer than a period: the loop overruns in most cycles. The
+    last `/grc/loop` message of its log carries the summary's counts."""
+    rate = 10000
     prof = wheel_profile(tmp_path, rate=rate)
     port = free_port(socket.SOCK_DGRAM)
     cfg = write_config(tmp_path, prof, bus_of(port), rate=rate)
