@@ -199,6 +199,14 @@ def test_stats_window_10_pow_12(tmp_path):
     assert "loop: stats_window: must be ≤ 1e+06" in one_line_exit_2("run", cfg, "--duration", "1")
 
 
+def test_error_window_10_pow_12(tmp_path):
+    cfg = _config(tmp_path)
+    raw = yaml.safe_load(cfg.read_text())
+    raw["axes"][0]["safety"] = {"error_window": 10**12}
+    cfg.write_text(yaml.safe_dump(raw))
+    assert "safety.error_window: must be ≤ 1000000" in one_line_exit_2("run", cfg, "--duration", "1")
+
+
 def test_loop_rate_hz_1e9(tmp_path):
     cfg = _config(tmp_path, loop={"rate_hz": 1e9, "spin_s": 0.0})
     assert "loop: rate_hz: must be ≤ 10000" in one_line_exit_2("run", cfg, "--duration", "1")

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from grc_hil.config.profile import Profile, load_profile, read_yaml
 from grc_hil.control import CONTROLLER_NAMES
 from grc_hil.errors import ConfigError, unknown_key
+from grc_hil.files import bounded_number
 
 
 @dataclass
@@ -64,6 +65,7 @@ _TOP = {"node", "loop", "realtime", "axes", "telemetry", "logging"}
 _AXIS = {"name", "profile", "bus", "controller", "group", "autostart", "safety", "reference"}
 _TELEMETRY = {"zenoh", "foxglove"}
 _FOXGLOVE = {"enabled", "host", "port"}
+MAX_SAFETY_COUNT = 1_000_000  # error_burst, error_window, lost_streak: cycles (17 min at 1 kHz)
 _SAFETY = {"error_burst", "error_window", "lost_streak"}
 _LOGGING = {"mcap", "rotate_mb", "rotate_s", "fsync", "chunk_kb", "max_total_mb", "max_age_days"}
 
@@ -122,6 +124,8 @@ def load_config(path: str) -> DaemonConfig:
                 raise ConfigError(path, f"{p}.safety.{k}", unknown_key(k, _SAFETY))
             if isinstance(v, bool) or not isinstance(v, int) or v < (0 if k == "error_burst" else 1):
                 raise ConfigError(path, f"{p}.safety.{k}", f"expected a positive integer, got {v!r}")
+            if v > MAX_SAFETY_COUNT:
+                raise ConfigError(path, f"{p}.safety.{k}", f"must be ≤ {MAX_SAFETY_COUNT}, got {v!r}")
         auto = a.get("autostart", True)
         if not isinstance(auto, bool):
             raise ConfigError(path, f"{p}.autostart", f"expected true or false, got {auto!r}")
@@ -171,6 +175,15 @@ def load_config(path: str) -> DaemonConfig:
             v = logging_.get(k)
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0):
                 raise ConfigError(path, f"logging.{k}", f"expected a number > 0, got {v!r}")
+        for k, hi in (
+            ("rotate_mb", 1e6),
+            ("rotate_s", 1e7),
+            ("chunk_kb", 1e5),
+            ("max_total_mb", 1e9),
+            ("max_age_days", 1e5),
+        ):
+            if logging_.get(k) is not None:
+                bounded_number(logging_[k], path, f"logging.{k}", 0.0, hi, lo_open=True)
             if v is not None and str(logging_.get("mcap", "")).endswith(".mcap"):
                 raise ConfigError(
                     path, f"logging.{k}", "retention needs logging.mcap to be a directory, not a file"

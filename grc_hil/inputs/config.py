@@ -95,8 +95,8 @@ def parse_joystick_config(
     axis = cfg.get("axis", 0)
     if kind == "j1939" and isinstance(axis, str) and axis.lower() in ("x", "y"):
         axis = "xy".index(axis.lower())
-    if not _is_int(axis) or axis < 0:
-        raise ConfigError(source, kp("axis"), f"must be an axis index >= 0, got {axis!r}")
+    if not _is_int(axis) or not 0 <= axis < 256:
+        raise ConfigError(source, kp("axis"), f"must be an axis index 0..255, got {axis!r}")
     if kind == "j1939" and axis > 1:
         raise ConfigError(source, kp("axis"), "BJM1 has two axes: 0 (x) or 1 (y)")
     if kind == "zenoh" and axis != 0:

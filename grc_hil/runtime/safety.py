@@ -97,6 +97,8 @@ class SafetyConfig:
             raise ValueError("error_window must be >= 1")
         if self.lost_streak < 1:
             raise ValueError("lost_streak must be >= 1")
+        if max(self.error_burst, self.error_window, self.lost_streak) > 1_000_000:
+            raise ValueError("error_burst, error_window and lost_streak must be <= 1000000")
 
 
 WAITING_CODES = frozenset({"no_data", "stale", "drive_disabled"})
