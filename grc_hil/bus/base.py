@@ -174,7 +174,7 @@ class MultiTurn:
         self.span = span
         self.low_q, self.high_q = lo + span / 4, lo + 3 * span / 4
         self.base = 0.0
-        self.last = None
+        self.last: float | None = None
 
     def __call__(self, v: float) -> float:
         last = self.last

@@ -118,8 +118,8 @@ def _show(args) -> int:
         deadman_cycles: dict[str, int] = {}
         x = 0.0
         ref.start(0.0)
-        for k in range(1, n + 1):
-            x, v, a = ref.sample(k * dt)
+        for step in range(1, n + 1):
+            x, v, a = ref.sample(step * dt)
             v_pk, a_pk = max(v_pk, abs(v)), max(a_pk, abs(a))
             r = ref.deadman
             if r:

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from typing import Any
 
 from grc_hil.config.profile import Profile, load_profile, read_yaml
 from grc_hil.control import CONTROLLER_NAMES
@@ -44,7 +45,7 @@ class AxisConfig:
     group: str | None = None
     autostart: bool = True
     safety: dict = field(default_factory=dict)
-    reference: object = None  # JoystickConfig from axes[i].reference, or None
+    reference: Any = None  # JoystickConfig from axes[i].reference, or None
     remote: object = None  # RemoteReferenceConfig of the profile (enabled), or None
     keypath: str = ""  # axes[i], for messages
 
@@ -230,7 +231,8 @@ def _axis_reference(ref, prof, path: str, p: str):
                 f"a joystick gives a velocity reference, but profile "
                 f"{prof.name!r} tracks error_state x1 (position)",
             )
-        limits = section.get("limits") if isinstance(section.get("limits"), dict) else {}
+        given = section.get("limits")
+        limits: dict = given if isinstance(given, dict) else {}
         jc = parse_joystick_config(
             ref,
             path,

@@ -280,7 +280,7 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
         p = f"controls.{key}"
         cd = ct_raw[key]
         real = i in kind.real
-        req = ("u_min", "u_max", "k", "eps", "gamma", "delta", "unit")
+        req: tuple[str, ...] = ("u_min", "u_max", "k", "eps", "gamma", "delta", "unit")
         req += ("command", "safe") if real else ()
         v.mapping(cd, p, required=req, optional=("chi_hat0",) + (("neutral",) if real else ()))
         u_min, u_max = v.num(cd, "u_min", p), v.num(cd, "u_max", p)

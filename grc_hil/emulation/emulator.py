@@ -47,19 +47,20 @@ class Emulator:
         (a real plant does not stop while its drive is late)."""
         cmds = self.device.read_commands(now)
         stats = self.stats
-        applied = self._fresh
+        fresh = self._fresh
         oldest = now - self.watchdog_s
+        all_fresh = True
         for n in self.safe:
             s = cmds.get(n)
             if s is None or s.stamp < oldest:
+                all_fresh = False
                 break
-            applied[n] = s.value
-        else:  # every command fresh
-            self.applied = applied
+            fresh[n] = s.value
+        if all_fresh:
+            self.applied = fresh
             stats.in_watchdog = False
             self._armed = True  # the timeout is reported once commands have come
-            applied = None
-        if applied is not None:
+        else:
             if not stats.in_watchdog and stats.cycles > 0:
                 stats.watchdog_trips += 1
             stats.in_watchdog = True

@@ -213,11 +213,11 @@ def apply(
                 "needs CAP_SYS_NICE or RLIMIT_RTPRIO >= priority (LimitRTPRIO= in the unit; "
                 f"now {_limit(resource.RLIMIT_RTPRIO)})"
                 if exc.errno == _errno.EPERM
-                else _errno.errorcode.get(exc.errno, str(exc.errno))
+                else _errno.errorcode.get(exc.errno or 0, str(exc.errno))
             )
             fail(
                 f"scheduling: asked {_POLICIES[cfg.policy]} priority {cfg.priority}: "
-                f"{_errno.errorcode.get(exc.errno, '')} {exc.strerror}; {hint}"
+                f"{_errno.errorcode.get(exc.errno or 0, '')} {exc.strerror}; {hint}"
             )
         else:
             got = osmod.sched_getscheduler(pid)

@@ -26,7 +26,7 @@ class Notifier:
         self.sent = 0
         self.last_error: str | None = None
         self._sock: socket.socket | None = None
-        self._addr = None
+        self._addr: str | None = None
         if self.address:
             if self.address.startswith("@"):
                 self._addr = "\0" + self.address[1:]
@@ -60,7 +60,7 @@ class Notifier:
 
     def notify(self, *assignments: str) -> bool:
         """Send one datagram with the given `KEY=VALUE` lines. True when it was sent."""
-        if self._sock is None:
+        if self._sock is None or self._addr is None:
             return False
         msg = "\n".join(assignments).encode("utf-8", "replace")
         try:

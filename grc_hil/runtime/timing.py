@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from array import array
+from typing import Any
 
 import numpy as np
 
@@ -182,7 +183,7 @@ class LoopTiming:
 
     def summary(self, scale: float = 1e6) -> dict:
         """All statistics in µs (scale=1e6) with the counters."""
-        out = {"unit": "us" if scale == 1e6 else f"s*{scale:g}"}
+        out: dict[str, Any] = {"unit": "us" if scale == 1e6 else f"s*{scale:g}"}
         for name in STAGES:
             out[name] = self.stage_summary(name, scale)
         out.update(self.counters())
