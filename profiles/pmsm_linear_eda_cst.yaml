@@ -6,9 +6,12 @@
 # models that drive: PI loops designed from its motor data (800 Hz bandwidth) updated at
 # 16 kHz, its integration sub-step (plant section).
 #
-# Scaling (`grc-hil advise profiles/pmsm_linear_eda_cst.yaml`): with the set-point in
-# amperes, x1 and x2 in units of 0.1 mm put the velocity layer at ½k·α·s ≈ 400 1/s, 23×
-# the position layer's 17.5 1/s and well under the drive's current loop (5000 1/s).
+# Scaling. `grc-hil advise profiles/pmsm_linear_eda_cst.yaml` (block below) chose x1 and x2
+# in units of 0.1 mm: the velocity layer at ½k·α·s ≈ 400 1/s, 23× the position layer's
+# 17.5 1/s and well under the drive's current loop (5000 1/s). With the sensor noise ×3 of
+# the robustness harness that velocity gain carried the noise to the set-point and the
+# layer limit-cycled (RMS 35× nominal); these units are twice as coarse (0.2 mm, velocity
+# layer ≈ 200 1/s): nominal RMS 0.06 mm instead of 0.03 mm, and the noise case holds.
 # Scales chosen by `grc-hil advise profiles/pmsm_linear_eda_cst.yaml` from step tests (no plant model):
 # measured layer gains (physical units, ± step trials around the neutral):
 #   x1 x_L: α = 1 m/s per m/s from x2 (by construction), decay 0 1/s, delay 0 samples, fit R² 1.000
@@ -28,16 +31,16 @@ signals:                      # as the drive reports them (SI); max age before F
   position: {unit: m, max_age_ms: 5}
   velocity: {unit: m/s, max_age_ms: 5}
 states:                       # x_j = scale · (signal − offset)
-  x1: {name: x_L, unit: 0.1 mm, signal: position, scale: 10000.0}
-  x2: {name: xdot_L, unit: 0.1 mm/s, signal: velocity, scale: 10000.0}
+  x1: {name: x_L, unit: 0.2 mm, signal: position, scale: 5000.0}
+  x2: {name: xdot_L, unit: 0.2 mm/s, signal: velocity, scale: 5000.0}
 controls:                     # u0 in x2's unit; u1 the drive's current set-point in A
-  u0: {unit: 0.1 mm/s, u_min: -800.0, u_max: 800.0, k: 35, eps: 1, gamma: 0.001, delta: 0.01}   # ±8 cm/s
+  u0: {unit: 0.2 mm/s, u_min: -400.0, u_max: 400.0, k: 35, eps: 1, gamma: 0.001, delta: 0.01}   # ±8 cm/s
   u1: {unit: A, u_min: -400.0, u_max: 400.0, k: 35, eps: 1, gamma: 0.001, delta: 0.01,
        command: i_q_ref, safe: 0.0}
-reference:                    # Jazar ch. 13 quintic, rest to rest: 0 → 10 cm in 4 s (in 0.1 mm)
+reference:                    # Jazar ch. 13 quintic, rest to rest: 0 → 10 cm in 4 s (in 0.2 mm)
   kind: quintic
   q0: 0.0
-  q1: 1000.0
+  q1: 500.0
   duration: 4.0
   t0: 0.5
   error_state: x1
