@@ -115,3 +115,19 @@ def test_keys_and_log_conversion():
     log = to_foxglove_log({"level": "fatal", "message": "m", "code": "c", "axis": None}, "n", 12.9999999999)
     assert log["level"] == 5 and log["name"] == "n" and log["file"] == "c" and log["line"] == 0
     assert log["timestamp"]["sec"] == 12 and 0 <= log["timestamp"]["nsec"] <= 999_999_999
+
+
+def test_renamed_axes_in_every_message():
+    d = Decoder(rename={"a": "pid"})
+    msgs = d(
+        [
+            start_record([INFO], node="n"),
+            axis_record(1, 0.001, x=[0.0, 0.0, 0.0], ref=[0.0, 0.0, 0.0], u=[0.0]),
+            event_record(0.001, "info", "a", "running", "a: READY -> RUNNING"),
+        ]
+    )
+    assert [(m.kind, m.axis, m.payload["axis"]) for m in msgs] == [
+        ("state", "pid", "pid"),
+        ("command", "pid", "pid"),
+        ("event", "pid", "pid"),
+    ]

@@ -266,6 +266,8 @@ class Decoder:
 
     def _event(self, r: tuple, out: list[Message]) -> None:
         _, stamp, level, axis, code, text = r
+        if axis is not None and axis in self.rename:
+            axis = self.rename[axis]
         out.append(self.event(stamp + self.offset, level, axis, code, text, t=stamp - self.start))
 
     def event(
