@@ -778,11 +778,13 @@ def write_figures(results: dict, out_dir: str) -> list[str]:
     return files
 
 
-def _jsonable(o):
+def jsonable(o):
+    """Results as JSON data: keys as strings, no traces, numpy scalars as numbers, and a
+    non-finite number as null."""
     if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items() if str(k) != "_traces"}
+        return {str(k): jsonable(v) for k, v in o.items() if str(k) != "_traces"}
     if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
+        return [jsonable(v) for v in o]
     if isinstance(o, float) and not math.isfinite(o):
         return None
     if isinstance(o, np.generic):
@@ -797,5 +799,5 @@ def write_results(results: dict, out_dir: str, command: str) -> list[str]:
         f.write(results_markdown(results, command))
     js = os.path.join(out_dir, "results.json")
     with open(js, "w", encoding="utf-8") as f:
-        json.dump(_jsonable(results), f, indent=1)
+        json.dump(jsonable(results), f, indent=1)
     return [md, js] + write_figures(results, out_dir)

@@ -98,7 +98,7 @@ def run(args):
     if args.json:
         view = rp.json_view(results)
         view["files"] = files
-        print(json.dumps(rp._jsonable(view)))
+        print(json.dumps(rp.jsonable(view)))
         return 0
     for c in results["claims"]:
         print(f"{c['experiment']}: {c['claim']}: {c['verdict']}")
