@@ -22,7 +22,7 @@ def _sim(tmp_path, capsys, *extra):
     return code, capsys.readouterr()
 
 
-@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log", ".csv"])
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log", ".csv", ".mf4"])
 def test_sim_trace_reads_back_and_decodes_with_the_dbc(tmp_path, capsys, suffix):
     path = tmp_path / f"t{suffix}"
     code, out = _sim(tmp_path, capsys, "--can-log", str(path))
@@ -180,16 +180,14 @@ def test_sim_on_vcan0_traces_what_candump_sees(tmp_path):
     assert sum(untraced.values()) <= 5 and all(0x180 <= fid <= 0x18F for fid, _ in untraced), untraced
 
 
-def test_mf4_trace_needs_asammdf_or_reads_back(tmp_path, capsys):
-    """.mf4 goes through python-can's MF4Writer where asammdf is installed (the mf4 extra);
-    without it the command says what to install, in one line, before the run."""
-    import importlib.util
+def test_mf4_trace_without_asammdf_says_what_to_install(tmp_path, capsys, monkeypatch):
+    """python-can writes .mf4 through asammdf (the `trace` extra; the test extra has it, so
+    the .mf4 trace above is read back in CI). Where it is missing, `sim` says what to install,
+    in one line, before the run."""
+    import can.io.mf4
 
+    monkeypatch.setattr(can.io.mf4, "asammdf", None)  # what python-can sees without asammdf
     path = tmp_path / "t.mf4"
     code, out = _sim(tmp_path, capsys, "--can-log", str(path))
-    if importlib.util.find_spec("asammdf") is None:
-        assert code == 2 and "asammdf" in out.err and len(out.err.strip().splitlines()) == 1
-        assert not path.exists()
-    else:
-        assert code == 0, out.err
-        assert sum(1 for _ in can.MF4Reader(str(path))) > 0
+    assert code == 2 and "grc-hil[trace]" in out.err and len(out.err.strip().splitlines()) == 1
+    assert "Traceback" not in out.err and not path.exists()

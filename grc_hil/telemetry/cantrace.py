@@ -25,7 +25,7 @@ from grc_hil.runtime.handoff import RingSink
 log = logging.getLogger(__name__)
 
 #: what the suffixes need beyond python-can itself
-_EXTRA = {".mf4": "asammdf (pip install asammdf)"}
+_EXTRA = {".mf4": "asammdf (pip install 'grc-hil[trace]', or pip install 'asammdf>=8,<9')"}
 
 
 def trace_formats() -> list[str]:
