@@ -6,6 +6,7 @@ import json
 import socket
 import time
 
+import pytest
 import zenoh
 
 from grc_hil.analysis.top import Dashboard, event_text, reset_text, sparkline
@@ -223,3 +224,40 @@ def test_names_are_kept_when_a_message_names_none():
     d.ingest("grc/rig/a/state", json.dumps(bare).encode())
     out = d.render(120)
     assert "x_L" in out and "cm" in out and "mode STOPPING" in out
+
+
+def test_error_sparkline_follows_the_profiles_error_state():
+    """The wheel tracks its ground speed (error_state x2): the state messages the decoder
+    builds name it, and top's error sparkline shows e of v_ground, not of s_ground."""
+    from grc_hil.config.profile import load_profile
+    from grc_hil.runtime.records import AxisInfo, axis_record, start_record
+    from grc_hil.runtime.safety import AxisState
+    from grc_hil.telemetry.records import Decoder
+
+    spec = load_profile("hda_wheel_motor").control
+    assert spec.states[spec.error_state].name == "v_ground"
+    info = AxisInfo.of("wheel", spec.commands, *zip(*spec.command_limits), spec=spec)
+    dec = Decoder("rig")
+    msgs = dec([start_record([info], node="rig")])
+    for i in range(40):
+        # travel off by 100 + i cm, ground speed by i/10 cm/s: only the second may show
+        x = [100.0 + i, 0.1 * i, 0.0, 0.0]
+        rec = axis_record(
+            i, i * 1e-3, state=AxisState.RUNNING, x=x, ref=[0.0, 0.0, 0.0], u=[0.0], u_raw=[0.0]
+        )
+        msgs += dec([rec])
+    states = [m for m in msgs if m.kind == "state"]
+    assert states and all(m.payload["error_state"] == "v_ground" for m in states)
+    d = Dashboard()
+    for m in msgs:
+        d.ingest(f"grc/rig/{m.axis}/{m.kind}", m.data)
+    out = d.render(160)
+    spark = next(x for x in out.splitlines() if x.strip().startswith("e "))
+    assert spark.split()[1] == "v_ground" and spark.endswith(" 0..3.9 cm/s"), spark
+    assert list(d.nodes["rig"].axes["wheel"].err)[-1] == pytest.approx(3.9)
+
+
+def test_an_old_message_without_error_state_shows_x1():
+    d = Dashboard()
+    _feed(d, n=5)
+    assert any(x.strip().startswith("e position") for x in d.render(120).splitlines())

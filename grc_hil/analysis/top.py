@@ -10,8 +10,9 @@ shows, per node: its state (colour by state), whether it is alive or gone (its l
 token ended: a killed daemon), the loop's timing with overruns and missed cycles and a
 sparkline of the cycle time; per axis: its mode, the fault reason and how long ago it
 latched, each state with measured, desired and tracking error, commands against their
-limits with a bar and SAT, chi_hat, and sparklines of the tracking error and the first
-command; the last events. Every line is cut to the terminal's width, never wrapped.
+limits with a bar and SAT, chi_hat, and sparklines of the tracking error of the profile's
+`error_state` (position x1, or the wheel's ground speed x2) and the first command; the last
+events. Every line is cut to the terminal's width, never wrapped.
 
 Keys: `q` quits; `r` asks every faulted axis on the shown nodes for a reset
 (`grc/<node>/reset`; the daemon, and the network's access control, decide, and a refusal
@@ -136,6 +137,18 @@ def reset_text(node: str, axis: str, reply: dict | None) -> str:
     return f"{who}: {verdict}: {text}" if text else f"{who}: {verdict}"
 
 
+def error_index(msg: dict) -> int:
+    """Index of the state whose error the profile's metrics report (`error_state` of a state
+    message: its name, e.g. the wheel's ground speed `v_ground`, x2); x1 where the message
+    names none (a log of an older grc-hil)."""
+    es, names = msg.get("error_state"), list(msg.get("state_names") or ())
+    if isinstance(es, str) and es in names:
+        return names.index(es)
+    if isinstance(es, int) and not isinstance(es, bool) and es >= 0:
+        return es
+    return 0
+
+
 def _vectors(msg: dict) -> dict:
     """State vectors as lists: objects keyed by name (grc_hil.state/2) in the order of
     `state_names` (x, x_d, e, z) or `u_names` (chi_hat, u, u_sat, saturated)."""
@@ -228,15 +241,16 @@ class Dashboard:
             elif len(parts) == 4 and parts[3] in ("state", "command"):
                 ax = node.axes.setdefault(parts[2], _Axis())
                 if parts[3] == "state":
-                    for k in ("state_names", "units", "u_names"):  # INIT/STOPPING may name none
+                    # INIT/STOPPING may name none
+                    for k in ("state_names", "units", "u_names", "error_state"):
                         if msg.get(k):
                             ax.names[k] = msg[k]
                         elif k in ax.names:
                             msg[k] = ax.names[k]
                     ax.state = msg = _vectors(msg)
                     e = vector(msg, "e", "state_names")
-                    j = msg.get("error_state", 0)
-                    ax.err.append(_num(e[j]) if isinstance(j, int) and 0 <= j < len(e) else None)
+                    j = error_index(msg)
+                    ax.err.append(_num(e[j]) if j < len(e) else None)
                     if msg.get("mode") == "FAULT":
                         if ax.fault_seen is None:
                             ax.fault_seen = time.time()
@@ -435,10 +449,10 @@ class Dashboard:
                             f"     cmd {cn:<8}{_f(v, 9)}  [{_f(lo, 6)}, {_f(hi, 6)}] {bar}",
                             ("  SAT" if sat else "", "bold red"),
                         )
-                    j = s.get("error_state", 0)
+                    j = error_index(s)
                     if a.err and names:
-                        en = names[j] if isinstance(j, int) and j < len(names) else "x1"
-                        unit = units[j] if isinstance(j, int) and j < len(units) else ""
+                        en = names[j] if j < len(names) else f"x{j + 1}"
+                        unit = units[j] if j < len(units) else ""
                         fin = [v for v in a.err if v is not None]
                         rng = f"{min(fin):.3g}..{max(fin):.3g} {unit}" if fin else "-"
                         line(f"     e {en:<10} ", (sparkline(a.err, spark_w), "magenta"), f" {rng}")

@@ -53,7 +53,8 @@ class AxisInfo:
 
     `state_names`/`units`/`desired` describe x (desired: "ref", a control index whose
     Sat(u) is the desired value, or a constant; see grc_hil.control.spec.Kind);
-    `u_names`/`u_lo`/`u_hi` the controls u_v of the law (virtual and real inputs)."""
+    `u_names`/`u_lo`/`u_hi` the controls u_v of the law (virtual and real inputs);
+    `error_state` the state whose error the metrics report."""
 
     name: str
     commands: tuple[str, ...]
@@ -66,6 +67,8 @@ class AxisInfo:
     u_lo: tuple[float, ...] = ()
     u_hi: tuple[float, ...] = ()
     limits: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: name of the state whose error the metrics report (the profile's `error_state`)
+    error_state: str = ""
 
     @classmethod
     def of(cls, name: str, commands, u_min, u_max, spec=None) -> AxisInfo:
@@ -86,6 +89,7 @@ class AxisInfo:
             u_lo=tuple(c.u_min for c in spec.controls),
             u_hi=tuple(c.u_max for c in spec.controls),
             limits=limits,
+            error_state=spec.states[spec.error_state].name,
         )
 
 

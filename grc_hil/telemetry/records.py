@@ -81,6 +81,7 @@ class _Plan:
         self.u_names = info.u_names if len(info.u_names) == nu else _names("u", nu)
         self.names_list, self.u_names_list = list(self.names), list(self.u_names)
         self.units = list(info.units) if len(info.units) == nx else [""] * nx
+        self.error_state = info.error_state if info.error_state in self.names else None
         desired = info.desired if len(info.desired) == nx else ("ref",) * nx
         # (j, kind, value): 0 = the reference chain (x_1d, x_2d), 1 = Sat(u_d), 2 = a constant
         self.desired: list[tuple[int, int, Any]] = [
@@ -209,6 +210,7 @@ class Decoder:
                     "state_names": p.names_list,
                     "units": p.units,
                     "u_names": p.u_names_list,
+                    "error_state": p.error_state,
                 },
                 p.info,
             )

@@ -4,7 +4,8 @@ Payloads (`grc/<node>/...` on Zenoh, `/grc/...` in MCAP and the live view):
 
     grc/<node>/<axis>/state    "grc_hil.state/2"  per cycle: x, x_d, e, z keyed by state
                                name; chi_hat, u, u_sat, saturated keyed by control (u0, u1, ..);
-                               state_names, units, u_names give the order
+                               state_names, units, u_names give the order;
+                               error_state names the state the metrics report
     grc/<node>/<axis>/command  "grc_hil.command/1" per cycle: commands written, limits,
                                saturated, u_raw (before the final limit), clipped
     grc/<node>/loop            "grc_hil.runtime.loop/1" per cycle: stage times (µs), wake
@@ -91,6 +92,10 @@ def state_schema(state_names: tuple[str, ...] = (), u_names: tuple[str, ...] = (
             "state_names": _STRS,
             "units": _STRS,
             "u_names": _STRS,
+            "error_state": {
+                "type": ["string", "null"],
+                "description": "the state whose error the metrics report (the profile's error_state)",
+            },
         },
         ["schema", "node", "axis", "t", "cycle", "wall", "mode", "x", "x_d", "e"],
         "Per-cycle state of one axis under GRC",
