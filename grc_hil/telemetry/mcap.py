@@ -45,7 +45,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import IO, Any, BinaryIO, cast
 
 from mcap.records import Attachment, Channel, Metadata, Schema
 from mcap.records import Message as McapMessage
@@ -115,7 +115,8 @@ class _Segment:
     def __init__(self, path: Path, raw: BinaryIO, chunk_size: int, compression: CompressionType):
         self.path = path
         self.stream = _CountingStream(raw)
-        self.writer = Writer(self.stream, chunk_size=chunk_size, compression=compression)
+        # the writer needs write() and tell(); the counting wrapper is its whole stream interface
+        self.writer = Writer(cast(IO[Any], self.stream), chunk_size=chunk_size, compression=compression)
         self.schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
         self.seq: dict[int, int] = collections.defaultdict(int)
@@ -427,7 +428,8 @@ class McapLogger(MessageSink):
         if seg is None:
             if self._next_retry is not None and now >= self._next_retry and not self._stop.is_set():
                 if self._open_segment():
-                    self._event("info", "mcap.resumed", f"MCAP logging resumed in {self._seg.path}")
+                    opened = self.paths[-1]
+                    self._event("info", "mcap.resumed", f"MCAP logging resumed in {opened}")
             return
         try:
             if seg.messages > seg.in_chunks and now - seg.last_chunk >= self.flush_interval_s:
@@ -517,7 +519,7 @@ def recover(src: str | os.PathLike, dst: str | os.PathLike, chunk_size: int = 25
         raise InputError(f"{dst}: the output must differ from the input")
     if magic != b"\x89MCAP0\r\n":
         raise InputError(f"{src}: not an MCAP file (bad magic)")
-    result = {
+    result: dict[str, Any] = {
         "input": str(src),
         "output": str(dst),
         "messages": 0,
