@@ -74,6 +74,31 @@ def write_config(tmp_path, prof, bus, reference=None, telemetry=None, rate=RATE,
     return str(cfg)
 
 
+def wait_announced(emu: subprocess.Popen) -> None:
+    """Block until a `grc-hil emulate --json` child (stderr piped, text) announces itself on
+    stderr ("emulating ..."), past any log lines its imports print first."""
+    assert emu.stderr is not None
+    lines = []
+    for line in emu.stderr:
+        if line.startswith("emulating"):
+            return
+        lines.append(line)
+    raise AssertionError("emulator did not start:\n" + "".join(lines))
+
+
+def wait_ready(run: subprocess.Popen) -> list[str]:
+    """Block until a `grc-hil run` child (stderr piped, text) logs that every axis is healthy
+    (the loop's "ready:" line): its buses are up and its axes about to run, however long the
+    start took on a loaded machine. Returns the stderr lines read."""
+    lines = []
+    assert run.stderr is not None
+    for line in run.stderr:
+        lines.append(line)
+        if "ready:" in line:
+            return lines
+    raise AssertionError("the daemon ended before it was ready:\n" + "".join(lines))
+
+
 class Proc:
     """A child process whose stderr lines are collected by a thread (wait_for a line)."""
 

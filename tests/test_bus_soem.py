@@ -215,3 +215,18 @@ def test_axes_on_one_segment_must_agree_and_claim_distinct_slaves():
         SoemBus(img, "fake-agree", slave=1, master=fake)
     a.close()
     assert fake.closed
+
+
+def test_pysoem_errors_become_one_line_each():
+    pysoem = pytest.importorskip("pysoem")
+    from grc_hil.bus.soem import soem_error_text
+
+    sdo = pysoem.SdoError(2, 0x1C12, 1, 0x06010002, "Attempt to write a read only object")
+    assert soem_error_text(sdo) == (
+        "SDO abort 0x06010002 (Attempt to write a read only object) at 0x1c12:1 of slave 2"
+    )
+    mbx = pysoem.MailboxError(1, 5, "Mailbox protocol not supported")
+    assert soem_error_text(pysoem.ConfigMapError([sdo, mbx])) == (
+        soem_error_text(sdo) + "; MailboxError 5 of slave 1 (Mailbox protocol not supported)"
+    )
+    assert soem_error_text(OSError(19, "No such device")) == "OSError: [Errno 19] No such device"

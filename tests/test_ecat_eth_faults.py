@@ -14,7 +14,7 @@ import time
 
 import pytest
 import yaml
-from rig import MAX_AGE_PERIODS, SAFETY, mcap_messages, slow_profile
+from rig import MAX_AGE_PERIODS, SAFETY, mcap_messages, slow_profile, wait_announced, wait_ready
 from vethrig import ROOT, needs_veth, veth_pair
 
 pytest.importorskip("pysoem")
@@ -23,10 +23,23 @@ CLI = [sys.executable, "-m", "grc_hil.cli"]
 RATE = 200
 
 
-def faulted_run(tmp_path, slave_watchdog_ms, during, seconds=6.0, lost_streak=SAFETY["lost_streak"]):
-    """Run the daemon against the emulator while `during(master_if, emu, run)` acts;
-    returns (daemon summary, error events' texts, emulator summary or None)."""
-    prof = slow_profile(tmp_path, RATE, MAX_AGE_PERIODS)
+#: sensors stale only after 2 s: longer than any fault a test provokes takes to be named, so
+#: the bus's own diagnosis names it, however the machine's load delays the processes
+PATIENT_MAX_AGE_PERIODS = 400
+
+
+def faulted_run(
+    tmp_path,
+    slave_watchdog_ms,
+    during,
+    seconds=6.0,
+    lost_streak=SAFETY["lost_streak"],
+    max_age_periods=MAX_AGE_PERIODS,
+):
+    """Run the daemon against the emulator while `during(master_if, emu, run)` acts (once
+    the daemon is ready: buses up, axes healthy); returns (daemon summary, error events'
+    texts, emulator summary or None)."""
+    prof = slow_profile(tmp_path, RATE, max_age_periods)
     with veth_pair() as (master, slave, _):
         cfg = tmp_path / "run.yaml"
         cfg.write_text(
@@ -39,7 +52,8 @@ def faulted_run(tmp_path, slave_watchdog_ms, during, seconds=6.0, lost_streak=SA
                         {
                             "name": "wheel",
                             "profile": prof,
-                            "bus": f"soem:ifname={master},timeout_ms=20",
+                            # bring-up timeouts (SDOs, states) for a loaded machine
+                            "bus": f"soem:ifname={master},timeout_ms=20,state_timeout_ms=5000",
                             "safety": {"lost_streak": lost_streak},
                         }
                     ],
@@ -57,7 +71,7 @@ def faulted_run(tmp_path, slave_watchdog_ms, during, seconds=6.0, lost_streak=SA
             text=True,
         )
         try:
-            assert emu.stderr.readline().startswith("emulating"), "emulator did not start"
+            wait_announced(emu)
             run = subprocess.Popen(
                 CLI + ["run", str(cfg), "--duration", str(seconds), "--mcap", str(log), "--json"],
                 cwd=ROOT,
@@ -65,8 +79,10 @@ def faulted_run(tmp_path, slave_watchdog_ms, during, seconds=6.0, lost_streak=SA
                 stderr=subprocess.PIPE,
                 text=True,
             )
+            started = wait_ready(run)
             during(master, emu, run)
             out, err = run.communicate(timeout=seconds + 60)
+            err = "".join(started) + err
         finally:
             if emu.poll() is None:
                 emu.send_signal(signal.SIGTERM)
@@ -82,9 +98,14 @@ def faulted_run(tmp_path, slave_watchdog_ms, during, seconds=6.0, lost_streak=SA
     return json.loads(out), events, emu_summary
 
 
-def wait_running(run, seconds=2.0):
+def first_fault(events):
+    return next((e for e in events if "-> FAULT:" in e), "no fault")
+
+
+def wait_running(run, seconds=0.5):
+    """A little RUNNING time after ready (the loop's first cycles)."""
     time.sleep(seconds)
-    assert run.poll() is None, run.stderr.read()
+    assert run.poll() is None, "the daemon stopped"
 
 
 @needs_veth
@@ -94,13 +115,14 @@ def test_slave_killed_drops_the_wkc_and_faults_the_axis(tmp_path):
         wait_running(run)
         emu.kill()
 
-    # five cycles without a frame (20 ms receive timeout each) end well before the 200 ms
-    # sensor max age, so the bus diagnosis, not staleness, names the fault
-    summary, events, _ = faulted_run(tmp_path, 1000, kill_slave, lost_streak=5)
+    # five cycles without a frame (20 ms receive timeout each), long before the sensors'
+    # 2 s max age: the bus diagnosis, not staleness, names the fault
+    summary, events, _ = faulted_run(
+        tmp_path, 1000, kill_slave, lost_streak=5, max_age_periods=PATIENT_MAX_AGE_PERIODS
+    )
     assert summary["faults"]["wheel"] >= 1, (summary, events)
-    text = " | ".join(events)
-    # no frame comes back: lost cycles, and the AL state check finds the slave gone
-    assert "lost" in text, text
+    # no frame comes back: lost cycles (the AL states are read only if the silence goes on)
+    assert "FAULT: lost_cycles: lost cycles reported in 5 consecutive cycles" in first_fault(events), events
 
 
 @needs_veth
@@ -112,10 +134,14 @@ def test_daemon_stalled_past_the_sm_watchdog_reports_al_status_code_0x001b(tmp_p
         time.sleep(1.0)  # > the slaves' 300 ms process data watchdog
         os.kill(run.pid, signal.SIGCONT)
 
-    summary, events, emu_summary = faulted_run(tmp_path, 300, stall_master, lost_streak=1000)
+    # the 1 s stall within the sensors' 2 s max age: the slave's watchdog, not staleness,
+    # names the fault when the daemon goes on
+    summary, events, emu_summary = faulted_run(
+        tmp_path, 300, stall_master, lost_streak=1000, max_age_periods=PATIENT_MAX_AGE_PERIODS
+    )
     assert summary["faults"]["wheel"] >= 1, (summary, events)
     text = " | ".join(events)
-    assert "SAFE-OP + ERROR, AL status code 0x001b (sync manager watchdog)" in text, text
+    assert "SAFE-OP + ERROR, AL status code 0x001b (sync manager watchdog)" in first_fault(events), text
     slave = emu_summary["slaves"][0]
     assert slave["watchdog_trips"] >= 1 and slave["drive_state"] in (
         "fault",

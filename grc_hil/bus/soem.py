@@ -43,6 +43,26 @@ def _import_pysoem():
     return pysoem
 
 
+def soem_error_text(exc: BaseException) -> str:
+    """One line for a pysoem exception (its own classes carry attributes, not a message)."""
+    name = type(exc).__name__
+    if name == "ConfigMapError":
+        return "; ".join(soem_error_text(e) for e in getattr(exc, "error_list", ())) or name
+    if name == "SdoError":
+        return (
+            f"SDO abort {exc.abort_code:#010x} ({exc.desc}) at {exc.index:#06x}:{exc.subindex} "  # type: ignore[attr-defined]
+            f"of slave {exc.slave_pos}"  # type: ignore[attr-defined]
+        )
+    if name in ("MailboxError", "PacketError"):
+        desc = getattr(exc, "desc", "") or getattr(exc, "message", "")
+        return f"{name} {exc.error_code} of slave {exc.slave_pos}" + (f" ({desc})" if desc else "")  # type: ignore[attr-defined]
+    if name == "WkcError":
+        wkc = getattr(exc, "wkc", None)
+        return "no answer (working counter " + (f"{wkc})" if wkc is not None else "0)")
+    text = str(exc)
+    return f"{name}: {text}" if text else name
+
+
 def pdo_mapping_sdos(image: ProcessImage) -> list[tuple[int, int, bytes]]:
     """SDO writes (index, subindex, data) that map the image's objects into RxPDO 0x1600
     and TxPDO 0x1A00 and assign them to sync managers 2 and 3 (ETG.1020 procedure:
@@ -84,8 +104,8 @@ class SoemSegment:
     SII; each view then claims its slave (identity checked against the device description
     the ESI is generated from; its PDO mapping written through SDOs in the PRE-OP -> SAFE-OP
     hook). :meth:`start` (``Bus.start``, called once every bus of the process is open, or on
-    the first exchange) runs ``config_map``, optionally ``config_dc``, and SAFE-OP -> OP for
-    the whole segment.
+    the first exchange) runs ``config_map``, optionally ``config_dc``, and brings the whole
+    segment to SAFE-OP; the first exchange brings it to OP.
 
     Each cycle is one frame: :meth:`put` stores a view's outputs and sends the frame when
     every view has written; :meth:`verdict` receives it on the first read of the next cycle
@@ -137,6 +157,7 @@ class SoemSegment:
         self.dc_slaves = False
         self.last_wkc: int | None = None
         self._in_flight = False
+        self._op_pending = False  # in SAFE-OP until the first exchange
         self._written: set[int] = set()
         self._verdicts: dict[int, str] = {}
         self._episode = False  # the working counter has been wrong since the last right one
@@ -156,12 +177,15 @@ class SoemSegment:
         t.rx_mailbox = max(t.rx_mailbox, self._state_us // 4)
         t.state = max(t.state, self._state_us)
         self._m = pysoem.Master()
+        # SDO transfers (the PDO mapping) at least a quarter of it
+        self._m.sdo_read_timeout = max(self._m.sdo_read_timeout, self._state_us // 4)
+        self._m.sdo_write_timeout = max(self._m.sdo_write_timeout, self._state_us // 4)
         try:
             self._m.open(ifname)
             found = self._m.config_init()
         except Exception as exc:  # pysoem raises its own error types and OSError
             self.close()
-            raise BusOpenError(f"soem {ifname}: cannot bring the bus up: {exc}") from None
+            raise BusOpenError(f"soem {ifname}: cannot bring the bus up: {soem_error_text(exc)}") from None
         if found <= 0:
             self.close()
             raise BusOpenError(f"soem {ifname}: no EtherCAT slave found on the segment")
@@ -242,7 +266,11 @@ class SoemSegment:
 
     # -- bring-up -------------------------------------------------------------------------------
     def start(self) -> None:
-        """Map every slave, optionally configure DC, bring the segment to OP (once)."""
+        """Map every slave, optionally configure DC, bring the segment to SAFE-OP (once).
+        SAFE-OP -> OP waits for the first exchange (the loop's first read): from OP on, the
+        slaves' sync manager watchdogs expect a frame every cycle, and whatever the daemon
+        still does before its loop runs (logs, telemetry, real-time settings) must not trip
+        them."""
         if self.started:
             return
         if self.failed:
@@ -265,12 +293,13 @@ class SoemSegment:
                         raise BusOpenError(
                             f"{where}: dc=true, but no slave on the segment has distributed clocks"
                         )
-                self._op()
+                self._safeop()
+                self._op_pending = True
         except BusOpenError as exc:
             self.failed = str(exc)
             raise
         except Exception as exc:
-            self.failed = f"{where}: cannot bring the bus up: {exc}"
+            self.failed = f"{where}: cannot bring the bus up: {soem_error_text(exc)}"
             raise BusOpenError(self.failed) from None
         wkc = self.options["expected_wkc"]
         if wkc is None:
@@ -280,12 +309,28 @@ class SoemSegment:
         for v in self.views.values():
             v.seen = self.exchanges
             if self.live:
-                v.health.extra["al_state"] = "OP"
+                v.health.extra["al_state"] = "SAFE-OP"
 
-    def _op(self) -> None:
+    def _safeop(self) -> None:
         pysoem, m = self._pysoem, self._m
         if m.state_check(pysoem.SAFEOP_STATE, self._state_us) != pysoem.SAFEOP_STATE:
             raise BusOpenError(f"soem {self.ifname}: slaves did not reach SAFE-OP ({self._states()})")
+
+    def _to_op(self) -> None:
+        self._op_pending = False
+        try:
+            self._op()
+        except BusOpenError as exc:
+            self.failed = str(exc)
+            raise
+        except Exception as exc:
+            self.failed = f"soem {self.ifname}: cannot bring the bus to OP: {soem_error_text(exc)}"
+            raise BusOpenError(self.failed) from None
+        for v in self.views.values():
+            v.health.extra["al_state"] = "OP"
+
+    def _op(self) -> None:
+        pysoem, m = self._pysoem, self._m
         m.state = pysoem.OP_STATE
         m.send_processdata()
         m.receive_processdata(self._timeout_us)
@@ -309,7 +354,7 @@ class SoemSegment:
         """``view``'s outputs for the next frame; the frame goes once every view has written."""
         view.slave_obj.output = data
         self._written.add(view.slave)
-        if self.started and self._written >= self.views.keys():
+        if self.started and not self._op_pending and self._written >= self.views.keys():
             self._send()
 
     def _send(self) -> None:
@@ -334,6 +379,10 @@ class SoemSegment:
         (:data:`WKC`). The first view to ask in a cycle receives the frame."""
         if not self.started:
             self.start()
+        if self.failed:
+            raise BusOpenError(self.failed)
+        if self._op_pending:
+            self._to_op()
         if view.seen == self.exchanges:
             if not self._in_flight:
                 for v in self.views.values():  # some view did not write: send what is there
@@ -350,7 +399,9 @@ class SoemSegment:
 
     def _receive(self) -> None:
         try:
-            wkc = self._m.receive_processdata(self._timeout_us, release_gil=True)
+            # the GIL stays with the loop thread (pysoem's default): releasing it for the wait
+            # would let another thread delay the rest of the cycle by a switch interval
+            wkc = self._m.receive_processdata(self._timeout_us)
         except Exception:
             wkc = -1
         self._in_flight = False
