@@ -402,3 +402,47 @@ def test_selected_signals_only_but_counters_and_faults_still_checked(drive):
     got = bus.read(3.0)
     assert got["velocity"].stamp == 2.0  # none of the three was in sequence: none taken
     assert bus.health.extra["counter_repeats"] == 1 and bus.health.extra["counter_skips"] >= 2
+
+
+@pytest.mark.parametrize(
+    "data,fd,remote",
+    [(b"\x01\x02\x03", False, False), (bytearray(b"\x05" * 12), True, False), (b"", False, True)],
+)
+def test_the_lockstep_sender_delivers_what_the_virtual_bus_delivers(data, fd, remote):
+    from grc_hil.bus.can import _lockstep_sender
+
+    ch = f"lockstep-send-{next(_CH)}"
+    tx, rx = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
+    try:
+        msg = can.Message(arbitration_id=0x123, data=data, is_fd=fd, is_remote_frame=remote, dlc=len(data))
+        tx.send(msg)
+        fast = _lockstep_sender(tx)
+        assert fast is not None
+        fast(msg)
+        a, b = rx.recv(0), rx.recv(0)
+        assert rx.recv(0) is None and tx.recv(0) is None  # not to itself
+        fields = [s for s in can.Message.__slots__ if s not in ("timestamp", "__weakref__")]
+        assert [getattr(b, f) for f in fields] == [getattr(a, f) for f in fields]
+        assert type(b.data) is type(a.data) is bytearray and b.data is not msg.data
+        assert abs(b.timestamp - a.timestamp) < 5.0  # both wall-clock stamps
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+
+
+def test_a_lockstep_can_pair_sends_without_the_deepcopy():
+    from grc_hil.bus import open_lockstep_pair
+    from grc_hil.config.profile import load_profile
+
+    bus, dev, _ = open_lockstep_pair(load_profile("pmsm_linear_eda_cst"), "virtual")
+    try:
+        assert bus._bus_send is not None and dev._bus_send is not None
+        dev.write_sensors({"x": 0.25}, 0.0)
+        bus.read(0.0)
+        assert bus.health.frames_in > 0 and bus.health.decode_errors == 0
+    finally:
+        bus.close()
+        dev.close()
+
+
+_CH = itertools.count()

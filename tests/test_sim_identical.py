@@ -32,7 +32,7 @@ import grc_hil.emulation.plants as plants
 from grc_hil.analysis import sim
 from grc_hil.config.profile import load_profile
 
-out, runs = sys.argv[1], json.loads(sys.argv[2])
+out, runs, ARRAYS = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3].split(",")
 build = plants.build_plant
 
 def nan_after(after_s):
@@ -55,11 +55,11 @@ for name, path, bus, fault in runs:
     rate, signal = p.control.rate_hz, p.control.signals_used[0]
     plants.build_plant = nan_after(0.4) if fault else build
     r = sim.run(p, duration=0.8, seed=7, bus=bus)
-    for a in %r:
+    for a in ARRAYS:
         res[f"{name}/{a}"] = np.ascontiguousarray(getattr(r, a))
     res[f"{name}/end"] = np.array(json.dumps([r.final_state, [dict(f) for f in r.faults], r.cycles]))
 np.savez(out, **res)
-""" % (ARRAYS,)
+"""
 
 
 def _export(rev: str, into) -> str:
@@ -74,7 +74,7 @@ def _export(rev: str, into) -> str:
 def _simulate(tree: str, runs: list, out) -> dict:
     env = {**os.environ, "PYTHONPATH": tree}
     r = subprocess.run(
-        [sys.executable, "-c", _SCRIPT, str(out), json.dumps(runs)],
+        [sys.executable, "-c", _SCRIPT, str(out), json.dumps(runs), ",".join(ARRAYS)],
         env=env,
         cwd=tree,
         capture_output=True,
@@ -91,7 +91,9 @@ def test_sim_arrays_are_bit_identical_to_the_reference(tmp_path):
     ref_tree.mkdir()
     _export(REFERENCE, ref_tree)
     runs = [
-        (f"{p}@{bus}", str(ref_tree / "profiles" / f"{p}.yaml"), bus, False) for p in PROFILES for bus in BUSES
+        (f"{p}@{bus}", str(ref_tree / "profiles" / f"{p}.yaml"), bus, False)
+        for p in PROFILES
+        for bus in BUSES
     ]
     runs += [(f"{PROFILES[0]}@{bus}+fault", runs[0][1], bus, True) for bus in BUSES]
     before = _simulate(str(ref_tree), runs, tmp_path / "before.npz")

@@ -177,6 +177,8 @@ def open_lockstep_pair(profile, bus_spec, device_kind_or_map=None):
         except BaseException:
             dev.close()
             raise
+        bus.lockstep()
+        dev.lockstep()
         return bus, dev, None
     if spec.kind == "ecat-udp":
         o.setdefault("host", "127.0.0.1")

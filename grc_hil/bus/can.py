@@ -352,6 +352,44 @@ def _receiver(bus: can.BusABC) -> Callable[[], can.Message | None]:
     return lambda: recv(timeout=0)
 
 
+def _lockstep_sender(bus: can.BusABC) -> Callable[..., None] | None:
+    """``send`` of a python-can ``virtual`` bus for a lockstep simulation, or None.
+
+    Delivers what `VirtualBus.send` delivers (to every other bus on the channel its own
+    Message: the same fields, a fresh ``bytearray`` of the data, stamped with ``time.time()``
+    unless timestamps are preserved, ``channel`` the channel's ID, ``is_rx`` set) without
+    `VirtualBus.send`'s ``deepcopy`` and queue locking: one thread runs both sides, and the
+    receivers are drivers draining their queue's deque directly (`_receiver`). None when a
+    receiving queue is bounded or filtered (then `VirtualBus.send` is used).
+    """
+    if type(bus) is not VirtualBus:
+        return None
+    channel = bus.channel  # the channel's queue list (buses joining later are included)
+    own, cid = bus.queue, bus.channel_id
+    rx_own, preserve = bus.receive_own_messages, bus.preserve_timestamps
+    Message, now = can.Message, time.time
+    fallback = bus.send
+
+    def send(msg: can.Message, timeout: float | None = None) -> None:
+        if not bus._open:
+            return fallback(msg, timeout)  # raises python-can's own error
+        for q in channel:
+            if q.maxsize:
+                return fallback(msg, timeout)
+        ts = msg.timestamp if preserve else now()
+        d: Any = msg.data
+        if d.__class__ is not bytes:
+            d = bytes(d)  # Message turns bytes into a bytearray of its own
+        aid, ext, rtr, err = msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame
+        dlc, fd, brs, esi = msg.dlc, msg.is_fd, msg.bitrate_switch, msg.error_state_indicator
+        for q in channel:
+            if q is own and not rx_own:
+                continue
+            q.queue.append(Message(ts, aid, ext, rtr, err, cid, dlc, d, fd, q is not own, brs, esi))
+
+    return send
+
+
 def load_dbc(path: str):
     """A DBC file read through grc_hil.files (regular file, size, UTF-8), parsed strictly."""
     text = read_text(path, "DBC file")
@@ -426,6 +464,7 @@ class _CanEndpoint:
         except ValueError as exc:
             raise ConfigError(source, "", str(exc)) from None
         self._recv = _receiver(bus)
+        self._bus_send: Callable[..., None] | None = None  # lockstep(): the fast send
         #: one preallocated Sample per received signal, updated in place
         self._slots: dict[str, Sample] = {}
         for mm in self._rx.values():
@@ -442,6 +481,16 @@ class _CanEndpoint:
         self._samples: dict[str, Sample] = {}
         self._trace = None
         self._channel = channel
+
+    def lockstep(self) -> bool:
+        """Both ends of this bus run in this one thread, in lockstep (grc_hil.bus.
+        open_lockstep_pair): a python-can ``virtual`` bus then sends without its per-frame
+        deepcopy (`_lockstep_sender`; the frames received are the same). True when it does."""
+        send = _lockstep_sender(self._bus) if self._bus is not None else None
+        if send is None:
+            return False
+        self._bus_send = send
+        return True
 
     def set_trace(self, trace) -> bool:
         self._trace = trace
@@ -624,7 +673,7 @@ class _CanEndpoint:
 
     def _send(self, values: Mapping[str, float], now: float) -> None:
         h = self.health
-        send = self._bus.send
+        send = self._bus_send or self._bus.send
         for mm in self._tx:
             if not mm.heartbeat:
                 for n in mm.names:
