@@ -86,7 +86,9 @@ def test_report_figures_and_plots(tmp_path, capsys):
     ):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "summary.md").read_text()
-    assert "| position | m | 0.5 | 0.5 |" in md and "25.00 %" in md and "sensor.stale" in md
+    # a log without SI conversion data: the states as logged, and the summary says so
+    assert "| position | - | m | 0.5 | 0.5 | m | 0.5 |" in md and "25.00 %" in md
+    assert "this log carries no SI conversion" in md and "sensor.stale" in md
     assert "![loop timing](loop_timing.png)" in md
     assert "| overruns | missed | late |" in md and "| 1 | 3 | 1 |" in md
 

@@ -81,8 +81,12 @@ def test_statistics_over_running_only_and_fault_periods(tmp_path, capsys):
     ax = summ["axes"]["lift"]
     assert ax["samples"] == N and ax["running_samples"] == 700
     assert ax["running_s"] == pytest.approx(0.7)
-    assert ax["states"]["x_L"]["rms_error"] == pytest.approx(0.5)  # the 100s were not RUNNING
-    assert ax["states"]["x_L"]["max_abs_error"] == pytest.approx(0.5)
+    # in SI (x_L is 100·position: 0.5 cm = 0.005 m); the 100s were not RUNNING
+    x_l = ax["states"]["x_L"]
+    assert x_l["unit"] == "m" and x_l["signal"] == "position" and x_l["si"] is True
+    assert x_l["rms_error"] == pytest.approx(0.005) and x_l["max_abs_error"] == pytest.approx(0.005)
+    assert x_l["controller_unit"] == "cm" and x_l["rms_error_controller_units"] == pytest.approx(0.5)
+    assert x_l["max_abs_error_controller_units"] == pytest.approx(0.5)
     assert ax["commands"]["u_q"]["saturated_fraction"] == 0.0 and ax["commands"]["u_q"]["max"] == 10.0
     assert ax["commands"]["u_q"]["unit"] == "V"
     assert ax["fault_periods"] == [{"start_s": 0.4, "end_s": 0.6, "duration_s": pytest.approx(0.2)}]
@@ -95,6 +99,7 @@ def test_statistics_over_running_only_and_fault_periods(tmp_path, capsys):
     assert "| 0.400 | 0.600 | 0.200 |" in md
     assert "| 0.400 | error | rig/lift | stale |" in md and "1700000000" not in md
     assert "| u_q | V | 10 | 10 | [-170, 170] | 0.00 % |" in md
+    assert "| x_L | position | m | 0.005 | 0.005 | cm | 0.5 |" in md and "States in SI" in md
     # the run's metadata
     sha = hashlib.sha256(open(resolve("pmsm_linear_eda")).read().encode()).hexdigest()
     assert f"| lift | pmsm_linear_eda | `{sha}` | grc | `virtual:channel=rig` |" in md
@@ -212,6 +217,67 @@ def test_sim_plot_commands_in_volts_with_a_limits_legend(tmp_path):
     assert seen["u_d [V]"] == ["u_d written", "limits [-170, 170] V"]
 
 
+def test_sim_plot_in_si(tmp_path, capsys):
+    """`sim --plot`: the tracked state and its error in m (the profile's x_L is in cm), the
+    plotted numbers the measured positions; commands in V."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from grc_hil.analysis import plots, sim
+    from grc_hil.units import states_si
+
+    prof = load_profile("pmsm_linear_eda")
+    res = sim.run(prof, duration=0.2, bus="inproc", seed=1)
+    seen = {}
+    real_save = plt.Figure.savefig
+
+    def spy(fig, *a, **k):
+        for ax in fig.axes:
+            seen[ax.get_ylabel()] = [ln.get_ydata() for ln in ax.get_lines()]
+        return real_save(fig, *a, **k)
+
+    plt.Figure.savefig = spy
+    try:
+        plots.plot_sim(
+            res,
+            str(tmp_path / "x.png"),
+            command_units=plots.command_units(prof.control),
+            states_si=states_si(prof),
+        )
+    finally:
+        plt.Figure.savefig = real_save
+    assert set(seen) == {"x_L: position [m]", "error x_L: position [m]", "u_q [V]", "u_d [V]"}
+    desired, measured = seen["x_L: position [m]"]
+    np.testing.assert_allclose(measured, res.x[:, 0] / 100.0)
+    np.testing.assert_allclose(desired, res.desired[:, 0] / 100.0)
+    np.testing.assert_allclose(seen["error x_L: position [m]"][0], res.error / 100.0)
+    # and through the command line: the plotting process (forked, so it has the spy too)
+    # writes down the labels it drew
+    labels = tmp_path / "labels.txt"
+
+    def spy_to_file(fig, *a, **k):
+        with open(labels, "a") as f:
+            f.writelines(ax.get_ylabel() + "\n" for ax in fig.axes)
+        return real_save(fig, *a, **k)
+
+    png = tmp_path / "cli.png"
+    plt.Figure.savefig = spy_to_file
+    try:
+        assert main(["sim", "pmsm_linear_eda", "--duration", "0.1", "--plot", str(png)]) == 0
+    finally:
+        plt.Figure.savefig = real_save
+    capsys.readouterr()
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert labels.read_text().splitlines() == [
+        "x_L: position [m]",
+        "error x_L: position [m]",
+        "u_q [V]",
+        "u_d [V]",
+    ]
+
+
 def test_names_survive_messages_sent_before_the_axis_was_set_up(monkeypatch):
     """A daemon's first INIT messages name no states; the report keeps the names of the
     others, and χ̂ is the last one the controller had (not the empty STOPPING cycles)."""
@@ -241,3 +307,162 @@ def test_names_survive_messages_sent_before_the_axis_was_set_up(monkeypatch):
     assert list(ax["states"]) == ["s", "v"] and ax["states"]["s"]["unit"] == "cm"
     assert ax["states"]["s"]["rms_error"] == pytest.approx(0.5) and ax["running_samples"] == 4
     assert ax["chi_hat_final"] == [1.0, 0.5]
+
+
+def _sim_log(tmp_path, name="pmsm_linear_eda", duration=1.0, seed=3):
+    """A sim's MCAP log as `sim --mcap` writes it, and the SimResult of that run."""
+    from grc_hil.analysis import sim
+    from grc_hil.telemetry.records import open_telemetry
+
+    prof = load_profile(name)
+    log = McapLogger(
+        tmp_path / "sim.mcap",
+        node="sim",
+        profile_text=prof.text,
+        metadata=run_metadata("sim", [(prof.name, prof, "grc", "virtual")], seed=seed),
+        start=False,
+        fsync="none",
+    )
+    tee = open_telemetry([log], "sim", mode="inline")
+    try:
+        res = sim.run(prof, duration=duration, seed=seed, bus="virtual", sinks=[tee], progress=False)
+    finally:
+        tee.close()
+    return prof, res, log.paths
+
+
+def test_report_of_a_sim_log_is_in_si_and_equals_the_signals(tmp_path):
+    """The profile keeps x_L in cm and i_q in units of 33.3 A; the report shows metres and
+    amperes, and its numbers are the emulator's: position and i_q as the plant has them."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from grc_hil.analysis import report
+
+    prof, res, paths = _sim_log(tmp_path)
+    d = report.RunData.load(paths)
+    axis = prof.name
+    x = report._arr(d.state[axis]["x"])
+    cols = d.state_columns(axis, x.shape[1])
+    assert [c.label for c in cols] == [
+        "x_L: position [m]",
+        "xdot_L: velocity [m/s]",
+        "i_q: q of i_a, i_b [A]",
+        "i_d: d of i_a, i_b [A]",
+    ]
+    # every logged position is the sim's measured one, in m (the profile scales by 100)
+    pos = cols[0].value(x[:, 0])
+    np.testing.assert_allclose(pos[-len(res.x) :], res.x[:, 0] / 100.0, rtol=0, atol=1e-12)
+    # the last sample against the plant's noise-free truth after the run: within a cycle's
+    # travel and the encoder's resolution (a cm/m mix-up would be 100 times off)
+    assert pos[-1] == pytest.approx(res.truth["position"], abs=1e-5)
+    assert cols[2].value(x[-1, 2]) == pytest.approx(res.truth["i_q"], abs=2.0)  # A, not 33.3 A
+    assert cols[3].value(x[-1, 3]) == pytest.approx(res.truth["i_d"], abs=2.0)
+    # the tables: SI next to the controller units `sim --json` reports
+    st = report.summarise(d)["axes"][axis]["states"]["x_L"]
+    assert st["unit"] == "m" and st["controller_unit"] == "cm"
+    assert st["rms_error_controller_units"] == pytest.approx(res.metrics()["rms_error"], rel=1e-9)
+    assert st["rms_error"] == pytest.approx(res.metrics()["rms_error"] / 100.0, rel=1e-9)
+    # and the plots' axes
+    seen = []
+    real_save = plt.Figure.savefig
+
+    def spy(fig, *a, **k):
+        seen.extend(ax.get_ylabel() for ax in fig.axes)
+        return real_save(fig, *a, **k)
+
+    plt.Figure.savefig = spy
+    try:
+        report.plot(d, tmp_path)
+    finally:
+        plt.Figure.savefig = real_save
+    for label in (
+        "x_L: position [m]",
+        "i_q: q of i_a, i_b [A]",
+        "e x_L: position [m]",
+        "e i_d: d of i_a, i_b [A]",
+    ):
+        assert label in seen, (label, seen)
+    assert not any("cm" in y or "33.3" in y for y in seen), seen
+
+
+def test_states_si_of_every_shipped_profile_and_non_si_signals():
+    """Every shipped profile's states reach SI; a signal in bar, mm, rpm or deg is converted
+    and says so; a unit grc-hil does not know stays as it is, flagged."""
+    import dataclasses
+
+    from grc_hil.config.profile import shipped_profiles
+    from grc_hil.units import StateSI, parse_states_si, states_si, states_si_json, to_si
+
+    for name in shipped_profiles():
+        prof = load_profile(name)
+        for s in states_si(prof):
+            assert s.known and s.si_unit in ("m", "m/s", "m/s²", "Pa", "A", "rad", "rad/s"), (name, s)
+        back = parse_states_si(states_si_json(prof))  # what the run metadata carries
+        assert list(back) == [s.name for s in prof.control.states]
+    assert to_si("bar") == ("Pa", 1e5, True) and to_si("mm") == ("m", 1e-3, True)
+    assert to_si("rpm")[:2] == ("rad/s", pytest.approx(2 * np.pi / 60))
+    assert to_si("deg")[:2] == ("rad", pytest.approx(np.pi / 180)) and to_si("furlong") == (
+        "furlong",
+        1.0,
+        False,
+    )
+    # P_l = 1e-6 · (p_a − p_b) with the pressures in bar; an offset of 2 bar on a position in mm
+    p = StateSI("P_l", "MPa", 10.0, 0.0, "p_a − p_b", "bar", "Pa", 1e5, True)
+    assert p.value(25.0) == pytest.approx(2.5e5) and p.error(1.0) == pytest.approx(1e4)
+    assert p.converted == "bar → Pa (× 100000)"
+    q = dataclasses.replace(p, name="x", scale=0.5, offset=2.0, signal_unit="mm", si_unit="m", si_factor=1e-3)
+    assert q.value(1.0) == pytest.approx(4e-3) and q.error(1.0) == pytest.approx(2e-3)
+    assert parse_states_si("not json") == {} and parse_states_si('[{"name": "x", "scale": 0}]') == {}
+
+
+def test_a_signal_in_mm_is_converted_to_m_and_the_summary_says_so(tmp_path, capsys):
+    """A drive that reports its position in mm (scale 0.1: x_L still in cm): the report shows
+    metres, names the conversion, and keeps the controller-unit figures."""
+    text = open(resolve("pmsm_linear_eda")).read()
+    text = text.replace("position: {unit: m,", "position: {unit: mm,").replace(
+        "x1: {name: x_L, unit: cm, signal: position, scale: 100.0}",
+        "x1: {name: x_L, unit: cm, signal: position, scale: 0.1}",
+    )
+    path = tmp_path / "mm_drive.yaml"
+    path.write_text(text)
+    prof = load_profile(str(path))
+    assert prof.signals["position"].unit == "mm" and prof.control.states[0].scale == 0.1
+    meta = run_metadata("run", [("lift", prof, "grc", "virtual")])
+    _, paths = write_faulted_run(tmp_path / "run.mcap", metadata=meta)
+    out = tmp_path / "rep"
+    assert main(["report", *map(str, paths), "--out", str(out), "--json"]) == 0
+    st = json.loads(capsys.readouterr().out)["axes"]["lift"]["states"]["x_L"]
+    # e = 0.5 cm of x_L is 5 mm of the signal: 0.005 m
+    assert st["unit"] == "m" and st["rms_error"] == pytest.approx(0.005)
+    assert st["converted"] == "mm → m (× 0.001)" and st["rms_error_controller_units"] == pytest.approx(0.5)
+    md = (out / "summary.md").read_text()
+    assert "Converted to SI: x_L: mm → m (× 0.001)." in md
+
+
+def test_the_wheel_report_says_its_states_are_the_motors(tmp_path, capsys):
+    """hda_wheel_motor keeps travel and ground speed in cm from the motor's encoder (rad):
+    SI is the signal's, and the summary says that it is the motor's quantity."""
+    from grc_hil.analysis import report
+
+    prof = load_profile("hda_wheel_motor")
+    d = report.RunData()
+    d.run = run_metadata("sim", [(prof.name, prof, "grc", "virtual")], seed=1)
+    d.meta[prof.name] = {"state_names": [s.name for s in prof.control.states]}
+    cols = d.state_columns(prof.name, 4)
+    assert [c.label for c in cols] == [
+        "s_ground: position [rad]",
+        "v_ground: velocity [rad/s]",
+        "P_l: p_a − p_b [Pa]",
+        "W_x_v: spool [m]",
+    ]
+    # 1 cm at the ground is 1/4.80226 rad at the motor; 1 (2 MPa) is 2e6 Pa
+    assert cols[0].error(1.0) == pytest.approx(1 / 4.80226) and cols[2].value(1.0) == pytest.approx(2e6)
+    states = {
+        c.name: {"signal": c.si.signal, "unit": c.unit, "controller_unit": c.controller_unit, "si": True}
+        for c in cols
+    }
+    note = report._si_note(states)
+    assert "s_ground (cm) from position in rad; v_ground (cm/s) from velocity in rad/s." in note

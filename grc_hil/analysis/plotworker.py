@@ -31,16 +31,17 @@ class PlotWorker:
             self._proc.start()
             child.close()
 
-    def plot_sim(self, res, path: str, control) -> None:
+    def plot_sim(self, res, path: str, control, states_si=None) -> None:
         """The figure of `res` (grc_hil.analysis.plots.plot_sim) in `path`, the command axes
-        labelled with `control`'s units; an error is one InputError naming the file."""
+        labelled with `control`'s units, the states in SI with `states_si`
+        (grc_hil.units.states_si(profile)); an error is one InputError naming the file."""
         if self._proc is None or self._conn is None:
             from grc_hil.analysis.plots import command_units, plot_sim
 
-            plot_sim(res, path, command_units=command_units(control))
+            plot_sim(res, path, command_units=command_units(control), states_si=states_si)
             return
         try:
-            self._conn.send((res, path, control))
+            self._conn.send((res, path, control, states_si))
             err = self._conn.recv()
         except (EOFError, BrokenPipeError, OSError):
             err = f"the plotting process ended (exit code {self._proc.exitcode})"
@@ -68,11 +69,11 @@ def _serve(conn) -> None:
     try:
         from grc_hil.analysis.plots import command_units, plot_sim  # the import, meanwhile
 
-        res, path, control = conn.recv()
+        res, path, control, states_si = conn.recv()
     except (EOFError, OSError):  # closed without a figure to draw (the run failed)
         return
     try:
-        plot_sim(res, path, command_units=command_units(control))
+        plot_sim(res, path, command_units=command_units(control), states_si=states_si)
         conn.send(None)
     except Exception as exc:
         conn.send(f"{type(exc).__name__}: {exc}")

@@ -7,7 +7,9 @@ SHA-256 of the profile text, controller and bus). Times are seconds since the lo
 
 Per axis: reference vs measured per state (x vs x_d), tracking errors e, commands with their
 limits, adaptive gains chi_hat; for the loop: the cycle time over the run and its histogram.
-FAULT periods are shaded in every plot over time, and every axis names its unit. The error
+FAULT periods are shaded in every plot over time, and every axis names its unit: states
+in SI, each its signal's value (x / scale + offset, the run metadata's `states_si`; the
+tables keep the controller-unit figures too), commands in theirs (V, A). The error
 and command statistics (RMS and max |e| per state, command range, saturated fraction) are
 computed over the RUNNING cycles only, and the summary says how many those were; loop timing
 covers every cycle. Events are listed in order with their time since the start.
@@ -28,6 +30,7 @@ import numpy as np
 
 from grc_hil.errors import InputError
 from grc_hil.files import open_regular
+from grc_hil.units import StateSI, parse_states_si, to_si
 
 FAULT_COLOR = "tab:red"
 
@@ -121,6 +124,34 @@ def periods(t: np.ndarray, mask: np.ndarray) -> list[tuple[float, float]]:
     return out
 
 
+class StateColumn:
+    """One state of an axis as the report shows it: in SI (its signal's value, through the
+    run metadata's `states_si`) where the log says how, else in the profile's controller
+    units."""
+
+    def __init__(self, name: str, unit: str, si: StateSI | None):
+        self.name, self.controller_unit, self.si = name, unit, si
+
+    @property
+    def unit(self) -> str:
+        return self.si.si_unit if self.si is not None else self.controller_unit
+
+    @property
+    def label(self) -> str:
+        """`x_L: position [m]`; `x_L [cm]` where the log has no SI conversion."""
+        if self.si is None:
+            return f"{self.name} {_unit(self.controller_unit)}"
+        return f"{self.name}: {self.si.signal} {_unit(self.si.si_unit)}"
+
+    def value(self, x: Any) -> Any:
+        """x_j (an array or a number) as shown: the signal in SI, or x_j itself."""
+        return self.si.value(x) if self.si is not None else x
+
+    def error(self, e: Any) -> Any:
+        """An error of x_j as shown."""
+        return self.si.error(e) if self.si is not None else e
+
+
 class RunData:
     """The decoded content of a run, grouped per axis."""
 
@@ -211,6 +242,24 @@ class RunData:
             units = {}
         return {str(k): str(v) for k, v in units.items()} if isinstance(units, dict) else {}
 
+    def states_si(self, axis: str) -> dict[str, StateSI]:
+        """{state name: its way back to SI} from the run metadata ({} for an older log)."""
+        return parse_states_si(self.axis_meta(axis, "states_si"))
+
+    def state_columns(self, axis: str, n: int) -> list[StateColumn]:
+        """How to show each of the `n` state columns of `axis`: in SI where the log says how."""
+        meta = self.meta.get(axis, {})
+        names = meta.get("state_names") or [f"x{j + 1}" for j in range(n)]
+        units = meta.get("units") or []
+        si = self.states_si(axis)
+        out = []
+        for j in range(n):
+            name = names[j] if j < len(names) else f"x{j + 1}"
+            conv = si.get(name)
+            unit = units[j] if j < len(units) else ""
+            out.append(StateColumn(name, unit or (conv.unit if conv is not None else ""), conv))
+        return out
+
     def running(self, axis: str) -> np.ndarray:
         """Per state sample of `axis`: was the axis RUNNING."""
         return np.array([m == "RUNNING" for m in self.state.get(axis, {}).get("mode", [])], bool)
@@ -255,8 +304,7 @@ def summarise(d: RunData) -> dict[str, Any]:
         s = d.state.get(axis, {})
         e = _arr(s.get("e", []))
         run = d.running(axis)
-        names = d.meta.get(axis, {}).get("state_names") or [f"x{j + 1}" for j in range(e.shape[1])]
-        units = d.meta.get(axis, {}).get("units") or [""] * len(names)
+        cols = d.state_columns(axis, e.shape[1])
         t = np.asarray(s.get("t", []), float)
         dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
         faults = d.fault_periods(axis)
@@ -274,15 +322,26 @@ def summarise(d: RunData) -> dict[str, Any]:
             "commands": {},
         }
         er = e[run] if run.size == e.shape[0] else e[:0]
-        for j in range(e.shape[1]):
+        for j, sc in enumerate(cols):
             col = er[:, j]
             col = col[np.isfinite(col)]
-            name = names[j] if j < len(names) else f"x{j + 1}"
-            ax["states"][name] = {
-                "unit": units[j] if j < len(units) else "",
-                "rms_error": float(np.sqrt(np.mean(col**2))) if col.size else math.nan,
-                "max_abs_error": float(np.max(np.abs(col))) if col.size else math.nan,
+            rms = float(np.sqrt(np.mean(col**2))) if col.size else math.nan
+            peak = float(np.max(np.abs(col))) if col.size else math.nan
+            st: dict[str, Any] = {
+                # in SI where the log says how (sc.si), else in controller units
+                "unit": sc.unit,
+                "si": sc.si is not None and sc.si.known,
+                "signal": sc.si.signal if sc.si is not None else None,
+                "rms_error": float(sc.error(rms)) if math.isfinite(rms) else rms,
+                "max_abs_error": float(abs(sc.error(peak))) if math.isfinite(peak) else peak,
+                # the unit GRC's gains act in, as `sim --json` reports the error
+                "controller_unit": sc.controller_unit,
+                "rms_error_controller_units": rms,
+                "max_abs_error_controller_units": peak,
             }
+            if sc.si is not None and sc.si.converted:
+                st["converted"] = sc.si.converted
+            ax["states"][sc.name] = st
         chi = _arr(s.get("chi_hat", []))
         rows = np.flatnonzero(np.isfinite(chi).any(axis=1)) if chi.size else np.zeros(0, int)
         if len(rows):  # the last cycle that had them (not the safe STOPPING ones)
@@ -293,16 +352,18 @@ def summarise(d: RunData) -> dict[str, Any]:
             ct = np.asarray(c["t"], float)
             crun = d.running_at(axis, ct)
             for name, vals in c["values"].items():
-                v = np.asarray(vals, dtype=float)
+                unit, f = _command_si(cu.get(name, ""))
+                v = np.asarray(vals, dtype=float) * f
                 keep = crun[: v.size] if crun.size >= v.size else np.ones(v.size, bool)
                 vr = v[keep]
                 sat = np.asarray(c["sat"].get(name, []), bool)
                 sr = sat[keep[: sat.size]] if sat.size == v.size else sat
+                lim = c["limits"].get(name)
                 ax["commands"][name] = {
-                    "unit": cu.get(name, ""),
+                    "unit": unit,
                     "min": float(np.nanmin(vr)) if vr.size and np.isfinite(vr).any() else math.nan,
                     "max": float(np.nanmax(vr)) if vr.size and np.isfinite(vr).any() else math.nan,
-                    "limits": c["limits"].get(name),
+                    "limits": [float(lim[0]) * f, float(lim[1]) * f] if lim and len(lim) == 2 else None,
                     "saturated_fraction": float(sr.mean()) if sr.size else 0.0,
                 }
         out["axes"][axis] = ax
@@ -351,6 +412,12 @@ def _unit(u: str | None) -> str:
     return f"[{u}]" if u else "[unit not logged]"
 
 
+def _command_si(unit: str) -> tuple[str, float]:
+    """A command's unit in SI and the factor to it (V and A are SI; a mA valve is not)."""
+    si, f, known = to_si(unit)
+    return (si, f) if known else (unit, 1.0)
+
+
 def shade_faults(ax, spans: list[tuple[float, float]], label: bool = True) -> None:
     """Shade FAULT periods on a time axis (one legend entry)."""
     for i, (a, b) in enumerate(spans):
@@ -382,27 +449,22 @@ def plot(d: RunData, out: Path) -> list[Path]:
     all_faults: list[tuple[float, float]] = []
     for axis in d.axes():
         s = d.state.get(axis)
-        meta = d.meta.get(axis, {})
         faults = d.fault_periods(axis)
         all_faults += faults
         if s and s["t"]:
             t = np.asarray(s["t"], float)
             x, xd, e = _arr(s["x"]), _arr(s["x_d"]), _arr(s["e"])
             n = max(x.shape[1], 1)
-            names = meta.get("state_names") or [f"x{j + 1}" for j in range(n)]
-            units = meta.get("units") or [""] * n
-            lab = [
-                f"{names[j] if j < len(names) else f'x{j + 1}'} {_unit(units[j] if j < len(units) else '')}"
-                for j in range(n)
-            ]
+            cols = d.state_columns(axis, max(n, e.shape[1]))
             fig, axs = plt.subplots(n, 1, figsize=(9, 2.2 * n), sharex=True, squeeze=False)
             for j in range(n):
                 a = axs[j, 0]
                 if xd.shape[1] > j:
-                    a.plot(t, xd[:, j], "--", label="reference x_d", lw=1)
-                a.plot(t, x[:, j], label="measured x", lw=1)
+                    a.plot(t, cols[j].value(xd[:, j]), "--", label="reference x_d", lw=1)
+                if x.shape[1] > j:
+                    a.plot(t, cols[j].value(x[:, j]), label="measured x", lw=1)
                 shade_faults(a, faults)
-                a.set_ylabel(lab[j])
+                a.set_ylabel(cols[j].label)
                 a.legend(loc="upper right", fontsize=7)
             axs[-1, 0].set_xlabel("t [s]")
             fig.suptitle(f"{axis}: reference vs measured")
@@ -411,9 +473,9 @@ def plot(d: RunData, out: Path) -> list[Path]:
                 e.shape[1] or 1, 1, figsize=(9, 2.0 * max(e.shape[1], 1)), sharex=True, squeeze=False
             )
             for j in range(e.shape[1]):
-                axs[j, 0].plot(t, e[:, j], lw=1)
+                axs[j, 0].plot(t, cols[j].error(e[:, j]), lw=1)
                 shade_faults(axs[j, 0], faults)
-                axs[j, 0].set_ylabel(f"e {lab[j] if j < len(lab) else j}")
+                axs[j, 0].set_ylabel(f"e {cols[j].label}")
                 if faults and j == 0:
                     axs[j, 0].legend(loc="upper right", fontsize=7)
             axs[-1, 0].set_xlabel("t [s]")
@@ -438,11 +500,12 @@ def plot(d: RunData, out: Path) -> list[Path]:
             t = np.asarray(c["t"], float)
             for j, name in enumerate(names):
                 a = axs[j, 0]
-                v = np.asarray(c["values"][name], float)
-                unit = cu.get(name)
+                unit, f = _command_si(cu.get(name, ""))
+                v = np.asarray(c["values"][name], float) * f
                 a.plot(t[: v.size], v, lw=1, label=name)
                 lim = c["limits"].get(name)
                 if lim and len(lim) == 2:
+                    lim = [float(lim[0]) * f, float(lim[1]) * f]
                     a.axhline(
                         lim[0],
                         color="r",
@@ -479,6 +542,40 @@ def plot(d: RunData, out: Path) -> list[Path]:
         a1.set_ylabel("cycles [count]")
         save(fig, "loop_timing.png")
     return files
+
+
+def _si_note(states: dict[str, dict]) -> str:
+    """What the state units of an axis' table and plots are."""
+    if not any(st["signal"] is not None for st in states.values()):
+        return (
+            "States in the profile's controller units: this log carries no SI conversion "
+            "(`states_si`, written by an older grc-hil)."
+        )
+    out = (
+        "States in SI: each is the value of its signal (signal = x / scale + offset, the "
+        "profile's `states:`), in the signal's unit made SI; the last columns are the "
+        "controller units GRC's gains act in (as `sim --json` reports the error)."
+    )
+    conv = [f"{n}: {st['converted']}" for n, st in states.items() if st.get("converted")]
+    if conv:
+        out += " Converted to SI: " + "; ".join(conv) + "."
+    # the controller unit names another quantity (the wheel: cm at the ground, rad at the motor)
+    other = [
+        f"{n} ({st['controller_unit']}) from {st['signal']} in {st['unit']}"
+        for n, st in states.items()
+        if st["signal"] is not None
+        and to_si(st["controller_unit"])[2]
+        and to_si(st["controller_unit"])[0] != st["unit"]
+    ]
+    if other:
+        out += (
+            " Shown as the signal it is measured by, whose quantity differs from the state's "
+            "controller unit (a gear or a wheel between them): " + "; ".join(other) + "."
+        )
+    unknown = [f"{n} ({st['unit']})" for n, st in states.items() if st["signal"] is not None and not st["si"]]
+    if unknown:
+        out += " Not SI, unit unknown to grc-hil, shown as reported: " + ", ".join(unknown) + "."
+    return out
 
 
 def _iso(t: float | None) -> str:
@@ -541,11 +638,17 @@ def write_report(paths: list[str | os.PathLike], out: str | os.PathLike) -> dict
             f"{ax['samples']} samples, {ax['running_samples']} RUNNING ({ax['running_s']:.3f} s); "
             f"FAULT {ax['fault_s']:.3f} s in {len(ax['fault_periods'])} period(s).",
             "",
-            "| state | unit | RMS error (RUNNING) | max abs error (RUNNING) |",
-            "|---|---|---|---|",
+            "| state | signal | unit | RMS error (RUNNING) | max abs error (RUNNING) | "
+            "controller unit | RMS error (RUNNING, controller unit) |",
+            "|---|---|---|---|---|---|---|",
         ]
         for name, st in ax["states"].items():
-            lines.append(f"| {name} | {st['unit']} | {_fmt(st['rms_error'])} | {_fmt(st['max_abs_error'])} |")
+            lines.append(
+                f"| {name} | {st['signal'] or '-'} | {st['unit'] or '-'} | {_fmt(st['rms_error'])} | "
+                f"{_fmt(st['max_abs_error'])} | {st['controller_unit'] or '-'} | "
+                f"{_fmt(st['rms_error_controller_units'])} |"
+            )
+        lines += ["", _si_note(ax["states"])]
         if ax["commands"]:
             lines += [
                 "",
@@ -554,7 +657,7 @@ def write_report(paths: list[str | os.PathLike], out: str | os.PathLike) -> dict
             ]
             for name, c in ax["commands"].items():
                 lim = c["limits"]
-                lims = f"[{_fmt(float(lim[0]))}, {_fmt(float(lim[1]))}]" if lim else "-"
+                lims = f"[{_fmt(lim[0])}, {_fmt(lim[1])}]" if lim else "-"
                 lines.append(
                     f"| {name} | {c['unit'] or '-'} | {_fmt(c['min'])} | {_fmt(c['max'])} | {lims} | "
                     f"{100 * c['saturated_fraction']:.2f} % |"

@@ -197,7 +197,9 @@ def _run(args, bus, profile, plotter):
             trace.close()
     s = res.summary()
     if plotter is not None:
-        plotter.plot_sim(res, args.plot, profile.control)
+        from grc_hil.units import states_si
+
+        plotter.plot_sim(res, args.plot, profile.control, states_si(profile))
     written = []
     if args.mcap:
         written.append(f"mcap: {', '.join(str(p) for p in log.paths) or args.mcap + ' (not written)'}")

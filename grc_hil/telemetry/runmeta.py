@@ -15,8 +15,12 @@ def profile_sha256(profile) -> str:
 def run_metadata(command: str, axes, seed: int | None = None, **extra) -> dict[str, str]:
     """`axes`: (name, profile, controller, bus) per axis. Keys per axis are `<axis>.profile`,
     `.profile_sha256`, `.controller`, `.bus`, `.error_state` (the state whose error the
-    metrics report) and `.command_units` (JSON {command: unit}); with one axis the same
-    without the prefix too. All values are strings (MCAP metadata)."""
+    metrics report), `.command_units` (JSON {command: unit}) and `.states_si` (JSON list,
+    per state its scale, offset, signal and the signal's SI unit: grc_hil.units.StateSI, so
+    that `report` shows SI); with one axis the same without the prefix too. All values are
+    strings (MCAP metadata)."""
+    from grc_hil.units import states_si_json
+
     out: dict[str, str] = {"command": command}
     out["seed"] = str(seed) if seed is not None else "none (a live run)"
     names = []
@@ -30,6 +34,7 @@ def run_metadata(command: str, axes, seed: int | None = None, **extra) -> dict[s
             "bus": str(bus),
             "error_state": spec.states[spec.error_state].name,
             "command_units": json.dumps(units, ensure_ascii=False),
+            "states_si": states_si_json(profile),
         }
         names.append(name)
         out.update({f"{name}.{k}": v for k, v in fields.items()})
