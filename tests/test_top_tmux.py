@@ -106,7 +106,8 @@ def test_top_in_tmux_against_a_live_daemon(tmp_path, procs):
         screen = pane.wait_for(r"axis wheel  mode RUNNING", timeout=40)
         screen = pane.wait_for(r"cmd valve +[▁▂▃▄▅▆▇█]{20,}")  # a command history has built up
         assert re.search(r"== node t RUNNING +alive", screen), screen
-        for text in ("loop  cycle", "wake", "overruns", "missed", "v_ground", "chi_hat", "e s_ground"):
+        # the error sparkline is of the wheel's error_state, its ground speed (x2)
+        for text in ("loop  cycle", "wake", "overruns", "missed", "s_ground", "chi_hat", "e v_ground"):
             assert text in screen, (text, screen)
         assert re.search(r"cmd valve .*\[\s*-10,\s*10\]", screen), screen
         assert re.search(r"cycle µs .*[▁▂▃▄▅▆▇█]{20,}", screen), screen
