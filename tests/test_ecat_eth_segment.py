@@ -5,6 +5,7 @@ master's end with a packet socket), both axes track as a single axis does, and k
 emulator faults both."""
 
 import json
+import os
 import select
 import signal
 import socket
@@ -277,3 +278,67 @@ def test_daemon_master_with_dc_brings_two_axes_to_op_with_the_right_wkc(tmp_path
         finally:
             emu.send_signal(signal.SIGTERM)
             emu.communicate(timeout=20)
+
+
+def slow_pmsm(tmp_path, rate=RATE, max_age_periods=MAX_AGE_PERIODS):
+    """The rotary PMSM profile at the wheel's rate (its own is 1 kHz), max ages as the wheel's."""
+    raw = yaml.safe_load(open(os.path.join(ROOT, "profiles", "pmsm_rotary_eda.yaml")))
+    raw["rate_hz"] = rate
+    for s in raw["signals"].values():
+        s["max_age_ms"] = max_age_periods * 1000.0 / rate
+    path = tmp_path / "pmsm.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return str(path)
+
+
+@needs_veth
+@pytest.mark.slow
+def test_a_wheel_and_a_pmsm_share_one_segment_each_with_its_own_image(tmp_path):
+    wheel, pmsm = slow_profile(tmp_path, RATE, MAX_AGE_PERIODS), slow_pmsm(tmp_path)
+    w_img, p_img = description_for("hda_motor_valve").image, description_for("pmsm_rotary").image
+    assert w_img.size != p_img.size  # a hydraulic valve and a servo drive: two layouts
+    log = tmp_path / "mixed.mcap"
+    cfg = tmp_path / "run.yaml"
+    with veth_pair() as (master, slave, _):
+        emu = subprocess.Popen(
+            CLI
+            + ["emulate", wheel, pmsm, "--bus", f"ecat-eth:ifname={slave},watchdog_ms={SLAVE_WATCHDOG_MS}"]
+            + ["--duration", str(SECONDS + 30), "--json"],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        wait_announced(emu)
+        axes = []
+        for k, (name, prof) in enumerate((("wheel", wheel), ("rotor", pmsm))):
+            bus = f"soem:ifname={master},slave={k + 1},timeout_ms=20,state_timeout_ms=5000"
+            axes.append({"name": name, "profile": prof, "bus": bus, "safety": SAFETY})
+        cfg.write_text(
+            yaml.safe_dump(
+                {
+                    "node": "t",
+                    "loop": {"rate_hz": RATE, "spin_s": 0.0},
+                    "realtime": {"gc": "idle"},
+                    "axes": axes,
+                }
+            )
+        )
+        counter = FrameCounter(master)
+        try:
+            summary = finish(run_daemon(cfg, log), emu)
+        finally:
+            frames = counter.stop()
+    summary["events"] = events(log)
+    assert summary["faults"] == {"wheel": 0, "rotor": 0}, summary["events"]
+    # the wheel tracks as it does alone; the PMSM ran its trajectory for the same cycles
+    check_tracking(
+        {**summary, "faults": {"wheel": 0}}, mcap_states(log, "wheel"), RATE, SECONDS, statistic="median"
+    )
+    rotor = [s for s in mcap_states(log, "rotor") if s["mode"] == "RUNNING"]
+    assert len(rotor) >= RATE, len(rotor)
+    # one LRW per cycle carries both slaves' images, each mapped by its own axis' PDOs
+    pd = [f for f in frames if any(cmd == LRW for cmd, _ in f)]
+    assert pd and all(f == [(LRW, w_img.size + p_img.size)] for f in pd), {tuple(f) for f in pd}
+    cycles = summary["timing"]["cycles"]
+    assert cycles <= len(pd) <= cycles + 25, (cycles, len(pd))

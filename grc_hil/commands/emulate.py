@@ -14,7 +14,11 @@ HELP = "serve a profile's plant emulator on a bus in real time (the far side of 
 
 
 def add_arguments(p):
-    p.add_argument("profile", help="profile file or shipped profile name")
+    p.add_argument(
+        "profile",
+        nargs="+",
+        help="profile file or shipped profile name; on ecat-eth several, one slave each in segment order",
+    )
     p.add_argument(
         "--bus",
         required=True,
@@ -52,26 +56,35 @@ def run(args):
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
     if args.watchdog_ms <= 0:
         raise InputError(f"--watchdog-ms must be > 0, got {args.watchdog_ms:g}")
-    profile = load_profile(args.profile)
+    profiles = [load_profile(p) for p in args.profile]
+    profile = profiles[0]
     rate = args.rate or profile.control.rate_hz
     if not rate > 0:
         raise InputError(f"--rate must be > 0, got {rate:g}")
     if args.slaves < 1:
         raise InputError(f"--slaves must be >= 1, got {args.slaves}")
-    plant = build_plant(dict(profile.plant), profile.source, seed=args.seed)
     spec = parse_spec(args.bus, "--bus")
+    if len(profiles) > 1:
+        if spec.kind != "ecat-eth":
+            raise InputError(f"{len(profiles)} profiles: only an ecat-eth segment has several slaves")
+        if args.slaves != 1:
+            raise InputError(
+                f"--slaves {args.slaves} with {len(profiles)} profiles: each profile is one slave"
+            )
+    plant = build_plant(dict(profile.plant), profile.source, seed=args.seed)
     if spec.kind == "ecat-eth":
         from grc_hil.bus.esc.segment import open_device_segment
         from grc_hil.emulation.group import EmulatorGroup
 
-        devices = open_device_segment(spec, [profile.control.kind] * args.slaves, "--bus")
+        # one slave per profile, or --slaves copies of the one profile, all paced at one rate
+        slaves = profiles if len(profiles) > 1 else profiles * args.slaves
+        devices = open_device_segment(spec, [p.control.kind for p in slaves], "--bus")
         plants = [plant] + [
-            build_plant(dict(profile.plant), profile.source, seed=args.seed + k)
-            for k in range(1, args.slaves)
+            build_plant(dict(p.plant), p.source, seed=args.seed + k) for k, p in enumerate(slaves) if k
         ]
         members = [
-            Emulator(p, d, profile.control.safe_command, 1.0 / rate, watchdog_s=args.watchdog_ms / 1000.0)
-            for p, d in zip(plants, devices)
+            Emulator(pl, d, p.control.safe_command, 1.0 / rate, watchdog_s=args.watchdog_ms / 1000.0)
+            for pl, d, p in zip(plants, devices, slaves)
         ]
         emu: Emulator = EmulatorGroup(members)
         device = devices[0]
@@ -108,8 +121,8 @@ def run(args):
     if not args.quiet:
         # with --json stdout holds the summary alone: the announcement goes to stderr
         print(
-            f"emulating {profile.name} ({plant.model}) at {rate:g} Hz on {args.bus}; "
-            f"serves {list(plant.outputs)}, takes {list(plant.inputs)}",
+            f"emulating {' + '.join(f'{p.name} ({m.plant.model})' for p, m in zip(profiles, members))} at {rate:g} Hz on "
+            f"{args.bus}; serves {list(plant.outputs)}, takes {list(plant.inputs)}",
             file=sys.stderr if args.json else sys.stdout,
             flush=True,
         )
@@ -123,6 +136,7 @@ def run(args):
             json.dumps(
                 {
                     "profile": profile.name,
+                    "plants": [m.plant.model for m in members],
                     "cycles": emu.stats.cycles,
                     "watchdog_trips": emu.stats.watchdog_trips,
                     "late_cycles": emu.stats.late_cycles,
