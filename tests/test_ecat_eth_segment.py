@@ -342,3 +342,21 @@ def test_a_wheel_and_a_pmsm_share_one_segment_each_with_its_own_image(tmp_path):
     assert pd and all(f == [(LRW, w_img.size + p_img.size)] for f in pd), {tuple(f) for f in pd}
     cycles = summary["timing"]["cycles"]
     assert cycles <= len(pd) <= cycles + 25, (cycles, len(pd))
+
+
+@pytest.mark.parametrize(
+    "extra, msg",
+    [
+        (["--bus", "ecat-udp:port=0"], "2 profiles: only an ecat-eth segment has several slaves"),
+        (
+            ["--bus", "ecat-eth:ifname=lo", "--slaves", "2"],
+            "--slaves 2 with 2 profiles: each profile is one slave",
+        ),
+    ],
+)
+def test_emulate_several_profiles_only_on_an_ecat_eth_segment(capsys, extra, msg):
+    from grc_hil.cli import main
+
+    assert main(["emulate", "hda_wheel_motor", "pmsm_rotary_eda", *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"grc-hil emulate: error: {msg}"
