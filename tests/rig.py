@@ -306,8 +306,13 @@ def closed_loop(
     )
     log = tmp_path / "run.mcap"
     cmd = [sys.executable, "-m", "grc_hil.cli"]
+    # the emulator serves until the daemon is done (terminated below); its --duration only
+    # bounds an orphan. A fixed margin over the run would not do: starting a CAN process
+    # (python-can imports its file formats) takes seconds, and in the vcan rig's slow
+    # one-CPU guest the daemon's start alone has taken over 10 s, after which an emulator
+    # with an 8 s margin left mid-run and froze the sensors the loop was judged on
     emu = subprocess.Popen(
-        cmd + ["emulate", prof, "--bus", emu_bus, "--duration", str(seconds + 8), *emu_args],
+        cmd + ["emulate", prof, "--bus", emu_bus, "--duration", str(seconds + 600), *emu_args],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         text=True,

@@ -306,6 +306,8 @@ import sys, time, can
 from grc_hil.inputs.j1939 import Bjm1Codec, can_id
 codec = Bjm1Codec()
 bus = can.Bus(interface="socketcan", channel="vcan0")
+print("ready", flush=True)
+sys.stdin.readline()  # sends once told to: the loop runs without this start's CPU burst
 def send(x, n):
     for _ in range(n):
         bus.send(can.Message(arbitration_id=can_id(source_address=0x13), data=codec.encode(x, 0.0),
@@ -334,12 +336,31 @@ def test_wheel_follows_a_j1939_joystick_process_on_vcan0(tmp_path, procs):
             "deadman_ms": 200,
         },
     )
-    start_emulator(procs, prof, port)
-    log = tmp_path / "run.mcap"
-    d = start_daemon(procs, cfg, log)
-    d.wait_for("ready")
-    sender = subprocess.run([sys.executable, "-c", SENDER, str(STICK)], cwd=ROOT, timeout=120)
-    assert sender.returncode == 0
+    # the joystick process starts (imports, opens vcan0) before the loop does: in the rig's
+    # one-CPU guest a Python start that imports python-can takes seconds of the only CPU,
+    # which the daemon and the emulator would otherwise share with it mid-run (ecat-udp
+    # replies later than their timeout: lost cycles, a bus-error fault that says nothing
+    # about the joystick path under test)
+    sender = subprocess.Popen(
+        [sys.executable, "-c", SENDER, str(STICK)],
+        cwd=ROOT,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert sender.stdout.readline().strip() == "ready", "the joystick process did not start"
+        start_emulator(procs, prof, port)
+        log = tmp_path / "run.mcap"
+        d = start_daemon(procs, cfg, log)
+        d.wait_for("ready")
+        sender.stdin.write("go\n")
+        sender.stdin.flush()
+        assert sender.wait(timeout=120) == 0
+    finally:
+        if sender.poll() is None:
+            sender.kill()
+            sender.wait(timeout=10)
     time.sleep(3.5)  # the joystick process is gone: stale BJM1 → deadman
     d.stop()
     summary_of(d)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import signal
 import sys
@@ -118,6 +119,12 @@ def run(args):
             flush=True,
         )
 
+    # a device paced in real time: what start-up allocated (python-can imports its trace
+    # formats, with asammdf about 10⁵ objects) is frozen out of the collector, else each full
+    # collection walks it inside a cycle (0.2 s measured on these machines, longer in the
+    # vcan rig's guest: replies later than the master's timeout, sensors that freeze)
+    gc.collect()
+    gc.freeze()
     if not args.quiet:
         # with --json stdout holds the summary alone: the announcement goes to stderr
         print(
