@@ -35,14 +35,21 @@ def test_daemon_and_emulator_close_the_loop_over_vcan0(tmp_path):
     and decoded with the shipped DBC."""
     import cantools
 
-    dump = tmp_path / "candump.log"
+    db = cantools.database.load_file(os.path.join(ROOT, "drivers", "hydraulic_valve.dbc"))
+    dumps = [tmp_path / "commands.log", tmp_path / "sensors.log"]
     cd = []
 
     def record():
-        # the first 3000 frames (about 3 s) from the daemon's start: every frame wakes
-        # candump, and on the guest's one CPU a recorder running throughout would take the
-        # cycles the loop is judged on
-        cd.append(subprocess.Popen(["candump", "-L", "-n", "3000", "vcan0"], stdout=open(dump, "w")))
+        # a bounded number of frames per direction, each recorder woken only by its own
+        # frames (kernel filters on the DBC's IDs): on the guest's one CPU a recorder running
+        # throughout would take the cycles the loop is judged on. The emulator sends from
+        # its start; the daemon's commands begin seconds later (a Python start that imports
+        # python-can is slow in the guest), so one count over all frames could be used up
+        # by sensor frames alone before the first command
+        for path, sender_is_controller, n in ((dumps[0], True, 250), (dumps[1], False, 2000)):
+            ids = [m.frame_id for m in db.messages if ("CONTROLLER" in m.senders) == sender_is_controller]
+            spec = "vcan0," + ",".join(f"{i:03X}:7FF" for i in ids)
+            cd.append(subprocess.Popen(["candump", "-L", "-n", str(n), spec], stdout=open(path, "w")))
 
     try:
         # the guest's one CPU runs both processes, candump and the log writer: sensors may
@@ -66,9 +73,8 @@ def test_daemon_and_emulator_close_the_loop_over_vcan0(tmp_path):
     # each stall leaves a speed excursion: RMS within 12 cm/s of a 50 cm/s reference (seen:
     # 0.7–8.8 over 8 runs); a loop that did not close would sit near 50
     check_tracking(summary, states, 125, 8.0, bound=12.0)
-    db = cantools.database.load_file(os.path.join(ROOT, "drivers", "hydraulic_valve.dbc"))
     names = set()
-    for line in dump.read_text().splitlines():
+    for line in "".join(d.read_text() for d in dumps).splitlines():
         frame = line.split()[2]
         can_id, data = frame.split("#")
         msg = db.get_message_by_frame_id(int(can_id, 16))
