@@ -322,12 +322,17 @@ bus.shutdown()
 @pytest.mark.slow
 @pytest.mark.vcan
 def test_wheel_follows_a_j1939_joystick_process_on_vcan0(tmp_path, procs):
-    prof = wheel_profile(tmp_path)
+    # the rig's one-CPU guest runs closed loops at 100–250 Hz and stalls for 100–300 ms now
+    # and then (README, vcan test rig): 125 Hz, where the sensor max age of MAX_AGE_PERIODS
+    # periods (320 ms) is above such a stall
+    rate = 125
+    prof = wheel_profile(tmp_path, rate=rate)
     port = free_port(socket.SOCK_DGRAM)
     cfg = write_config(
         tmp_path,
         prof,
         bus_of(port),
+        rate=rate,
         reference={
             "kind": "joystick",
             "source": {"kind": "j1939", "bus": "socketcan:channel=vcan0", "source_address": 0x13},
@@ -364,4 +369,4 @@ def test_wheel_follows_a_j1939_joystick_process_on_vcan0(tmp_path, procs):
     time.sleep(3.5)  # the joystick process is gone: stale BJM1 → deadman
     d.stop()
     summary_of(d)
-    check_followed_and_deadman(mcap_messages(log, "/grc/wheel/state"))
+    check_followed_and_deadman(mcap_messages(log, "/grc/wheel/state"), rate=rate)
