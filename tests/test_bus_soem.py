@@ -40,12 +40,17 @@ class _FakeSlave:
         self.config_func = None
         self.state, self.al_status = 8, 0
         self.written = []
+        self.recovered = 0
 
     def write_state(self):
         self.written.append(self.state)
 
     def sdo_write(self, index, sub, data):
         self.sdo.append((index, sub, data))
+
+    def recover(self, timeout):
+        self.recovered += 1
+        return 1
 
 
 class _FakeMaster:
@@ -195,6 +200,9 @@ def test_a_wrong_wkc_goes_to_the_axis_whose_slave_the_al_check_finds_out_of_op()
     assert fake.state_reads == 3 and a.health.lost_cycles == b.health.lost_cycles == 4
     assert a.health.extra["diagnosis"] == "slave 1 lost (no answer to the AL status read)"
     assert b.health.extra["diagnosis"] == "slave 2 lost (no answer to the AL status read)"
+    # ecatcheck's recovery of each lost slave (found again at its position)
+    assert [sl.recovered for sl in fake.slaves] == [1, 1]
+    assert a.health.extra["recoveries"] == b.health.extra["recoveries"] == 1
     assert not a.health.extra["drive_fault"] and not b.health.extra["drive_fault"]
     a.close()
     b.close()
