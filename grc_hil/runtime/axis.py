@@ -262,9 +262,9 @@ class AxisRuntime:
         self.safe_cmd = dict(zip(p.commands, self.safe))
         self.k_run = 0
         self.samples: Mapping = {}
-        self.x = None
-        self.ref = None
-        self.u_raw = None
+        self.x: Sequence[float] | None = None
+        self.ref: tuple[float, float, float] | None = None
+        self.u_raw: Sequence[float] | None = None
         self.u = list(self.safe)
         self.cmd = dict(self.safe_cmd)
         self.read_error: str | None = None

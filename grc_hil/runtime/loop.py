@@ -250,7 +250,7 @@ class Loop:
         """The reference (x_d, ẋ_d, ẍ_d) the axis' controller got in the last cycle; None
         when it did not run (not RUNNING). Safe from other threads (one tuple, replaced)."""
         ref = self._axes[self.supervisor.index[name]].ref
-        return tuple(ref) if ref is not None else None
+        return (ref[0], ref[1], ref[2]) if ref is not None else None
 
     # -- callbacks ------------------------------------------------------------------------------
     def _event(self, level: str, axis: str | None, code: str, text: str) -> None:
