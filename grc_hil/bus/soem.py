@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import struct
+import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -180,15 +181,24 @@ class SoemSegment:
         # SDO transfers (the PDO mapping) at least a quarter of it
         self._m.sdo_read_timeout = max(self._m.sdo_read_timeout, self._state_us // 4)
         self._m.sdo_write_timeout = max(self._m.sdo_write_timeout, self._state_us // 4)
+        # slaves that come up after the master (power-up, an emulator still starting) do
+        # not answer the first scan: scanned again until the state timeout
+        scan_s = self._state_us / 1e6
         try:
             self._m.open(ifname)
+            deadline = time.monotonic() + scan_s
             found = self._m.config_init()
+            while found <= 0 and time.monotonic() < deadline:
+                time.sleep(0.05)
+                found = self._m.config_init()
         except Exception as exc:  # pysoem raises its own error types and OSError
             self.close()
             raise BusOpenError(f"soem {ifname}: cannot bring the bus up: {soem_error_text(exc)}") from None
         if found <= 0:
             self.close()
-            raise BusOpenError(f"soem {ifname}: no EtherCAT slave found on the segment")
+            raise BusOpenError(
+                f"soem {ifname}: no EtherCAT slave found on the segment (scanned for {scan_s:g} s)"
+            )
 
     # -- the registry -------------------------------------------------------------------------
     @staticmethod
