@@ -47,12 +47,15 @@ class InprocDevice(DeviceBus):
 def _put(samples: dict[str, Sample], values, now: float) -> None:
     """Values into the link's Samples, in place (a Sample per name, created once)."""
     for k, v in values.items():
-        s = samples.get(k)
-        if s is None:
-            samples[k] = Sample(float(v), now)
-        else:
-            s.value = float(v)
-            s.stamp = now
+        if v.__class__ is not float:
+            v = float(v)
+        try:
+            s = samples[k]
+        except KeyError:
+            samples[k] = Sample(v, now)
+            continue
+        s.value = v
+        s.stamp = now
 
 
 def pair() -> tuple[InprocBus, InprocDevice]:

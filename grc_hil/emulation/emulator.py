@@ -51,8 +51,12 @@ class Emulator:
         oldest = now - self.watchdog_s
         all_fresh = True
         for n in self.safe:
-            s = cmds.get(n)
-            if s is None or s.stamp < oldest:
+            try:
+                s = cmds[n]
+            except KeyError:
+                all_fresh = False
+                break
+            if s.stamp < oldest:
                 all_fresh = False
                 break
             fresh[n] = s.value

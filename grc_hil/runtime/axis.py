@@ -221,18 +221,23 @@ class AxisRuntime:
     """
 
     __slots__ = (
+        "bus",
         "clipped",
         "cmd",
+        "controller",
         "k_run",
+        "n_commands",
         "names",
         "nonfinite",
         "p",
         "read_error",
         "ref",
+        "reference",
         "safe",
         "safe_cmd",
         "safety",
         "samples",
+        "state_of",
         "u",
         "u_max",
         "u_min",
@@ -256,6 +261,12 @@ class AxisRuntime:
             reject_streak=streak,
         )
         self.names = p.commands
+        self.n_commands = len(p.commands)
+        # the ports the cycle calls, one attribute away
+        self.bus = p.bus
+        self.state_of = p.state
+        self.reference = p.reference
+        self.controller = p.controller
         self.u_min = p.u_min
         self.u_max = p.u_max
         self.safe = tuple(float(p.safe[c]) for c in p.commands)

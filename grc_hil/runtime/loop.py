@@ -289,7 +289,7 @@ class Loop:
         # read
         for a in axes:
             try:
-                a.samples = a.p.bus.read(wake)
+                a.samples = a.bus.read(wake)
                 a.read_error = None
             except Exception as exc:
                 a.samples = {}
@@ -297,14 +297,15 @@ class Loop:
         t1 = clock.now()
         # update: health verdicts, transitions, control
         verdicts = self._verdicts
-        for i, a in enumerate(axes):
+        i = 0
+        for a in axes:
             s = a.safety
             v = None
             if a.read_error is not None:
                 v = Fault("bus_read", f"read failed: {a.read_error}", t1)
             else:
                 try:
-                    v = s.check_bus(a.p.bus.health, t1)
+                    v = s.check_bus(a.bus.health, t1)
                 except Exception as exc:
                     v = Fault("bus_read", f"health unavailable: {exc}", t1)
             if v is None:
@@ -312,36 +313,39 @@ class Loop:
             a.x = None
             if v is None:
                 try:
-                    x = a.p.state(a.samples)
+                    x = a.state_of(a.samples)
                     a.x = x
                     v = s.check_state(x, t1)
                 except Exception as exc:
                     v = Fault("state_error", f"state mapping failed: {type(exc).__name__}: {exc}", t1)
             a.verdict = v
             verdicts[i] = v
+            i += 1
         sup.take_requests()
         sup.transition(verdicts, t1)
         period = self.config.period
-        for i, a in enumerate(axes):
+        i = 0
+        for a in axes:
             a.u_raw = None
             a.ref = None
-            if a.safety.state is not RUNNING:
-                continue
-            try:
-                ref = a.p.reference((k - a.k_run) * period)
-                a.ref = ref
-                u = a.p.controller.update(a.x, ref)
-                if len(u) != len(a.names):
-                    raise ValueError(f"returned {len(u)} values for {len(a.names)} commands")
-                a.u_raw = u
-            except Exception as exc:
-                sup.fault(i, Fault("controller_error", f"{type(exc).__name__}: {exc}", t1))
+            if a.safety.state is RUNNING:
+                try:
+                    ref = a.reference((k - a.k_run) * period)
+                    a.ref = ref
+                    u = a.controller.update(a.x, ref)  # type: ignore[arg-type]  # RUNNING: x is set
+                    if len(u) != a.n_commands:
+                        raise ValueError(f"returned {len(u)} values for {a.n_commands} commands")
+                    a.u_raw = u
+                except Exception as exc:
+                    sup.fault(i, Fault("controller_error", f"{type(exc).__name__}: {exc}", t1))
+            i += 1
         t2 = clock.now()
         # write: limits enforced here, whatever the controller did; into the axis'
         # preallocated command list and dict
-        for i, a in enumerate(axes):
+        i = 0
+        for a in axes:
             u = a.u
-            if a.safety.state is RUNNING and a.u_raw is not None:
+            if a.u_raw is not None and a.safety.state is RUNNING:
                 nclip, nbad = limit_into(a.u_raw, a.u_min, a.u_max, a.safe, u)
                 a.clipped = nclip
                 if nbad:
@@ -359,13 +363,14 @@ class Loop:
                 u[:] = a.safe
                 a.clipped = 0
             cmd = a.cmd
-            for j, name in enumerate(a.names):
-                cmd[name] = u[j]
+            for name, value in zip(a.names, u):
+                cmd[name] = value
             try:
-                a.p.bus.write(cmd, t2)
+                a.bus.write(cmd, t2)
             except Exception as exc:
                 a.write_errors += 1
                 sup.fault(i, Fault("bus_write", f"write failed: {type(exc).__name__}: {exc}", t2))
+            i += 1
         t3 = clock.now()
         # publish
         if self.sinks:
@@ -546,6 +551,15 @@ class Loop:
         timed = self._timed
         if self.sinks:
             self._publish_start(start)
+        # nothing to do after a cycle once ready and the first status is out: no sinks, no
+        # watchdog, no periodic status, no idle hooks, no idle-time GC (a lockstep simulation)
+        quiet = (
+            not self.sinks
+            and self._wd_every is None
+            and cfg.status_interval_s == math.inf
+            and not self.idle_hooks
+            and self.gc.mode != "idle"
+        )
         k = 0
         try:
             if lockstep is not None:
@@ -590,7 +604,13 @@ class Loop:
                     if self._overrun_log(end, logging.WARNING, msg) and self.sinks:
                         self._offer((EVENT, end, "warning", None, "overrun", msg))
                     nxt = start + k * period
-                self._after_cycle(end, nxt)
+                if not (
+                    quiet
+                    and self._ready_sent
+                    and self._status_phase is None
+                    and self._status_last > -math.inf
+                ):
+                    self._after_cycle(end, nxt)
         finally:
             self._shutdown()
         return self.exit_code

@@ -69,6 +69,9 @@ class AxisState(str, enum.Enum):
         return self.value
 
 
+_RUNNING = AxisState.RUNNING
+
+
 @dataclass(frozen=True)
 class Fault:
     """Why an axis is not healthy: a short code for machines and a text for people."""
@@ -154,21 +157,32 @@ class AxisSafety:
     # -- checks -------------------------------------------------------------------------
     def check_bus(self, health, now: float) -> Fault | None:
         """Error burst, lost-cycle streak and device fault from the driver's Health."""
-        cfg = self.config
         err = health.errors
+        lost = health.lost_cycles
+        extra = health.extra
+        if (
+            not extra
+            and err == self._last_errors
+            and lost == self._last_lost
+            and not self._win_sum
+            and not self._lost_run
+        ):
+            # the no-fault fast path: nothing changed and the error window holds only zeros
+            # (an all-zero ring reads the same from any index, so it is not advanced); no
+            # device keys, no lost streak, no burst: the checks below return None
+            return None
+        cfg = self.config
         d = 0 if self._last_errors is None else max(0, err - self._last_errors)
         self._last_errors = err
         i = self._win_i
         self._win_sum += d - self._win[i]
         self._win[i] = d
         self._win_i = i + 1 if i + 1 < cfg.error_window else 0
-        lost = health.lost_cycles
         if self._last_lost is not None and lost > self._last_lost:
             self._lost_run += 1
         else:
             self._lost_run = 0
         self._last_lost = lost
-        extra = health.extra
         if extra:
             for key in self._fault_keys:
                 v = extra.get(key)
@@ -208,9 +222,11 @@ class AxisSafety:
             f = self._check_agreement(samples, now)
             if f is not None:
                 return f
-        get = samples.get
         for sig, max_age in self._signals:
-            s = get(sig)
+            try:
+                s = samples[sig]
+            except KeyError:
+                s = None
             if s is None:
                 return Fault("no_data", f"{sig} never received", now)
             age = now - s.stamp
@@ -466,6 +482,8 @@ class Supervisor:
         for i, v in enumerate(verdicts):
             a = axes[i]
             st = a.state
+            if st is _RUNNING and v is None:  # the no-fault path: nothing to change
+                continue
             if st is AxisState.STOPPING:
                 continue
             if v is not None and st is AxisState.INIT and v.code in WAITING_CODES:
@@ -482,6 +500,8 @@ class Supervisor:
                 if a.autostart or i in self._start_wanted:
                     self._enter_running(i, "autostart" if a.autostart else "start request")
                     self._resolve(self._start_wanted, i, True, f"{a.name}: started")
+        if not (self._reset_wanted or self._start_wanted):
+            return
         # resets: a group resets only as a whole, and only when every member is healthy
         for i in list(self._reset_wanted):
             a = axes[i]

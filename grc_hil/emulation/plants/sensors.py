@@ -58,16 +58,20 @@ class Sensors:
 
     def apply(self, values: dict[str, float]) -> dict[str, float]:
         floor = math.floor
-        for name, std, q, bias in self.spec:
-            v = values[name] + bias
-            if std:
-                i = self._i
-                if i >= len(self._buf):
-                    self._buf = self._rng.standard_normal(4096).tolist()
-                    i = 0
-                v += std * self._buf[i]
-                self._i = i + 1
-            if q:
-                v = q * floor(v / q + 0.5)
-            values[name] = v
+        buf, i = self._buf, self._i
+        n = len(buf)
+        try:
+            for name, std, q, bias in self.spec:
+                v = values[name] + bias
+                if std:
+                    if i >= n:
+                        buf = self._buf = self._rng.standard_normal(4096).tolist()
+                        n, i = len(buf), 0
+                    v += std * buf[i]
+                    i += 1
+                if q:
+                    v = q * floor(v / q + 0.5)
+                values[name] = v
+        finally:
+            self._i = i
         return values
