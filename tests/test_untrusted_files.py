@@ -282,3 +282,11 @@ def test_process_image_on_dev_zero():
 
 def test_zenoh_config_fifo(fifo):
     assert "Zenoh config file is a FIFO" in one_line_exit_2("top", "--zenoh-config", fifo, "--once")
+
+
+def test_plant_parameter_1e300(tmp_path):
+    raw = yaml.safe_load((ROOT / "profiles" / "hda_wheel_motor.yaml").read_text())
+    raw["plant"] = {**raw["plant"], "params": {**(raw["plant"].get("params") or {}), "D": 1e300}}
+    p = tmp_path / "wheel.yaml"
+    p.write_text(yaml.safe_dump(raw))
+    assert "plant.params.D: must be within ±1e+12" in one_line_exit_2("check", p)

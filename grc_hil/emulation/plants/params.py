@@ -27,6 +27,10 @@ _CHECK_TEXT = {
 }
 
 
+MAX_PARAM = 1e12  # any plant parameter (the largest shipped: a bulk modulus of 1e9 Pa)
+MIN_POSITIVE = 1e-20  # a positive parameter (the smallest shipped: a leakage of 5e-13)
+
+
 @dataclass(frozen=True)
 class ParamSpec:
     name: str
@@ -84,8 +88,12 @@ def check_value(spec: ParamSpec, value: Any, source: str, path: str):
         raise ConfigError(
             source, path, f"expected {_CHECK_TEXT[c]} ({spec.unit}), got {type(value).__name__} {value!r}"
         )
+    if not abs(v) <= MAX_PARAM:
+        raise ConfigError(source, path, f"must be within ±{MAX_PARAM:g} ({spec.meaning}), got {value!r}")
     if c == "pos" and not v > 0:
         raise ConfigError(source, path, f"must be > 0 ({spec.meaning}), got {value!r}")
+    if c == "pos" and v < MIN_POSITIVE:
+        raise ConfigError(source, path, f"must be ≥ {MIN_POSITIVE:g} ({spec.meaning}), got {value!r}")
     if c == "nonneg" and v < 0:
         raise ConfigError(source, path, f"must be >= 0 ({spec.meaning}), got {value!r}")
     if c == "frac" and not 0 < v <= 1:
