@@ -64,6 +64,12 @@ def write_config(tmp_path, prof, bus, reference=None, telemetry=None, rate=RATE,
     raw = {
         "node": node,
         "loop": {"rate_hz": rate, "spin_s": 0.0, "status_interval_s": 0.5},
+        # start-up's heap frozen, the young generation collected in the cycle's slack: with
+        # the CAN stack imported (python-can loads asammdf where it is installed, as the test
+        # extra does) a process holds ~10⁵ objects and a full collection takes 0.2 s on
+        # these machines, more than a daemon in a pytest process that has run other tests;
+        # such a pause inside a cycle faults the axis as stale, whatever the test is about
+        "realtime": {"gc": "idle"},
         "axes": [axis],
         **extra,
     }
