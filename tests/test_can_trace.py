@@ -138,8 +138,10 @@ def test_sim_on_vcan0_traces_what_candump_sees(tmp_path):
     dump_path = tmp_path / "candump.log"
     trace = tmp_path / "trace.log"
     with open(dump_path, "w") as out:
-        # a large receive buffer: the lockstep sim sends faster than real time
-        dump = subprocess.Popen(["stdbuf", "-oL", "candump", "-L", "-r", "8388608", "vcan0"], stdout=out)
+        # a large receive buffer: the lockstep sim sends faster than real time, and on the
+        # rig's one CPU candump may not run until the sim is done: all of its frames (10⁴,
+        # each skb about 1 KiB of buffer) must fit (8 MiB lost some on a loaded host)
+        dump = subprocess.Popen(["stdbuf", "-oL", "candump", "-L", "-r", "67108864", "vcan0"], stdout=out)
         try:
             # candump is listening once it records a marker frame (0x7FF, not in the DBC)
             with can.Bus(interface="socketcan", channel="vcan0") as marker:

@@ -210,8 +210,12 @@ def test_run_can_log_over_vcan0_against_the_emulator(tmp_path):
     prof = slow_profile(tmp_path, rate)
     bus = "socketcan:channel=vcan0"
     cfg = _config(tmp_path, bus, rate=rate, prof=prof)
+    # the emulator serves until killed below (--duration bounds an orphan); the daemon starts
+    # once it has announced itself: a Python start that imports python-can takes seconds in
+    # the rig's guest, and a daemon started alongside could spend its 2 s before the first
+    # sensor frame
     emu = subprocess.Popen(
-        CMD + ["emulate", prof, "--bus", bus, "--duration", "30", "--quiet"],
+        CMD + ["emulate", prof, "--bus", bus, "--duration", "300"],
         stdout=subprocess.PIPE,
         text=True,
         env=_env(),
@@ -219,6 +223,7 @@ def test_run_can_log_over_vcan0_against_the_emulator(tmp_path):
     )
     trace = tmp_path / "t.blf"
     try:
+        assert emu.stdout.readline().startswith("emulating"), "emulator did not start"
         run = subprocess.run(
             CMD + ["run", cfg, "--duration", "2", "--can-log", str(trace)],
             capture_output=True,
