@@ -1,6 +1,6 @@
 """The package is layered: each top-level unit imports only the units below it.
 
-The order is the README's layout section: errors, files and data (leaves) < control < inputs <
+The order is the README's layout section: errors, files, data and units (leaves) < control < inputs <
 bus < config < runtime < telemetry < emulation < analysis < commands < cli. A module-level
 or function-level import that reaches up (or across into a later layer) fails here, so no
 import cycle between units can form.
@@ -16,6 +16,7 @@ ORDER = [
     "errors",
     "files",
     "data",
+    "units",
     "control",
     "inputs",
     "bus",
@@ -27,13 +28,15 @@ ORDER = [
     "commands",
     "cli",
 ]
+# importable from everywhere: the version, errors, the file reader, data folders, unit tables
 LEAVES = {
     "errors",
     "files",
     "data",
+    "units",
     "__init__",
     "__version__",
-}  # version and errors: importable from everywhere
+}
 
 
 def unit_of(module: str) -> str:
