@@ -6,12 +6,14 @@ For each bus (`inproc`, python-can's `virtual`) the same simulation (GRC, seed 0
 `profiles/pmsm_linear_eda.yaml`, so both trees simulate the same plant at the same rate)
 runs in a fresh process of this tree and of the baseline (`git archive REV`, default the
 commit before `sim` ran through the daemon's loop), alternating, `--rounds` times; the real-time factor is the simulated time over the wall time
-of `sim.run` (imports excluded). Then the quick start's first command,
+of `sim.run` (imports excluded), and cycles per second (the same figure whatever the profile's
+rate). `--baseline` may be given more than once (e.g. the old separate cycle and the loop
+before a change): every tree runs in each round and each ratio is this/that tree. Then the quick start's first command,
 `grc-hil sim pmsm_linear_eda --plot FILE`, is timed end to end (interpreter start and
 imports included) in both trees. Prints medians and the ratios this/baseline; the machine is
 shared, so only figures of one run are compared.
 
-    python tools/bench_sim.py [--baseline REV] [--rounds 5] [--duration 5] [--json]
+    python tools/bench_sim.py [--baseline REV ...] [--rounds 5] [--duration 5] [--json]
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from grc_hil.config.profile import load_profile
 p = load_profile({profile!r})  # one file for both trees
 sim.run(p, duration=0.2, bus={bus!r})  # warm: first-use costs are not the loop's
 r = sim.run(p, duration={duration!r}, seed=0, bus={bus!r})
-print(json.dumps({{"rtf": r.duration_s / r.wall_s, "rms": r.metrics()["rms_error"]}}))
+print(json.dumps({{"rtf": r.duration_s / r.wall_s, "cps": r.cycles / r.wall_s, "rms": r.metrics()["rms_error"]}}))
 """
 
 
@@ -68,27 +70,35 @@ def quick_start(tree: str, png: str) -> float:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--baseline", default=BASELINE, help=f"git revision to compare with (default {BASELINE})")
+    ap.add_argument(
+        "--baseline",
+        action="append",
+        help=f"git revision to compare with (repeatable; default {BASELINE})",
+    )
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
     ap.add_argument(
         "--profile",
-        help="profile file both trees simulate (default: the baseline's profiles/pmsm_linear_eda.yaml)",
+        help="profile file all trees simulate (default: the first baseline's profiles/pmsm_linear_eda.yaml)",
     )
     ap.add_argument("--bus", action="append", choices=BUSES, help="only this bus (repeatable)")
     ap.add_argument("--no-quick-start", action="store_true", help="skip the end-to-end command")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     buses = tuple(a.bus or BUSES)
+    revs = a.baseline or [BASELINE]
     with tempfile.TemporaryDirectory(prefix="bench-sim-") as tmp:
-        base = os.path.join(tmp, "base")
-        os.mkdir(base)
-        export(a.baseline, base)
+        trees = {"this": ROOT}
+        for i, rev in enumerate(revs):
+            base = os.path.join(tmp, f"base{i}")
+            os.mkdir(base)
+            trees[rev] = export(rev, base)
+        first = trees[revs[0]]
         profile = (
-            os.path.abspath(a.profile) if a.profile else os.path.join(base, "profiles", PROFILE + ".yaml")
+            os.path.abspath(a.profile) if a.profile else os.path.join(first, "profiles", PROFILE + ".yaml")
         )
-        trees = {"this": ROOT, "baseline": base}
         rtf: dict = {t: {b: [] for b in buses} for t in trees}
+        cps: dict = {t: {b: [] for b in buses} for t in trees}
         rms: dict = {t: {} for t in trees}
         qs: dict = {t: [] for t in trees}
         png = os.path.join(tmp, "q.png")
@@ -97,43 +107,54 @@ def main(argv=None) -> int:
                 for t, tree in trees.items():
                     r = one(tree, profile, bus, a.duration)
                     rtf[t][bus].append(r["rtf"])
+                    cps[t][bus].append(r["cps"])
                     rms[t][bus] = r["rms"]
             for t, tree in trees.items():
                 if not a.no_quick_start:
                     qs[t].append(quick_start(tree, png))
-    res = {
-        "baseline": a.baseline,
-        "profile": a.profile or f"{a.baseline}:profiles/{PROFILE}.yaml",
+    med = statistics.median
+    res: dict = {
+        "baselines": revs,
+        "profile": a.profile or f"{revs[0]}:profiles/{PROFILE}.yaml",
         "duration_s": a.duration,
         "rounds": a.rounds,
     }
     for bus in buses:
-        this, before = statistics.median(rtf["this"][bus]), statistics.median(rtf["baseline"][bus])
+        this = med(rtf["this"][bus])
         res[bus] = {
             "realtime_factor": this,
-            "baseline_realtime_factor": before,
-            "ratio": this / before,
+            "cycles_per_s": med(cps["this"][bus]),
             "rms_error": rms["this"][bus],
-            "baseline_rms_error": rms["baseline"][bus],
+            "baselines": {
+                rev: {
+                    "realtime_factor": med(rtf[rev][bus]),
+                    "cycles_per_s": med(cps[rev][bus]),
+                    "ratio": this / med(rtf[rev][bus]),
+                    "rms_error": rms[rev][bus],
+                }
+                for rev in revs
+            },
         }
     if qs["this"]:
-        this, before = statistics.median(qs["this"]), statistics.median(qs["baseline"])
-        res["quick_start_s"] = {"this": this, "baseline": before, "ratio": this / before}
+        this = med(qs["this"])
+        res["quick_start_s"] = {"this": this, **{rev: med(qs[rev]) for rev in revs}}
     if a.json:
         print(json.dumps(res))
         return 0
-    print(f"{res['profile']}, {a.duration:g} s simulated, median of {a.rounds} rounds; baseline {a.baseline}")
-    print(f"{'bus':<10}{'this × real time':>18}{'baseline ×':>12}{'this/baseline':>15}")
+    print(f"{res['profile']}, {a.duration:g} s simulated, median of {a.rounds} rounds")
+    print(f"{'bus':<10}{'tree':<12}{'× real time':>13}{'cycles/s':>10}{'this/tree':>11}")
     for bus in buses:
         r = res[bus]
-        print(
-            f"{bus:<10}{r['realtime_factor']:>18.1f}{r['baseline_realtime_factor']:>12.1f}{r['ratio']:>15.2f}"
-        )
+        print(f"{bus:<10}{'this':<12}{r['realtime_factor']:>13.1f}{r['cycles_per_s']:>10.0f}")
+        for rev, b in r["baselines"].items():
+            print(
+                f"{'':<10}{rev:<12}{b['realtime_factor']:>13.1f}{b['cycles_per_s']:>10.0f}{b['ratio']:>11.2f}"
+            )
     q = res.get("quick_start_s")
     if q:
+        others = ", ".join(f"{rev} {q[rev]:.2f} s" for rev in revs)
         print(
-            f"quick start `grc-hil sim {PROFILE} --plot F` (each tree's own profile): {q['this']:.2f} s "
-            f"(baseline {q['baseline']:.2f} s, ratio {q['ratio']:.2f})"
+            f"quick start `grc-hil sim {PROFILE} --plot F` (each tree's own profile): {q['this']:.2f} s ({others})"
         )
     return 0
 
