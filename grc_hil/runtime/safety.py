@@ -299,6 +299,11 @@ class AxisSafety:
 
     @staticmethod
     def check_state(x, now: float) -> Fault | None:
+        for v in x:
+            if v.__class__ is not float or v - v != 0.0:  # not a finite float: the full check
+                break
+        else:
+            return None
         isfinite = math.isfinite
         for j, v in enumerate(x):
             if not isfinite(v):
