@@ -7,7 +7,7 @@ For each bus (`inproc`, python-can's `virtual`) the same simulation (GRC, seed 0
 runs in a fresh process of this tree and of the baseline (`git archive REV`, default the
 commit before `sim` ran through the daemon's loop), alternating, `--rounds` times; the real-time factor is the simulated time over the wall time
 of `sim.run` (imports excluded), and cycles per second (the same figure whatever the profile's
-rate). `--baseline` may be given more than once (e.g. the old separate cycle and the loop
+rate) and the best CPU time per cycle. `--baseline` may be given more than once (e.g. the old separate cycle and the loop
 before a change): every tree runs in each round and each ratio is this/that tree. Then the quick start's first command,
 `grc-hil sim pmsm_linear_eda --plot FILE`, is timed end to end (interpreter start and
 imports included) in both trees. Prints medians and the ratios this/baseline; the machine is
@@ -34,13 +34,15 @@ PROFILE = "pmsm_linear_eda"
 BUSES = ("inproc", "virtual")
 
 _ONE = """
-import json, sys
+import json, sys, time
 from grc_hil.analysis import sim
 from grc_hil.config.profile import load_profile
 p = load_profile({profile!r})  # one file for both trees
 sim.run(p, duration=0.2, bus={bus!r})  # warm: first-use costs are not the loop's
+c0 = time.process_time()
 r = sim.run(p, duration={duration!r}, seed=0, bus={bus!r})
-print(json.dumps({{"rtf": r.duration_s / r.wall_s, "cps": r.cycles / r.wall_s, "rms": r.metrics()["rms_error"]}}))
+cpu = (time.process_time() - c0) / r.cycles
+print(json.dumps({{"rtf": r.duration_s / r.wall_s, "cps": r.cycles / r.wall_s, "cpu": cpu, "rms": r.metrics()["rms_error"]}}))
 """
 
 
@@ -99,6 +101,7 @@ def main(argv=None) -> int:
         )
         rtf: dict = {t: {b: [] for b in buses} for t in trees}
         cps: dict = {t: {b: [] for b in buses} for t in trees}
+        cpu: dict = {t: {b: [] for b in buses} for t in trees}
         rms: dict = {t: {} for t in trees}
         qs: dict = {t: [] for t in trees}
         png = os.path.join(tmp, "q.png")
@@ -108,6 +111,7 @@ def main(argv=None) -> int:
                     r = one(tree, profile, bus, a.duration)
                     rtf[t][bus].append(r["rtf"])
                     cps[t][bus].append(r["cps"])
+                    cpu[t][bus].append(r["cpu"])
                     rms[t][bus] = r["rms"]
             for t, tree in trees.items():
                 if not a.no_quick_start:
@@ -124,11 +128,13 @@ def main(argv=None) -> int:
         res[bus] = {
             "realtime_factor": this,
             "cycles_per_s": med(cps["this"][bus]),
+            "cpu_us_per_cycle_best": 1e6 * min(cpu["this"][bus]),
             "rms_error": rms["this"][bus],
             "baselines": {
                 rev: {
                     "realtime_factor": med(rtf[rev][bus]),
                     "cycles_per_s": med(cps[rev][bus]),
+                    "cpu_us_per_cycle_best": 1e6 * min(cpu[rev][bus]),
                     "ratio": this / med(rtf[rev][bus]),
                     "rms_error": rms[rev][bus],
                 }
@@ -142,13 +148,17 @@ def main(argv=None) -> int:
         print(json.dumps(res))
         return 0
     print(f"{res['profile']}, {a.duration:g} s simulated, median of {a.rounds} rounds")
-    print(f"{'bus':<10}{'tree':<12}{'× real time':>13}{'cycles/s':>10}{'this/tree':>11}")
+    print(f"{'bus':<10}{'tree':<12}{'× real time':>13}{'cycles/s':>10}{'CPU µs/cycle':>14}{'this/tree':>11}")
     for bus in buses:
         r = res[bus]
-        print(f"{bus:<10}{'this':<12}{r['realtime_factor']:>13.1f}{r['cycles_per_s']:>10.0f}")
+        print(
+            f"{bus:<10}{'this':<12}{r['realtime_factor']:>13.1f}{r['cycles_per_s']:>10.0f}"
+            f"{r['cpu_us_per_cycle_best']:>14.1f}"
+        )
         for rev, b in r["baselines"].items():
             print(
-                f"{'':<10}{rev:<12}{b['realtime_factor']:>13.1f}{b['cycles_per_s']:>10.0f}{b['ratio']:>11.2f}"
+                f"{'':<10}{rev:<12}{b['realtime_factor']:>13.1f}{b['cycles_per_s']:>10.0f}"
+                f"{b['cpu_us_per_cycle_best']:>14.1f}{b['ratio']:>11.2f}"
             )
     q = res.get("quick_start_s")
     if q:
