@@ -126,7 +126,10 @@ def test_wheel_in_a_fresh_environment_runs_sim_outside_the_checkout(wheel, pytho
     out = grc("sim", "pmsm_linear_eda", "--duration", "1", "--json")
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
-    assert summary["cycles"] == 1000 and summary["max_error"] < 0.05  # cm: Exp. 1 tracks to 0.2 mm
+    # one second at the shipped profile's rate (Experiment 1 runs at 6 kHz)
+    with open(os.path.join(ROOT, "profiles", "pmsm_linear_eda.yaml")) as f:
+        rate = yaml.safe_load(f)["rate_hz"]
+    assert summary["cycles"] == rate and summary["max_error"] < 0.05  # cm: Exp. 1 tracks to 0.2 mm
     where = subprocess.run(
         [
             py,
