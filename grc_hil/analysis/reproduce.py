@@ -23,6 +23,7 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -350,8 +351,11 @@ def run_all(
     With `mcap_dir`, each nominal run is logged to <exp>_<controller>.mcap there;
     `progress(simulated_s, note)` is called as each run ends."""
     seeds = (2 if quick else 8) if seeds is None else seeds
-    results = {"meta": {"quick": quick, "seeds": seeds, "param_range": PARAM_RANGE, "load_range": LOAD_RANGE}}
-    tasks, index = [], []
+    results: dict[str, Any] = {
+        "meta": {"quick": quick, "seeds": seeds, "param_range": PARAM_RANGE, "load_range": LOAD_RANGE}
+    }
+    tasks: list[tuple] = []
+    index: list[tuple[str, str, int | None]] = []
     plans = {}
     for ex in experiments:
         profile = load_profile(ex.profile)
@@ -382,7 +386,7 @@ def run_all(
     wall = time.perf_counter() - t0
     for ex_key, (ex, profile, duration, tunings) in plans.items():
         err_unit = profile.control.states[profile.control.error_state].unit
-        block = {
+        block: dict[str, Any] = {
             "profile": os.path.relpath(profile.source, REPO_DIR),
             "title": ex.title,
             "duration_s": duration,
@@ -394,15 +398,15 @@ def run_all(
         for c in ex.controllers:
             block["controllers"][c] = {"tuning": tunings[c][0], "tuning_source": tunings[c][1]}
             block["robustness"][c] = {"runs": []}
-        for (k, c, s), out in zip(index, outs):
+        for (k, c, seed), out in zip(index, outs):
             if k != ex_key:
                 continue
-            if s is None:
+            if seed is None:
                 m = out["metrics"]
                 block["controllers"][c].update(metrics=m, units=_units(m, err_unit), wall_s=out["wall_s"])
                 block["controllers"][c]["_traces"] = out["traces"]
             else:
-                block["robustness"][c]["runs"].append({"seed": s, **out["metrics"]})
+                block["robustness"][c]["runs"].append({"seed": seed, **out["metrics"]})
         for c in ex.controllers:
             runs = block["robustness"][c]["runs"]
             block["robustness"][c]["spread"] = {

@@ -114,6 +114,22 @@ class _Sig:
         self.fault = bool("GrcFault" in attrs and attrs["GrcFault"].value)
 
 
+def _slow_decoder(m: Any) -> Callable[[Any], dict]:
+    """cantools' own decoder, for messages the fast codec does not take."""
+
+    def decode(data: Any) -> dict:
+        return m.decode(bytes(data), decode_choices=False)
+
+    return decode
+
+
+def _slow_encoder(m: Any) -> Callable[[dict], bytes]:
+    def encode(values: dict) -> bytes:
+        return m.encode(values, scaling=True, strict=False)
+
+    return encode
+
+
 class _FastCodec:
     """The DBC's little-endian integer signals as shifts and masks on one Python int.
 
@@ -261,8 +277,8 @@ class _Msg:
             fc = self.fast = _FastCodec(m)
             self.decode, self.encode = fc.decode, fc.encode
         else:
-            self.decode = lambda data, _m=m: _m.decode(bytes(data), decode_choices=False)
-            self.encode = lambda values, _m=m: _m.encode(values, scaling=True, strict=False)
+            self.decode = _slow_decoder(m)
+            self.encode = _slow_encoder(m)
         fields: dict[str, tuple[Any, ...]] = {f[0]: f for f in self.fast.fields} if self.fast else {}
         # the counter as (start, mask, sign, scale, offset), fast codec only; else ()
         self.cfield: tuple[Any, ...] = ()
@@ -429,7 +445,7 @@ class _CanEndpoint:
             refused_commands=0,
             drain_limit_hits=0,
         )
-        self._bus = bus
+        self._bus: can.BusABC | None = bus
         self._own_bus = own_bus
         self._brs = brs
         self._fd = fd
@@ -443,7 +459,8 @@ class _CanEndpoint:
                 f"controller node {node!r} is not a node of the DBC (nodes: {sorted(nodes.values())})",
             )
         node = nodes[node.lower()]  # DBC node names are matched case-insensitively
-        commands, sensors = [], []
+        commands: list[Any] = []
+        sensors: list[Any] = []
         for m in db.messages:
             (commands if node in m.senders else sensors).append(m)
             if m.is_fd and not fd:
@@ -673,7 +690,10 @@ class _CanEndpoint:
 
     def _send(self, values: Mapping[str, float], now: float) -> None:
         h = self.health
-        send = self._bus_send or self._bus.send
+        bus = self._bus
+        if bus is None:
+            raise InputError("CAN bus is closed")
+        send = self._bus_send or bus.send
         for mm in self._tx:
             if not mm.heartbeat:
                 for n in mm.names:
@@ -699,7 +719,7 @@ class _CanEndpoint:
                 )
             # immutable bytes: interfaces only read them, and the virtual bus's per-frame
             # deepcopy takes bytes as they are (a bytearray costs it a full reconstruct)
-            frame.data = payload
+            frame.data = payload  # type: ignore[assignment]  # bytes on purpose, see above
             frame.dlc = len(payload)
             try:
                 send(frame, timeout=self._send_timeout)

@@ -34,7 +34,7 @@ import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from grc_hil.bus import cia402
 from grc_hil.bus.base import Bus, DeviceBus, Health, MultiTurn, Sample, wrap
@@ -189,7 +189,7 @@ def _parse_master(text: str) -> tuple[str, int | None]:
 
 def _resolve_ipv4(host: str) -> str:
     try:
-        return socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)[0][4][0]
+        return str(socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)[0][4][0])
     except (socket.gaierror, IndexError, UnicodeError) as exc:
         raise InputError(f"ecat-udp: cannot resolve host {host!r}: {exc}") from None
 
@@ -341,6 +341,13 @@ class Cia402Master:
 
     seq: cia402.MasterSequencer
     service = None
+    health: Health
+
+    if TYPE_CHECKING:  # provided by the Bus this mixes into
+
+        def write(self, commands: Mapping[str, float], now: float) -> None: ...
+        def read(self, now: float) -> Mapping[str, Sample]: ...
+        def describe(self) -> str: ...
 
     def fault_reset(self) -> bool:
         """Ask for a fault reset (rising edge of controlword bit 7) on the next cycles."""

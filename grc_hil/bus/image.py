@@ -179,9 +179,9 @@ def _entry(d, where: str, source: str, direction: str) -> Entry:
     if not math.isfinite(scale) or scale == 0 or not math.isfinite(offset):
         raise ConfigError(source, where + ".scale", "must be finite and non-zero")
     code, _bits, rmin, rmax = TYPES[t]
-    na = None
+    na: int | None = None
     if code != "f":
-        na = rmin if rmin < 0 else rmax
+        na = int(rmin if rmin < 0 else rmax)  # integer types only
         # representable range without the not-available code
         lo_raw, hi_raw = (rmin + 1, rmax) if rmin < 0 else (rmin, rmax - 1)
         a, b = lo_raw * scale + offset, hi_raw * scale + offset
@@ -191,7 +191,7 @@ def _entry(d, where: str, source: str, direction: str) -> Entry:
     try:
         lo = float(d.get("min", lo))
         hi = float(d.get("max", hi))
-        safe = float(d.get("safe", d.get("value", 0.0)))
+        safe = float(d["safe"] if "safe" in d else d.get("value", 0.0))
         period = float(d.get("period", 0.0))
     except (TypeError, ValueError):
         raise ConfigError(source, where, "min, max, safe and period must be numbers") from None

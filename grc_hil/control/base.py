@@ -9,6 +9,7 @@ limits, gains, rate) and nothing else. Each `update` takes the measured state ve
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -23,7 +24,7 @@ class Controller(ABC):
         self.dt = 1.0 / spec.rate_hz
 
     @abstractmethod
-    def update(self, x: list[float], ref: tuple[float, float, float]) -> list[float]:
+    def update(self, x: Sequence[float], ref: tuple[float, float, float]) -> list[float]:
         """One control step: states x[0..n-1], reference (x_d, ẋ_d, ẍ_d) → real inputs
         (one per `spec.commands`, in that order), each within its [u_min, u_max]."""
 

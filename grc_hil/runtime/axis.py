@@ -106,7 +106,7 @@ def axis_from_profile(
 
     spec = profile.control
     smap = StateMap(spec)
-    ctl = make_controller(
+    ctl: ControllerLike = make_controller(
         controller,
         spec,
         tuning if tuning is not None else dict(profile.tuning.get(controller, {})),

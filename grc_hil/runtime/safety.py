@@ -515,7 +515,7 @@ class Supervisor:
                 self._resolve(self._reset_wanted, i, False, f"{a.name}: not in FAULT ({a.state})")
                 continue
             members = self._members(i)
-            bad = [(axes[j].name, verdicts[j]) for j in members if verdicts[j] is not None]
+            bad = [(axes[j].name, f) for j in members if (f := verdicts[j]) is not None]
             if bad and all(f.code in DEVICE_CODES for _, f in bad):
                 until = self._reset_until.get(i)
                 if until is None:
@@ -542,9 +542,8 @@ class Supervisor:
             for j in members:
                 b = axes[j]
                 if b.state is AxisState.FAULT:
-                    self.on_event(
-                        "info", b.name, "reset", f"FAULT -> READY: reset (was {b.fault.code}: {b.fault.text})"
-                    )
+                    was = f"{b.fault.code}: {b.fault.text}" if b.fault is not None else "no fault recorded"
+                    self.on_event("info", b.name, "reset", f"FAULT -> READY: reset (was {was})")
                     b.state = AxisState.READY
                     b.fault = None
                     b.reset_window()
