@@ -29,7 +29,7 @@ def test_the_master_scans_again_until_a_late_slave_answers():
 
         def bring_up():
             try:
-                got["segment"] = SoemSegment(master, state_timeout_ms=60000)
+                got["segment"] = SoemSegment(master, state_timeout_ms=20000)
             except BusOpenError as exc:
                 got["error"] = exc
 
