@@ -200,3 +200,23 @@ def test_the_plot_is_drawn_by_a_child_and_its_errors_come_back(pmsm, tmp_path):
     w = PlotWorker()  # never asked to plot: closing ends the child
     w.close()
     assert not [p for p in multiprocessing.active_children() if p.name == "grc-hil-plot"]
+
+
+def test_a_plot_child_ends_although_the_parent_catches_sigterm_and_a_sibling_holds_its_pipe():
+    """In-process daemon runs install a SIGTERM handler; a forked plot child inherits it, and a
+    second child inherits the first one's pipe end, so neither EOF nor SIGTERM used to end it:
+    the interpreter then hung at exit joining it."""
+    import multiprocessing
+    import signal
+
+    from grc_hil.analysis.plotworker import PlotWorker
+
+    prev = signal.signal(signal.SIGTERM, lambda *_: None)
+    try:
+        first = PlotWorker()
+        sibling = PlotWorker()  # forked after `first`: holds first's parent end of the pipe
+        first.close()
+        sibling.close()
+    finally:
+        signal.signal(signal.SIGTERM, prev)
+    assert not [p for p in multiprocessing.active_children() if p.name == "grc-hil-plot"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import signal
 
 from grc_hil.errors import InputError
@@ -66,9 +67,18 @@ class PlotWorker:
 
 def _serve(conn) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    # a handler the parent installed (the daemon's SIGTERM → stop) must not keep the child
+    # alive when the parent terminates it
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    parent = os.getppid()
     try:
         from grc_hil.analysis.plots import command_units, plot_sim  # the import, meanwhile
 
+        # other children forked later hold the parent's end too, so EOF may never come:
+        # also end when the parent is gone
+        while not conn.poll(0.5):
+            if os.getppid() != parent:
+                return
         res, path, control, states_si = conn.recv()
     except (EOFError, OSError):  # closed without a figure to draw (the run failed)
         return
