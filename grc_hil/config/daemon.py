@@ -176,6 +176,10 @@ def load_config(path: str) -> DaemonConfig:
             v = logging_.get(k)
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0):
                 raise ConfigError(path, f"logging.{k}", f"expected a number > 0, got {v!r}")
+            if v is not None and str(logging_.get("mcap", "")).endswith(".mcap"):
+                raise ConfigError(
+                    path, f"logging.{k}", "retention needs logging.mcap to be a directory, not a file"
+                )
         for k, hi in (
             ("rotate_mb", 1e6),
             ("rotate_s", 1e7),
@@ -185,10 +189,6 @@ def load_config(path: str) -> DaemonConfig:
         ):
             if logging_.get(k) is not None:
                 bounded_number(logging_[k], path, f"logging.{k}", 0.0, hi, lo_open=True)
-            if v is not None and str(logging_.get("mcap", "")).endswith(".mcap"):
-                raise ConfigError(
-                    path, f"logging.{k}", "retention needs logging.mcap to be a directory, not a file"
-                )
     return DaemonConfig(
         path,
         text,
