@@ -4,7 +4,7 @@ plants nobody tuned for?
 For one profile and one controller:
 
 * **Plant set.** `n` seeded plants (default 32): every uncertain parameter of the model
-  (`UNCERTAIN`) × U(1 − 0.3, 1 + 0.3), the load × U(0.3, 1.5), drawn independently.
+  (`UNCERTAIN`; `SPOOL_LOOP` for a valve closing its own spool loop) × U(1 − 0.3, 1 + 0.3), the load × U(0.3, 1.5), drawn independently.
 * **Adversarial search.** From the worst plant of the set, one coordinate pass over the
   perturbation vector: each factor is tried at both bounds (0.7 / 1.3, the load 0.3 / 1.5)
   and kept where the verdict's score gets worse.
@@ -66,6 +66,10 @@ UNCERTAIN = {
     "pneumatic_cylinder_valve": ("bore", "V_d1", "V_d2", "C_d", "area_max", "m", "b", "F_c", "valve_tau"),
     "pneumatic_linear": ("a2", "a3", "b"),
 }
+#: a valve whose electronics close the spool loop (`spool_loop: true`) has no eq. 11 lag:
+#: the spread is the closed loop's bandwidth instead, and the set-point → spool gain K_v is
+#: the electronics' calibration, held by their loop
+SPOOL_LOOP = {"valve_tau": "spool_bandwidth_hz", "tau_v": "spool_bandwidth_hz", "K_v": None}
 #: actuator size: (inertia parameters, bore/displacement parameters) per model
 SIZE = {
     "pmsm": (("J_load",), ()),
@@ -91,9 +95,21 @@ def plant_model(profile) -> str:
     return resolve(dict(profile.plant), profile.source).get("model", "")
 
 
+def uncertain(profile) -> tuple[str, ...]:
+    """The uncertain parameters of the profile's plant (UNCERTAIN, with SPOOL_LOOP applied
+    when the valve closes its own spool loop)."""
+    from grc_hil.emulation.plants import resolve
+
+    sec = resolve(dict(profile.plant), profile.source)
+    names = UNCERTAIN.get(sec.get("model", ""), ())
+    if (sec.get("params") or {}).get("spool_loop") is True:
+        names = tuple(m for m in (SPOOL_LOOP.get(n, n) for n in names) if m)
+    return names
+
+
 def plant_set(profile, n: int = N_PLANTS, seed: int = 0) -> list[dict]:
     """n perturbation vectors (parameter → factor, and `load`), seeded."""
-    names = UNCERTAIN.get(plant_model(profile), ())
+    names = uncertain(profile)
     rng = np.random.default_rng([seed, 0x30])
     out = []
     for _ in range(n):

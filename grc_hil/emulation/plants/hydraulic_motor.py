@@ -5,6 +5,14 @@
     V/(2β_e) Ṗ_l = Q − D ω − C_t P_l                                             (eq. 13)
     J_eq θ̈ = P_l D − b ω − τ_c S_f(ω) − τ_L,   S_f = tanh(ω/ω_s)                (eq. 14)
 
+With `spool_loop: true` the valve's onboard electronics close the spool position loop in
+place of eq. 11 (equations in grc_hil/emulation/plants/spool.py): the ±u_max command is
+the set-point x_ref = clip(K_v u / W, ±x_v_max) (eq. 11's steady state, so K_v keeps its
+meaning), followed by a PD loop of `spool_bandwidth_hz` and `spool_damping` on a spool of
+`spool_mass` driven with at most `spool_force_max`, updated every sub-step, its stops
+`spool_overtravel` beyond ±x_v_max (the ports are fully open from x_v_max on); `tau_v`
+is not used then.
+
 θ, ω are the MOTOR shaft angle and speed (outputs position, velocity); the wheel speed
 ω/N is output as wheel_velocity. The return pressure enters eq. 12 as P_s − P_r (eq. 12
 is the P_r = 0 case). The chamber pressures are reported as a symmetric pair around the
@@ -20,7 +28,7 @@ torque (it opposes the motion, it does not push the vehicle at rest). A `load` i
 extra torque at the motor shaft against positive rotation (grade, drawbar pull).
 
 Integrator: the spool is integrated exactly (exponential of the first-order lag under
-the ZOH input); P_l is linearly implicit in itself (the self-Jacobian (2β/V)(C_t + K_c)
+the ZOH input; with spool_loop, the spool mass under the electronics' held force); P_l is linearly implicit in itself (the self-Jacobian (2β/V)(C_t + K_c)
 carries the stiff orifice and leakage terms); ω is implicit in viscous and Coulomb
 friction with the new P_l; θ last (symplectic in the P_l↔ω spring, which needs h·ω_h < 2,
 ω_h² = 2β D²/(V J_eq); the default step is chosen from it).
@@ -33,6 +41,7 @@ import math
 from grc_hil.emulation.plants.hydraulic_cylinder import _ssqrt
 from grc_hil.emulation.plants.params import ParamSpec
 from grc_hil.emulation.plants.physical import PhysicalPlant
+from grc_hil.emulation.plants.spool import SPOOL_PARAMS, SpoolLoop
 from grc_hil.errors import ConfigError
 
 P = ParamSpec
@@ -55,7 +64,7 @@ class HydraulicMotor(PhysicalPlant):
         P("C_d", "-", "discharge coefficient", 0.61),
         P("rho", "kg/m³", "oil density ρ", 860.0),
         P("W", "m", "spool area gradient W (≈ π·spool diameter for a full port)"),
-        P("tau_v", "s", "spool time constant τ_v"),
+        P("tau_v", "s", "spool time constant τ_v (eq. 11; not used with spool_loop)"),
         P("K_v", "m²/V", "valve gain K_v (steady x_v = K_v u / W)"),
         P("x_v_max", "m", "spool travel limit"),
         P("u_max", "V", "valve input range ±u_max"),
@@ -71,7 +80,7 @@ class HydraulicMotor(PhysicalPlant):
         P("rolling_coeff", "-", "rolling resistance coefficient c_rr", 0.0, "nonneg"),
         P("dp_lam", "Pa", "laminar region of the orifice root", 1e4),
         P("p_relief", "Pa", "relief pressure (0 = 1.1·P_s)", 0.0, "nonneg"),
-    )
+    ) + SPOOL_PARAMS
     INITIAL = (
         P("position", "rad", "motor angle", 0.0, "any"),
         P("velocity", "rad/s", "motor speed", 0.0, "any"),
@@ -96,6 +105,12 @@ class HydraulicMotor(PhysicalPlant):
         self.sq_lam = math.sqrt(p["dp_lam"])
         self.u = 0.0
         self.Ps = p["P_s"]
+        self.loop = bool(p["spool_loop"])
+        self.spool_loop = SpoolLoop(p, src)
+
+    def default_step(self):
+        h = super().default_step()
+        return min(h, self.spool_loop.longest_step()) if self.loop else h
 
     def fastest_rate(self):
         p = self.p
@@ -107,8 +122,11 @@ class HydraulicMotor(PhysicalPlant):
         self.w = init["velocity"]
         self.Pl = init["p_l"]
         self.xv = init["spool"]
+        self.vv = 0.0
         if abs(self.xv) > self.p["x_v_max"]:
             raise ConfigError(self.source, "plant.initial.spool", "outside ±x_v_max")
+        if self.loop:
+            self.spool_loop.check_rate(self.step_s)
 
     def _set_inputs(self, c):
         um = self.p["u_max"]
@@ -126,25 +144,46 @@ class HydraulicMotor(PhysicalPlant):
         cq = p["C_d"] * p["W"] / math.sqrt(p["rho"])
         dl, sq = p["dp_lam"], self.sq_lam
         Plm = self.Plmax
-        xss = p["K_v"] * self.u / p["W"]  # eq. 11 steady state
-        ea = math.exp(-h / p["tau_v"])
-        th, w, Pl, xv = self.th, self.w, self.Pl, self.xv
+        xss = p["K_v"] * self.u / p["W"]  # eq. 11 steady state, or the spool set-point
+        loop = self.loop
+        xst = xvm  # eq. 11: the travel ends at full opening
+        if loop:  # the electronics' PD (spool.py), force held over the sub-step
+            sl = self.spool_loop
+            kp, kd, am, hh, xst = sl.kp, sl.kd, sl.a_max, 0.5 * h * h, sl.x_stop
+            xss = xvm if xss > xvm else (-xvm if xss < -xvm else xss)
+        else:
+            ea = math.exp(-h / p["tau_v"])
+        th, w, Pl, xv, vv = self.th, self.w, self.Pl, self.xv, self.vv
         fl = self.load_now
         tanh = math.tanh
         ss = _ssqrt
         for _ in range(n):
-            xv = xss + (xv - xss) * ea  # eq. 11, exact for ZOH u
-            if xv > xvm:
-                xv = xvm
-            elif xv < -xvm:
-                xv = -xvm
+            if loop:
+                a = kp * (xss - xv) - kd * vv
+                if a > am:
+                    a = am
+                elif a < -am:
+                    a = -am
+                xv += h * vv + hh * a
+                vv += h * a
+            else:
+                xv = xss + (xv - xss) * ea  # eq. 11, exact for ZOH u
+            if xv > xst:
+                xv = xst
+                if vv > 0.0:
+                    vv = 0.0
+            elif xv < -xst:
+                xv = -xst
+                if vv < 0.0:
+                    vv = 0.0
+            xo = xvm if xv > xvm else (-xvm if xv < -xvm else xv)  # fully open from x_v_max on
             # eq. 12-13: linearly implicit in P_l
-            if xv >= 0.0:
+            if xo >= 0.0:
                 r, d = ss(dP - Pl, dl, sq)
-                q, dq = cq * xv * r, -cq * xv * d
+                q, dq = cq * xo * r, -cq * xo * d
             else:
                 r, d = ss(dP + Pl, dl, sq)
-                q, dq = cq * xv * r, cq * xv * d
+                q, dq = cq * xo * r, cq * xo * d
             f = kP * (q - D * w - Ct * Pl)
             Pl += h * f / (1.0 + h * kP * (Ct - dq))
             if Pl > Plm:
@@ -156,7 +195,7 @@ class HydraulicMotor(PhysicalPlant):
             f = (D * Pl - b * w - tc * s - fl) / J
             w += h * f / (1.0 + h * (b + tc * (1.0 - s * s) / ws) / J)
             th += h * w
-        self.th, self.w, self.Pl, self.xv = th, w, Pl, xv
+        self.th, self.w, self.Pl, self.xv, self.vv = th, w, Pl, xv, vv
 
     def _values(self):
         Pr = self.p["P_r"]

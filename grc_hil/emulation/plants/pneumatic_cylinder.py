@@ -29,6 +29,15 @@ Flow models (`flow_model`):
 of eq. 11 in front: τ_v ẋ_v + x_v = K_v u' (u' = u − u_center), |x_v| <= x_v_max, and the
 opening is s = x_v/x_v_max; output `spool` is x_v (m).
 
+With `spool_loop: true` the valve's onboard electronics close the spool loop instead
+(grc_hil/emulation/plants/spool.py has the equations): the 0–10 V command is the spool
+position set-point x_ref = clip(K_v (u − u_center), ±x_v_max) (the Festo MPYE
+convention: 5 V centred, 0 and 10 V full opening either way); a PD loop updated every
+sub-step, tuned for `spool_bandwidth_hz` with damping `spool_damping`, drives a spool of
+`spool_mass` with at most `spool_force_max`, the stops `spool_overtravel` beyond ±x_v_max
+(the opening is full from x_v_max on). `valve_tau` is not used then. A profile in cascade form (`closed_by_device: x4`) writes GRC's Sat(u2),
+the x4 reference W·x_v, to it as that set-point.
+
 Integrator: semi-implicit Euler. Each chamber pressure is linearly implicit in itself:
 filling a dead volume of a few cm³ through the valve has time constants of microseconds,
 which explicit schemes cannot take at useful steps; only the damping part of the
@@ -43,6 +52,7 @@ import math
 
 from grc_hil.emulation.plants.params import ParamSpec
 from grc_hil.emulation.plants.physical import PhysicalPlant
+from grc_hil.emulation.plants.spool import SPOOL_PARAMS, SpoolLoop
 from grc_hil.errors import ConfigError
 
 P = ParamSpec
@@ -80,9 +90,12 @@ class PneumaticCylinder(PhysicalPlant):
     outputs: tuple[str, ...] = ("position", "velocity", "acceleration", "p_a", "p_b", "p_s")
     DEFAULT_STEP = 2.5e-4
     VALVE = False
-    # spool state; only the valve variant moves it
+    LOOP = False
+    # spool state (position, velocity); only the valve variant moves it
     _xss = 0.0
     xv = 0.0
+    vv = 0.0
+    spool_loop: SpoolLoop  # the valve variant's electronics (spool_loop: true)
     PARAMS: tuple[ParamSpec, ...] = (
         P("bore", "m", "piston diameter (A1 = π bore²/4)"),
         P("rod", "m", "rod diameter (A2 = A1 − π rod²/4)", 0.0, "nonneg"),
@@ -202,18 +215,42 @@ class PneumaticCylinder(PhysicalPlant):
         tanh = math.tanh
         ori = orifice
         valve = self.VALVE
+        loop = self.LOOP
         if valve:
-            xss, ea, xvm = self._xss, math.exp(-h / p["valve_tau"]), p["x_v_max"]
-            xv = self.xv
+            xss, xvm = self._xss, p["x_v_max"]
+            xv, vv = self.xv, self.vv
+            xst = xvm  # eq. 11: the travel ends at full opening
+            if loop:  # the electronics' PD (spool.py), force held over the sub-step
+                sl = self.spool_loop
+                kp, kd, am, hh, xst = sl.kp, sl.kd, sl.a_max, 0.5 * h * h, sl.x_stop
+            else:
+                ea = math.exp(-h / p["valve_tau"])
         s = self.s
         for _ in range(n):
             if valve:
-                xv = xss + (xv - xss) * ea  # eq. 11 form, exact for ZOH u
-                if xv > xvm:
-                    xv = xvm
-                elif xv < -xvm:
-                    xv = -xvm
+                if loop:
+                    a = kp * (xss - xv) - kd * vv
+                    if a > am:
+                        a = am
+                    elif a < -am:
+                        a = -am
+                    xv += h * vv + hh * a
+                    vv += h * a
+                else:
+                    xv = xss + (xv - xss) * ea  # eq. 11 form, exact for ZOH u
+                if xv > xst:
+                    xv = xst
+                    if vv > 0.0:
+                        vv = 0.0
+                elif xv < -xst:
+                    xv = -xst
+                    if vv < 0.0:
+                        vv = 0.0
                 s = xv / xvm
+                if s > 1.0:  # ports fully open beyond x_v_max (overtravel)
+                    s = 1.0
+                elif s < -1.0:
+                    s = -1.0
             # mass flows into the chambers and their slopes w.r.t. the chamber pressure
             if iso:
                 if s >= 0.0:
@@ -264,7 +301,7 @@ class PneumaticCylinder(PhysicalPlant):
                 if v < 0.0:
                     v = 0.0
         if valve:
-            self.xv = xv
+            self.xv, self.vv = xv, vv
         self.x, self.v, self.P1, self.P2 = x, v, P1, P2
         # acceleration now (force balance at the end of the step)
         f = P1 * A1 - P2 * A2 - p0 * Ad - b * v - Fc * tanh(v / vs) - fl
@@ -288,10 +325,20 @@ class PneumaticCylinderValve(PneumaticCylinder):
     SUMMARY = "pneumatic cylinder with first-order spool dynamics in front (eqs. 11, 15-16)"
     outputs = PneumaticCylinder.outputs + ("spool",)
     VALVE = True
-    PARAMS = PneumaticCylinder.PARAMS + (
-        P("valve_tau", "s", "spool time constant τ_v"),
-        P("x_v_max", "m", "spool travel at full opening (and travel limit)"),
-        P("K_v", "m/V", "spool gain: steady x_v = K_v (u − u_center) (0 = x_v_max/u_span)", 0.0, "nonneg"),
+    PARAMS = (
+        PneumaticCylinder.PARAMS
+        + (
+            P("valve_tau", "s", "spool time constant τ_v (eq. 11; not used with spool_loop)"),
+            P("x_v_max", "m", "spool travel at full opening (and travel limit)"),
+            P(
+                "K_v",
+                "m/V",
+                "spool gain: steady x_v = K_v (u − u_center) (0 = x_v_max/u_span)",
+                0.0,
+                "nonneg",
+            ),
+        )
+        + SPOOL_PARAMS
     )
     INITIAL = PneumaticCylinder.INITIAL + (P("spool", "m", "spool position", 0.0, "any"),)
 
@@ -300,16 +347,30 @@ class PneumaticCylinderValve(PneumaticCylinder):
         p = self.p
         self.kv = p["K_v"] or p["x_v_max"] / p["u_span"]
         self._xss = 0.0
+        self.LOOP = bool(p["spool_loop"])
+        self.spool_loop = SpoolLoop(p, self.source)
+
+    def default_step(self):
+        h = super().default_step()
+        return min(h, self.spool_loop.longest_step()) if self.LOOP else h
 
     def _set_initial(self, init):
         super()._set_initial(init)
         self.xv = init["spool"]
+        self.vv = 0.0
         if abs(self.xv) > self.p["x_v_max"]:
             raise ConfigError(self.source, "plant.initial.spool", "outside ±x_v_max")
+        if self.LOOP:
+            self.spool_loop.check_rate(self.step_s)
 
     def _set_inputs(self, c):
         super()._set_inputs(c)
-        self._xss = self.kv * (self.u - self.p["u_center"])
+        # eq. 11's steady spool, or the electronics' set-point: K_v u' within the travel
+        x = self.kv * (self.u - self.p["u_center"])
+        if self.LOOP:
+            xvm = self.p["x_v_max"]
+            x = xvm if x > xvm else (-xvm if x < -xvm else x)
+        self._xss = x
 
     def _values(self):
         d = super()._values()
