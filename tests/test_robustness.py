@@ -152,6 +152,50 @@ def test_shipped_profile_passes_the_full_harness(name):
     assert res["ok"], rb.summary_row(res)
 
 
+#: shipped profiles that pass the seeded plants and every variation but the ones named (the
+#: actuator's size, beyond what these layers' proportional action can absorb; README)
+PARTIAL = {"pda_cylinder_valve_spool": ("bore/displacement ×2", "larger actuator (both ×2)")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(PARTIAL))
+def test_shipped_profile_passes_a_seeded_sample_but_the_named_variations(name):
+    """CI's share of the harness for a profile that passes all but some variations: the
+    same 6 seeded plants and every variation; the named ones still fail (and only on
+    their RMS), so the README's row stays true."""
+    p = load_profile(name)
+    res = rb.harness(p, "grc", n=6, search=False)
+    bad = [(r["plant"], r["verdict"]["reasons"]) for r in res["plants"] if not r["verdict"]["ok"]]
+    assert res["passed"] == 6, bad
+    seen = set()
+    for v in res["variations"]:
+        assert "verdict" in v, v  # half rate too: the layers allow it
+        seen.add(v["name"])
+        if v["name"] in PARTIAL[name]:
+            assert not v["verdict"]["ok"] and all(r.startswith("RMS") for r in v["verdict"]["reasons"]), v
+        else:
+            assert v["verdict"]["ok"], (v["name"], v["verdict"]["reasons"])
+    assert set(PARTIAL[name]) <= seen
+
+
+@pytest.mark.slow
+def test_the_valve_closing_its_spool_loop_ends_the_spool_layers_limit_cycle():
+    """pda_cylinder_valve (GRC closing the spool layer itself) limit-cycles its u2 on the
+    seeded plants; the same cylinder and valve with the valve's electronics closing the
+    spool (pda_cylinder_valve_spool, cascade form) pass them."""
+    full = load_profile("pda_cylinder_valve")
+    nom = rb.run_metrics(full, "grc", {}, None)
+    casc = load_profile("pda_cylinder_valve_spool")
+    nom_c = rb.run_metrics(casc, "grc", {}, None)
+    for i, s in enumerate(rb.plant_set(full, 3)):
+        v = rb.verdict(rb.run_metrics(full, "grc", {}, s, seed=1 + i), nom)
+        assert any("virtual u2 limit-cycles" in r for r in v["reasons"]), v["reasons"]
+    for i, s in enumerate(rb.plant_set(casc, 3)):
+        assert "spool_bandwidth_hz" in s and "valve_tau" not in s  # no eq. 11 lag to perturb
+        v = rb.verdict(rb.run_metrics(casc, "grc", {}, s, seed=1 + i), nom_c)
+        assert v["ok"], v["reasons"]
+
+
 def test_every_shipped_profile_with_a_plant_is_known_to_the_harness():
     for path in shipped_profiles():
         p = load_profile(path)
