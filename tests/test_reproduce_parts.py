@@ -143,10 +143,11 @@ def test_tuning_trajectory_is_not_the_reported_one():
         assert np.max(np.abs(a - b)) > 0.1 * np.max(np.abs(a))
 
 
-def _profile_copy(tmp_path, name, extra):
+def _profile_copy(tmp_path, name, extra, **top):
     src = resolve(name)
     raw = yaml.safe_load(open(src, encoding="utf-8"))
     raw.setdefault("controllers", {}).update(extra)
+    raw.update(top)
     dst = tmp_path / f"{name}.yaml"
     dst.write_text(yaml.safe_dump(raw, sort_keys=False))
     return str(dst)
@@ -156,11 +157,12 @@ def test_search_is_reproducible_and_honours_tuning_reference(tmp_path):
     path = _profile_copy(
         tmp_path,
         "pmsm_linear_eda",
-        {"tuning_reference": {"kind": "quintic", "q0": 0.0, "q1": 3.0, "duration": 1.0}},
+        {"tuning_reference": {"kind": "quintic", "q0": 0.0, "q1": 3.0, "duration": 0.25}},
+        rate_hz=1000,  # the search's behaviour, not the 6 kHz layers, is under test
     )
     p = load_profile(path)
     ref, desc = tune.tuning_reference(p)
-    assert desc == "the profile's controllers.tuning_reference" and ref.duration == 1.0
+    assert desc == "the profile's controllers.tuning_reference" and ref.duration == 0.25
     a = tune.search(p, "pid", budget=4, seed=7)
     b = tune.search(p, "pid", budget=4, seed=7)
     assert a.tuning == b.tuning and a.cost == b.cost
@@ -174,7 +176,8 @@ def test_tune_command_prints_a_pasteable_block(tmp_path, capsys):
     path = _profile_copy(
         tmp_path,
         "pmsm_linear_eda",
-        {"tuning_reference": {"kind": "quintic", "q0": 0.0, "q1": 3.0, "duration": 1.0}},
+        {"tuning_reference": {"kind": "quintic", "q0": 0.0, "q1": 3.0, "duration": 0.25}},
+        rate_hz=1000,  # the search's behaviour, not the 6 kHz layers, is under test
     )
     rc = main(["tune", path, "--controller", "pid", "--budget", "3", "--seed", "2"])
     assert rc == 0

@@ -52,9 +52,15 @@ class PlotWorker:
             raise InputError(f"--plot {path}: {err}")
 
     def close(self) -> None:
-        if self._conn is not None:
-            self._conn.close()
+        conn = self._conn
+        if conn is not None:
             self._conn = None
+            if self._proc is not None:
+                try:  # "no figure": other children may hold the pipe too, so EOF is no signal
+                    conn.send(None)
+                except (BrokenPipeError, OSError):
+                    pass
+            conn.close()
         p = self._proc
         if p is not None:
             self._proc = None
@@ -79,9 +85,12 @@ def _serve(conn) -> None:
         while not conn.poll(0.5):
             if os.getppid() != parent:
                 return
-        res, path, control, states_si = conn.recv()
+        job = conn.recv()
     except (EOFError, OSError):  # closed without a figure to draw (the run failed)
         return
+    if job is None:  # closed without a figure to draw
+        return
+    res, path, control, states_si = job
     try:
         plot_sim(res, path, command_units=command_units(control), states_si=states_si)
         conn.send(None)

@@ -126,13 +126,14 @@ def parse_spec(spec, source: str | None = None) -> BusSpec:
 
 
 def _normalise(kind: str, opts: dict, text: str, src: str) -> BusSpec:
-    ifaces = _can_interfaces()
     if kind in ("ecat", "ecat_udp", "ethercat-udp"):
         kind = "ecat-udp"
     if kind == "soem":
         kind = "pysoem"
     if kind in ("ecat_eth", "ethercat"):
         kind = "ecat-eth"
+    # python-can (and the plug-ins it imports) only for a CAN kind: not for inproc or EtherCAT
+    ifaces = frozenset() if kind in OTHER_KINDS else _can_interfaces()
     if kind in OTHER_KINDS:
         pass
     elif kind == "can":
