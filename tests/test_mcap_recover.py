@@ -53,6 +53,7 @@ def killed_log(tmp_path):
     return path, durable
 
 
+@pytest.mark.slow  # a writer process killed with SIGKILL
 def test_recover_after_sigkill(killed_log, tmp_path, capsys):
     path, durable = killed_log
     with open(path, "rb") as f:  # the killed file has no summary or footer

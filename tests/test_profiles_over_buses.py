@@ -2,6 +2,8 @@
 in-process seam: the DBC and process-image layouts carry what the profile needs (ranges,
 resolution, a valve's neutral), so only quantisation separates the results."""
 
+import functools
+
 import pytest
 
 from grc_hil.analysis import sim
@@ -9,11 +11,17 @@ from grc_hil.config.profile import load_profile, shipped_profiles
 from grc_hil.runtime.axis import limit
 
 
+@functools.cache
+def _in_process(path: str) -> dict:
+    """The in-process run's metrics, once per profile for both buses (deterministic)."""
+    return sim.run(load_profile(path), duration=3.0, bus="inproc").metrics()
+
+
 @pytest.mark.parametrize("path", shipped_profiles(), ids=lambda p: p.rsplit("/", 1)[-1][:-5])
 @pytest.mark.parametrize("bus", ["virtual", "ecat-udp"])
 def test_same_tracking_over_frames_as_in_process(path, bus):
     p = load_profile(path)
-    ref = sim.run(p, duration=3.0, bus="inproc").metrics()
+    ref = _in_process(path)
     got = sim.run(p, duration=3.0, bus=bus).metrics()
     assert got["rms_error"] == pytest.approx(ref["rms_error"], rel=0.05), (ref, got)
     assert got["saturated_fraction"] <= ref["saturated_fraction"] + 0.01

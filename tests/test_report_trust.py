@@ -67,17 +67,46 @@ def write_faulted_run(path, metadata=None):
     return prof, log.paths
 
 
+@pytest.fixture(scope="module")
+def faulted_report(tmp_path_factory):
+    """`grc-hil report --json` of the faulted run, once for the tests that read it: its
+    summary, its output folder and the (x, y) labels of every axis of every figure drawn."""
+    import contextlib
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tmp = tmp_path_factory.mktemp("faulted")
+    _, paths = write_faulted_run(tmp / "run.mcap")
+    out = tmp / "rep"
+    seen: list[tuple[str, str]] = []
+    real_save = plt.Figure.savefig
+
+    def spy(fig, *a, **k):
+        seen.extend((ax.get_xlabel(), ax.get_ylabel()) for ax in fig.axes)
+        return real_save(fig, *a, **k)
+
+    buf = io.StringIO()
+    plt.Figure.savefig = spy
+    try:
+        with contextlib.redirect_stdout(buf):
+            assert main(["report", *map(str, paths), "--out", str(out), "--json"]) == 0
+    finally:
+        plt.Figure.savefig = real_save
+    return json.loads(buf.getvalue()), out, seen
+
+
 def test_periods():
     t = np.arange(6) * 0.1
     assert periods(t, np.array([0, 1, 1, 0, 0, 1], bool)) == [(0.1, pytest.approx(0.3)), (0.5, 0.5)]
     assert periods(t, np.zeros(6, bool)) == []
 
 
-def test_statistics_over_running_only_and_fault_periods(tmp_path, capsys):
-    _, paths = write_faulted_run(tmp_path / "run.mcap")
-    out = tmp_path / "rep"
-    assert main(["report", *map(str, paths), "--out", str(out), "--json"]) == 0
-    summ = json.loads(capsys.readouterr().out)
+def test_statistics_over_running_only_and_fault_periods(faulted_report):
+    summ, out, _ = faulted_report
     ax = summ["axes"]["lift"]
     assert ax["samples"] == N and ax["running_samples"] == 700
     assert ax["running_s"] == pytest.approx(0.7)
@@ -120,9 +149,8 @@ def _fault_tint(png) -> int:
     return int((np.abs(img - tint).max(axis=2) <= 6).sum(axis=0).max())
 
 
-def test_fault_periods_are_shaded_in_every_plot(tmp_path, capsys):
-    _, paths = write_faulted_run(tmp_path / "run.mcap")
-    assert main(["report", *map(str, paths), "--out", str(tmp_path / "f")]) == 0
+def test_fault_periods_are_shaded_in_every_plot(faulted_report):
+    _, out, _ = faulted_report
     for name in (
         "lift_states.png",
         "lift_errors.png",
@@ -130,7 +158,7 @@ def test_fault_periods_are_shaded_in_every_plot(tmp_path, capsys):
         "lift_chi_hat.png",
         "loop_timing.png",
     ):
-        assert _fault_tint(tmp_path / "f" / name) > 100, name
+        assert _fault_tint(out / name) > 100, name
 
 
 def test_no_shading_without_faults(tmp_path, capsys):
@@ -157,30 +185,9 @@ def test_no_shading_without_faults(tmp_path, capsys):
     assert ax["commands"]["u_q"]["unit"] == "V" and ax["commands"]["u_d"]["unit"] == "V"
 
 
-def test_every_plot_axis_has_a_unit(tmp_path):
+def test_every_plot_axis_has_a_unit(faulted_report):
     """The labels matplotlib drew, read back from the report's figures."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from grc_hil.analysis import report
-
-    _, paths = write_faulted_run(tmp_path / "run.mcap")
-    d = report.RunData.load(paths)
-    seen = []
-    real_save = plt.Figure.savefig
-
-    def spy(fig, *a, **k):
-        for ax in fig.axes:
-            seen.append((ax.get_xlabel(), ax.get_ylabel()))
-        return real_save(fig, *a, **k)
-
-    plt.Figure.savefig = spy
-    try:
-        report.plot(d, tmp_path)
-    finally:
-        plt.Figure.savefig = real_save
+    _, _, seen = faulted_report
     assert seen
     for xl, yl in seen:
         for label in (xl, yl):
@@ -217,6 +224,7 @@ def test_sim_plot_commands_in_volts_with_a_limits_legend(tmp_path):
     assert seen["u_d [V]"] == ["u_d written", "limits [-170, 170] V"]
 
 
+@pytest.mark.slow  # `sim --plot` forks the plotting process
 def test_sim_plot_in_si(tmp_path, capsys):
     """`sim --plot`: the tracked state and its error in m (the profile's x_L is in cm), the
     plotted numbers the measured positions; commands in V."""

@@ -35,6 +35,7 @@ def test_plot_with_an_unknown_suffix_is_refused(tmp_path, capsys):
     assert ".png" in _one_line(capsys)
 
 
+@pytest.mark.slow  # `sim --plot` forks the plotting process
 def test_plot_into_an_existing_directory_is_written(tmp_path, capsys):
     target = tmp_path / "x.png"
     assert main(["sim", "pmsm_linear_eda", "--duration", "0.2", "--plot", str(target)]) == 0

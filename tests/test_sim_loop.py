@@ -184,6 +184,7 @@ def test_an_observer_sees_every_running_cycle_and_may_end_the_run(pmsm):
     assert seen[-1][1] == pytest.approx(99 / pmsm.control.rate_hz)
 
 
+@pytest.mark.slow  # forks plotting processes
 def test_the_plot_is_drawn_by_a_child_and_its_errors_come_back(pmsm, tmp_path):
     from grc_hil.analysis.plotworker import PlotWorker
     from grc_hil.errors import InputError
@@ -202,6 +203,7 @@ def test_the_plot_is_drawn_by_a_child_and_its_errors_come_back(pmsm, tmp_path):
     assert not [p for p in multiprocessing.active_children() if p.name == "grc-hil-plot"]
 
 
+@pytest.mark.slow  # forks plotting processes
 def test_a_plot_child_ends_although_the_parent_catches_sigterm_and_a_sibling_holds_its_pipe():
     """In-process daemon runs install a SIGTERM handler; a forked plot child inherits it, and a
     second child inherits the first one's pipe end, so neither EOF nor SIGTERM used to end it:
