@@ -560,6 +560,13 @@ class Loop:
             and not self.idle_hooks
             and self.gc.mode != "idle"
         )
+        # the per-cycle names, looked up once
+        now_fn, sleep, spin_until = clock.now, clock.sleep, clock.spin_until
+        spin_s = cfg.spin_s
+        cycle = self._cycle
+        step = lockstep.step if lockstep is not None else None
+        wake_add = tm.wake.add
+        settled = False  # quiet, ready and the first status out: nothing left for _after_cycle
         k = 0
         try:
             if lockstep is not None:
@@ -570,20 +577,20 @@ class Loop:
                 if duration_s is not None and k * period >= duration_s:
                     break
                 deadline = start + k * period
-                now = clock.now()
-                if deadline - now > cfg.spin_s:
-                    clock.sleep(deadline - now - cfg.spin_s)
-                clock.spin_until(deadline)
-                wake = clock.now()
+                now = now_fn()
+                if deadline - now > spin_s:
+                    sleep(deadline - now - spin_s)
+                spin_until(deadline)
+                wake = now_fn()
                 if timed:
-                    tm.wake.add(wake - deadline)
+                    wake_add(wake - deadline)
                 if wake - deadline >= period:
                     tm.late += 1
                 self._k = k
-                self._cycle(k, k * period, wake)
-                if lockstep is not None:
-                    lockstep.step(k, wake)
-                end = clock.now()
+                cycle(k, k * period, wake)
+                if step is not None:
+                    step(k, wake)
+                end = now_fn()
                 k += 1
                 nxt = start + k * period
                 if end > nxt:
@@ -604,13 +611,16 @@ class Loop:
                     if self._overrun_log(end, logging.WARNING, msg) and self.sinks:
                         self._offer((EVENT, end, "warning", None, "overrun", msg))
                     nxt = start + k * period
-                if not (
-                    quiet
-                    and self._ready_sent
-                    and self._status_phase is None
-                    and self._status_last > -math.inf
-                ):
-                    self._after_cycle(end, nxt)
+                if not settled:
+                    # once settled, a quiet loop stays so: no status is ever due again
+                    settled = (
+                        quiet
+                        and self._ready_sent
+                        and self._status_phase is None
+                        and self._status_last > -math.inf
+                    )
+                    if not settled:
+                        self._after_cycle(end, nxt)
         finally:
             self._shutdown()
         return self.exit_code
