@@ -173,7 +173,7 @@ def test_no_shading_without_faults(tmp_path, capsys):
         assert _fault_tint(out / name) < 20, name
     # what sim wrote into the log, as the report shows it
     run = summ["run"]
-    assert run["command"] == "sim" and run["seed"] == "7" and run["bus"] == "virtual"
+    assert run["command"] == "sim" and run["seed"] == "7" and run["bus"] == "inproc"
     assert run["controller"] == "grc" and run["profile"] == "pmsm_linear_eda"
     assert run["profile_sha256"] == hashlib.sha256(prof.text.encode()).hexdigest()
     from grc_hil import __version__

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from grc_hil.analysis.robustness import UNCERTAIN, plant_model
 from grc_hil.config.profile import PROFILE_DIR, load_profile
 from grc_hil.control import make_controller
 from grc_hil.control.baseline import TuningError
@@ -44,26 +45,9 @@ def law(controller: str) -> str:
     return "grc" if controller == LITERAL else controller
 
 
-#: uncertain physical parameters perturbed by ±20 % in the robustness runs, per model
-PERTURBED = {
-    "pmsm": ("R_s", "L_d", "L_q", "psi", "J_m", "b_m", "J_load", "b_load", "F_c"),
-    "hydraulic_motor": (
-        "D",
-        "V",
-        "beta_e",
-        "C_d",
-        "K_v",
-        "tau_v",
-        "C_t",
-        "J",
-        "b",
-        "tau_c",
-        "vehicle_mass",
-        "rolling_coeff",
-    ),
-    "universal_motor": ("R_a", "L_a", "J", "b", "k_t", "psi"),
-    "hydraulic_cylinder": ("beta_e", "C_d", "k_u", "C_t", "m", "b", "F_c"),
-}
+#: the corners of the paper's robustness runs: every uncertain parameter of the model (the
+#: harness's table, grc_hil/analysis/robustness.py) at ×(1 ± PARAM_RANGE), the load at
+#: ×(1 ± LOAD_RANGE)
 PARAM_RANGE, LOAD_RANGE = 0.2, 0.3
 
 METRIC_UNITS = {
@@ -125,12 +109,6 @@ def tuning_for(profile, controller: str) -> tuple[dict, str]:
     return {}, "controller defaults (untuned)"
 
 
-def plant_model(profile) -> str:
-    from grc_hil.emulation.plants import resolve
-
-    return resolve(dict(profile.plant), profile.source).get("model", "")
-
-
 def perturbation(profile, seed: int) -> dict:
     """The scale dict of robustness seed `seed` (a corner of the ±20 %/±30 % box)."""
     from grc_hil.emulation.plants import describe
@@ -139,7 +117,7 @@ def perturbation(profile, seed: int) -> dict:
     names = {p["name"] for p in describe(model)["params"]}
     rng = np.random.default_rng([seed, 0x20])
     scale = {}
-    for name in PERTURBED.get(model, ()):
+    for name in UNCERTAIN.get(model, ()):
         if name in names:
             scale[name] = 1.0 + PARAM_RANGE * float(rng.choice((-1.0, 1.0)))
     scale["load"] = 1.0 + LOAD_RANGE * float(rng.choice((-1.0, 1.0)))

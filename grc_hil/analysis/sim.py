@@ -387,5 +387,7 @@ def run(
     )
 
 
-#: the bus `grc-hil sim` uses unless told otherwise
-DEFAULT_BUS = "virtual"
+#: the bus `grc-hil sim` uses unless told otherwise (or given --can-log): the in-process
+#: seam, where the figures are the same as over frames (tests/test_profiles_over_buses.py)
+#: at a third of the cost
+DEFAULT_BUS = "inproc"

@@ -30,8 +30,9 @@ def add_arguments(p):
     p.add_argument(
         "--bus",
         default=None,
-        help="bus between controller and emulator: inproc, virtual (python-can "
-        "virtual CAN, default when available), ecat-udp, or a full bus spec",
+        help="bus between controller and emulator: inproc (the in-process seam, the "
+        "default), virtual (python-can virtual CAN frames, the default with --can-log), "
+        "ecat-udp, or a full bus spec",
     )
     p.add_argument(
         "--plot", metavar="FILE", help="write a PNG of reference vs measured, error and commands with limits"
@@ -104,8 +105,12 @@ def run(args):
     if args.can_log:
         check_output(args.can_log, "--can-log")
     profile = load_profile(args.profile)
-    # a profile may name the bus its device description needs
-    bus = args.bus or (profile.bus if isinstance(profile.bus, str) else None) or sim.DEFAULT_BUS
+    # a profile may name the bus its device description needs; a CAN trace needs CAN frames
+    bus = (
+        args.bus
+        or (profile.bus if isinstance(profile.bus, str) else None)
+        or ("virtual" if args.can_log else sim.DEFAULT_BUS)
+    )
     if not args.allow_real_bus:
         from grc_hil.bus.spec import real_bus_reason
 
