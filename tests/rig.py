@@ -264,9 +264,7 @@ def summary_of(daemon):
 
 
 def free_udp_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_port(socket.SOCK_DGRAM)
 
 
 def slow_profile(tmp_path, rate, max_age_periods=20):

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 import time
 
 import pytest
 from mcap.reader import make_reader
+from rig import free_port
 
 from grc_hil.bus.base import Health, Sample
 from grc_hil.cli import main
@@ -110,21 +110,13 @@ def _axis(bus, ctl, state=None):
     )
 
 
-def _free_port():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 @pytest.mark.parametrize("policy", ["skip", "catch_up"])
 def test_overruns_missed_and_late_reach_the_loop_channel(tmp_path, policy, check_mcap_schemas):
     import zenoh
 
     from grc_hil.telemetry.zenoh import ZenohTelemetry, zenoh_config_text
 
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     got = []
     zen = ZenohTelemetry("ov", zenoh_config_text("peer", listen=[ep])).start(thread=False)
     sub = zenoh.open(zenoh.Config.from_json5(zenoh_config_text("peer", listen=[], connect=[ep])))

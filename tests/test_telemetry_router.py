@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import textwrap
@@ -12,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from rig import free_port
 
 from grc_hil.telemetry.zenoh import query_status, zenoh_config_text
 
@@ -36,14 +36,6 @@ PUBLISHER = textwrap.dedent("""
         time.sleep(0.01)
     tel.close()
 """)
-
-
-def free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def spawn(args):

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-import socket
 import time
 
 import pytest
 import zenoh
+from rig import free_port
 
 from grc_hil.cli import main
 from grc_hil.inputs.remote import RemoteReference, RemoteReferenceConfig
@@ -17,14 +17,6 @@ from grc_hil.telemetry.zenoh import (
     query_status,
     zenoh_config_text,
 )
-
-
-def free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def wait_for(pred, timeout=10.0):

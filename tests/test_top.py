@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-import socket
 import time
 
 import pytest
 import zenoh
+from rig import free_port
 
 from grc_hil.analysis.top import Dashboard, event_text, reset_text, sparkline
 from grc_hil.telemetry.zenoh import ZenohTelemetry, request_reset, zenoh_config_text
@@ -146,16 +146,8 @@ def test_reset_reply_phrases():
     assert reset_text("rig", "a", {"accepted": True, "text": "a: READY"}) == "rig/a: reset accepted: READY"
 
 
-def _port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def test_reset_request_round_trip_over_zenoh():
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     asked = []
 
     def reset(axis):

@@ -10,7 +10,6 @@ resets it. The status a dashboard gets can be limited to what it needs.
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import time
@@ -20,6 +19,8 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh")
 
+from rig import free_port  # noqa: E402
+
 from grc_hil.inputs.remote import RemoteReference, RemoteReferenceConfig  # noqa: E402
 from grc_hil.telemetry.records import Message  # noqa: E402
 from grc_hil.telemetry.zenoh import ZenohTelemetry  # noqa: E402
@@ -28,16 +29,10 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def secure(tmp_path_factory):
     pki = tmp_path_factory.mktemp("pki")
-    port = _free_port()
+    port = free_port()
     subprocess.run(
         [
             sys.executable,
