@@ -152,12 +152,19 @@ def test_a_foreign_master_changes_nothing_and_gets_no_reply(bound_valve):
         bus.read(0.0)
         # +10 V, then a controlword of 0 (disable voltage), from another process's socket
         intruder.sendto(_lrw(img, dev.la, i, 0x000F if i % 2 else 0x0000, 10.0), dev.address)
+    # every forged frame has been answered or refused once the slave has seen them all; a
+    # late reply is still counted
+    t_end = time.monotonic() + 5.0
+    while dev.health.extra["foreign_frames"] < 30 and time.monotonic() < t_end:
+        time.sleep(0.005)
+    time.sleep(0.05)
+    intruder.setblocking(False)
+    while True:
         try:
             intruder.recvfrom(2048)
             replies += 1
-        except TimeoutError:
-            pass
-    time.sleep(0.05)
+        except BlockingIOError:
+            break
     assert replies == 0
     assert dev.sm.state == cia402.OPERATION_ENABLED
     assert dev.read_commands(0.0)["valve"].value == pytest.approx(1.0)  # never the intruder's 10 V
