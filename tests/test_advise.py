@@ -110,3 +110,85 @@ def test_advise_on_a_new_actuator_size_writes_a_profile_that_tracks(tmp_path, ca
     # the unscaled profile does not track: the scales matter
     bad = sim.run(load_profile(str(heavy)), bus="inproc").metrics()
     assert not (bad["max_error"] < 1e-4)
+
+
+def _hda_in_hand_set_units(tmp_path):
+    """hda_cylinder's control section as it was before it was advised: cm, 4 MPa, the
+    velocity offset u0 limited to ±0.3 m/s (its k0 as shipped)."""
+    text = open(f"{PROFILE_DIR}/hda_cylinder.yaml", encoding="utf-8").read()
+    for a, b in (
+        ("unit: 0.05 m, signal: position, scale: 20.0", "unit: cm, signal: position, scale: 100.0"),
+        ("unit: 0.05 m/s, signal: velocity, scale: 20.0", "unit: cm/s, signal: velocity, scale: 100.0"),
+        (
+            "unit: 8.33e+05 Pa, signal: {difference: [p_a, p_b]}, scale: 1.2e-6",
+            "unit: 4 MPa, signal: {difference: [p_a, p_b]}, scale: 2.5e-7",
+        ),
+        ("unit: 0.05 m/s, u_min: -15.0, u_max: 15.0", "unit: cm/s, u_min: -30.0, u_max: 30.0"),
+        ("unit: 8.33e+05 Pa, u_min: -21.6, u_max: 21.6", "unit: 4 MPa, u_min: -4.5, u_max: 4.5"),
+        ("q1: 2.0", "q1: 10.0"),
+    ):
+        assert a in text, a
+        text = text.replace(a, b)
+    path = tmp_path / "hda_hand.yaml"
+    path.write_text(text, encoding="utf-8")
+    return load_profile(str(path))
+
+
+def test_advised_limits_keep_a_virtual_control_able_to_drive_the_next_one(tmp_path):
+    """Stiffer pressure units make the same pressure demand need a larger velocity offset:
+    u0's ±0.3 m/s, copied unit for unit, could no longer ask for u1's ±18 MPa. The advice
+    widens it to what does (u1's limit / h1); u1's own limit, a physical one, is only
+    converted; a current limit that never covered its voltage layer stays as it is."""
+    p = _hda_in_hand_set_units(tmp_path)
+    a = adv.advise(p)
+    raw = adv.advised_profile(p, a)
+    u0, u1 = raw["controls"]["u0"], raw["controls"]["u1"]
+    h1 = 0.5 * p.control.controls[1].k
+    s3_old, s3 = p.control.states[2].scale, a.scales["x3"]
+    assert u1["u_max"] == pytest.approx(4.5 / s3_old * s3, rel=1e-3)  # ±18 MPa, converted
+    copied = 30.0 / p.control.states[1].scale * a.scales["x2"]  # ±0.3 m/s in the new unit
+    assert copied * h1 < u1["u_max"]  # unit for unit it would not reach u1's limit
+    assert u0["u_max"] * h1 >= u1["u_max"] and u0["u_min"] * h1 <= u1["u_min"]
+    assert u0["u_max"] <= 1.1 * u1["u_max"] / h1  # widened to what is needed, no more
+    # the universal motor's ±150 A current limit is below what its voltage layer could ask
+    # (0.525 · h2 < 60 V): a bound of its own, left as the profile has it
+    um = load_profile("universal_motor_eda")
+    raw = adv.advised_profile(um, adv.advise(um))
+    assert raw["controls"]["u1"]["u_max"] == um.control.controls[1].u_max
+
+
+def test_advise_reproduces_the_advised_hda_cylinder():
+    """`advise` on the profile that took its advice gives the same scales and limits back."""
+    for name in ("hda_cylinder",):
+        p = load_profile(name)
+        a = adv.advise(p)
+        assert a.rate_ok, (name, a.reason)
+        assert a.scales == {f"x{j + 1}": s.scale for j, s in enumerate(p.control.states)}, name
+        raw = adv.advised_profile(p, a)
+        for v, c in enumerate(p.control.controls):
+            if v not in p.control.real_inputs:
+                got = (raw["controls"][f"u{v}"]["u_min"], raw["controls"][f"u{v}"]["u_max"])
+                assert got == pytest.approx((c.u_min, c.u_max)), (name, v)
+        assert not a.warnings, (name, a.warnings)
+
+
+def test_the_spacing_bounds_the_position_gain_and_the_shipped_k0_keeps_it():
+    p = load_profile("hda_cylinder")
+    m = adv.advise(p).margins
+    bw = adv.advise(p).bandwidths
+    assert m["k0_max"] == pytest.approx(2.0 * bw[1] / adv.MIN_RATIO)
+    k0 = p.control.controls[0].k
+    assert k0 > 3 and k0 <= m["k0_max"]  # its own k0, inside the spacing
+    assert min(m["spacing_ratios"]) >= adv.MIN_RATIO
+
+
+def test_a_layer_the_first_order_fit_does_not_explain_is_flagged():
+    """The PDA's acceleration does not integrate the valve below the pneumatic natural
+    frequency (the valve sets the velocity): the fit says so, and the advice warns."""
+    a = adv.advise(load_profile("pda_cylinder"))
+    flagged = [w.split(" ", 1)[0] for w in a.warnings]
+    assert "x3" in flagged
+    for w in a.warnings:
+        assert "R²" in w and "unreliable" in w
+    assert "warnings" in a.as_json()
+    assert "# warning: x3" in adv.comment_block(a, "grc-hil advise pda_cylinder")

@@ -35,6 +35,21 @@ by anything in [1/`gain_margin`, `gain_margin`], one layer at a time. A rate at 
 spacing cannot reach `min_ratio` under the sampling limit is refused, with the lowest rate
 at which it could.
 
+**Write.** The virtual limits are carried into the new units. Where the profile's limit of
+a virtual control u_v let it drive the next control to that one's limit (|u_v| limit ·
+h_{v+1} ≥ the limit of u_{v+1}: a velocity offset that can ask for the whole pressure or
+current range), the advised one is widened, never narrowed, to keep that: new scales move
+the layers' gains, so a limit copied unit for unit can take that authority away (a stiffer
+x3 unit makes the same pressure need a larger velocity offset). A limit that did not cover
+the next one (a current limit below what the voltage layer could ask) is a physical bound
+and is only converted.
+
+**Report.** Besides the margins: the largest k0 the spacing allows (g0 = ½k0 at most
+g1 / `min_ratio`; the position layer's gain is the profile's to choose, and with the
+paper's k0 = 3 a load leaves a standing error ∝ 1/(h0 g1)), and a warning for every layer
+whose step response a first-order fit explains poorly (R² < `FIT_R2_MIN`): its gain, and
+the scale built on it, are not to be trusted.
+
 Nothing here reads a plant section: the device is an `EmulatedDevice`
 (grc_hil/emulation/probe.py, the emulator behind the bus seam) or a real device on a bus.
 """
@@ -63,6 +78,8 @@ MIN_RATIO = 3.0
 GAIN_MARGIN = 2.0
 MAX_DELAY = 5
 NOISE_FRAC = 0.05
+#: below this R² a layer's first-order fit is reported as unreliable
+FIT_R2_MIN = 0.8
 
 
 @dataclass
@@ -93,6 +110,7 @@ class Advice:
     lowest_rate_hz: float | None = None
     position_factor: float = 1.0  # new x1 scale / the profile's
     old_scales: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
     def as_json(self) -> dict:
         return {
@@ -118,6 +136,7 @@ class Advice:
             "rate_ok": self.rate_ok,
             "reason": self.reason,
             "lowest_rate_hz": self.lowest_rate_hz,
+            "warnings": self.warnings,
         }
 
 
@@ -625,6 +644,12 @@ def choose(
         lowest_rate_hz=lowest,
         position_factor=s_pos / spec.states[0].scale,
         old_scales=old,
+        warnings=[
+            f"x{ly.j + 1} ({ly.name}): the first-order fit explains its step response poorly "
+            f"(R² {ly.fit_r2:.2f} < {FIT_R2_MIN:g}); its gain and the scale built on it are unreliable"
+            for ly in layers
+            if ly.j > 0 and not ly.fit_r2 >= FIT_R2_MIN
+        ],
     )
 
 
@@ -749,6 +774,8 @@ def _margins(spec, alphas, lams, delay, sc, bw, ch, gain_margin, min_ratio, zero
         if r < min_ratio:
             failed.append(f"bandwidth ratio x{ch[i + 2 - 1] + 1}/x{ch[i] + 1} = {r:.2g} < {min_ratio:g}")
     # the README's three-layer condition g2 > g0 + α0α1/g1 (in the chosen units)
+    # the position layer's gain is the profile's; the spacing bounds it: ½k0·α0 ≤ g1 / min_ratio
+    k0_max = 2.0 * bw[ch[1]] / (min_ratio * alphas[0]) if len(ch) >= 2 else math.inf
     routh = None
     if len(ch) >= 3:
         a1 = alphas[ch[1]] * sc[ch[1]] / sc[ch[2]]
@@ -759,6 +786,7 @@ def _margins(spec, alphas, lams, delay, sc, bw, ch, gain_margin, min_ratio, zero
         "inner_limit_g_dt": first_order_limit(lams[ch[-1]], delay, dt),
         "spacing_ratios": ratios,
         "min_ratio": min_ratio,
+        "k0_max": k0_max,
         "routh_g2_over_g0_plus_inv_g1": routh,
         "gain_margin_asked": gain_margin,
         "layers": per_layer,
@@ -799,6 +827,7 @@ def advised_profile(profile, adv: Advice) -> dict:
         st["scale"] = new[j]
         st["unit"] = adv.units[f"x{j + 1}"]
     # virtual control v is in the unit of state v+1 (u0: x2, u1: x3, …)
+    lims = {v: (c.u_min, c.u_max) for v, c in enumerate(spec.controls)}  # centred on a neutral
     for v in range(spec.n):
         if v in spec.real_inputs:
             continue
@@ -807,6 +836,23 @@ def advised_profile(profile, adv: Advice) -> dict:
         c["u_min"] = _round_sig(float(c["u_min"]) * f, 4)
         c["u_max"] = _round_sig(float(c["u_max"]) * f, 4)
         c["unit"] = adv.units[f"x{v + 2}"]
+        lims[v] = (float(c["u_min"]), float(c["u_max"]))
+    # inner to outer: keep each virtual limit able to drive the next control to its limit
+    # where the profile's could (module docstring, "Write")
+    for v in sorted((v for v in range(spec.n - 1) if v not in spec.real_inputs), reverse=True):
+        if not _chained(spec, v):
+            continue
+        h = 0.5 * spec.controls[v + 1].k
+        c_old, c_next = spec.controls[v], spec.controls[v + 1]
+        c = raw["controls"][f"u{v}"]
+        lo, hi = lims[v]
+        nlo, nhi = lims[v + 1]
+        if c_old.u_max * h >= c_next.u_max and hi * h < nhi:
+            hi = _round_up(nhi / h)
+        if c_old.u_min * h <= c_next.u_min and lo * h > nlo:
+            lo = -_round_up(-nlo / h)
+        c["u_min"], c["u_max"] = lo, hi
+        lims[v] = (lo, hi)
     f = new[0] / old[0]
     ref = raw["reference"]
     if f != 1.0 and ref.get("kind") != "file":
@@ -832,6 +878,20 @@ def advised_profile(profile, adv: Advice) -> dict:
                     if key in r:
                         r[key] = _round_sig(float(r[key]) * f, 6)
     return raw
+
+
+def _chained(spec, v: int) -> bool:
+    """Whether u_{v+1} is driven through Sat(u_v): u1 through z2 = x2 − ẋ_d − Sat(u0), a
+    chained layer through z_{v+2} = x_{v+2} − Sat(u_v) (not the PMSM's i_d layer)."""
+    if v + 1 >= spec.n:
+        return False
+    return v == 0 or spec.states[v + 1].desired == v
+
+
+def _round_up(x: float, digits: int = 2) -> float:
+    """x > 0 to `digits` significant digits, away from zero (a widened limit stays wide enough)."""
+    e = math.floor(math.log10(x)) - digits + 1
+    return math.ceil(x / 10.0**e - 1e-9) * 10.0**e
 
 
 def comment_block(adv: Advice, command: str) -> str:
@@ -861,8 +921,15 @@ def comment_block(adv: Advice, command: str) -> str:
     for name, d in m["layers"].items():
         lo, hi = d["alpha_factor_range"]
         L.append(f"#   {name} stays stable with its α × [{lo:.2g}, {hi:.2g}]")
+    if math.isfinite(m.get("k0_max", math.inf)):
+        L.append(
+            f"#   the spacing allows the position layer's k0 up to {m['k0_max']:.3g} "
+            f"(½k0 ≤ x2's bandwidth / {m['min_ratio']:g})"
+        )
     if m.get("routh_g2_over_g0_plus_inv_g1") is not None:
         L.append(f"#   g2 / (g0 + α/g1) = {m['routh_g2_over_g0_plus_inv_g1']:.3g} (> 1 needed)")
+    for w in adv.warnings:
+        L.append(f"# warning: {w}")
     L.append(f"# rate_ok: {adv.rate_ok}" + (f" ({adv.reason})" if adv.reason else ""))
     return "\n".join(L) + "\n"
 
