@@ -152,9 +152,12 @@ def test_shipped_profile_passes_the_full_harness(name):
     assert res["ok"], rb.summary_row(res)
 
 
-#: shipped profiles that pass the seeded plants and every variation but the ones named (the
-#: actuator's size, beyond what these layers' proportional action can absorb; README)
-PARTIAL = {"pda_cylinder_valve_spool": ("bore/displacement ×2", "larger actuator (both ×2)")}
+#: shipped profiles that pass the seeded plants and every variation but the ones named, and
+#: fail the adversarial plant (README's harness table says where and why)
+PARTIAL = {
+    "pda_cylinder_valve_spool": ("bore/displacement ×2", "larger actuator (both ×2)"),
+    "hda_wheel_motor_spool": (),
+}
 
 
 @pytest.mark.slow

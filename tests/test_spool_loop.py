@@ -213,3 +213,17 @@ def test_grc_tracks_the_cylinder_in_cascade_form():
     # the valve works in the loop: its set-point moves, and moves off neutral while moving
     cmd = np.array(rec)
     assert np.ptp(cmd) > 0.1 and np.all((cmd >= 0.0) & (cmd <= 10.0))
+
+
+def test_grc_drives_the_wheel_in_cascade_form():
+    """Experiment 2's wheel motor with the valve closing its spool loop: the first 20 s of
+    the program (two speed steps, the grade) as well tracked as with GRC's spool layer."""
+    p = load_profile("hda_wheel_motor_spool")
+    assert p.control.n == 3 and p.control.commands == ("valve",)
+    plant = build_plant(dict(p.plant), p.source, seed=0)
+    assert plant.loop and plant.step_s * plant.spool_loop.wn <= MAX_WH
+    m = sim.run(p, bus="inproc", duration=20.0).metrics()
+    full = sim.run(load_profile("hda_wheel_motor"), bus="inproc", duration=20.0).metrics()
+    assert math.isfinite(m["rms_error"]) and m["saturated_fraction"] == 0.0
+    assert m["rms_error"] < 0.6  # cm/s ground speed
+    assert m["rms_error"] < 1.1 * full["rms_error"] and m["max_error"] < 1.1 * full["max_error"]
