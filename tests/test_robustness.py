@@ -13,7 +13,7 @@ from grc_hil.config.profile import PROFILE_DIR, load_profile, shipped_profiles
 
 #: shipped profiles whose own control section passes the whole harness (see results.md for
 #: the others and why they fail)
-PASSING = ("universal_motor_eda", "hda_cylinder", "pda_cylinder")
+PASSING = ("universal_motor_eda", "hda_cylinder", "pda_cylinder", "pda_cylinder_valve_spool")
 
 
 def test_plant_sets_are_seeded_and_inside_the_stated_box():
@@ -154,10 +154,7 @@ def test_shipped_profile_passes_the_full_harness(name):
 
 #: shipped profiles that pass the seeded plants and every variation but the ones named, and
 #: fail the adversarial plant (README's harness table says where and why)
-PARTIAL = {
-    "pda_cylinder_valve_spool": ("bore/displacement ×2", "larger actuator (both ×2)"),
-    "hda_wheel_motor_spool": (),
-}
+PARTIAL: dict[str, tuple[str, ...]] = {"hda_wheel_motor_spool": ()}
 
 
 @pytest.mark.slow
