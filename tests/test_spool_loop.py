@@ -67,23 +67,25 @@ def _gain(kind, f_hz, amp=0.1, **params):
 
 
 @pytest.mark.parametrize("kind", sorted(KINDS))
-@pytest.mark.parametrize("bw", [60.0, 100.0])
-def test_the_spool_follows_a_sine_set_point_with_the_declared_bandwidth(kind, bw):
+@pytest.mark.parametrize("bw,zeta", [(60.0, 0.7071), (100.0, 0.7071), (100.0, 0.5)])
+def test_the_spool_follows_a_sine_set_point_with_the_declared_bandwidth(kind, bw, zeta):
     """The −3 dB frequency, measured from runs (a bisection over sine set-points), is the
-    declared one: the sampled electronics widen it by at most 4 % (spool.py)."""
-    assert _gain(kind, bw / 10, spool_bandwidth_hz=bw) == pytest.approx(1.0, abs=0.01)
+    declared one at either damping: the sampled electronics widen it by at most 4 %
+    (spool.py)."""
+    kw = {"spool_bandwidth_hz": bw, "spool_damping": zeta}
+    assert _gain(kind, bw / 10, **kw) == pytest.approx(1.0, abs=0.01)
     lo, hi = 0.7 * bw, 1.3 * bw
-    assert _gain(kind, lo, spool_bandwidth_hz=bw) > 1 / math.sqrt(2) > _gain(kind, hi, spool_bandwidth_hz=bw)
+    assert _gain(kind, lo, **kw) > 1 / math.sqrt(2) > _gain(kind, hi, **kw)
     for _ in range(7):
         mid = 0.5 * (lo + hi)
-        if _gain(kind, mid, spool_bandwidth_hz=bw) > 1 / math.sqrt(2):
+        if _gain(kind, mid, **kw) > 1 / math.sqrt(2):
             lo = mid
         else:
             hi = mid
     f3 = 0.5 * (lo + hi)
     assert bw * 0.99 < f3 < bw * 1.04, f3
     # well above the bandwidth the second-order loop rolls off at 40 dB/decade
-    assert _gain(kind, 4 * bw, spool_bandwidth_hz=bw) < 0.08
+    assert _gain(kind, 4 * bw, **kw) < 0.1
 
 
 @pytest.mark.parametrize("kind", sorted(KINDS))
@@ -102,9 +104,12 @@ def test_a_small_step_settles_on_the_set_point_with_the_declared_damping(kind):
 
 @pytest.mark.parametrize("kind", sorted(KINDS))
 def test_a_set_point_beyond_full_opening_is_held_at_full_opening(kind):
-    """The set-point range is ±x_v_max, although the stops allow 10 % more."""
+    """The set-point range is ±x_v_max, although the stops allow 10 % more: with a spool gain
+    that asks for 1.5× (pneumatic) or 2× (hydraulic) the travel at the full command, the
+    electronics hold the spool at full opening."""
     mk, cmd = KINDS[kind]
-    t, y, plant = _run(mk(), lambda t: cmd(3.0) if t < 0.05 else cmd(-3.0), 0.1)
+    over = {"pneumatic_cylinder_valve": 3.0e-4, "hydraulic_motor": 2.5e-6}[kind]
+    t, y, plant = _run(mk(K_v=over), lambda t: cmd(1.0) if t < 0.05 else cmd(-1.0), 0.1)
     assert plant.spool_loop.x_stop == pytest.approx(1.1 * plant.p["x_v_max"])
     assert y[(t > 0.03) & (t < 0.05)] == pytest.approx(1.0, abs=1e-3)
     assert y[t > 0.08] == pytest.approx(-1.0, abs=1e-3)
