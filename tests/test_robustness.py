@@ -202,3 +202,13 @@ def test_every_shipped_profile_with_a_plant_is_known_to_the_harness():
         if p.plant:
             assert rb.plant_model(p) in rb.UNCERTAIN
             assert dataclasses.replace(p).control is p.control
+
+
+def test_a_plant_the_emulator_refuses_is_a_failed_case_with_the_reason():
+    """A perturbation the emulator cannot run (here a spool loop too fast for its step) fails
+    that case, naming why; it does not end the harness."""
+    p = load_profile("pda_cylinder_valve_spool")
+    m = rb.run_metrics(p, "grc", None, scale={"spool_bandwidth_hz": 10.0}, duration=0.2)
+    v = rb.verdict(m, {"rms_error": 1.0, "max_error": 1.0})
+    assert not v["ok"]
+    assert any("emulator refused this plant" in r and "spool_bandwidth_hz" in r for r in v["reasons"])

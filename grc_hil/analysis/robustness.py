@@ -31,6 +31,8 @@ from types import MappingProxyType
 
 import numpy as np
 
+from grc_hil.errors import ConfigError
+
 #: uncertain physical parameters per model (structural values, limits and smoothing excluded)
 UNCERTAIN = {
     "pmsm": ("R_s", "L_d", "L_q", "psi", "J_m", "b_m", "J_load", "b_load", "F_c"),
@@ -175,6 +177,8 @@ def run_metrics(profile, controller, tuning, scale=None, duration=None, seed=0, 
         )
     except (FloatingPointError, OverflowError, ValueError) as exc:
         return {"finite": False, "error": str(exc)}
+    except ConfigError as exc:  # a perturbed plant the emulator cannot run: a failed case, named
+        return {"finite": False, "error": f"the emulator refused this plant: {exc}"}
     m = res.metrics()
     faults = [f.get("text", str(f)) if isinstance(f, dict) else str(f) for f in getattr(res, "faults", ())]
     finite = bool(np.isfinite(res.x).all() and np.isfinite(m["rms_error"])) and not faults
