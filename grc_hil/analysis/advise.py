@@ -815,11 +815,14 @@ _REF_POSITION_KEYS = ("q0", "q1", "v0", "v1", "a0", "a1", "v_max", "a_max")
 
 
 def advised_profile(profile, adv: Advice) -> dict:
-    """The profile's YAML mapping with the chosen scales, limits and reference in those units."""
+    """The profile's YAML mapping with the chosen scales, limits and reference in those units,
+    at the rate they were chosen for (`--rate`)."""
     from grc_hil.config.profile import load_yaml
 
     raw = load_yaml(profile.text)
     spec = profile.control
+    if adv.rate_hz != spec.rate_hz:
+        raw["rate_hz"] = adv.rate_hz
     new = [adv.scales[f"x{j + 1}"] for j in range(spec.n)]
     old = [s.scale for s in spec.states]
     for j in range(spec.n):
