@@ -13,7 +13,13 @@ from grc_hil.config.profile import PROFILE_DIR, load_profile, shipped_profiles
 
 #: shipped profiles whose own control section passes the whole harness (see results.md for
 #: the others and why they fail)
-PASSING = ("universal_motor_eda", "hda_cylinder", "pda_cylinder", "pda_cylinder_valve_spool")
+PASSING = (
+    "universal_motor_eda",
+    "hda_cylinder",
+    "pda_cylinder",
+    "pda_cylinder_valve_spool",
+    "pmsm_rotary_eda",
+)
 
 
 def test_plant_sets_are_seeded_and_inside_the_stated_box():
