@@ -1,6 +1,7 @@
 """Inner loops closed by the device: GRC runs the outer layers and commands Sat(u_{j−1}) as
 the device's set-point; the emulated drive closes its own PI current loops."""
 
+import math
 import os
 
 import numpy as np
@@ -44,8 +45,33 @@ def test_grc_tracks_experiment_1_at_1_khz_in_cascade_form():
     m = res.metrics()
     to_mm = 1000.0 / p.control.states[0].scale
     assert np.isfinite(res.x).all() and not res.faults
-    assert m["max_error"] * to_mm < 0.1
+    # 0.5 mm units (a velocity layer slow enough for the drive at speed): max 0.18 mm
+    assert m["max_error"] * to_mm < 0.2
     assert m["saturated_fraction"] == 0.0
+
+
+def test_past_the_voltage_limit_a_larger_set_point_lifts_slower_on_a_salient_plant():
+    """Why the cascade profile limits its set-point to the motor's nominal 240 A: on the
+    robustness harness's adversarial plant (L_q × 1.3, L_d and ψ × 0.7, load × 1.5) the
+    drive's voltage vector reaches u_dc/√3 at speed, its PI loops lose i_d = 0 and eq. 4's
+    (L_d − L_q)·i_d cancels magnet flux: 240 A held from rest outruns 300 A and 400 A."""
+    p = load_profile("pmsm_linear_eda_cst")
+    scale = dict(R_s=0.7, L_d=0.7, L_q=1.3, psi=0.7, J_m=0.7, b_m=1.3, J_load=0.872, b_load=1.3)
+    scale.update(F_c=1.3, load=1.481)
+    speed, i_d = {}, {}
+    for sp in (240.0, 300.0, 400.0):
+        plant = build_plant(dict(p.plant), p.source, seed=0, scale=scale)
+        ids = []
+        for k in range(3000):
+            plant.step({"i_q_ref": sp}, 1e-3)
+            if k >= 1500:
+                ids.append(plant.i_d)
+        assert plant.i_q == pytest.approx(sp, rel=0.02)  # the drive does deliver the current
+        speed[sp], i_d[sp] = plant.v, float(np.mean(ids))
+    assert math.hypot(plant.ud, plant.uq) > 0.95 * plant.u_lim  # at the inverter's limit
+    peak = p.reference.sample(0.5 + 2.0)[1] / p.control.states[0].scale  # the quintic's top speed
+    assert speed[240.0] > peak > speed[300.0] > speed[400.0]
+    assert 0 < i_d[240.0] < i_d[300.0] < i_d[400.0]
 
 
 def test_the_set_point_goes_over_can_and_ethercat_frames():

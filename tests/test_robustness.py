@@ -19,6 +19,7 @@ PASSING = (
     "pda_cylinder",
     "pda_cylinder_valve_spool",
     "pmsm_rotary_eda",
+    "pmsm_linear_eda_cst",
 )
 
 
