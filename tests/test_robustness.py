@@ -17,6 +17,7 @@ PASSING = (
     "universal_motor_eda",
     "hda_cylinder",
     "pda_cylinder",
+    "pda_cylinder_valve",
     "pda_cylinder_valve_spool",
     "pmsm_rotary_eda",
     "pmsm_linear_eda_cst",
@@ -185,18 +186,56 @@ def test_shipped_profile_passes_a_seeded_sample_but_the_named_variations(name):
     assert set(PARTIAL[name]) <= seen
 
 
+def _valve_profile_with_spool_unit(tmp_path, scale, u2_limit):
+    """pda_cylinder_valve with another spool unit (x4 scale) and u2 limit, all else shipped."""
+    text = open(PROFILE_DIR + "/pda_cylinder_valve.yaml", encoding="utf-8").read()
+    text, n = re.subn(
+        r"(x4: \{name: W_x_v, unit: )[^,]+, (.*)scale: [0-9.e+-]+\}", rf"\g<1>u, \g<2>scale: {scale}}}", text
+    )
+    text, m = re.subn(
+        r"(u2: \{unit: )[^,]+, u_min: [0-9.e+-]+, u_max: [0-9.e+-]+,",
+        rf"\g<1>u, u_min: {-u2_limit}, u_max: {u2_limit},",
+        text,
+    )
+    assert n == 1 and m == 1
+    path = tmp_path / f"pda_valve_x4_{scale}.yaml"
+    path.write_text(text, encoding="utf-8")
+    return load_profile(str(path))
+
+
 @pytest.mark.slow
-def test_the_valve_closing_its_spool_loop_ends_the_spool_layers_limit_cycle():
-    """pda_cylinder_valve (GRC closing the spool layer itself) limit-cycles its u2 on the
-    seeded plants; the same cylinder and valve with the valve's electronics closing the
-    spool (pda_cylinder_valve_spool, cascade form) pass them."""
-    full = load_profile("pda_cylinder_valve")
-    nom = rb.run_metrics(full, "grc", {}, None)
+def test_a_spool_layer_slower_than_the_valves_own_decay_limit_cycles_u2(tmp_path):
+    """pda_cylinder_valve's spool layer in mm (u2 ±1 mm, the profile's earlier unit):
+    ½k·α·s4 is below the decay the step test measures for the spool (eq. 11's 1/τ_v), the
+    spool follows u2 at g/(g + λ) ≈ 23 % behind a 2.4 ms lag, and u2 limit-cycles on the
+    nominal plant and the seeded ones (the position layer's γ0 = 1e4 does not help). The
+    advised unit (g·dt = its sampling limit / 2.5, u2's limit the full travel) does not."""
+    from grc_hil.analysis import advise as adv
+    from grc_hil.emulation.probe import EmulatedDevice
+
+    shipped = load_profile("pda_cylinder_valve")
+    spool = adv.identify(shipped, adv.measure(shipped, EmulatedDevice(shipped)))[3]
+    half_k = 0.5 * shipped.control.controls[3].k
+    assert spool.fit_r2 > 0.95 and spool.delay == 0
+    assert half_k * spool.alpha * 1000.0 < spool.lam  # the mm unit: slower than the valve's decay
+    assert half_k * spool.alpha * shipped.control.states[3].scale > 2.0 * spool.lam
+    old = _valve_profile_with_spool_unit(tmp_path, 1000.0, 1.0)
+    nom_old, nom = rb.run_metrics(old, "grc", {}, None), rb.run_metrics(shipped, "grc", {}, None)
+    assert rb.verdict(nom_old, nom_old)["reasons"] and nom_old["virtual_switches"]["u2"] > rb.SWITCHES
+    assert rb.verdict(nom, nom)["ok"]
+    for i, s in enumerate(rb.plant_set(shipped, 2)):
+        v_old = rb.verdict(rb.run_metrics(old, "grc", {}, s, seed=1 + i), nom_old)
+        assert any("virtual u2 limit-cycles" in r for r in v_old["reasons"]), v_old["reasons"]
+        v = rb.verdict(rb.run_metrics(shipped, "grc", {}, s, seed=1 + i), nom)
+        assert v["ok"], v["reasons"]
+
+
+@pytest.mark.slow
+def test_the_valve_closing_its_spool_loop_has_no_eq11_lag_to_perturb():
+    """pda_cylinder_valve_spool (the valve's electronics close the spool): its plant set
+    spreads the spool loop's bandwidth instead of τ_v, and its seeded plants pass."""
     casc = load_profile("pda_cylinder_valve_spool")
     nom_c = rb.run_metrics(casc, "grc", {}, None)
-    for i, s in enumerate(rb.plant_set(full, 3)):
-        v = rb.verdict(rb.run_metrics(full, "grc", {}, s, seed=1 + i), nom)
-        assert any("virtual u2 limit-cycles" in r for r in v["reasons"]), v["reasons"]
     for i, s in enumerate(rb.plant_set(casc, 3)):
         assert "spool_bandwidth_hz" in s and "valve_tau" not in s  # no eq. 11 lag to perturb
         v = rb.verdict(rb.run_metrics(casc, "grc", {}, s, seed=1 + i), nom_c)
