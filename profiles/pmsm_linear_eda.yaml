@@ -25,6 +25,21 @@
 # gives the position layer ½k = 17.5 1/s; i_q in units of 33.3 A the velocity layer
 # ≈ 130 1/s and the q-current layer ≈ 440 1/s; i_d in units of 7.69 A (s_4 = 0.13) gives
 # ½k·s_4/L_d ≈ 6100 1/s, g·dt ≈ 1.0 at 6 kHz.
+#
+# Robustness: this profile does not pass the harness, and no rate the loop supports makes
+# it. The i_d let through, n_p ω L_q i_q / (½k·s_4 + R), costs (L_q − L_d)·i_d of eq. 4's
+# flux, so at each speed the torque has a maximum over i_q; one s_4 serves every plant, and
+# the sampled layer is stable only while ½k·s_4 < 2·L_d·f_s on the smallest L_d of the box
+# (× 0.7). `python tools/pmsm_feasibility.py pmsm_linear_eda --plant-set 32` finds the
+# torque short on exactly the 10 of the 32 seeded plants the harness fails (low ψ with
+# high L_q/L_d; the most demanding needs ½k·s_4 at that limit at 17 kHz), and on the
+# adversarial plant (L_d, R_s, ψ × 0.7, L_q, J_m, b, F_c × 1.3, load × 1.5: RMS 332×
+# nominal) the torque reachable is 15 % of the need from 6.5 mm/s on, which would take
+# 29 kHz; `rate_hz` stops at 10 kHz, where that plant still fails (RMS 300×). The actuator
+# itself can do it: the trajectory needs 229 A and 135 V there, and a best-effort run
+# with the drive holding i_d = 0 tracks to 0.03 mm (`... --scale R_s=0.7,L_d=0.7,L_q=1.3,
+# psi=0.7,J_m=1.3,b_m=1.3,J_load=1.148,b_load=1.3,F_c=1.3,load=1.5 --grc-d --run`). That
+# is the cascade form, `pmsm_linear_eda_cst`, which passes. The gains stay the paper's.
 name: pmsm_linear_eda
 description: PMSM linear EDA via ball screw, 73 kN load (Experiment 1)
 kind: pmsm_linear

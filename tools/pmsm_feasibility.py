@@ -19,9 +19,13 @@ For a profile whose GRC closes the d axis itself (x4 = i_d, Table 1's full decom
 χ̂ ≈ 0) lets i_d = n_p ω L_q' i_q / (K + R) through, and eq. 4's torque
 3/2 n_p i_q (ψ' − (L_q' − L_d') i_d) then has a maximum over i_q at each speed. It prints the
 first point of the reference where the torque needed is above that maximum (with i_q within
-the profile's current limit), and the K, hence the loop rate (the sampled layer is stable
-for K < 2 L_d' f_s), that would carry the whole reference. This is optimistic for GRC: the
+the profile's current limit), and the K, hence the loop rate, that would carry the whole
+reference: one K serves every plant of the harness's box, and the sampled layer is stable
+for K < 2 L_d f_s on the smallest L_d in it (× 0.7). This is optimistic for GRC: the
 q layer's own lag is left out.
+
+`--plant-set N` applies `--grc-d` to the robustness harness's N seeded plants instead (the
+same `plant_set` the harness draws) and prints which fall short, with the rate each needs.
 
 `--run` adds a best-effort run on the same plant: an ideal drive (the plant's own PI current
 loops at 800 Hz, `current_loop: true`) fed the feed-forward i_q above plus a stiff PD on the
@@ -43,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from grc_hil.analysis.robustness import PARAM_RANGE
 from grc_hil.config.profile import load_profile
 from grc_hil.emulation.plants import build_plant, resolve
 
@@ -117,6 +122,7 @@ def grc_d_layer(profile, scale: dict, d: dict) -> dict:
     K = 0.5 * spec.controls[3].k * abs(spec.states[3].scale)
     psi, R, Ld, Lq = plant.psit, plant.Rt, plant.Ldt, plant.Lqt
     dL = Lq - Ld
+    L_d_box = plant.p["L_d"] / float(scale.get("L_d", 1.0)) * (1.0 - PARAM_RANGE) + plant.p["dL_d"]
     t, iq = d["t"], d["iq"]
     need = np.abs(iq) * plant.psit  # τ/(3/2 n_p) the trajectory needs
     we = np.abs(d["we"])
@@ -139,12 +145,12 @@ def grc_d_layer(profile, scale: dict, d: dict) -> dict:
         lo, hi = (mid, hi) if not (best(mid) >= need).all() else (lo, mid)
     return {
         "K": K,
-        "fs_K": K / (2.0 * Ld),
         "first_t": None if first is None else float(t[first]),
         "first_v": None if first is None else float(d["v"][first]),
         "stall_torque_ratio": float(np.min(best(K)[need > 0] / need[need > 0])) if (need > 0).any() else 1.0,
         "K_needed": hi,
-        "fs_needed": hi / (2.0 * Ld),
+        # one K serves every plant of the harness's box: stable on the smallest L_d in it
+        "fs_needed": hi / (2.0 * L_d_box),
         "rate_hz": spec.rate_hz,
     }
 
@@ -211,9 +217,27 @@ def main() -> None:
     ap.add_argument("--scale", default="", help="perturbation factors NAME=F,... (as the harness's)")
     ap.add_argument("--run", action="store_true", help="add the best-effort run")
     ap.add_argument("--set-points", default="", help="hold each i_q set-point A,B,... (A) for 3 s")
+    ap.add_argument("--plant-set", type=int, default=0, help="--grc-d on the harness's N seeded plants")
     ap.add_argument("--grc-d", action="store_true", help="add what GRC's proportional i_d layer allows")
     args = ap.parse_args()
     prof = load_profile(args.profile)
+    if args.plant_set:
+        from grc_hil.analysis.robustness import plant_set
+
+        rows = []
+        for i, s in enumerate(plant_set(prof, args.plant_set)):
+            g = grc_d_layer(prof, s, demand(prof, s))
+            rows.append((i, g["stall_torque_ratio"], g["fs_needed"]))
+        short = [i for i, r, _ in rows if r < 1.0]
+        print(
+            f"{prof.name} at {prof.control.rate_hz:g} Hz, {len(rows)} seeded plants: GRC's i_d layer "
+            f"falls short on {len(short)}: {short}; the most demanding needs a loop rate ≥ "
+            f"{max(f for *_, f in rows) / 1e3:.3g} kHz (K at the sampling limit of the box's smallest L_d, no margin)"
+        )
+        for i, r, f in rows:
+            if r < 1.0:
+                print(f"  plant {i}: least torque reachable / needed {r:.2f}, needs ≥ {f / 1e3:.3g} kHz")
+        return
     sc = parse_scale(args.scale)
     d = demand(prof, sc)
     tr = d["true"]
@@ -247,7 +271,7 @@ def main() -> None:
                 "the stator resistance alone would hold i_d low enough"
                 if g["K_needed"] < 1e-3 * g["K"]
                 else f"the whole reference needs K ≥ {g['K_needed']:.3g} V/A, a loop rate ≥ "
-                f"{g['fs_needed'] / 1e3:.3g} kHz (at the sampling limit itself, no margin)"
+                f"{g['fs_needed'] / 1e3:.3g} kHz (K at the sampling limit of the box's smallest L_d, no margin)"
             )
         )
     for sp in (float(a) for a in filter(None, args.set_points.split(","))):
