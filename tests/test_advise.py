@@ -198,9 +198,39 @@ def test_a_layer_the_first_order_fit_does_not_explain_is_flagged():
     """The PDA's acceleration does not integrate the valve below the pneumatic natural
     frequency (the valve sets the velocity): the fit says so, and the advice warns."""
     a = adv.advise(load_profile("pda_cylinder"))
-    flagged = [w.split(" ", 1)[0] for w in a.warnings]
+    fit = [w for w in a.warnings if "first-order fit" in w]  # (x3 has a delay warning too)
+    flagged = [w.split(" ", 1)[0] for w in fit]
     assert "x3" in flagged
-    for w in a.warnings:
+    for w in fit:
         assert "R²" in w and "unreliable" in w
     assert "warnings" in a.as_json()
     assert "# warning: x3" in adv.comment_block(a, "grc-hil advise pda_cylinder")
+
+
+def test_a_delay_beyond_the_modelled_one_is_flagged_with_the_limit_it_implies(tmp_path):
+    """The cascade PDA's acceleration answers the valve's spool set-point only after the
+    spool loop and the chamber pressure have moved: the response leaves its noise later
+    than the MAX_DELAY samples the margins model. The advice says so, with the sampling
+    limit at the delay seen, which its own x3 exceeds; and that x3 does limit-cycle the
+    valve. A layer answering within the modelled delay is not flagged."""
+    from grc_hil.analysis import robustness as rb
+
+    p = load_profile("pda_cylinder_valve_spool")
+    a = adv.advise(p)
+    x3 = a.layers[2]
+    assert x3.delay == adv.MAX_DELAY and x3.delay_seen > adv.MAX_DELAY
+    flagged = [w for w in a.warnings if "samples of delay the margins model" in w]
+    assert len(flagged) == 1 and flagged[0].startswith("x3"), a.warnings
+    dt = 1.0 / p.control.rate_hz
+    lim = adv.first_order_limit(x3.lam, x3.delay_seen, dt)
+    assert lim < a.margins["inner_limit_g_dt"] <= 2.0 * adv.first_order_limit(x3.lam, x3.delay, dt)
+    assert a.margins["inner_g_dt"] >= lim and "expect a limit-cycle" in flagged[0]
+    assert a.as_json()["layer_gains"][2]["delay_seen_samples"] == x3.delay_seen
+    out = tmp_path / "advised.yaml"
+    adv.write_profile(p, a, str(out), "grc-hil advise pda_cylinder_valve_spool")
+    m = rb.run_metrics(load_profile(str(out)), "grc", {}, None)
+    assert m["real_switches"]["valve"] > rb.SWITCHES
+    # the full decomposition: the spool answers its voltage within a sample, no flag
+    b = adv.advise(load_profile("pda_cylinder_valve"))
+    assert b.layers[3].delay == b.layers[3].delay_seen == 0
+    assert not [w for w in b.warnings if "margins model" in w]

@@ -48,7 +48,10 @@ and is only converted.
 g1 / `min_ratio`; the position layer's gain is the profile's to choose, and with the
 paper's k0 = 3 a load leaves a standing error ∝ 1/(h0 g1)), and a warning for every layer
 whose step response a first-order fit explains poorly (R² < `FIT_R2_MIN`): its gain, and
-the scale built on it, are not to be trusted.
+the scale built on it, are not to be trusted; and a warning for every real-input layer
+whose response left its noise later than the `MAX_DELAY` samples the margins model (a
+valve's spool lag in front of the state shows as delay), with its sampling limit at the
+delay seen against the advised g·dt.
 
 Nothing here reads a plant section: the device is an `EmulatedDevice`
 (grc_hil/emulation/probe.py, the emulator behind the bus seam) or a real device on a bus.
@@ -94,6 +97,8 @@ class Layer:
     driver_unit: str
     fit_r2: float = math.nan
     noise: float = 0.0  # RMS of the state at rest (physical units), from the pre-step cycles
+    #: samples until the response left its noise, uncapped (`delay` is capped at MAX_DELAY)
+    delay_seen: int = 0
 
 
 @dataclass
@@ -128,6 +133,7 @@ class Advice:
                     "decay_per_s": ly.lam,
                     "delay_samples": ly.delay,
                     "fit_r2": ly.fit_r2,
+                    "delay_seen_samples": ly.delay_seen,
                 }
                 for ly in self.layers
             ],
@@ -459,13 +465,27 @@ def identify(profile, trials) -> list[Layer]:
             span = abs(dx[-1] - dx[k_step]) if np.isfinite(dx[-1]) else 0.0
             thresh = max(5.0 * sd, 0.02 * span)
             moved = [i for i in range(k_step + 1, len(dx)) if abs(dx[i] - dx[k_step]) > thresh]
-            d = min(MAX_DELAY, moved[0] - (k_step + 1)) if moved else 0
+            seen = moved[0] - (k_step + 1) if moved else 0
+            d = min(MAX_DELAY, seen)
             fit = _fit(dx, y, dt, k_step, d)
             best = (d, fit) if math.isfinite(fit[2]) else None
             if best is None:
                 raise InputError(f"advise: no usable step response of x{j + 1} ({s.name}) to u{src}")
             d, (alpha, lam, _, r2) = best
-            layers.append(Layer(j, s.name, f"u{src}", alpha, lam, d, units[j], spec.controls[src].unit, r2))
+            layers.append(
+                Layer(
+                    j,
+                    s.name,
+                    f"u{src}",
+                    alpha,
+                    lam,
+                    d,
+                    units[j],
+                    spec.controls[src].unit,
+                    r2,
+                    delay_seen=seen,
+                )
+            )
         else:
             y = 0.5 * (plus[:, src] - minus[:, src])
             alpha, lam, _, r2 = _fit(dx, y, dt, k_step, 0)
@@ -649,8 +669,27 @@ def choose(
             f"(R² {ly.fit_r2:.2f} < {FIT_R2_MIN:g}); its gain and the scale built on it are unreliable"
             for ly in layers
             if ly.j > 0 and not ly.fit_r2 >= FIT_R2_MIN
-        ],
+        ]
+        + _delay_warnings(layers, bw, dt),
     )
+
+
+def _delay_warnings(layers, bw, dt) -> list[str]:
+    """A real-input layer whose response left its noise later than the MAX_DELAY samples the
+    margins model (a lag in front of the state, such as a valve's spool, shows as delay): the
+    sampling limit at the delay seen, against the layer's g·dt in the chosen units."""
+    out = []
+    for ly in layers:
+        if ly.delay_seen > ly.delay:
+            lim = first_order_limit(ly.lam, ly.delay_seen, dt)
+            gdt = bw[ly.j] * dt
+            out.append(
+                f"x{ly.j + 1} ({ly.name}): its step response leaves its noise {ly.delay_seen} samples "
+                f"after the step, beyond the {ly.delay} samples of delay the margins model; at "
+                f"{ly.delay_seen} samples its sampling limit is g·dt {lim:.3g}, the advised g·dt is "
+                f"{gdt:.3g}" + (" (over it: expect a limit-cycle)" if gdt >= lim else "")
+            )
+    return out
 
 
 def trials_noise(layers):
