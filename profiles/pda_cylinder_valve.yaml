@@ -38,8 +38,12 @@
 # bore gave RMS 3.7× nominal (the valve's speed per volt sets the error, as in
 # pda_cylinder); γ0 = 1e4, δ0 = 1e-4 give a time constant of 1 s and an equilibrium
 # χ̂0 = ε z1²/(2 δ0).
-# Rate: 1 kHz works; half rate is not run by the harness (the advisor's linearised
-# layers do not allow 500 Hz with these units, radius 1.003).
+# Rate: 1 kHz. At 500 Hz the same units track as at 1 kHz (nominal RMS 2.5 mm; 4 seeded
+# plants and bore ×2 within the verdict; spool layer g·dt 1.6 of its limit 2.07), but the
+# harness does not run its half-rate case: the advisor's linearised layers refuse 500 Hz
+# with these units (radius 1.003; at 1 kHz too their chain of integrators has a slowly
+# growing mode, radius 1.0014, that the pneumatic plant does not). At 250 Hz the spool layer's g·dt is 3.2, over its limit 2.27, and
+# the valve limit-cycles (563 switches).
 # Measured (`grc-hil sim pda_cylinder_valve --json`): nominal RMS 2.5 mm, max 4.8 mm, no
 # control at a limit. Robustness harness (32 plants, search, variations): every case
 # passes; worst plant RMS 1.5× nominal, adversarial 1.9×, bore ×2 2.0× (max 2.1×),
