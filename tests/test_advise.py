@@ -169,9 +169,10 @@ def test_advised_limits_keep_a_virtual_control_able_to_drive_the_next_one(tmp_pa
     assert raw["controls"]["u1"]["u_max"] == um.control.controls[1].u_max
 
 
-def test_advise_reproduces_the_advised_hda_cylinder():
-    """`advise` on the profile that took its advice gives the same scales and limits back."""
-    for name in ("hda_cylinder",):
+def test_advise_reproduces_the_advised_profiles():
+    """`advise` on a profile that took its advice gives the same scales and limits back
+    (the wheel keeps its own x1/x2 unit, one of the two the spacing allows)."""
+    for name in ("hda_cylinder", "hda_wheel_motor"):
         p = load_profile(name)
         a = adv.advise(p)
         assert a.rate_ok, (name, a.reason)
@@ -181,7 +182,7 @@ def test_advise_reproduces_the_advised_hda_cylinder():
             if v not in p.control.real_inputs:
                 got = (raw["controls"][f"u{v}"]["u_min"], raw["controls"][f"u{v}"]["u_max"])
                 assert got == pytest.approx((c.u_min, c.u_max)), (name, v)
-        assert not a.warnings, (name, a.warnings)
+    assert not adv.advise(load_profile("hda_cylinder")).warnings
 
 
 def test_the_spacing_bounds_the_position_gain_and_the_shipped_k0_keeps_it():

@@ -466,8 +466,10 @@ def test_the_wheel_report_says_its_states_are_the_motors(tmp_path, capsys):
         "P_l: p_a − p_b [Pa]",
         "W_x_v: spool [m]",
     ]
-    # 1 cm at the ground is 1/4.80226 rad at the motor; 1 (2 MPa) is 2e6 Pa
-    assert cols[0].error(1.0) == pytest.approx(1 / 4.80226) and cols[2].value(1.0) == pytest.approx(2e6)
+    # 1 cm at the ground is 1/4.80226 rad at the motor; 1 (2.56e+06 Pa) is 1/3.9e-7 Pa
+    assert cols[0].error(1.0) == pytest.approx(1 / 4.80226) and cols[2].value(1.0) == pytest.approx(
+        1 / 3.9e-7
+    )
     states = {
         c.name: {"signal": c.si.signal, "unit": c.unit, "controller_unit": c.controller_unit, "si": True}
         for c in cols

@@ -21,6 +21,7 @@ PASSING = (
     "pda_cylinder_valve_spool",
     "pmsm_rotary_eda",
     "pmsm_linear_eda_cst",
+    "hda_wheel_motor",
 )
 
 

@@ -26,8 +26,10 @@ The innermost layer of the chain gets g·dt = (its discrete stability limit) / `
 the layers between are spaced geometrically from g_0 (ratio ρ ≥ `min_ratio`, which meets
 the README's g2 > g0 + 1/g1 with room); a layer that only holds a state at a constant
 (the PMSM's i_d) gets the stiffest scale the sampling allows, its limit / `zero_margin`.
-The position scale is the 1-2-5 multiple of the profile's own that is nearest to what the
-spacing asks; the other scales follow and are rounded to two significant digits.
+The position scale is the 1-2-5 multiple of the profile's own just below what the spacing
+asks, or just above where the margins need it; where the profile's own scale is one of the
+two it is tried first (the reference, the error figures and the baselines' tunings are in
+that unit). The other scales follow and are rounded to two significant digits.
 
 **Check.** The linearised closed loop (GRC's eqs. 20–21 with χ̂ = 0, the measured α, λ and
 delay, zero-order hold at the profile's rate) must be stable with every layer's α scaled
@@ -618,6 +620,9 @@ def choose(
     above = [s for s in ladder if s > s_pos_ideal * (1 + 1e-9)]
     # the 1-2-5 value just below the ideal (less noise, the innermost stays put), else just above
     candidates = ([max(below)] if below else []) + ([min(above)] if above else [])
+    # the profile's own unit first where it is one of the two: the reference, the error
+    # figures and the baselines' tunings are in it
+    candidates.sort(key=lambda c: not math.isclose(c, s_prof, rel_tol=1e-9))
     if profile.reference_section.get("kind") == "file":
         candidates = [s_prof]  # a shared trajectory file stays in its units
     dr = drivers(spec)
