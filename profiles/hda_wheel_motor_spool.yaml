@@ -10,7 +10,7 @@
 # driven with at most 20 N, the stops 10 % beyond full opening.
 #
 # Scaling. x1, x2 as hda_wheel_motor (cm at the ground). P_l in units of 3 MPa, where
-# hda_wheel_motor has 2 MPa: without the spool layer between them the pressure layer drives
+# hda_wheel_motor's hand-set units had 2 MPa: without the spool layer between them the pressure layer drives
 # the valve directly. Measured with the harness's 6 seeded plants and its variations over
 # P_l units {1, 1.4, 2, 2.5, 2.8, 3, 3.3, 4, 8} MPa: at 2.8 MPa and finer the valve
 # limit-cycles between ±10 V on some plants (2 MPa: 94 switches on one of six, 2× displacement
@@ -18,7 +18,7 @@
 # nominal at 3.3 MPa, 45× on plants at 4 MPa) and u1 sits at its limit; 3 MPa passed them all.
 # `grc-hil advise` proposes 1.04 rad (x1, x2) and 7.1 MPa (x3), i.e. coarser units; not
 # taken. Full program (`grc-hil sim hda_wheel_motor_spool --json`): RMS 0.40 cm/s, max
-# 2.6 cm/s (hda_wheel_motor: 0.48, 3.2). Robustness harness (32 plants, search,
+# 2.6 cm/s (hda_wheel_motor: 0.48, 3.2 in its hand-set units; 0.54, 3.1 advised). Robustness harness (32 plants, search,
 # variations): 32/32 plants, every variation passes (2× inertia, 2× displacement, both,
 # noise ×3, 500 Hz); the adversarial plant (D × 1.3, V × 0.7, β_e × 1.3: a hydraulic spring
 # 3× stiffer, C_d × 1.3) makes the valve limit-cycle (86 switches, at a limit 27 %,
