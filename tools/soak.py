@@ -35,9 +35,15 @@ def free_udp_port() -> int:
 
 
 def profile_copy(name: str, rate: float, max_age_ms: float | None, out: str) -> str:
-    from grc_hil.config.profile import read_yaml, resolve
+    """The profile at the soak's rate. Scales chosen for the profile's own rate need not hold
+    at another one (the PMSM's current layers are at their sampling limit), so a profile run
+    at another rate gets the scales `grc-hil advise` chooses at that rate (step tests on the
+    emulator), where it can choose any."""
+    from grc_hil.analysis import advise
+    from grc_hil.config.profile import load_profile, read_yaml, resolve
 
     _, raw = read_yaml(resolve(name))
+    own = float(raw["rate_hz"])
     raw["rate_hz"] = rate
     if max_age_ms is not None:
         for s in raw["signals"].values():
@@ -45,6 +51,12 @@ def profile_copy(name: str, rate: float, max_age_ms: float | None, out: str) -> 
     path = os.path.join(out, f"{name}.yaml")
     with open(path, "w") as f:
         yaml.safe_dump(raw, f)
+    if rate != own:
+        p = load_profile(path)
+        a = advise.advise(p)
+        if a.rate_ok:
+            with open(path, "w") as f:
+                yaml.safe_dump(advise.advised_profile(p, a), f)
     return path
 
 
