@@ -9,8 +9,10 @@
 # one scale. The hand-set units this profile had before (cm, 4 MPa) put the velocity layer
 # at ½k·α ≈ 4200 1/s (4.2 per sample), 26× *faster* than the pressure layer serving it
 # (≈ 160 1/s): nominal RMS 6.8 mm, but velocity and load pressure rang at ≈ 100 Hz with u1
-# at its ±18 MPa limits 11 % of the nominal run, and on plants with a larger A/m (bore ×2,
-# 4 of the 32 harness plants) u1 limit-cycled between its limits (329–847 switches).
+# at its ±18 MPa limits 11 % of the nominal run; on 4 of the 32 harness plants, on bore ×2
+# and on the adversarial plant (A × 1.3, m × 0.7: a larger A/m speeds the velocity layer up
+# further) u1 sat at its limits 28–68 % of the run and, in 4 of those 6 cases, limit-cycled
+# between them (13–847 switches).
 # The advised units put the pressure layer at 0.79 per sample and the velocity layer 4.5×
 # slower. With k0 = 3 the position layer would then run at 1.5 1/s and the 20 kN load
 # would leave a standing error ≈ (load acceleration) / (h0 · g1) ≈ 12 cm (RMS 11 cm on a
@@ -20,7 +22,7 @@
 # 0.26 m/s, up to ≈ 0.55 m/s on the harness's worst plant (A × 0.7, load × 1.5); the old
 # ±0.3 m/s, carried over unit for unit, pinned u0 at its limit on half the plants. The
 # advisor keeps u0 able to ask for u1's whole ±18 MPa through the velocity layer
-# (|u0| ≤ 18 MPa / h1 in x3 units: ±0.75 m/s), as the old units did.
+# (u0's limit ≥ u1's limit / h1 in the x2 unit: ±0.75 m/s), as the old units did.
 # Scales chosen by `grc-hil advise hda_cylinder --out profiles/hda_cylinder.yaml` from step tests (no plant model):
 # measured layer gains (physical units, ± step trials around the neutral):
 #   x1 x_L: α = 1 m/s per m/s from x2 (by construction), decay 0 1/s, delay 0 samples, fit R² 1.000
