@@ -63,7 +63,9 @@ def setup(
     environ: Mapping[str, str] | None = None,
 ) -> logging.Handler:
     """One stderr handler on the root logger: ``PROG: LEVEL message``, with journal
-    priority prefixes when `under_journal`. Returns the handler (replaces earlier ones)."""
+    priority prefixes when `under_journal`; grc-hil's own loggers at `level`, other
+    libraries' at WARNING or above (numexpr, imported with python-can's plug-ins, says
+    at INFO how many threads it uses). Returns the handler (replaces earlier ones)."""
     if isinstance(level, str):
         level = getattr(logging, level.upper())
     handler = logging.StreamHandler(stream if stream is not None else sys.stderr)
@@ -73,5 +75,6 @@ def setup(
     for old in list(root.handlers):
         root.removeHandler(old)
     root.addHandler(handler)
-    root.setLevel(level)
+    root.setLevel(max(level, logging.WARNING))
+    logging.getLogger("grc_hil").setLevel(level)
     return handler
