@@ -6,6 +6,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import pytest
+
 from grc_hil.analysis import robustness as rb
 from grc_hil.config.profile import load_profile
 
@@ -35,6 +37,7 @@ def test_an_ideal_drive_tracks_the_adversarial_plant_within_the_current_limit():
     assert b["max"] < 1e-4 and b["at_limit"] == 0.0  # under 0.1 mm, never at 400 A
 
 
+@pytest.mark.slow  # real harness runs of a 6 kHz profile
 def test_the_d_layer_bound_predicts_the_harness_verdict_on_real_runs():
     """A seeded plant the bound finds short fails the harness; one it finds enough passes."""
     p = load_profile("pmsm_linear_eda")

@@ -17,7 +17,15 @@ def _in_process(path: str) -> dict:
     return sim.run(load_profile(path), duration=3.0, bus="inproc").metrics()
 
 
-@pytest.mark.parametrize("path", shipped_profiles(), ids=lambda p: p.rsplit("/", 1)[-1][:-5])
+def _profiles():
+    """Every shipped profile; those above 1 kHz (several times the cycles per simulated
+    second) are `slow`."""
+    for path in shipped_profiles():
+        slow = load_profile(path).control.rate_hz > 1000
+        yield pytest.param(path, id=path.rsplit("/", 1)[-1][:-5], marks=[pytest.mark.slow] if slow else [])
+
+
+@pytest.mark.parametrize("path", list(_profiles()))
 @pytest.mark.parametrize("bus", ["virtual", "ecat-udp"])
 def test_same_tracking_over_frames_as_in_process(path, bus):
     p = load_profile(path)
