@@ -235,3 +235,68 @@ def test_a_delay_beyond_the_modelled_one_is_flagged_with_the_limit_it_implies(tm
     b = adv.advise(load_profile("pda_cylinder_valve"))
     assert b.layers[3].delay == b.layers[3].delay_seen == 0
     assert not [w for w in b.warnings if "margins model" in w]
+
+
+def test_the_advise_audit_row_is_consistent_with_the_advice_and_the_harness(tmp_path):
+    """tools/advise_audit.py on one cheap profile and one plant: the scale ratios are the
+    advisor's over the profile's, the error figures are the position signal's physical
+    unit on both sides (the advice doubles this profile's x1 scale), and the verdict
+    follows from the figures by the stated rules."""
+    import sys
+    from pathlib import Path
+
+    from grc_hil.analysis import robustness as rb
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import advise_audit as aa
+
+    p = load_profile("universal_motor_eda")
+    row = aa.compare(p.source, plants=1, search=False, jobs=1)
+    a = adv.advise(p, EmulatedDevice(p, seed=0))
+    assert row["profile"] == p.name and row["rate_hz"] == p.control.rate_hz
+    assert row["warnings"] == a.warnings
+    for j, st in enumerate(p.control.states):
+        s = row["scales"][f"x{j + 1}"]
+        assert s["shipped"] == st.scale and s["advised"] == a.scales[f"x{j + 1}"]
+        assert s["ratio"] == pytest.approx(s["advised"] / s["shipped"])
+    assert row["reproduced"] == all(abs(s["ratio"] - 1) <= aa.TOL for s in row["scales"].values())
+    # the nominal figures, re-run here, in the signal's unit on both sides
+    out = tmp_path / "advised.yaml"
+    adv.write_profile(p, a, str(out), "grc-hil advise universal_motor_eda")
+    for side, prof in (("shipped", p), ("advised", load_profile(str(out)))):
+        h = row[side]
+        nominal = rb.run_metrics(prof, "grc", {})["rms_error"] / prof.control.states[0].scale
+        assert h["nominal_rms"] == pytest.approx(nominal, rel=1e-9), side
+        assert h["nominal_rms"] <= h["worst_rms"] and h["passed"].endswith("/1")
+    sh, ad = row["shipped"], row["advised"]
+    no_worse = all(ad[k] <= sh[k] * (1 + aa.TOL) for k in ("nominal_rms", "worst_rms"))
+    if row["reproduced"]:
+        assert row["verdict"] == "reproduced"
+    elif ad["ok"] and no_worse:
+        assert row["verdict"] == "advised better or equal"
+    elif (sh["ok"] and not ad["ok"]) or not no_worse:
+        assert row["verdict"] == "advised worse" and row["why"]
+    else:
+        assert row["verdict"] == "neither passes"
+    assert f"`{p.name}`" in aa.markdown([row]) and row["verdict"] in aa.markdown([row])
+
+
+def test_the_advise_audit_reports_a_refused_rate_as_a_row(tmp_path):
+    """A profile the advisor refuses (Experiment 1 at 100 Hz: the layers cannot fit) is a
+    row with the advisor's reason, and no harness run."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import advise_audit as aa
+
+    text = open(f"{PROFILE_DIR}/pmsm_linear_eda.yaml", encoding="utf-8").read()
+    assert "\nrate_hz: 6000\n" in text
+    path = tmp_path / "slow_rate.yaml"
+    path.write_text(text.replace("\nrate_hz: 6000\n", "\nrate_hz: 100\n"), encoding="utf-8")
+    p = load_profile(str(path))
+    a = adv.advise(p, EmulatedDevice(p, seed=0))
+    row = aa.compare(str(path), plants=1, jobs=1)
+    assert not a.rate_ok and row["verdict"] == "refused" and row["why"] == a.reason
+    assert "shipped" not in row and "advised" not in row
+    assert "**refused**" in aa.markdown([row])
