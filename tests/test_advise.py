@@ -239,8 +239,8 @@ def test_a_delay_beyond_the_modelled_one_is_flagged_with_the_limit_it_implies(tm
 
 def test_the_advise_audit_row_is_consistent_with_the_advice_and_the_harness(tmp_path):
     """tools/advise_audit.py on one cheap profile and one plant: the scale ratios are the
-    advisor's over the profile's, the error figures are the position signal's physical
-    unit on both sides (the advice doubles this profile's x1 scale), and the verdict
+    advisor's over the profile's, the error figures are in the error state's signal unit on
+    both sides (the advice doubles this profile's x1 scale), and the verdict
     follows from the figures by the stated rules."""
     import sys
     from pathlib import Path
@@ -265,7 +265,8 @@ def test_the_advise_audit_row_is_consistent_with_the_advice_and_the_harness(tmp_
     adv.write_profile(p, a, str(out), "grc-hil advise universal_motor_eda")
     for side, prof in (("shipped", p), ("advised", load_profile(str(out)))):
         h = row[side]
-        nominal = rb.run_metrics(prof, "grc", {})["rms_error"] / prof.control.states[0].scale
+        spec = prof.control
+        nominal = rb.run_metrics(prof, "grc", {})["rms_error"] / spec.states[spec.error_state].scale
         assert h["nominal_rms"] == pytest.approx(nominal, rel=1e-9), side
         assert h["nominal_rms"] <= h["worst_rms"] and h["passed"].endswith("/1")
     sh, ad = row["shipped"], row["advised"]

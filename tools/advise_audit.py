@@ -13,8 +13,8 @@ For every shipped profile (or the ones named), at the profile's own rate:
 3. **Judge them.** The robustness harness (`grc_hil.analysis.robustness.harness`, GRC with
    each profile's own control section, the same seeded plants and variations for both) on the
    shipped and on the advised profile, summarised by `summary_row`. Error figures are
-   converted to the position signal's own unit (the error is in x1's unit, which the advice
-   may change), so the two profiles are compared on the same physical error.
+   converted to the error state's signal unit (the error is in that state's unit, which the
+   advice may change), so the two profiles are compared on the same physical error.
 
 Verdicts:
 
@@ -74,7 +74,7 @@ def _short_warnings(a) -> list[str]:
 
 def judge(profile, plants: int, search: bool, jobs: int = 2) -> dict:
     """Harness summary of GRC on `profile`, with the nominal and worst RMS error in the
-    position signal's unit (the error is in x1's unit: divided by x1's scale)."""
+    error state's signal unit (the error is in that state's unit: divided by its scale)."""
     res = rb.harness(profile, "grc", n=plants, search=search, jobs=jobs)
     row = rb.summary_row(res)
     spec = profile.control
