@@ -146,10 +146,8 @@ class HydraulicMotor(PhysicalPlant):
         Plm = self.Plmax
         xss = p["K_v"] * self.u / p["W"]  # eq. 11 steady state, or the spool set-point
         loop = self.loop
-        xst = xvm  # eq. 11: the travel ends at full opening
-        if loop:  # the electronics' PD (spool.py), force held over the sub-step
-            sl = self.spool_loop
-            kp, kd, am, hh, xst = sl.kp, sl.kd, sl.a_max, 0.5 * h * h, sl.x_stop
+        if loop:  # the electronics' PD loop (spool.py)
+            spool = self.spool_loop.advance
             xss = xvm if xss > xvm else (-xvm if xss < -xvm else xss)
         else:
             ea = math.exp(-h / p["tau_v"])
@@ -159,23 +157,11 @@ class HydraulicMotor(PhysicalPlant):
         ss = _ssqrt
         for _ in range(n):
             if loop:
-                a = kp * (xss - xv) - kd * vv
-                if a > am:
-                    a = am
-                elif a < -am:
-                    a = -am
-                xv += h * vv + hh * a
-                vv += h * a
+                xv, vv = spool(xv, vv, xss, h)
             else:
                 xv = xss + (xv - xss) * ea  # eq. 11, exact for ZOH u
-            if xv > xst:
-                xv = xst
-                if vv > 0.0:
-                    vv = 0.0
-            elif xv < -xst:
-                xv = -xst
-                if vv < 0.0:
-                    vv = 0.0
+                # the travel ends at full opening
+                xv = xvm if xv > xvm else (-xvm if xv < -xvm else xv)
             xo = xvm if xv > xvm else (-xvm if xv < -xvm else xv)  # fully open from x_v_max on
             # eq. 12-13: linearly implicit in P_l
             if xo >= 0.0:

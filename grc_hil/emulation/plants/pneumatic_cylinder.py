@@ -219,33 +219,19 @@ class PneumaticCylinder(PhysicalPlant):
         if valve:
             xss, xvm = self._xss, p["x_v_max"]
             xv, vv = self.xv, self.vv
-            xst = xvm  # eq. 11: the travel ends at full opening
-            if loop:  # the electronics' PD (spool.py), force held over the sub-step
-                sl = self.spool_loop
-                kp, kd, am, hh, xst = sl.kp, sl.kd, sl.a_max, 0.5 * h * h, sl.x_stop
+            if loop:  # the electronics' PD loop (spool.py)
+                spool = self.spool_loop.advance
             else:
                 ea = math.exp(-h / p["valve_tau"])
         s = self.s
         for _ in range(n):
             if valve:
                 if loop:
-                    a = kp * (xss - xv) - kd * vv
-                    if a > am:
-                        a = am
-                    elif a < -am:
-                        a = -am
-                    xv += h * vv + hh * a
-                    vv += h * a
+                    xv, vv = spool(xv, vv, xss, h)
                 else:
                     xv = xss + (xv - xss) * ea  # eq. 11 form, exact for ZOH u
-                if xv > xst:
-                    xv = xst
-                    if vv > 0.0:
-                        vv = 0.0
-                elif xv < -xst:
-                    xv = -xst
-                    if vv < 0.0:
-                        vv = 0.0
+                    # the travel ends at full opening
+                    xv = xvm if xv > xvm else (-xvm if xv < -xvm else xv)
                 s = xv / xvm
                 if s > 1.0:  # ports fully open beyond x_v_max (overtravel)
                     s = 1.0

@@ -87,6 +87,28 @@ class SpoolLoop:
         self.bandwidth_hz = p["spool_bandwidth_hz"]
         self.source = source
 
+    def advance(self, xv: float, vv: float, x_ref: float, h: float) -> tuple[float, float]:
+        """One update of the electronics and the spool's motion over h, the force held
+        (ZOH), then the stops: (x_v, ẋ_v) after it. x_ref is the clipped set-point."""
+        am = self.a_max
+        a = self.kp * (x_ref - xv) - self.kd * vv
+        if a > am:
+            a = am
+        elif a < -am:
+            a = -am
+        xv += h * vv + 0.5 * h * h * a
+        vv += h * a
+        xst = self.x_stop
+        if xv > xst:
+            xv = xst
+            if vv > 0.0:
+                vv = 0.0
+        elif xv < -xst:
+            xv = -xst
+            if vv < 0.0:
+                vv = 0.0
+        return xv, vv
+
     def longest_step(self) -> float:
         """The longest update interval that keeps the declared bandwidth (ω_n·h <= MAX_WH)."""
         return MAX_WH / self.wn
