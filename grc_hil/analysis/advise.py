@@ -205,7 +205,6 @@ def closed_loop_radius(spec, alphas, lams, delay: int, scales, mult=None) -> flo
     n = spec.n
     dr = drivers(spec)
     dt = 1.0 / spec.rate_hz
-    h = [0.5 * c.k for c in spec.controls]
     real = list(spec.real_inputs)
     m = mult or [1.0] * n
     a = np.zeros((n, n))
@@ -218,19 +217,7 @@ def closed_loop_radius(spec, alphas, lams, delay: int, scales, mult=None) -> flo
             a[j, src] += aj * scales[j] / scales[src]
         elif kind == "input":
             b[j, real.index(src)] = aj * scales[j]
-    # u = K x (eqs. 20–21, linear part): u0 = −h0 x1, u1 = −h1(x2 − u0) − x1, chained
-    # u_v = −h_v(x_{v+1} − u_{v−1}); a constant-holding layer u_v = −h_v x_{v+1}
-    kv = np.zeros((n, n))
-    kv[0, 0] = -h[0]
-    kv[1] = -h[1] * (np.eye(n)[1] - kv[0])
-    kv[1, 0] -= 1.0
-    for v in range(2, n):
-        d = spec.states[v].desired
-        row = np.eye(n)[v].copy()
-        if type(d) is int:
-            row = row - kv[d]
-        kv[v] = -h[v] * row
-    k = kv[real]
+    k = _linear_law(spec)[real]
     # ZOH discretisation of [A B; 0 0]
     nn = n + len(real)
     big = np.zeros((nn, nn))
@@ -705,8 +692,11 @@ def _noise(sig):
     return [0.0 if not math.isfinite(v) else v for v in sig]
 
 
-def _gain_matrix(spec, scales):
-    """K of u_real = K x_phys (GRC's linear part, χ̂ = 0) for the given scales."""
+def _linear_law(spec) -> np.ndarray:
+    """V of u = V x, every control v = 0..n−1 against the states in their own units: GRC's
+    linear part (eqs. 20–21, χ̂ = 0, no saturation): u0 = −h0 x1, u1 = −h1(x2 − u0) − x1,
+    chained u_v = −h_v(x_{v+1} − u_{v−1}), a constant-holding layer u_v = −h_v x_{v+1},
+    with h_v = k_v/2."""
     n = spec.n
     h = [0.5 * c.k for c in spec.controls]
     kv = np.zeros((n, n))
@@ -719,8 +709,13 @@ def _gain_matrix(spec, scales):
         if type(d) is int:
             row = row - kv[d]
         kv[v] = -h[v] * row
-    sc = np.array([scales[j] for j in range(n)])
-    return kv[list(spec.real_inputs)] * sc[None, :]
+    return kv
+
+
+def _gain_matrix(spec, scales):
+    """K of u_real = K x_phys (GRC's linear part, χ̂ = 0) for the given scales."""
+    sc = np.array([scales[j] for j in range(spec.n)])
+    return _linear_law(spec)[list(spec.real_inputs)] * sc[None, :]
 
 
 def _noise_ok(spec, scales, noise, frac):
