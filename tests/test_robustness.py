@@ -22,6 +22,7 @@ PASSING = (
     "pmsm_rotary_eda",
     "pmsm_linear_eda_cst",
     "hda_wheel_motor",
+    "hda_wheel_motor_spool",
 )
 
 
@@ -159,32 +160,6 @@ def test_shipped_profile_passes_the_full_harness(name):
     res = rb.harness(p, "grc", n=32, search=True, jobs=2)
     assert res["n"] == 32
     assert res["ok"], rb.summary_row(res)
-
-
-#: shipped profiles that pass the seeded plants and every variation but the ones named, and
-#: fail the adversarial plant (README's harness table says where and why)
-PARTIAL: dict[str, tuple[str, ...]] = {"hda_wheel_motor_spool": ()}
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(PARTIAL))
-def test_shipped_profile_passes_a_seeded_sample_but_the_named_variations(name):
-    """CI's share of the harness for a profile that passes all but some variations: the
-    same 6 seeded plants and every variation; the named ones still fail (and only on
-    their RMS), so the README's row stays true."""
-    p = load_profile(name)
-    res = rb.harness(p, "grc", n=6, search=False)
-    bad = [(r["plant"], r["verdict"]["reasons"]) for r in res["plants"] if not r["verdict"]["ok"]]
-    assert res["passed"] == 6, bad
-    seen = set()
-    for v in res["variations"]:
-        assert "verdict" in v, v  # half rate too: the layers allow it
-        seen.add(v["name"])
-        if v["name"] in PARTIAL[name]:
-            assert not v["verdict"]["ok"] and all(r.startswith("RMS") for r in v["verdict"]["reasons"]), v
-        else:
-            assert v["verdict"]["ok"], (v["name"], v["verdict"]["reasons"])
-    assert set(PARTIAL[name]) <= seen
 
 
 def _valve_profile_with_spool_unit(tmp_path, scale, u2_limit):

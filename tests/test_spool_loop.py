@@ -227,8 +227,12 @@ def test_grc_drives_the_wheel_in_cascade_form():
     assert p.control.n == 3 and p.control.commands == ("valve",)
     plant = build_plant(dict(p.plant), p.source, seed=0)
     assert plant.loop and plant.step_s * plant.spool_loop.wn <= MAX_WH
+    full_p = load_profile("hda_wheel_motor")
     m = sim.run(p, bus="inproc", duration=20.0).metrics()
-    full = sim.run(load_profile("hda_wheel_motor"), bus="inproc", duration=20.0).metrics()
+    full = sim.run(full_p, bus="inproc", duration=20.0).metrics()
     assert math.isfinite(m["rms_error"]) and m["saturated_fraction"] == 0.0
-    assert m["rms_error"] < 0.6  # cm/s ground speed
-    assert m["rms_error"] < 1.1 * full["rms_error"] and m["max_error"] < 1.1 * full["max_error"]
+    # the errors in cm/s: the cascade form's ground speed is in its own unit (2.5 cm/s)
+    to_cm = full_p.control.states[1].scale / p.control.states[1].scale
+    assert m["rms_error"] * to_cm < 0.6  # cm/s ground speed
+    assert m["rms_error"] * to_cm < 1.1 * full["rms_error"]
+    assert m["max_error"] * to_cm < 1.1 * full["max_error"]
