@@ -7,19 +7,21 @@
 # the velocity layer at ≈ 1700 1/s, above the current layer (≈ 430 1/s): nominal RMS
 # 0.7 mrad, but a motor with its torque constant 30 % low lost tracking (RMS 375× nominal,
 # the current command pinned at its limit; the robustness harness, results.md). The advised
-# units keep the current layer at 0.8 per sample, the velocity layer 6.6× slower and the
-# position layer 6.9× slower again; every case of the harness passes. The price is the
-# steady offset under the 50 N·m load, fixed in state units: RMS 0.023 rad instead of
-# 0.0034 rad nominal.
+# units keep the current layer at 0.8 per sample, the velocity layer 3.3× slower and the
+# position layer 14× slower again; every case of the harness passes. The price is the
+# steady offset under the 50 N·m load, fixed in state units: RMS 0.012 rad instead of
+# 0.0034 rad nominal (0.023 rad with the 25 rad units it shipped with before;
+# `tools/advise_audit.py` compares the two on the harness's plants).
 # Scales chosen by `grc-hil advise universal_motor_eda --out profiles/universal_motor_eda.yaml` from step tests (no plant model):
 # measured layer gains (physical units, ± step trials around the neutral):
 #   x1 theta: α = 1 rad/s per rad/s from x2 (by construction), decay 0 1/s, delay 0 samples, fit R² 1.000
 #   x2 omega: α = 0.6056 rad/s/s per A from x3, decay 29.2 1/s, delay 0 samples, fit R² 0.996
 #   x3 i: α = 1.309e+04 A/s per V from u2, decay 384 1/s, delay 0 samples, fit R² 0.997
-# bandwidths ½k·α in the chosen units [1/s]: x1 17.5, x2 121, x3 802
-# margins: spacing ratios 6.9, 6.6 (≥ 3); innermost g·dt 0.802 of its limit 2.02; closed-loop radius 0.9851
+# bandwidths ½k·α in the chosen units [1/s]: x1 17.5, x2 242, x3 802
+# margins: spacing ratios 14, 3.3 (≥ 3); innermost g·dt 0.802 of its limit 2.02; closed-loop radius 0.9838
 #   x2 stays stable with its α × [0.1, 10]
 #   x3 stays stable with its α × [0.1, 2.5]
+#   the spacing allows the position layer's k0 up to 161 (½k0 ≤ x2's bandwidth / 3)
 #   g2 / (g0 + α/g1) = 45.7 (> 1 needed)
 # rate_ok: True
 name: universal_motor_eda
@@ -32,18 +34,18 @@ signals:                     # as the drive reports them (SI, load side); max ag
   velocity: {unit: rad/s, max_age_ms: 5}
   current: {unit: A, max_age_ms: 5}
 states:                      # x_j = scale · (signal − offset)
-  x1: {name: theta, unit: 25 rad, signal: position, scale: 0.04}
-  x2: {name: omega, unit: 25 rad/s, signal: velocity, scale: 0.04}
+  x1: {name: theta, unit: 12.5 rad, signal: position, scale: 0.08}
+  x2: {name: omega, unit: 12.5 rad/s, signal: velocity, scale: 0.08}
   x3: {name: i, unit: 286 A, signal: current, scale: 0.0035}
 controls:                    # u_v limits in the unit shown; the real input in volts
-  u0: {unit: 25 rad/s, u_min: -1.2, u_max: 1.2, k: 35, eps: 1, gamma: 0.001, delta: 0.01}     # ±30 rad/s
+  u0: {unit: 12.5 rad/s, u_min: -2.4, u_max: 2.4, k: 35, eps: 1, gamma: 0.001, delta: 0.01}   # ±30 rad/s
   u1: {unit: 286 A, u_min: -0.525, u_max: 0.525, k: 35, eps: 1, gamma: 0.001, delta: 0.01}    # ±150 A
   u2: {unit: V, u_min: -60.0, u_max: 60.0, k: 35, eps: 1, gamma: 0.001, delta: 0.01,
        command: voltage, safe: 0.0}
-reference:                   # quintic rest to rest at the load shaft, in the x1 unit (25 rad)
+reference:                   # quintic rest to rest at the load shaft, in the x1 unit (12.5 rad)
   kind: quintic
   q0: 0.0
-  q1: 0.06                   # 1.5 rad
+  q1: 0.12                   # 1.5 rad
   duration: 2.0
   t0: 0.5
   error_state: x1
