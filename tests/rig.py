@@ -267,14 +267,14 @@ def free_udp_port():
     return free_port(socket.SOCK_DGRAM)
 
 
-def slow_profile(tmp_path, rate, max_age_periods=20):
-    """The wheel profile at a rate a loaded 2-core machine (or the vcan rig) sustains, with
-    sensor max ages of several periods."""
-    raw = yaml.safe_load(open(os.path.join(ROOT, "profiles", "hda_wheel_motor.yaml")))
+def slow_profile(tmp_path, rate, max_age_periods=20, name="hda_wheel_motor", out="wheel.yaml"):
+    """A shipped profile (the wheel's by default) at a rate a loaded 2-core machine (or the
+    vcan rig) sustains, with sensor max ages of several periods."""
+    raw = yaml.safe_load(open(os.path.join(ROOT, "profiles", f"{name}.yaml")))
     raw["rate_hz"] = rate
     for s in raw["signals"].values():
         s["max_age_ms"] = max_age_periods * 1000.0 / rate
-    path = tmp_path / "wheel.yaml"
+    path = tmp_path / out
     path.write_text(yaml.safe_dump(raw))
     return str(path)
 

@@ -5,7 +5,6 @@ master's end with a packet socket), both axes track as a single axis does, and k
 emulator faults both."""
 
 import json
-import os
 import select
 import signal
 import socket
@@ -282,13 +281,7 @@ def test_daemon_master_with_dc_brings_two_axes_to_op_with_the_right_wkc(tmp_path
 
 def slow_pmsm(tmp_path, rate=RATE, max_age_periods=MAX_AGE_PERIODS):
     """The rotary PMSM profile at the wheel's rate (its own is 4 kHz), max ages as the wheel's."""
-    raw = yaml.safe_load(open(os.path.join(ROOT, "profiles", "pmsm_rotary_eda.yaml")))
-    raw["rate_hz"] = rate
-    for s in raw["signals"].values():
-        s["max_age_ms"] = max_age_periods * 1000.0 / rate
-    path = tmp_path / "pmsm.yaml"
-    path.write_text(yaml.safe_dump(raw))
-    return str(path)
+    return slow_profile(tmp_path, rate, max_age_periods, name="pmsm_rotary_eda", out="pmsm.yaml")
 
 
 @needs_veth
