@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import struct
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from grc_hil.bus import cia402
@@ -285,32 +285,7 @@ class SoemSegment:
             return
         if self.failed:
             raise BusOpenError(self.failed)
-        where = f"soem {self.ifname}"
-        try:
-            if self.live:
-                m = self._m
-                m.config_map()
-                for i, v in sorted(self.views.items()):
-                    s = m.slaves[i]
-                    if len(s.input) != v.image.in_size or len(s.output) != v.image.out_size:
-                        raise BusOpenError(
-                            f"{where}: slave {i + 1} maps {len(s.output)} output and {len(s.input)} "
-                            f"input bytes, the image {v.image.out_size} and {v.image.in_size}"
-                        )
-                if self.options["dc"]:
-                    self.dc_slaves = bool(m.config_dc())
-                    if not self.dc_slaves:
-                        raise BusOpenError(
-                            f"{where}: dc=true, but no slave on the segment has distributed clocks"
-                        )
-                self._safeop()
-                self._op_pending = True
-        except BusOpenError as exc:
-            self.failed = str(exc)
-            raise
-        except Exception as exc:
-            self.failed = f"{where}: cannot bring the bus up: {soem_error_text(exc)}"
-            raise BusOpenError(self.failed) from None
+        self._latched("bring the bus up", self._map_and_safeop)
         wkc = self.options["expected_wkc"]
         if wkc is None:
             wkc = self._m.expected_wkc or sum(v.image.expected_wkc for v in self.views.values())
@@ -321,6 +296,40 @@ class SoemSegment:
             if self.live:
                 v.health.extra["al_state"] = "SAFE-OP"
 
+    def _map_and_safeop(self) -> None:
+        """Map the slaves, check each against its image, configure DC if asked, SAFE-OP."""
+        where = f"soem {self.ifname}"
+        if self.live:
+            m = self._m
+            m.config_map()
+            for i, v in sorted(self.views.items()):
+                s = m.slaves[i]
+                if len(s.input) != v.image.in_size or len(s.output) != v.image.out_size:
+                    raise BusOpenError(
+                        f"{where}: slave {i + 1} maps {len(s.output)} output and {len(s.input)} "
+                        f"input bytes, the image {v.image.out_size} and {v.image.in_size}"
+                    )
+            if self.options["dc"]:
+                self.dc_slaves = bool(m.config_dc())
+                if not self.dc_slaves:
+                    raise BusOpenError(
+                        f"{where}: dc=true, but no slave on the segment has distributed clocks"
+                    )
+            self._safeop()
+            self._op_pending = True
+
+    def _latched(self, what: str, step: Callable[[], None]) -> None:
+        """Run a bring-up step; a failure is latched in `failed` (a later start refuses at
+        once) and raised as one BusOpenError naming the segment and what failed."""
+        try:
+            step()
+        except BusOpenError as exc:
+            self.failed = str(exc)
+            raise
+        except Exception as exc:
+            self.failed = f"soem {self.ifname}: cannot {what}: {soem_error_text(exc)}"
+            raise BusOpenError(self.failed) from None
+
     def _safeop(self) -> None:
         pysoem, m = self._pysoem, self._m
         if m.state_check(pysoem.SAFEOP_STATE, self._state_us) != pysoem.SAFEOP_STATE:
@@ -328,14 +337,7 @@ class SoemSegment:
 
     def _to_op(self) -> None:
         self._op_pending = False
-        try:
-            self._op()
-        except BusOpenError as exc:
-            self.failed = str(exc)
-            raise
-        except Exception as exc:
-            self.failed = f"soem {self.ifname}: cannot bring the bus to OP: {soem_error_text(exc)}"
-            raise BusOpenError(self.failed) from None
+        self._latched("bring the bus to OP", self._op)
         for v in self.views.values():
             v.health.extra["al_state"] = "OP"
 
