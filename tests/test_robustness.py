@@ -234,3 +234,16 @@ def test_a_plant_the_emulator_refuses_is_a_failed_case_with_the_reason():
     v = rb.verdict(m, {"rms_error": 1.0, "max_error": 1.0})
     assert not v["ok"]
     assert any("emulator refused this plant" in r and "spool_bandwidth_hz" in r for r in v["reasons"])
+
+
+def test_every_uncertain_parameter_is_one_its_plant_model_declares():
+    """The harness and reproduce perturb these names; a renamed plant parameter must not drop
+    out of the perturbation unnoticed."""
+    from grc_hil.emulation.plants import describe
+
+    for model, names in rb.UNCERTAIN.items():
+        declared = {p["name"] for p in describe(model)["params"]}
+        assert set(names) <= declared, (model, sorted(set(names) - declared))
+    for model, (inertia, size) in rb.SIZE.items():
+        declared = {p["name"] for p in describe(model)["params"]}
+        assert set(inertia) | set(size) <= declared | set(rb.TIED), model

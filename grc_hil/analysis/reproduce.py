@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from grc_hil.analysis.robustness import UNCERTAIN, plant_model
+from grc_hil.analysis.robustness import uncertain
 from grc_hil.config.profile import PROFILE_DIR, load_profile
 from grc_hil.control import make_controller
 from grc_hil.control.baseline import TuningError
@@ -110,16 +110,12 @@ def tuning_for(profile, controller: str) -> tuple[dict, str]:
 
 
 def perturbation(profile, seed: int) -> dict:
-    """The scale dict of robustness seed `seed` (a corner of the ±20 %/±30 % box)."""
-    from grc_hil.emulation.plants import describe
-
-    model = plant_model(profile)
-    names = {p["name"] for p in describe(model)["params"]}
+    """The scale dict of robustness seed `seed` (a corner of the ±20 %/±30 % box) over the
+    harness's uncertain parameters of the profile's plant (`robustness.uncertain`)."""
     rng = np.random.default_rng([seed, 0x20])
     scale = {}
-    for name in UNCERTAIN.get(model, ()):
-        if name in names:
-            scale[name] = 1.0 + PARAM_RANGE * float(rng.choice((-1.0, 1.0)))
+    for name in uncertain(profile):
+        scale[name] = 1.0 + PARAM_RANGE * float(rng.choice((-1.0, 1.0)))
     scale["load"] = 1.0 + LOAD_RANGE * float(rng.choice((-1.0, 1.0)))
     return scale
 
