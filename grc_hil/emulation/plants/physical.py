@@ -131,13 +131,14 @@ class PhysicalPlant(Plant):
 
     # --- Plant API ---------------------------------------------------------------------
     def step(self, commands: dict[str, float], dt: float) -> None:
-        if not dt > 0 or not math.isfinite(dt):
+        if not 0.0 < dt < math.inf:  # not a finite positive number (NaN included)
             if dt == 0:
                 return
             raise ValueError(f"step dt must be a finite positive number, got {dt!r}")
+        get = commands.get
         for name in self.inputs:
-            v = commands.get(name)
-            if v is not None and (type(v) is not float or v - v != 0.0):
+            v = get(name)
+            if v is not None and (v.__class__ is not float or v - v != 0.0):
                 commands = self._clean(commands)  # rare: ints, strings, NaN, inf
                 break
         self._set_inputs(commands)
@@ -148,13 +149,16 @@ class PhysicalPlant(Plant):
             if n * self.step_s < dt * (1.0 - 1e-9):
                 n += 1
             self._dt_last, self._n_last = dt, n
-        sf = self.supply.factor(self._t)
+        t = self._t
+        supply = self.supply
+        sf = supply.factor(t) if supply.active else 1.0
         # loads change slowly against the control rate: held over the period at their
         # mid-period value (second-order accurate for smooth loads)
-        if not self.load.is_constant:
-            self.load_now = self.load.value(self._t + 0.5 * dt)
+        load = self.load
+        if not load.is_constant:
+            self.load_now = load.value(t + 0.5 * dt)
         self._advance(n, dt / n, sf)
-        self._t += dt
+        self._t = t + dt
         self.steps += 1
 
     def _clean(self, commands: dict) -> dict:

@@ -128,6 +128,17 @@ class PMSM(PhysicalPlant):
         self.kp_q, self.ki_q = self.Lqt * wc, self.Rt * wc
         self.int_d = self.int_q = 0.0
         self.id_ref = self.iq_ref = 0.0
+        # the per-step constants of _advance_v, computed once (the same expressions)
+        npp = p["n_p"]
+        self._npp = npp
+        self._eta_r = p["efficiency"] / r
+        self._keq, self._feq, self._Fc, self._vs = p["k_eq"], p["f_eq"], p["F_c"], p["v_s"]
+        self._kt = 1.5 * npp
+        self._dL = self.Ldt - self.Lqt
+        self._a11 = -self.Rt / self.Ldt
+        self._a22 = -self.Rt / self.Lqt
+        self._h: float | None = None  # the sub-step the coefficients below are for
+        self._hh = self._m11 = self._m22 = self._m11m22 = self._hkeq = 0.0
 
     def fastest_rate(self):
         # electromechanical mode (CN handles the electrical self/rotation terms):
@@ -186,23 +197,27 @@ class PMSM(PhysicalPlant):
         self.ud, self.uq = ud / sf if sf else ud, uq / sf if sf else uq
 
     def _advance_v(self, n, h, sf):
-        p = self.p
-        R, Ld, Lq, psi, npp = self.Rt, self.Ldt, self.Lqt, self.psit, p["n_p"]
+        Ld, Lq, psi, npp = self.Ldt, self.Lqt, self.psit, self._npp
         r, M, B = self.r, self.M, self.B
-        eta_r = p["efficiency"] / r
-        keq, feq, Fc, vs = p["k_eq"], p["f_eq"], p["F_c"], p["v_s"]
+        eta_r = self._eta_r
+        keq, Fc, vs = self._keq, self._Fc, self._vs
         ud, uq = self.ud * sf, self.uq * sf  # duty cycles against a fluctuating DC link
-        kt = 1.5 * npp
-        dL = Ld - Lq
-        hh = 0.5 * h
+        kt = self._kt
+        dL = self._dL
+        if h != self._h:  # the sub-step's coefficients, once per sub-step length
+            self._h = h
+            self._hh = 0.5 * h
+            self._m11 = 1.0 - self._hh * self._a11
+            self._m22 = 1.0 - self._hh * self._a22
+            self._m11m22 = self._m11 * self._m22
+            self._hkeq = h * keq
+        hh, m11, m22, m11m22, hkeq = self._hh, self._m11, self._m22, self._m11m22, self._hkeq
+        nhh = -hh
+        a11, a22 = self._a11, self._a22
         i_d, i_q, x, v = self.i_d, self.i_q, self.x, self.v
-        fl = self.load_now
+        ffl = self._feq * self.load_now
         tanh = math.tanh
         c1 = h * ud / Ld
-        a11 = -R / Ld
-        a22 = -R / Lq
-        m11 = 1.0 - hh * a11
-        m22 = 1.0 - hh * a22
         for _ in range(n):
             we = npp * v / r  # electrical speed n_p ω
             a12 = we * Lq / Ld
@@ -210,16 +225,16 @@ class PMSM(PhysicalPlant):
             # eq. 3, Crank–Nicolson: (I − h/2 A) i⁺ = (I + h/2 A) i + h c
             r1 = i_d + hh * (a11 * i_d + a12 * i_q) + c1
             r2 = i_q + hh * (a21 * i_d + a22 * i_q) + h * (uq - we * psi) / Lq
-            m12 = -hh * a12
-            m21 = -hh * a21
-            det = m11 * m22 - m12 * m21
+            m12 = nhh * a12
+            m21 = nhh * a21
+            det = m11m22 - m12 * m21
             i_d = (r1 * m22 - m12 * r2) / det
             i_q = (m11 * r2 - m21 * r1) / det
             tau = kt * i_q * (psi + dL * i_d)  # eq. 4
             # eq. 6 / 6': implicit in damping, spring and smoothed Coulomb friction
             s = tanh(v / vs)
-            f = (eta_r * tau - B * v - keq * x - feq * fl - Fc * s) / M
-            jac = (B + Fc * (1.0 - s * s) / vs + h * keq) / M
+            f = (eta_r * tau - B * v - keq * x - ffl - Fc * s) / M
+            jac = (B + Fc * (1.0 - s * s) / vs + hkeq) / M
             v += h * f / (1.0 + h * jac)
             x += h * v
         self.i_d, self.i_q, self.x, self.v = i_d, i_q, x, v
@@ -229,7 +244,7 @@ class PMSM(PhysicalPlant):
         return (self.p["n_p"] * (self.th0 + self.x / self.r)) % _TWO_PI
 
     def _values(self):
-        the = self.electrical_angle()
+        the = (self._npp * (self.th0 + self.x / self.r)) % _TWO_PI  # electrical_angle()
         c, s = math.cos(the), math.sin(the)
         i_d, i_q = self.i_d, self.i_q
         # inverse Park (amplitude invariant, matching the 3/2 of eq. 4)
@@ -244,7 +259,7 @@ class PMSM(PhysicalPlant):
             "i_b": i_b,
             "i_c": -i_a - i_b,
             "theta_e": the,
-            "torque": 1.5 * self.p["n_p"] * i_q * (self.psit + (self.Ldt - self.Lqt) * i_d),
+            "torque": self._kt * i_q * (self.psit + self._dL * i_d),  # eq. 4
             "i_d": i_d,
             "i_q": i_q,
             "motor_velocity": self.v / self.r,

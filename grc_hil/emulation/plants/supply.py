@@ -62,9 +62,10 @@ class Supply:
             return 1.0
         f = 1.0 + self.amplitude * math.sin(self.w * t + self.phase)
         if self.noise:
-            if self._i >= len(self._buf):
-                self._buf = self._rng.standard_normal(4096).tolist()
-                self._i = 0
-            f += self.noise * self._buf[self._i]
-            self._i += 1
+            i, buf = self._i, self._buf
+            if i >= len(buf):
+                buf = self._buf = self._rng.standard_normal(4096).tolist()
+                i = 0
+            f += self.noise * buf[i]
+            self._i = i + 1
         return f
