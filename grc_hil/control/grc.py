@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 
 from grc_hil.control.base import Controller
-from grc_hil.control.saturation import sat
 
 
 def chi_hat_step(chi_hat: float, z: float, eps: float, gamma: float, delta: float, dt: float) -> float:
@@ -82,6 +81,14 @@ class GRC(Controller):
         # x_jd for j ≥ 3: index of the control whose Sat is the desired value, or a constant
         self._desired = [s.desired for s in spec.states]
         self._real = spec.real_inputs
+        # per subsystem: (½k, ½ε, u_min, u_max, decay, gain); for j ≥ 3 after (j, the
+        # control whose Sat is x_jd or None, a constant x_jd), so `update` unpacks one tuple
+        self._laws = tuple(zip(self._half_k, self._half_eps, self._lo, self._hi, self._decay, self._gain))
+        self._rows = tuple(
+            (j, d if type(d) is int else None, d if type(d) is not int else 0.0, *self._laws[j])
+            for j, d in enumerate(self._desired)
+            if j >= 2
+        )
         self.chi_hat = [c.chi_hat0 for c in laws]
         self.z = [0.0] * n
         self.u = [0.0] * n
@@ -94,37 +101,47 @@ class GRC(Controller):
         self.u_sat = [0.0] * self._n
 
     def update(self, x, ref):
-        hk, he, lo, hi, chi = self._half_k, self._half_eps, self._lo, self._hi, self.chi_hat
-        z, u, us = self.z, self.u, self.u_sat
+        chi, z, u, us = self.chi_hat, self.z, self.u, self.u_sat
+        # Sat (eq. 19) inline: hi above, lo below, u itself otherwise (NaN passes through).
+        # Each χ̂_v shapes only u_v, so eq. 22 advances it right after that use: the new
+        # χ̂_v shapes the next step's command, as in the equations' order.
         # subsystem 1 → virtual u_0
+        laws = self._laws
+        hk, he, lo, hi, decay, gain = laws[0]
         z1 = x[0] - ref[0]
         z[0] = z1
-        u0 = -(hk[0] + he[0] * chi[0]) * z1
+        c = chi[0]
+        u0 = -(hk + he * c) * z1
+        chi[0] = c * decay + gain * z1 * z1
         u[0] = u0
-        us[0] = u0s = u0 if self.literal else sat(u0, lo[0], hi[0])
+        if self.literal:
+            u0s = u0
+        else:
+            u0s = hi if u0 > hi else lo if u0 < lo else u0
+        us[0] = u0s
         # subsystem 2 → u_1
+        hk, he, lo, hi, decay, gain = laws[1]
         z2 = x[1] - ref[1] - u0s
         z[1] = z2
-        u1 = -(hk[1] + he[1] * chi[1]) * z2 - z1
+        c = chi[1]
+        u1 = -(hk + he * c) * z2 - z1
+        chi[1] = c * decay + gain * z2 * z2
         u[1] = u1
-        us[1] = sat(u1, lo[1], hi[1])
+        us[1] = hi if u1 > hi else lo if u1 < lo else u1
         # subsystems 3, 4
-        desired = self._desired
-        for j in range(2, self._n):
-            d = desired[j]
-            xjd = us[d] if type(d) is int else d
-            if j == 2 and self._acc_ref:
+        acc_ref = self._acc_ref
+        for j, d, xjd, hk, he, lo, hi, decay, gain in self._rows:
+            if d is not None:
+                xjd = us[d]
+            if j == 2 and acc_ref:
                 xjd = ref[2] * self._acc_factor
             zj = x[j] - xjd
             z[j] = zj
-            uj = -(hk[j] + he[j] * chi[j]) * zj
+            c = chi[j]
+            uj = -(hk + he * c) * zj
+            chi[j] = c * decay + gain * zj * zj
             u[j] = uj
-            us[j] = sat(uj, lo[j], hi[j])
-        # eq. 22, after use: χ̂ of this step shaped the command, the new one shapes the next
-        decay, gain = self._decay, self._gain
-        for v in range(self._n):
-            zv = z[v]
-            chi[v] = chi[v] * decay[v] + gain[v] * zv * zv
+            us[j] = hi if uj > hi else lo if uj < lo else uj
         return [us[v] for v in self._real]
 
     def snapshot(self):

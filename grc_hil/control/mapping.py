@@ -33,6 +33,23 @@ class StateMap:
         for s in spec.states:
             self._plan.append((s.signal.kind, s.signal.sources, s.scale, s.offset))
         self.signals = spec.signals_used
+        # sample_states' plan: (step, a, b, c, scale, offset) with the sources spelled out;
+        # step: _DIRECT, _DIFFERENCE, or a Park output (_PARK_D/_PARK_Q) that computes the
+        # transform (_NEW) or takes the one the state before it computed on the same
+        # sources, as `states` does
+        steps = []
+        last = None
+        for kind, src, scale, offset in self._plan:
+            if kind == "direct":
+                steps.append((_DIRECT, src[0], "", "", scale, offset))
+            elif kind == "difference":
+                steps.append((_DIFFERENCE, src[0], src[1], "", scale, offset))
+            else:
+                new = last is None or last != src
+                last = src
+                step = (_PARK_D if kind == "park_d" else _PARK_Q) | (_NEW if new else 0)
+                steps.append((step, src[0], src[1], src[2], scale, offset))
+        self._steps = tuple(steps)
 
     def states(self, values: dict[str, float]) -> list[float]:
         """values: signal name → latest value (floats). Missing signals raise KeyError."""
@@ -54,18 +71,21 @@ class StateMap:
         """`states` from samples (signal name → object with ``.value``), read in place: the
         loop's hot path, no intermediate dict. Missing signals raise KeyError."""
         out = []
-        dq = None
-        for kind, src, scale, offset in self._plan:
-            if kind == "direct":
-                raw = samples[src[0]].value
-            elif kind == "difference":
-                raw = samples[src[0]].value - samples[src[1]].value
+        i_d = i_q = 0.0
+        for step, a, b, c, scale, offset in self._steps:
+            if step == _DIRECT:
+                raw = samples[a].value
+            elif step == _DIFFERENCE:
+                raw = samples[a].value - samples[b].value
             else:
-                if dq is None or dq[0] != src:
-                    dq = (src, park(samples[src[0]].value, samples[src[1]].value, samples[src[2]].value))
-                raw = dq[1][0] if kind == "park_d" else dq[1][1]
+                if step & _NEW:
+                    i_d, i_q = park(samples[a].value, samples[b].value, samples[c].value)
+                raw = i_d if step & _PARK_D else i_q
             out.append(scale * (raw - offset))
         return out
+
+
+_DIRECT, _DIFFERENCE, _PARK_D, _PARK_Q, _NEW = 0, 1, 2, 4, 8
 
 
 class Neutral:
