@@ -8,7 +8,7 @@ import math
 import random
 
 import pytest
-from fakes import FakeBus, FakeController, make_axis, make_loop
+from fakes import Driver, FakeBus, FakeController, make_axis, make_loop
 
 from grc_hil.bus.inproc import pair
 from grc_hil.errors import ConfigError
@@ -153,6 +153,87 @@ def test_state_sequence_and_controller_reset_on_running():
     assert loop.axis_state("a") is AxisState.STOPPING
     ev = [(e["axis"], e["code"]) for e in sink.of("event")]
     assert ev[:2] == [("a", "ready"), ("a", "running")] and ev[-1] == ("a", "stopping")
+
+
+def _one_axis_through_every_failure(general: bool):
+    """One axis driven through a fault of every stage (read, health, samples, state mapping,
+    state, controller, command, write), each healed and reset, plus clipping and a reset
+    request with nothing to reset; `general`: through the many-axes cycle."""
+    bus, ctl = FakeBus(), FakeController()
+    flags = {"state": None}
+
+    def state(s):
+        if flags["state"] == "raise":
+            raise RuntimeError("no state")
+        x = [s["position"].value, s["velocity"].value]
+        return [math.inf, x[1]] if flags["state"] == "inf" else x
+
+    port = make_axis(bus=bus, controller=ctl)
+    port.state = state
+    d = Driver([port])
+    if general:
+        d.loop._single = False
+
+    def reset():
+        d.loop.request_reset("a")
+
+    script = {
+        5: lambda: setattr(ctl, "output", [math.nan]),
+        7: lambda: setattr(ctl, "output", None),
+        9: reset,
+        13: lambda: setattr(ctl, "raises", RuntimeError("boom")),
+        14: lambda: setattr(ctl, "raises", None),
+        16: reset,
+        19: lambda: setattr(ctl, "output", [1.0, 2.0]),
+        20: lambda: setattr(ctl, "output", [100.0]),  # clipped to u_max
+        21: reset,
+        24: lambda: setattr(ctl, "output", None),
+        25: lambda: setattr(bus, "write_raises", OSError("tx")),
+        26: lambda: setattr(bus, "write_raises", None),
+        27: reset,
+        30: lambda: setattr(bus, "read_raises", OSError("rx")),
+        31: lambda: setattr(bus, "read_raises", None),
+        33: reset,
+        36: lambda: bus.values.__setitem__("position", math.nan),
+        37: lambda: bus.values.__setitem__("position", 0.25),
+        39: reset,
+        42: lambda: bus.stale.add("velocity"),
+        43: lambda: bus.stale.discard("velocity"),
+        45: reset,
+        48: lambda: flags.__setitem__("state", "raise"),
+        49: lambda: flags.__setitem__("state", None),
+        50: reset,
+        53: lambda: flags.__setitem__("state", "inf"),
+        54: lambda: flags.__setitem__("state", None),
+        56: reset,
+        58: d.loop.signal_reset,  # nothing to reset
+        60: lambda: setattr(bus, "errors_per_read", 11),
+        61: lambda: setattr(bus, "errors_per_read", 0),
+        65: d.loop.signal_reset,  # refused: the burst is still in the window
+    }
+    d.hooks.update(script)
+    d.run(90)
+    return d.sink.records, bus.writes, ctl.calls, ctl.resets, d.loop.summary()
+
+
+def test_one_axis_cycle_is_the_many_axes_cycle():
+    """A loop of one axis runs `_cycle_one`: the same records (states, faults, events,
+    commands, timing), writes and controller calls as the general cycle gives it."""
+    one = _one_axis_through_every_failure(general=False)
+    many = _one_axis_through_every_failure(general=True)
+    faults = {r[6].code for r in one[0] if r[0] == AXIS and r[6] is not None}
+    assert faults >= {
+        "nonfinite_command",
+        "controller_error",
+        "bus_write",
+        "bus_read",
+        "nonfinite_sensor",
+        "stale",
+        "state_error",
+        "nonfinite_state",
+        "bus_errors",
+    }
+    assert one == many
 
 
 def test_record_contents():

@@ -192,7 +192,6 @@ def limit_into(
     """`limit` into a preallocated ``out`` (the loop's per-axis command list); returns
     (number clipped, number non-finite)."""
     clipped = bad = 0
-    isfinite = math.isfinite
     for j in range(len(out)):
         v = u[j]
         if v.__class__ is not float:
@@ -200,7 +199,7 @@ def limit_into(
                 v = float(v)
             except (TypeError, ValueError):
                 v = math.nan
-        if not isfinite(v):
+        if v - v != 0.0:  # not finite (NaN and ±inf give NaN)
             bad += 1
             v = safe[j]
         elif v > u_max[j]:
