@@ -174,13 +174,26 @@ class _Lockstep:
         self.observers = observers
         self.progress = progress
         self.neutral = tuple(spec.command_neutral)
-        self.nan_x = [math.nan] * spec.n
-        self.nan_u = [math.nan] * len(spec.commands)
+        self.nan_x = (math.nan,) * spec.n
+        self.nan_u = (math.nan,) * len(spec.commands)
+        #: the controls whose Sat is a chained state's desired value (x_jd = Sat(u_d), j ≥ 3)
+        self.chained = tuple(st.desired for st in spec.states[2:] if type(st.desired) is int)
+        self.nan_chained = (math.nan,) * len(self.chained)
+        self.zero_chi = (0.0,) * spec.n
         self.loop: Any = None  # set by attach(): the loop and its one axis
         self.axis: Any = None
         self.controller: Any = None
         self.grc: GRC | None = None
-        self.data: list[tuple] = []  # per row: x, ref, u_raw, u, running, u_sat, chi_hat
+        # the rows, one flat list of floats per column (x, ref, u_raw, u, the chained
+        # desired values, chi_hat; NaN where not built, χ̂ 0 where the law has none) and
+        # whether the axis was RUNNING: no object per row, nothing for the GC to track
+        self.x: list[float] = []
+        self.ref: list[float] = []
+        self.u_raw: list[float] = []
+        self.u: list[float] = []
+        self.desired: list[float] = []
+        self.chi_hat: list[float] = []
+        self.running: list[bool] = []
         self.rows = 0
         self.state = "INIT"  # the axis' state after the last cycle (before the loop's stop)
         self.faults: list[dict] = []
@@ -219,27 +232,27 @@ class _Lockstep:
                 return
         elif self.state != "RUNNING":
             self.state = "RUNNING"
-        # one tuple per row; copies, as the loop refills its command lists in place
+        # the row: copies, as the loop refills its command lists in place
         x, r, ur = a.x, a.ref, a.u_raw
+        self.x.extend(x if x is not None else self.nan_x)
+        self.ref.extend(r if r is not None else _NAN3)
+        self.u_raw.extend(ur if ur is not None else self.nan_u)
+        self.u.extend(a.u)
+        self.running.append(running)
         diag = None
         if not running:
             us = ch = None
         elif self.grc is not None:  # GRC's own vectors, without building its diagnostics
-            us, ch = tuple(self.grc.u_sat), tuple(self.grc.chi_hat)
+            us, ch = self.grc.u_sat, self.grc.chi_hat
         else:
             diag = self.controller.diagnostics()
             us, ch = diag.get("u_sat"), diag.get("chi_hat")
-        self.data.append(
-            (
-                x if x is not None else self.nan_x,
-                r if r is not None else _NAN3,
-                tuple(ur) if ur is not None else self.nan_u,
-                tuple(a.u),
-                running,
-                us,
-                ch,
-            )
-        )
+        if us is None:
+            self.desired.extend(self.nan_chained)
+        else:
+            for d in self.chained:
+                self.desired.append(us[d])
+        self.chi_hat.extend(ch if ch is not None else self.zero_chi)
         row = self.rows
         if running and self.observers:
             if diag is None:
@@ -346,18 +359,23 @@ def run(
         dev.close()
     n = ls.rows
     st = spec.states[spec.error_state]
-    cols = list(zip(*ls.data)) if ls.data else [()] * 7
-    X = np.array(cols[0], dtype=float).reshape(-1, spec.n)
-    R = np.array(cols[1], dtype=float).reshape(-1, 3)
+    n_u = len(spec.commands)
+    X = np.array(ls.x, dtype=float).reshape(n, spec.n)
+    R = np.array(ls.ref, dtype=float).reshape(n, 3)
     D = np.empty_like(X)
     D[:, 0], D[:, 1] = R[:, 0], R[:, 1]
-    US = cols[5]
+    chained = np.array(ls.desired, dtype=float).reshape(n, len(ls.chained))
+    c = 0
     for j in range(2, spec.n):
         d = spec.states[j].desired
-        D[:, j] = [row[d] if row is not None else math.nan for row in US] if type(d) is int else d
-    CH = np.array([c if c is not None else [0.0] * spec.n for c in cols[6]], dtype=float).reshape(-1, spec.n)
-    U = np.array(cols[3], dtype=float).reshape(n, -1)
-    UR = np.array(cols[2], dtype=float).reshape(n, -1)
+        if type(d) is int:
+            D[:, j] = chained[:, c]
+            c += 1
+        else:
+            D[:, j] = d
+    CH = np.array(ls.chi_hat, dtype=float).reshape(n, spec.n)
+    U = np.array(ls.u, dtype=float).reshape(n, n_u)
+    UR = np.array(ls.u_raw, dtype=float).reshape(n, n_u)
     return SimResult(
         profile=profile.name,
         controller=controller,
@@ -380,7 +398,7 @@ def run(
         state_units=tuple(s.unit for s in spec.states),
         command_names=spec.commands,
         command_limits=spec.command_limits,
-        running=np.array(cols[4], dtype=bool),
+        running=np.array(ls.running, dtype=bool),
         final_state=ls.state,
         faults=tuple(ls.faults),
         loop=loop.summary(),
