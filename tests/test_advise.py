@@ -292,9 +292,9 @@ def test_the_advise_audit_reports_a_refused_rate_as_a_row(tmp_path):
     import advise_audit as aa
 
     text = open(f"{PROFILE_DIR}/pmsm_linear_eda.yaml", encoding="utf-8").read()
-    assert "\nrate_hz: 6000\n" in text
+    assert "\nrate_hz: 1000\n" in text
     path = tmp_path / "slow_rate.yaml"
-    path.write_text(text.replace("\nrate_hz: 6000\n", "\nrate_hz: 100\n"), encoding="utf-8")
+    path.write_text(text.replace("\nrate_hz: 1000\n", "\nrate_hz: 100\n"), encoding="utf-8")
     p = load_profile(str(path))
     a = adv.advise(p, EmulatedDevice(p, seed=0))
     row = aa.compare(str(path), plants=1, jobs=1)

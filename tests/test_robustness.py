@@ -20,6 +20,7 @@ PASSING = (
     "pda_cylinder_valve",
     "pda_cylinder_valve_spool",
     "pmsm_rotary_eda",
+    "pmsm_linear_eda",
     "pmsm_linear_eda_cst",
     "hda_wheel_motor",
     "hda_wheel_motor_spool",
@@ -76,19 +77,29 @@ def test_the_verdict_applies_each_stated_bound():
 
 
 def _pmsm_with_id_scale(tmp_path, scale):
-    """Experiment 1's profile at 1 kHz on a non-salient motor (L_d = L_q), i_d scale given."""
+    """Experiment 1's profile at 1 kHz on a non-salient motor (L_d = L_q), its i_d layer the
+    proportional one of eq. 21 (the integral layers removed), i_d scale given."""
     text = open(PROFILE_DIR + "/pmsm_linear_eda.yaml", encoding="utf-8").read()
-    text = text.replace("rate_hz: 6000", "rate_hz: 1000")
+    assert "\nrate_hz: 1000\n" in text
     text = text.replace(
         "  preset: pmsm_linear_eda    #", "  params: {L_d: 1.2e-3}\n  preset: pmsm_linear_eda    #"
     )
-    assert "rate_hz: 1000" in text and "L_d: 1.2e-3" in text
-    text = re.sub(
+    text, n_int = re.subn(r",\s*integral: [0-9.e-]+\}", "}", text)
+    text, n_law = re.subn(r"\n  ui[34]: \{[^}]*\}", "", text)
+    assert "L_d: 1.2e-3" in text and n_int == n_law == 2
+    text = text.replace(
+        "u1: {unit: 33.3 A, u_min: -7.2, u_max: 7.2,", "u1: {unit: 33.3 A, u_min: -12.0, u_max: 12.0,"
+    )
+    assert "u_max: 12.0," in text  # the 400 A limit this case was measured with
+    text, n = re.subn(
         r"(x4: \{name: i_d, unit: )[^,]+, (.*)scale: [0-9.e-]+\}", rf"\g<1>A, \g<2>scale: {scale}}}", text
     )
+    assert n == 1
     path = tmp_path / f"pmsm_id_{scale}.yaml"
     path.write_text(text, encoding="utf-8")
-    return load_profile(str(path))
+    p = load_profile(str(path))
+    assert all(s.integral is None for s in p.control.states)
+    return p
 
 
 def test_a_limit_cycling_zero_holding_layer_fails_although_position_tracks(tmp_path):

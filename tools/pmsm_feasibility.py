@@ -26,6 +26,9 @@ q layer's own lag is left out.
 
 `--plant-set N` applies `--grc-d` to the robustness harness's N seeded plants instead (the
 same `plant_set` the harness draws) and prints which fall short, with the rate each needs.
+Both are about the proportional layer: a profile whose x4 declares an integral layer
+(`integral: C`, the 1-2 pair form that drives i_d to 0) is not bounded by them, and the
+tool says so.
 
 `--run` adds a best-effort run on the same plant: an ideal drive (the plant's own PI current
 loops at 800 Hz, `current_loop: true`) fed the feed-forward i_q above plus a stiff PD on the
@@ -221,6 +224,17 @@ def main() -> None:
     ap.add_argument("--grc-d", action="store_true", help="add what GRC's proportional i_d layer allows")
     args = ap.parse_args()
     prof = load_profile(args.profile)
+    spec = prof.control
+    if (
+        (args.grc_d or args.plant_set)
+        and spec.n == 4
+        and spec.states[3].integral is not None
+        and not spec.literal
+    ):
+        print(
+            f"note: {prof.name}'s x4 has an integral layer ({spec.states[3].integral.key}); the i_d bound "
+            "below is the proportional layer's without it, not this profile's"
+        )
     if args.plant_set:
         from grc_hil.analysis.robustness import plant_set
 

@@ -102,7 +102,9 @@ def tuning_for(profile, controller: str) -> tuple[dict, str]:
     if controller == "grc":
         return {}, "paper gains (profile controls section)"
     if controller == LITERAL:
-        return {"literal": True}, "paper gains, the paper's literal form (u0 unsaturated; PDA x3d = ẍ_d)"
+        return {"literal": True}, (
+            "paper gains, the paper's literal form (u0 unsaturated; PDA x3d = ẍ_d; no integral layer)"
+        )
     given = profile.tuning.get(controller)
     if given:
         return dict(given), f"profile controllers.{controller}"

@@ -146,11 +146,17 @@ class _Controls:
     def __init__(self):
         self.u: list = []
         self.u_sat: list = []
+        #: GRC's integral layers (`ui4`): [(u, Sat(u))] per cycle, and their limits
+        self.integral: dict[str, list] = {}
+        self.integral_limits: dict[str, tuple[float, float]] = {}
 
     def __call__(self, k, t, x, r, u, cmd, diag):
         if diag and "u" in diag and "u_sat" in diag:
             self.u.append(diag["u"])
             self.u_sat.append(diag["u_sat"])
+            for key, d in diag.get("integral", {}).items():
+                self.integral.setdefault(key, []).append((d["u"], d["u_sat"]))
+                self.integral_limits[key] = (d["u_min"], d["u_max"])
 
 
 def _switches(at_lo: np.ndarray, at_hi: np.ndarray) -> int:
@@ -199,6 +205,13 @@ def run_metrics(profile, controller, tuning, scale=None, duration=None, seed=0, 
             a_hi = (u[:, v] >= c.u_max) & (us[:, v] == c.u_max)
             virt_sat[f"u{v}"] = float(np.mean(a_lo | a_hi))
             virt_sw[f"u{v}"] = _switches(a_lo, a_hi)
+    for key, rows in rec.integral.items():  # an integral layer's u_I is a virtual control too
+        ui = np.array(rows, dtype=float)
+        lo_i, hi_i = rec.integral_limits[key]
+        a_lo = (ui[:, 0] <= lo_i) & (ui[:, 1] == lo_i)
+        a_hi = (ui[:, 0] >= hi_i) & (ui[:, 1] == hi_i)
+        virt_sat[key] = float(np.mean(a_lo | a_hi))
+        virt_sw[key] = _switches(a_lo, a_hi)
     out = {
         "finite": finite,
         "faults": faults,

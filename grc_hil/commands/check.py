@@ -40,6 +40,13 @@ READINGS = (
     "χ̂ (eq. 22) is integrated exactly over each sample with z held, not by Euler.",
     "State scales are design parameters: the paper gives k, ε, γ, δ without units; here the "
     "units of x_j set the layer bandwidths (chosen by `grc-hil advise`).",
+    "Integral layers, not in Table 1: a state x_j (j >= 3) may declare `integral: C`; GRC then "
+    "runs the paper's subsystem 1-2 pair outside it (eqs. 20-22): z_I = C·∫(x_j − x_jd) dt, "
+    "u_I = −½(k_I + ε_I χ̂_I) z_I, z_j = x_j − x_jd − Sat(u_I), u = −½(k + ε χ̂) z_j − z_I, "
+    "with the law `ui<j>` under controls; a proportional layer lets a coupling through as an "
+    "offset, the pair drives it to 0 (the PMSM's i_d = 0 against n_p ω L_q i_q). No "
+    "integration while Sat clips the layer's u that way (anti-windup); `literal: true` runs "
+    "no integral layer.",
 )
 
 
@@ -60,6 +67,14 @@ def explain(profile, plant) -> list[str]:
         )
         scale = "auto (1 until advised)" if s.auto else f"{s.scale:g}"
         lines.append(f"    x{j} = {s.name} [{s.unit}] ← {src} × {scale}; desired {want}")
+        if s.integral is not None:
+            c = s.integral.law
+            off = " (not run: literal form)" if spec.literal else ""
+            lines.append(
+                f"      integral layer {s.integral.key}{off}: z_I = {s.integral.scale:g}·∫(x{j} − x{j}d) dt, "
+                f"u_I = −½(k + ε·χ̂_I)·z_I in [{c.u_min:g}, {c.u_max:g}] [{c.unit}], k={c.k:g} ε={c.eps:g} "
+                f"γ={c.gamma:g} δ={c.delta:g}; z{j} = x{j} − x{j}d − Sat(u_I), u{j - 1} = … − z_I"
+            )
     if spec.closed_by_device is not None:
         j = spec.closed_by_device
         lines.append(
@@ -89,7 +104,9 @@ def explain(profile, plant) -> list[str]:
     lines.append("  readings of the paper that depart from its letter:")
     lines += [f"    - {r}" for r in READINGS if profile.control.literal is False or "literal" not in r]
     if profile.control.literal:
-        lines.append("    - this profile runs the literal form: u0 unsaturated; PDA x3d = ẍ_d")
+        lines.append(
+            "    - this profile runs the literal form: u0 unsaturated; PDA x3d = ẍ_d; no integral layer"
+        )
     if plant is not None:
         lines.append(f"  plant (emulator only): model {plant.model}, outputs {list(plant.outputs)}")
     else:

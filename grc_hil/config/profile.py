@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
-from grc_hil.control.spec import KINDS, ControlLaw, ControlSpec, SignalMap, StateSpec
+from grc_hil.control.spec import KINDS, ControlLaw, ControlSpec, IntegralLayer, SignalMap, StateSpec
 from grc_hil.data import data_dir
 from grc_hil.errors import ConfigError, did_you_mean
 from grc_hil.files import Loader, load_yaml  # noqa: F401 (re-exported)
@@ -252,7 +252,12 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
     for j, key in enumerate(want):
         p = f"states.{key}"
         sd = st_raw[key]
-        v.mapping(sd, p, required=("name", "unit", "signal"), optional=("scale", "offset"))
+        v.mapping(sd, p, required=("name", "unit", "signal"), optional=("scale", "offset", "integral"))
+        if "integral" in sd and j < 2:
+            v.err(
+                f"{p}.integral",
+                "an integral layer goes on x3 or after (x1 and x2 are the paper's own 1-2 pair)",
+            )
         auto = sd.get("scale", "auto") == "auto"
         scale = 1.0 if auto else v.num(sd, "scale", p, maximum=SCALE_RANGE[1])
         if not abs(scale) >= SCALE_RANGE[0]:
@@ -274,46 +279,28 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
     # controls u0..u_{n-1}
     ct_raw = raw["controls"]
     wantu = [f"u{i}" for i in range(kind.n)]
-    v.mapping(ct_raw, "controls", required=wantu)
-    controls = []
-    for i, key in enumerate(wantu):
-        p = f"controls.{key}"
-        cd = ct_raw[key]
-        real = i in kind.real
-        req: tuple[str, ...] = ("u_min", "u_max", "k", "eps", "gamma", "delta", "unit")
-        req += ("command", "safe") if real else ()
-        v.mapping(cd, p, required=req, optional=("chi_hat0",) + (("neutral",) if real else ()))
-        u_min, u_max = v.num(cd, "u_min", p), v.num(cd, "u_max", p)
-        if not u_min < u_max:
-            v.err(p, f"u_min ({u_min:g}) must be < u_max ({u_max:g})")
-        gains = {g: v.num(cd, g, p, positive=True) for g in ("k", "eps", "gamma", "delta")}
-        safe = command = None
-        neutral = 0.0
-        if real:
-            command = v.text(cd, "command", p)
-            safe = v.num(cd, "safe", p)
-            if not u_min <= safe <= u_max:
-                v.err(f"{p}.safe", f"safe command {safe:g} is outside [{u_min:g}, {u_max:g}]")
-            neutral = v.num(cd, "neutral", p, default=0.0)
-            if not u_min < neutral < u_max:
-                v.err(f"{p}.neutral", f"neutral {neutral:g} is not inside ({u_min:g}, {u_max:g})")
-        # stored centred on the neutral: what the controller's u_v is clipped to
-        controls.append(
-            ControlLaw(
-                i,
-                u_min - neutral,
-                u_max - neutral,
-                gains["k"],
-                gains["eps"],
-                gains["gamma"],
-                gains["delta"],
-                v.num(cd, "chi_hat0", p, default=0.0, minimum=0.0),
-                v.text(cd, "unit", p),
-                command,
-                safe,
-                neutral,
-            )
-        )
+    # an integral layer on x_j has its own control entry ui<j> (grc_hil.control.spec.IntegralLayer)
+    wanti = [f"ui{j}" for j, key in enumerate(want, 1) if "integral" in st_raw[key]]
+    if isinstance(ct_raw, dict):
+        for key in ct_raw:
+            if isinstance(key, str) and key.startswith("ui") and key not in wanti:
+                v.err(
+                    f"controls.{key}",
+                    f"no state declares this integral layer (an integral layer ui<j> needs "
+                    f"`integral: C` on x<j>; declared: {wanti or 'none'})",
+                )
+    v.mapping(ct_raw, "controls", required=wantu + wanti)
+    controls = [
+        _control_law(v, ct_raw[key], f"controls.{key}", i, i in kind.real) for i, key in enumerate(wantu)
+    ]
+    for key in wanti:
+        j = int(key[2:]) - 1
+        sp = f"states.x{j + 1}.integral"
+        c = v.num(st_raw[f"x{j + 1}"], "integral", f"states.x{j + 1}", positive=True)
+        if not c <= MAX_RATE_HZ:
+            v.err(sp, f"the integral's time scale C must be within 0..{MAX_RATE_HZ:g} 1/s, got {c!r}")
+        law = _control_law(v, ct_raw[key], f"controls.{key}", j, False)
+        states[j] = dataclasses.replace(states[j], integral=IntegralLayer(c, law, key))
     names = [c.command for c in controls if c.command]
     if len(set(names)) != len(names):
         v.err("controls", f"two real inputs write the same command: {names}")
@@ -372,6 +359,42 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
         plant=MappingProxyType(plant),
         text=text,
         plausibility=plausibility,
+    )
+
+
+def _control_law(v: _V, cd, p: str, i: int, real: bool) -> ControlLaw:
+    """One control entry u_i (or an integral layer's ui<j>): limits and gains (eqs. 19, 21, 22)."""
+    req: tuple[str, ...] = ("u_min", "u_max", "k", "eps", "gamma", "delta", "unit")
+    req += ("command", "safe") if real else ()
+    v.mapping(cd, p, required=req, optional=("chi_hat0",) + (("neutral",) if real else ()))
+    u_min, u_max = v.num(cd, "u_min", p), v.num(cd, "u_max", p)
+    if not u_min < u_max:
+        v.err(p, f"u_min ({u_min:g}) must be < u_max ({u_max:g})")
+    gains = {g: v.num(cd, g, p, positive=True) for g in ("k", "eps", "gamma", "delta")}
+    safe = command = None
+    neutral = 0.0
+    if real:
+        command = v.text(cd, "command", p)
+        safe = v.num(cd, "safe", p)
+        if not u_min <= safe <= u_max:
+            v.err(f"{p}.safe", f"safe command {safe:g} is outside [{u_min:g}, {u_max:g}]")
+        neutral = v.num(cd, "neutral", p, default=0.0)
+        if not u_min < neutral < u_max:
+            v.err(f"{p}.neutral", f"neutral {neutral:g} is not inside ({u_min:g}, {u_max:g})")
+    # stored centred on the neutral: what the controller's u_v is clipped to
+    return ControlLaw(
+        i,
+        u_min - neutral,
+        u_max - neutral,
+        gains["k"],
+        gains["eps"],
+        gains["gamma"],
+        gains["delta"],
+        v.num(cd, "chi_hat0", p, default=0.0, minimum=0.0),
+        v.text(cd, "unit", p),
+        command,
+        safe,
+        neutral,
     )
 
 

@@ -8,10 +8,29 @@ Subsystem j = 1..n (n = 3 or 4) has state x_j; control v = 0..n-1 drives subsyst
     u_1 = −½(k_1 + ε_1 χ̂_1) z_2 − z_1,   u_v = −½(k_v + ε_v χ̂_v) z_{v+1} otherwise (eq. 21)
     dχ̂_v/dt = −γ_v δ_v χ̂_v + ½ ε_v γ_v z_{v+1}²                          (eq. 22)
 
+A state j ≥ 3 may carry an outer integral layer (`integral: C` on x_j, its law under the
+profile's controls as `ui<j>`; grc_hil.control.spec.IntegralLayer). It is the paper's
+subsystem 1-2 pair (eqs. 20–22) reused with the integral of x_j's error as the outer state:
+
+    z_I = C·∫(x_j − x_jd) dt                  (as z_1, with the time scale C)
+    u_I = −½(k_I + ε_I χ̂_I) z_I               (as u_0, eq. 21)
+    z_j = x_j − x_jd − Sat_I(u_I)             (as z_2 = x_2 − ẋ_d − Sat(u_0), eq. 20)
+    u_{j−1} = −½(k + ε χ̂) z_j − z_I           (as u_1's first row of eq. 21)
+    dχ̂_I/dt = −γ_I δ_I χ̂_I + ½ ε_I γ_I z_I²   (eq. 22)
+
+A proportional layer holding x_j against a coupling d lets x_j − x_jd = d/g through (g its
+gain); with the pair, x_j − x_jd → 0 for a constant d, Sat_I(u_I) settling at what the
+proportional layer would let through and −z_I supplying the command. This is how the
+PMSM's i_d is held at 0 against n_p ω L_q i_q (README "Readings of the paper"). The
+integral is advanced after use (like χ̂), by forward Euler, and not at all while Sat clips
+u_{j−1} in the direction the integration would push it (anti-windup: a saturated command
+cannot wind z_I up). `reset` clears it.
+
 Every u_v, virtual or real, is confined to [u_min, u_max] by Sat (eq. 19). The literal
 form (`literal: true` in the profile, or the tuning {"literal": true}) leaves u_0
 unsaturated, as eq. 19's s_10 = 1, s_20 = 0 say, and gives the PDA rows x_3d = ẍ_d as
-Table 1 writes (the default chains x_3d = Sat(u_1) like every other row). The adaptive
+Table 1 writes (the default chains x_3d = Sat(u_1) like every other row), and runs no
+integral layer (the proportional layers of eq. 21 as printed). The adaptive
 law is integrated exactly over each sample period with z held (zero-order hold), so it
 is stable for any rate. The controller is built from a ControlSpec only: it sees
 measurements, references, limits and gains, never plant parameters.
@@ -81,11 +100,26 @@ class GRC(Controller):
         # x_jd for j ≥ 3: index of the control whose Sat is the desired value, or a constant
         self._desired = [s.desired for s in spec.states]
         self._real = spec.real_inputs
+        # integral layers (none in the literal form): per state j, its constants or None
+        #: (C·dt, ½k_I, ½ε_I, u_min, u_max, eq. 22's decay, gain) of x_j's integral layer
+        self._int: list[tuple[float, float, float, float, float, float, float] | None] = [None] * n
+        self._int_names: list[tuple[int, str]] = []
+        for j, s in enumerate(spec.states):
+            layer = s.integral
+            if layer is None or lit:
+                continue
+            c = layer.law
+            a = c.gamma * c.delta
+            d = math.exp(-a * self.dt) if a > 0.0 else 1.0
+            g = 0.5 * c.eps * c.gamma * ((1.0 - d) / a if a > 0.0 else self.dt)
+            self._int[j] = (layer.scale * self.dt, 0.5 * c.k, 0.5 * c.eps, c.u_min, c.u_max, d, g)
+            self._int_names.append((j, layer.key))
         # per subsystem: (½k, ½ε, u_min, u_max, decay, gain); for j ≥ 3 after (j, the
-        # control whose Sat is x_jd or None, a constant x_jd), so `update` unpacks one tuple
+        # control whose Sat is x_jd or None, a constant x_jd) and before its integral layer's
+        # constants (or None), so `update` unpacks one tuple
         self._laws = tuple(zip(self._half_k, self._half_eps, self._lo, self._hi, self._decay, self._gain))
         self._rows = tuple(
-            (j, d if type(d) is int else None, d if type(d) is not int else 0.0, *self._laws[j])
+            (j, d if type(d) is int else None, d if type(d) is not int else 0.0, *self._laws[j], self._int[j])
             for j, d in enumerate(self._desired)
             if j >= 2
         )
@@ -93,12 +127,25 @@ class GRC(Controller):
         self.z = [0.0] * n
         self.u = [0.0] * n
         self.u_sat = [0.0] * n
+        self._reset_integrals()
+
+    def _reset_integrals(self):
+        n = self._n
+        #: per state j with an integral layer: z_I, χ̂_I, u_I and Sat_I(u_I) (0 elsewhere)
+        self.z_I = [0.0] * n
+        self.chi_I = [
+            s.integral.law.chi_hat0 if s.integral is not None and self._int[j] is not None else 0.0
+            for j, s in enumerate(self.spec.states)
+        ]
+        self.u_I = [0.0] * n
+        self.u_I_sat = [0.0] * n
 
     def reset(self):
         self.chi_hat = [c.chi_hat0 for c in self.spec.controls]
         self.z = [0.0] * self._n
         self.u = [0.0] * self._n
         self.u_sat = [0.0] * self._n
+        self._reset_integrals()
 
     def update(self, x, ref):
         chi, z, u, us = self.chi_hat, self.z, self.u, self.u_sat
@@ -130,11 +177,35 @@ class GRC(Controller):
         us[1] = hi if u1 > hi else lo if u1 < lo else u1
         # subsystems 3, 4
         acc_ref = self._acc_ref
-        for j, d, xjd, hk, he, lo, hi, decay, gain in self._rows:
+        for j, d, xjd, hk, he, lo, hi, decay, gain, layer in self._rows:
             if d is not None:
                 xjd = us[d]
             if j == 2 and acc_ref:
                 xjd = ref[2] * self._acc_factor
+            if layer is not None:
+                # the 1-2 pair form (module docstring): z_I outside, x_j inside
+                c_dt, hki, hei, loi, hii, deci, gaini = layer
+                e = x[j] - xjd
+                zi = self.z_I[j]
+                ci = self.chi_I[j]
+                ui = -(hki + hei * ci) * zi
+                self.chi_I[j] = ci * deci + gaini * zi * zi
+                self.u_I[j] = ui
+                uis = hii if ui > hii else loi if ui < loi else ui
+                self.u_I_sat[j] = uis
+                zj = e - uis
+                z[j] = zj
+                c = chi[j]
+                uj = -(hk + he * c) * zj - zi
+                chi[j] = c * decay + gain * zj * zj
+                u[j] = uj
+                ujs = hi if uj > hi else lo if uj < lo else uj
+                us[j] = ujs
+                # advance after use; not while Sat clips u in the direction −z_I would push
+                # it (z_I grows with e, and u falls with z_I)
+                if not ((uj > ujs and e < 0.0) or (uj < ujs and e > 0.0)):
+                    self.z_I[j] = zi + c_dt * e
+                continue
             zj = x[j] - xjd
             z[j] = zj
             c = chi[j]
@@ -148,12 +219,26 @@ class GRC(Controller):
         return (tuple(self.z), tuple(self.chi_hat), tuple(self.u), tuple(self.u_sat))
 
     def diagnostics(self):
-        return {
+        d: dict = {
             "z": list(self.z),
             "chi_hat": list(self.chi_hat),
             "u": list(self.u),
             "u_sat": list(self.u_sat),
         }
+        if self._int_names:
+            #: the integral layers by their profile name (`ui4`): z_I, χ̂_I, u_I, Sat_I(u_I)
+            d["integral"] = {
+                key: {
+                    "z": self.z_I[j],
+                    "chi_hat": self.chi_I[j],
+                    "u": self.u_I[j],
+                    "u_sat": self.u_I_sat[j],
+                    "u_min": self._int[j][3],  # type: ignore[index]
+                    "u_max": self._int[j][4],  # type: ignore[index]
+                }
+                for j, key in self._int_names
+            }
+        return d
 
 
 CONTROLLER = GRC

@@ -79,6 +79,26 @@ class StateSpec:
     desired: Any  # REF, int or float (see Kind.desired)
     #: the profile left the scale to `grc-hil advise` (`scale: auto` or no scale): 1 meanwhile
     auto: bool = False
+    #: an outer integral layer on this state (j ≥ 3), or None (README "Readings of the paper")
+    integral: IntegralLayer | None = None
+
+
+@dataclass(frozen=True)
+class IntegralLayer:
+    """An integral layer outside subsystem j (j ≥ 3), in the form of the paper's subsystem
+    1-2 pair (eqs. 20–22): the integral of x_j's error plays x_1, x_j plays x_2.
+
+        z_I = C·∫(x_j − x_jd) dt,   u_I = −½(k_I + ε_I χ̂_I) z_I,
+        z_j = x_j − x_jd − Sat_I(u_I),   u_{j−1} = −½(k + ε χ̂) z_j − z_I,
+
+    with χ̂_I by eq. 22 on z_I. `scale` is C [1/s], the integral's time scale (the unit of
+    z_I is x_j's unit times 1/C seconds), so the layer's bandwidth is ½k_I·C; `law` the
+    limits and gains of u_I (in x_j's unit), declared as the profile's control `ui<j>`."""
+
+    scale: float
+    law: ControlLaw
+    #: the profile's name of the layer's control (`ui4`)
+    key: str
 
 
 @dataclass(frozen=True)
