@@ -139,6 +139,7 @@ class GRC(Controller):
         ]
         self.u_I = [0.0] * n
         self.u_I_sat = [0.0] * n
+        self._int_lists = (self.z_I, self.chi_I, self.u_I, self.u_I_sat)
 
     def reset(self):
         self.chi_hat = [c.chi_hat0 for c in self.spec.controls]
@@ -185,14 +186,15 @@ class GRC(Controller):
             if layer is not None:
                 # the 1-2 pair form (module docstring): z_I outside, x_j inside
                 c_dt, hki, hei, loi, hii, deci, gaini = layer
+                z_i, chi_i, u_i, u_is = self._int_lists
                 e = x[j] - xjd
-                zi = self.z_I[j]
-                ci = self.chi_I[j]
+                zi = z_i[j]
+                ci = chi_i[j]
                 ui = -(hki + hei * ci) * zi
-                self.chi_I[j] = ci * deci + gaini * zi * zi
-                self.u_I[j] = ui
+                chi_i[j] = ci * deci + gaini * zi * zi
+                u_i[j] = ui
                 uis = hii if ui > hii else loi if ui < loi else ui
-                self.u_I_sat[j] = uis
+                u_is[j] = uis
                 zj = e - uis
                 z[j] = zj
                 c = chi[j]
@@ -204,7 +206,7 @@ class GRC(Controller):
                 # advance after use; not while Sat clips u in the direction −z_I would push
                 # it (z_I grows with e, and u falls with z_I)
                 if not ((uj > ujs and e < 0.0) or (uj < ujs and e > 0.0)):
-                    self.z_I[j] = zi + c_dt * e
+                    z_i[j] = zi + c_dt * e
                 continue
             zj = x[j] - xjd
             z[j] = zj
