@@ -3,6 +3,7 @@ pair reused outside a layer (eqs. 20–22), its anti-windup and reset, the liter
 without it, the profile's errors, and Experiment 1's salient motor on real runs."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -178,6 +179,14 @@ def test_check_explains_the_layer_and_lists_the_departure(capsys):
     assert "integral layer ui4: z_I = 40·∫(x4 − x4d) dt" in out
     assert "integral layer ui3: z_I = 8·∫(x3 − x3d) dt" in out
     assert "Integral layers, not in Table 1" in out
+    assert main(["check", "pmsm_linear_eda", "--json"]) == 0
+    layers = json.loads(capsys.readouterr().out)["profiles"][0]["integral_layers"]
+    assert layers == {
+        "x3": {"control": "ui3", "C": 8.0, "u_min": -9.7, "u_max": 9.7, "run": True},
+        "x4": {"control": "ui4", "C": 40.0, "u_min": -9.7, "u_max": 9.7, "run": True},
+    }
+    assert main(["check", "hda_cylinder", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["profiles"][0]["integral_layers"] == {}
 
 
 def _id_and_error(profile, duration=3.0):

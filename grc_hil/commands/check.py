@@ -229,6 +229,17 @@ def run(args):
                             "kind": p.control.kind,
                             "rate_hz": p.control.rate_hz,
                             "states": [s.name for s in p.control.states],
+                            "integral_layers": {
+                                f"x{j}": {
+                                    "control": s.integral.key,
+                                    "C": s.integral.scale,
+                                    "u_min": s.integral.law.u_min,
+                                    "u_max": s.integral.law.u_max,
+                                    "run": not p.control.literal,
+                                }
+                                for j, s in enumerate(p.control.states, 1)
+                                if s.integral is not None
+                            },
                             "commands": list(p.control.commands),
                             "plant": pl.model if pl else None,
                         }
