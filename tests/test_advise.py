@@ -252,9 +252,9 @@ def test_the_advise_audit_row_is_consistent_with_the_advice_and_the_harness(tmp_
 
     p = load_profile("universal_motor_eda")
     row = aa.compare(p.source, plants=1, search=False, jobs=1)
-    a = adv.advise(p, EmulatedDevice(p, seed=0))
+    a = adv.advise(p, EmulatedDevice(p, seed=0), refine=True)  # what `grc-hil advise` runs
     assert row["profile"] == p.name and row["rate_hz"] == p.control.rate_hz
-    assert row["warnings"] == a.warnings
+    assert row["warnings"] == a.warnings and row["refinement"] == a.refinement
     for j, st in enumerate(p.control.states):
         s = row["scales"][f"x{j + 1}"]
         assert s["shipped"] == st.scale and s["advised"] == a.scales[f"x{j + 1}"]

@@ -5,8 +5,8 @@
 For every shipped profile (or the ones named), at the profile's own rate:
 
 1. **Advise.** The machinery `grc-hil advise PROFILE --out FILE` uses
-   (`grc_hil.analysis.advise.advise` on an `EmulatedDevice` with seed 0, then
-   `write_profile`) writes the advised profile to a temporary file. A profile the advisor
+   (`grc_hil.analysis.advise.advise` on an `EmulatedDevice` with seed 0, its closed-loop
+   check and refinement included unless `--no-refine`, then `write_profile`) writes the advised profile to a temporary file. A profile the advisor
    refuses (`rate_ok` false, or a step test it cannot use) is a row saying so, with the reason.
 2. **Compare the scales.** Per state: the shipped scale, the advised one and their ratio
    (advised / shipped), and the advisor's warnings.
@@ -96,18 +96,36 @@ def judge(profile, plants: int, search: bool, jobs: int = 2) -> dict:
     }
 
 
-def compare(path: str, plants: int = 6, search: bool = False, jobs: int = 2) -> dict:
-    """One audit row: shipped vs advised scales, warnings, the harness on both, a verdict."""
+def _check_cell(r: dict) -> str:
+    """The closed-loop check in a few words: the open-loop advice's result, what was chosen."""
+    if not r:
+        return "not run"
+    if "skipped" in r:
+        return f"skipped: {r['skipped']}"
+    ol = r["open_loop"]
+    first = "open-loop advice passes" if ol["ok"] else f"open-loop advice fails ({ol['reasons'][0]})"
+    if not r["changed"]:
+        return f"{first}; kept ({r['runs']} runs)"
+    sc = ", ".join(f"{k} {v:.3g}" for k, v in ol["scales"].items() if v != r["chosen"]["scales"][k])
+    return f"{first}; refined from {sc} ({r['runs']} runs)"
+
+
+def compare(path: str, plants: int = 6, search: bool = False, jobs: int = 2, refine: bool = True) -> dict:
+    """One audit row: shipped vs advised scales, warnings, the harness on both, a verdict.
+    `refine`: the advice with its closed-loop check and refinement, as `grc-hil advise` gives
+    it (False: the step tests' advice only, `--no-refine`)."""
     p = load_profile(path)
     sig = p.signals.get(p.control.states[p.control.error_state].signal.sources[0])
     unit = sig.unit if sig is not None else "?"
     row: dict = {"profile": p.name, "rate_hz": p.control.rate_hz, "error_unit": unit}
     try:
-        a = adv.advise(p, EmulatedDevice(p, seed=0))
+        a = adv.advise(p, EmulatedDevice(p, seed=0), refine=refine)
     except GrcHilError as exc:
         return {**row, "verdict": "refused", "why": str(exc)}
     row["warnings"] = list(a.warnings)
     row["warnings_short"] = _short_warnings(a)
+    row["refinement"] = a.refinement
+    row["check"] = _check_cell(a.refinement)
     row["scales"] = {
         k: {"shipped": a.old_scales[k], "advised": v, "ratio": v / a.old_scales[k]}
         for k, v in a.scales.items()
@@ -149,8 +167,8 @@ def compare(path: str, plants: int = 6, search: bool = False, jobs: int = 2) -> 
 
 def markdown(rows: list[dict]) -> str:
     L = [
-        "| profile | scales shipped → advised (ratio) | advisor's warnings | shipped: harness, nominal / worst RMS | advised: harness, nominal / worst RMS | verdict: why |",
-        "|---|---|---|---|---|---|",
+        "| profile | scales shipped → advised (ratio) | advisor's warnings | closed-loop check | shipped: harness, nominal / worst RMS | advised: harness, nominal / worst RMS | verdict: why |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         sc = ", ".join(
@@ -177,7 +195,7 @@ def markdown(rows: list[dict]) -> str:
                 f"{h['nominal_rms']:.3g} / {h['worst_rms']:.3g} {r['error_unit']}"
             )
         L.append(
-            f"| `{r['profile']}` ({r['rate_hz']:g} Hz) | {sc or '–'} | {warn} | {cells[0]} | {cells[1]} | "
+            f"| `{r['profile']}` ({r['rate_hz']:g} Hz) | {sc or '–'} | {warn} | {r.get('check', '–')} | {cells[0]} | {cells[1]} | "
             f"**{r['verdict']}**: {r['why']} |"
         )
     return "\n".join(L) + "\n"
@@ -192,6 +210,9 @@ def main(argv=None) -> int:
     ap.add_argument("--search", action="store_true", help="add the harness's adversarial coordinate search")
     ap.add_argument("--jobs", type=int, default=2, help="harness worker processes (default 2)")
     ap.add_argument("--json", action="store_true", help="print the rows as one JSON list")
+    ap.add_argument(
+        "--no-refine", action="store_true", help="audit the step tests' advice without its closed-loop check"
+    )
     args = ap.parse_args(argv)
     if args.plants < 1:
         print(f"--plants must be ≥ 1, got {args.plants}", file=sys.stderr)
@@ -203,7 +224,7 @@ def main(argv=None) -> int:
         return 2
     rows = []
     for path in paths:
-        rows.append(compare(path, args.plants, args.search, args.jobs))
+        rows.append(compare(path, args.plants, args.search, args.jobs, refine=not args.no_refine))
         if not args.json:
             print(f"{rows[-1]['profile']}: {rows[-1]['verdict']}", file=sys.stderr)
     if args.json:

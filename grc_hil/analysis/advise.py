@@ -118,6 +118,8 @@ class Advice:
     position_factor: float = 1.0  # new x1 scale / the profile's
     old_scales: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    #: the closed-loop verification and refinement (grc_hil.analysis.refine), when it ran
+    refinement: dict = field(default_factory=dict)
 
     def as_json(self) -> dict:
         return {
@@ -145,6 +147,7 @@ class Advice:
             "reason": self.reason,
             "lowest_rate_hz": self.lowest_rate_hz,
             "warnings": self.warnings,
+            "refinement": self.refinement,
         }
 
 
@@ -293,6 +296,10 @@ class BusDevice:
         except BaseException:
             self.bus.close()
             raise
+
+    def set_rate(self, rate_hz: float) -> None:
+        """Pace the trials at this loop rate (`--rate`)."""
+        self.dt = 1.0 / rate_hz
 
     def _cycle(self, t0, k, cmd, latest):
         deadline = t0 + k * self.dt
@@ -525,6 +532,8 @@ def _round_sig(x: float, digits: int = 2, down: bool = False) -> float:
 
 
 _LADDER = sorted({m * 10.0**e for e in range(-4, 5) for m in (1.0, 2.0, 5.0)})
+#: the 1-2-5 multiples the position scale moves along (× the profile's own)
+LADDER_125 = tuple(_LADDER)
 
 
 def _unit_name(scale: float, unit: str) -> str:
@@ -612,37 +621,19 @@ def choose(
     candidates.sort(key=lambda c: not math.isclose(c, s_prof, rel_tol=1e-9))
     if profile.reference_section.get("kind") == "file":
         candidates = [s_prof]  # a shared trajectory file stays in its units
-    dr = drivers(spec)
     for s_pos in candidates:
         s_pos = _round_sig(s_pos, 6)
         scales = {**_rescale_position(spec, h, alphas, ch, g_inner, s_pos), **zero}
         scales = {j: (v if j in (0, 1) else _round_sig(v, down=j == ch[-1])) for j, v in scales.items()}
         sc = [scales[j] for j in range(n)]
-        # bandwidths in the chosen units
-        bw = []
-        for j in range(n):
-            kind, src = dr[j]
-            if kind == "state":
-                bw.append(h[j] * alphas[j] * sc[j] / sc[src])
-            else:
-                bw.append(h[j] * alphas[j] * sc[j])
+        bw = _bandwidths(spec, layers, sc)  # in the chosen units
         margins = _margins(spec, alphas, lams, delay, sc, bw, ch, gain_margin, min_ratio, zero_margin)
         if margins["ok"] and _noise_ok(spec, scales, noise, noise_frac):
             break
     if rate_ok and not margins["ok"]:
         rate_ok = False
         reason = f"at {spec.rate_hz:g} Hz the margins do not hold: " + "; ".join(margins["failed"])
-    units = _physical_units(profile)
-    names = {}
-    for j in range(n):
-        st = spec.states[j]
-        f = sc[j] / st.scale
-        if getattr(st, "auto", False):
-            names[f"x{j + 1}"] = _unit_name(sc[j], units[j])
-        elif math.isclose(f, 1.0, rel_tol=1e-9):
-            names[f"x{j + 1}"] = st.unit
-        else:
-            names[f"x{j + 1}"] = _unit_name(sc[j], units[j])
+    names = _unit_names(profile, sc)
     return Advice(
         profile=profile.name,
         rate_hz=spec.rate_hz,
@@ -663,6 +654,63 @@ def choose(
             if ly.j > 0 and not ly.fit_r2 >= FIT_R2_MIN
         ]
         + _delay_warnings(layers, bw, dt),
+    )
+
+
+def _unit_names(profile, sc) -> dict[str, str]:
+    units = _physical_units(profile)
+    names = {}
+    for j, st in enumerate(profile.control.states):
+        f = sc[j] / st.scale
+        if not getattr(st, "auto", False) and math.isclose(f, 1.0, rel_tol=1e-9):
+            names[f"x{j + 1}"] = st.unit
+        else:
+            names[f"x{j + 1}"] = _unit_name(sc[j], units[j])
+    return names
+
+
+def _bandwidths(spec, layers, sc) -> list[float]:
+    """½k·α of each layer in the scales sc (module docstring, "Choose")."""
+    dr = drivers(spec)
+    bw = []
+    for j in range(spec.n):
+        kind, src = dr[j]
+        g = 0.5 * spec.controls[j].k * layers[j].alpha * sc[j]
+        bw.append(g / sc[src] if kind == "state" else g)
+    return bw
+
+
+def with_scales(profile, advice: Advice, layers: list[Layer], scales: dict[str, float]) -> Advice:
+    """The advice with other scales (the closed-loop refinement's): bandwidths, linearised
+    margins and delay warnings recomputed for them from the same measured layers; rate_ok and
+    the reason as the advice has them (the closed-loop runs, not the linear margins, judge
+    a refined candidate)."""
+    spec = dataclasses.replace(profile.control, rate_hz=advice.rate_hz)
+    n = spec.n
+    sc = [float(scales[f"x{j + 1}"]) for j in range(n)]
+    bw = _bandwidths(spec, layers, sc)
+    margins = _margins(
+        spec,
+        [ly.alpha for ly in layers],
+        [ly.lam for ly in layers],
+        max(ly.delay for ly in layers),
+        sc,
+        bw,
+        chain(spec),
+        GAIN_MARGIN,
+        MIN_RATIO,
+        ZERO_MARGIN,
+    )
+    dt = 1.0 / spec.rate_hz
+    fit_warnings = [w for w in advice.warnings if "first-order fit" in w]
+    return dataclasses.replace(
+        advice,
+        scales={f"x{j + 1}": sc[j] for j in range(n)},
+        units=_unit_names(profile, sc),
+        bandwidths=bw,
+        margins=margins,
+        position_factor=sc[0] / profile.control.states[0].scale,
+        warnings=fit_warnings + _delay_warnings(layers, bw, dt),
     )
 
 
@@ -718,16 +766,22 @@ def _gain_matrix(spec, scales):
     return _linear_law(spec)[list(spec.real_inputs)] * sc[None, :]
 
 
+def carried_noise(spec, scales, noise) -> list[float]:
+    """Per real input: the RMS of the sensor noise (per state, physical units) that GRC's
+    linear part carries to the command with these scales ({j: scale}), over the command's
+    half span."""
+    k = _gain_matrix(spec, scales)
+    sig = np.sqrt((k**2) @ (np.array(noise) ** 2))
+    return [
+        float(sv) / (0.5 * (spec.controls[v].u_max - spec.controls[v].u_min))
+        for v, sv in zip(spec.real_inputs, sig)
+    ]
+
+
 def _noise_ok(spec, scales, noise, frac):
     if not all(j in scales for j in range(spec.n)):
         return True
-    k = _gain_matrix(spec, scales)
-    sig = np.sqrt((k**2) @ (np.array(noise) ** 2))
-    for v, sv in zip(spec.real_inputs, sig):
-        c = spec.controls[v]
-        if sv > frac * 0.5 * (c.u_max - c.u_min):
-            return False
-    return True
+    return all(f <= frac for f in carried_noise(spec, scales, noise))
 
 
 def _robust_ok(spec, alphas, lams, delay, scales, ch, gain_margin):
@@ -836,8 +890,13 @@ def _margins(spec, alphas, lams, delay, sc, bw, ch, gain_margin, min_ratio, zero
     }
 
 
-def advise(profile, device=None, rate_hz=None, **kw) -> Advice:
-    """Measure and choose. `device`: an EmulatedDevice (default) or a BusDevice."""
+def advise(
+    profile, device=None, rate_hz=None, refine: bool = False, refine_runs: int | None = None, **kw
+) -> Advice:
+    """Measure and choose. `device`: an EmulatedDevice (default) or a BusDevice. `refine`:
+    then verify and refine the choice in closed loop on the same device
+    (grc_hil.analysis.refine; `grc-hil advise` does unless told `--no-refine`), in at most
+    `refine_runs` closed-loop runs (default refine.MAX_RUNS)."""
     if device is None:
         from grc_hil.emulation.probe import EmulatedDevice
 
@@ -845,7 +904,12 @@ def advise(profile, device=None, rate_hz=None, **kw) -> Advice:
     m_kw = {k: kw.pop(k) for k in ("step_frac", "max_s", "travel_frac", "speed_frac") if k in kw}
     trials = measure(profile, device, **m_kw)
     layers = identify(profile, trials)
-    return choose(profile, layers, rate_hz=rate_hz, **kw)
+    out = choose(profile, layers, rate_hz=rate_hz, **kw)
+    if refine:
+        from grc_hil.analysis import refine as rf
+
+        out = rf.refine(profile, device, out, layers, max_runs=refine_runs or rf.MAX_RUNS)
+    return out
 
 
 # --- writing --------------------------------------------------------------------------------
@@ -938,7 +1002,9 @@ def _round_up(x: float, digits: int = 2) -> float:
 
 def comment_block(adv: Advice, command: str) -> str:
     L = [
-        f"# Scales chosen by `{command}` from step tests (no plant model):",
+        f"# Scales chosen by `{command}` from step tests"
+        + (" and closed-loop trials" if adv.refinement.get("chosen") else "")
+        + " (no plant model):",
         "# measured layer gains (physical units, ± step trials around the neutral):",
     ]
     for ly in adv.layers:
@@ -972,8 +1038,38 @@ def comment_block(adv: Advice, command: str) -> str:
         L.append(f"#   g2 / (g0 + α/g1) = {m['routh_g2_over_g0_plus_inv_g1']:.3g} (> 1 needed)")
     for w in adv.warnings:
         L.append(f"# warning: {w}")
+    L += _refinement_lines(adv.refinement)
     L.append(f"# rate_ok: {adv.rate_ok}" + (f" ({adv.reason})" if adv.reason else ""))
     return "\n".join(L) + "\n"
+
+
+def _trial_line(t: dict) -> str:
+    sc = ", ".join(f"{k} {v:.3g}" for k, v in t["scales"].items())
+    if t["ok"]:
+        return f"{sc}: passes every run, worst RMS {t['worst_rms']:.3g}"
+    return f"{sc}: " + "; ".join(t["reasons"])
+
+
+def _refinement_lines(r: dict) -> list[str]:
+    if not r:
+        return []
+    if "skipped" in r:
+        return [f"# closed-loop check skipped: {r['skipped']}"]
+    L = [
+        f"# closed-loop check (grc_hil/analysis/refine.py), GRC with this control section on a test "
+        f"trajectory: {r['test_trajectory']};",
+        f"#   each candidate also with {', '.join(r['probes'])}; {r['criteria']}; "
+        f"{r['runs']} runs (at most {r['max_runs']})",
+        f"#   open-loop advice: {_trial_line(r['open_loop'])}",
+    ]
+    tried = [t for t in r["trials"] if t["scales"] not in (r["open_loop"]["scales"], r["chosen"]["scales"])]
+    for t in tried:
+        L.append(f"#   tried {_trial_line(t)}")
+    if r["changed"]:
+        L.append(f"#   chosen: {_trial_line(r['chosen'])}")
+    else:
+        L.append("#   chosen: the open-loop advice")
+    return L
 
 
 def write_profile(profile, adv: Advice, path: str, command: str) -> None:

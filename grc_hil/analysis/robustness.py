@@ -159,7 +159,7 @@ class _Controls:
                 self.integral_limits[key] = (d["u_min"], d["u_max"])
 
 
-def _switches(at_lo: np.ndarray, at_hi: np.ndarray) -> int:
+def switches(at_lo: np.ndarray, at_hi: np.ndarray) -> int:
     """How often a signal goes from one limit to the opposite one."""
     side = np.where(at_hi, 1, np.where(at_lo, -1, 0))
     nz = side[side != 0]
@@ -192,7 +192,7 @@ def run_metrics(profile, controller, tuning, scale=None, duration=None, seed=0, 
     hi = np.array([c[1] for c in res.command_limits])
     at_lo, at_hi = res.u_raw <= lo, res.u_raw >= hi
     real_sat = [float(np.mean(at_lo[:, i] | at_hi[:, i])) for i in range(len(lo))]
-    real_sw = [_switches(at_lo[:, i], at_hi[:, i]) for i in range(len(lo))]
+    real_sw = [switches(at_lo[:, i], at_hi[:, i]) for i in range(len(lo))]
     spec = profile.control
     virt_sat, virt_sw = {}, {}
     if rec.u:
@@ -204,14 +204,14 @@ def run_metrics(profile, controller, tuning, scale=None, duration=None, seed=0, 
             a_lo = (u[:, v] <= c.u_min) & (us[:, v] == c.u_min)
             a_hi = (u[:, v] >= c.u_max) & (us[:, v] == c.u_max)
             virt_sat[f"u{v}"] = float(np.mean(a_lo | a_hi))
-            virt_sw[f"u{v}"] = _switches(a_lo, a_hi)
+            virt_sw[f"u{v}"] = switches(a_lo, a_hi)
     for key, rows in rec.integral.items():  # an integral layer's u_I is a virtual control too
         ui = np.array(rows, dtype=float)
         lo_i, hi_i = rec.integral_limits[key]
         a_lo = (ui[:, 0] <= lo_i) & (ui[:, 1] == lo_i)
         a_hi = (ui[:, 0] >= hi_i) & (ui[:, 1] == hi_i)
         virt_sat[key] = float(np.mean(a_lo | a_hi))
-        virt_sw[key] = _switches(a_lo, a_hi)
+        virt_sw[key] = switches(a_lo, a_hi)
     out = {
         "finite": finite,
         "faults": faults,

@@ -23,6 +23,17 @@ def add_arguments(p):
     )
     p.add_argument("--rate", type=float, help="advise for this loop rate [Hz] instead of the profile's")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed of the emulated trials (default 0)")
+    p.add_argument(
+        "--no-refine",
+        action="store_true",
+        help="skip the closed-loop verification and refinement (the step tests' advice only)",
+    )
+    p.add_argument(
+        "--refine-runs",
+        type=int,
+        default=None,
+        help="budget of the closed-loop check: at most this many runs (default 60)",
+    )
 
 
 def run(args):
@@ -33,6 +44,8 @@ def run(args):
     profile = load_profile(args.profile)
     if args.rate is not None and not args.rate > 0:
         raise InputError(f"--rate must be > 0, got {args.rate:g}")
+    if args.refine_runs is not None and args.refine_runs < 1:
+        raise InputError(f"--refine-runs must be ≥ 1, got {args.refine_runs}")
     device: adv.BusDevice | EmulatedDevice
     if args.bus:
         device = adv.BusDevice(profile, args.bus)
@@ -43,7 +56,9 @@ def run(args):
             )
         device = EmulatedDevice(profile, seed=args.seed)
     try:
-        result = adv.advise(profile, device, rate_hz=args.rate)
+        result = adv.advise(
+            profile, device, rate_hz=args.rate, refine=not args.no_refine, refine_runs=args.refine_runs
+        )
     finally:
         close = getattr(device, "close", None)
         if close:

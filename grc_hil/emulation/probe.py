@@ -26,6 +26,10 @@ class EmulatedDevice:
         self._trials = 0
         self.realtime = False
 
+    def set_rate(self, rate_hz: float) -> None:
+        """Run the trials at this loop rate (`--rate`)."""
+        self.dt = 1.0 / rate_hz
+
     def trial(self, command_of_cycle: Callable[[int], dict], cycles: int, stop=None) -> list[dict]:
         from grc_hil.bus import open_lockstep_pair
         from grc_hil.emulation.plants import build_plant

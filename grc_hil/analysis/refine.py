@@ -1,0 +1,527 @@
+"""Closed-loop verification and refinement of the advised scales (`grc-hil advise`).
+
+The step tests of `grc_hil.analysis.advise` see each layer at rest, through a linear
+first-order fit with at most `advise.MAX_DELAY` samples of delay. What they cannot see — a
+pneumatic valve's gain growing towards a stroke end, a spool lag longer than the modelled
+delay, a salient drive at speed — shows when the loop is closed. This stage closes it, on
+the same device (the emulator standing in for it, or a real device with `--bus`), and
+still measures only: commands in, signals out; no plant parameter.
+
+**Test trajectory.** Not the profile's reported reference: built from that reference's
+range (the positions and the peak speed it uses), in the profile's x1 units. A position
+reference (error on x1) becomes three rest-to-rest quintic moves with dwells: 60 % of the
+stroke at 80 % of the peak speed, the rest of the stroke to the far end at 60 %, and back
+to 30 % of the stroke at the full peak speed (`position_test`). A speed reference (error
+on x2) becomes a speed program: 60 % of the peak, the peak, −50 % of it, and a stop, with
+ramps at the reference's peak acceleration (`speed_test`).
+
+**Candidates.** From the open-loop advice, a coordinate search over the scale groups
+(x1 and x2 always on one scale; then each other state): one step up or down a ladder
+(x1/x2 along the 1-2-5 multiples of the profile's own scale, the others × 2 or ÷ 2 at two
+significant digits), repeated in the direction that improves, at most `MAX_STEPS` steps
+per group and direction, at most `MAX_PASSES` passes over the groups.
+
+**Runs per candidate.** GRC with the profile's own control section (built from its
+ControlSpec, the candidate's scales and limits) on the test trajectory, and the margin
+probes a careful engineer runs on a rig: the command's deviation from its neutral
+multiplied by `GAIN_PROBES` (0.5 and 2: the device's gain halved or doubled, the margin the linear check asks), and one
+more sample of delay (`DELAY_PROBE`), and the measured states with added noise so that
+its total is `NOISE_PROBE`× what the step tests saw at rest (the harness's noise ×3; its
+16-bit quantisation is not probed). Each run is judged with the robustness harness's
+criteria (`robustness.verdict`, against the candidate's own unperturbed run: finite, RMS ≤ 3×
+and max ≤ 5× its own, no command or virtual control at a limit more than 25 % of cycles, no
+limit-cycling). A candidate passes when every run does; its score is its worst RMS error
+over the runs, in the error state's signal unit.
+
+**Choice.** A passing candidate replaces a failing one; between passing candidates one
+must score at least `IMPROVE`× lower to replace the current one (the test trajectory is not
+the reference: small differences do not carry over), or score within `TIE`× of it (either
+way) and be softer: its gains carry less of the measured sensor noise to the commands
+(`advise.carried_noise`). Of two gains that track alike, the lower is the one with more
+room for what no probe reproduces (a larger actuator's other natural frequency). Between failing ones, the one that
+survives more runs, then the one closer to passing. A candidate whose unperturbed run
+cannot beat the current one is not probed further (its score is at least that run's RMS).
+**Budget:** at most `MAX_RUNS` closed-loop runs (each the trajectory's length, 5–6 s of
+device time; about 15–30 s of wall time on a 1 kHz emulated profile here). When no
+candidate passes, the advice is refused with the reasons of the best one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+
+import numpy as np
+
+from grc_hil.analysis import advise as adv
+from grc_hil.analysis import robustness as rb
+from grc_hil.inputs.trajectory import Segments, VelocityProgram, quintic_coefficients
+
+log = logging.getLogger(__name__)
+
+GAIN_PROBES = (0.5, 2.0)
+DELAY_PROBE = 1
+NOISE_PROBE = 3.0
+MAX_STEPS = 3
+MAX_PASSES = 2
+MAX_RUNS = 60
+IMPROVE = 1.25
+TIE = 1.05
+DWELL_S = 0.3
+
+
+# --- the test trajectory ---------------------------------------------------------------------
+
+
+def _reference_range(profile):
+    """(start, lowest, highest position, peak |speed|, peak |acceleration|) of the
+    reference, in the profile's x1 units."""
+    ref = profile.reference
+    dur = float(getattr(ref, "duration", 0.0) or 10.0)
+    ts = np.linspace(0.0, dur + 1.0, 2000)
+    r = np.array([ref.sample(float(t)) for t in ts])
+    return (
+        float(r[0, 0]),
+        float(np.min(r[:, 0])),
+        float(np.max(r[:, 0])),
+        float(np.max(np.abs(r[:, 1]))),
+        float(np.max(np.abs(r[:, 2]))),
+    )
+
+
+def position_test(q_start: float, q_far: float, v_peak: float) -> Segments:
+    """Three rest-to-rest quintic moves with dwells, covering q_start … q_far (module
+    docstring). A rest-to-rest quintic over Δq in T peaks at 1.875·Δq/T."""
+    span = q_far - q_start
+    moves = ((0.6, 0.8), (1.0, 0.6), (0.3, 1.0))  # (target fraction of the stroke, speed fraction)
+    segs = []
+    t, q = 0.0, q_start
+    for frac, vf in moves:
+        t += DWELL_S
+        q1 = q_start + frac * span
+        dur = max(1.875 * abs(q1 - q) / (vf * v_peak), 0.05)
+        segs.append((t, t + dur, quintic_coefficients(0.0, dur, q, 0.0, 0.0, q1, 0.0, 0.0)))
+        t, q = t + dur, q1
+    # a hold to the end of the run: a constant segment
+    segs.append((t, t + DWELL_S, (q, 0.0, 0.0, 0.0, 0.0, 0.0)))
+    return Segments(segs)
+
+
+def speed_test(v_peak: float, a_peak: float, x0: float) -> VelocityProgram:
+    """A speed program through 0.6, 1, −0.5 and 0 of the peak speed, ramps at a_peak."""
+    pts = [[0.0, 0.0], [DWELL_S, 0.0]]
+    t, v = DWELL_S, 0.0
+    for target, hold in ((0.6, 1.0), (1.0, 1.0), (-0.5, 1.0), (0.0, 0.6)):
+        tv = target * v_peak
+        t += max(abs(tv - v) / a_peak, 0.05)
+        pts.append([t, tv])
+        t += hold
+        pts.append([t, tv])
+        v = tv
+    return VelocityProgram(pts, x0=x0)
+
+
+def test_trajectory(profile):
+    """(reference object in the profile's x1 units, one-line description)."""
+    spec = profile.control
+    q0, lo, hi, vpk, apk = _reference_range(profile)
+    if spec.error_state == 1:
+        if not vpk > 0:
+            raise ValueError("the reference never moves: no speed range to test")
+        a = apk if apk > 0 else vpk
+        return speed_test(vpk, a, q0), (
+            f"speed program 0 → 0.6, 1, −0.5 × the reference's peak {vpk:.4g} → 0 "
+            f"(x1 units/s), ramps at {a:.4g}/s², {DWELL_S:g}–1 s holds"
+        )
+    far = hi if abs(hi - q0) >= abs(lo - q0) else lo
+    if not (abs(far - q0) > 0 and vpk > 0):
+        raise ValueError("the reference never moves: no stroke to test")
+    return position_test(q0, far, vpk), (
+        f"quintic moves {q0:.4g} → 60 % → {far:.4g} (the reference's far end) → 30 % of the "
+        f"stroke (x1 units) at 0.8, 0.6, 1 × the reference's peak speed {vpk:.4g}, {DWELL_S:g} s dwells"
+    )
+
+
+class _Scaled:
+    """The test trajectory in a candidate's x1 units."""
+
+    def __init__(self, ref, factor: float):
+        self.ref, self.f = ref, factor
+        self.duration = ref.duration
+
+    def sample(self, t):
+        x, v, a = self.ref.sample(t)
+        f = self.f
+        return x * f, v * f, a * f
+
+
+# --- one closed-loop run through the device ----------------------------------------------
+
+
+class _Loop:
+    """GRC closed through `device.trial`: the device calls `stop(latest)` with each cycle's
+    measurements before it asks `command(k)` for that cycle's command (read → update →
+    write; the command limited just before it is written)."""
+
+    def __init__(
+        self, profile, reference, gain: float = 1.0, extra_delay: int = 0, noise=None, seed: int = 0
+    ):
+        from grc_hil.control.grc import GRC
+        from grc_hil.control.mapping import StateMap
+
+        spec = profile.control
+        self.spec = spec
+        self.smap = StateMap(spec)
+        self.ctl = GRC(spec, dict(profile.tuning.get("grc", {})))  # from the ControlSpec only
+        self.ref = reference
+        self.dt = 1.0 / spec.rate_hz
+        self.gain, self.delay = gain, extra_delay
+        #: per state, the std of the noise added to the measured state (its units), or None
+        self.noise = list(noise) if noise is not None and any(noise) else None
+        self.rng = np.random.default_rng([seed, 0x52])
+        self.names = spec.commands
+        self.neutral = spec.command_neutral
+        self.lo = [c[0] for c in spec.command_limits]
+        self.hi = [c[1] for c in spec.command_limits]
+        self.safe = spec.safe_command
+        #: integral layer name → ((u_min, u_max), [(u_I, Sat(u_I))] per cycle)
+        self.integral: dict[str, tuple[tuple[float, float], list]] = {
+            key: ((d["u_min"], d["u_max"]), [])
+            for key, d in self.ctl.diagnostics().get("integral", {}).items()
+        }
+        self.queue: list[dict] = []
+        self.k = 0
+        self.rows: list[tuple] = []
+        self.nonfinite = False
+
+    def stop(self, latest) -> bool:
+        spec = self.spec
+        try:
+            x = self.smap.states(latest)
+        except KeyError:
+            self.queue.append(dict(self.safe))
+            return False
+        if self.noise is not None:
+            x = [xi + sd * float(self.rng.standard_normal()) for xi, sd in zip(x, self.noise)]
+        r = self.ref.sample(self.k * self.dt)
+        self.k += 1
+        u = [a + b for a, b in zip(self.ctl.update(x, r), self.neutral)]
+        if not all(math.isfinite(v) for v in (*x, *u)):
+            self.nonfinite = True
+            return True
+        e = spec.error_state
+        self.rows.append((x[e] - r[min(e, 1)], tuple(u), tuple(self.ctl.u), tuple(self.ctl.u_sat)))
+        if self.integral:  # GRC's integral layers (`ui4`): virtual controls too
+            for key, d in self.ctl.diagnostics()["integral"].items():
+                self.integral[key][1].append((d["u"], d["u_sat"]))
+        g = self.gain
+        cmd = {}
+        for name, v, n, lo, hi in zip(self.names, u, self.neutral, self.lo, self.hi):
+            cmd[name] = min(max(n + g * (v - n), lo), hi)
+        self.queue.append(cmd)
+        return False
+
+    def command(self, k: int) -> dict:
+        i = len(self.queue) - 1 - self.delay
+        return self.queue[i] if i >= 0 else dict(self.safe)
+
+    def metrics(self) -> dict:
+        spec = self.spec
+        if self.nonfinite or not self.rows:
+            return {
+                "finite": False,
+                "error": "non-finite state or command" if self.nonfinite else "no samples",
+            }
+        e = np.array([r[0] for r in self.rows])
+        u_raw = np.array([r[1] for r in self.rows])
+        u = np.array([r[2] for r in self.rows])
+        us = np.array([r[3] for r in self.rows])
+        lo, hi = np.array(self.lo), np.array(self.hi)
+        at_lo, at_hi = u_raw <= lo, u_raw >= hi
+        virt_sat, virt_sw = {}, {}
+        for v, c in enumerate(spec.controls):
+            if v in spec.real_inputs:
+                continue
+            a_lo = (u[:, v] <= c.u_min) & (us[:, v] == c.u_min)
+            a_hi = (u[:, v] >= c.u_max) & (us[:, v] == c.u_max)
+            virt_sat[f"u{v}"] = float(np.mean(a_lo | a_hi))
+            virt_sw[f"u{v}"] = rb.switches(a_lo, a_hi)
+        for key, ((lo_i, hi_i), vals) in self.integral.items():
+            ui = np.array(vals, dtype=float).reshape(-1, 2)
+            a_lo = (ui[:, 0] <= lo_i) & (ui[:, 1] == lo_i)
+            a_hi = (ui[:, 0] >= hi_i) & (ui[:, 1] == hi_i)
+            virt_sat[key] = float(np.mean(a_lo | a_hi))
+            virt_sw[key] = rb.switches(a_lo, a_hi)
+        return {
+            "finite": True,
+            "faults": [],
+            "rms_error": float(np.sqrt(np.mean(e * e))),
+            "max_error": float(np.max(np.abs(e))),
+            "real_saturated": {
+                n: float(np.mean(at_lo[:, i] | at_hi[:, i])) for i, n in enumerate(self.names)
+            },
+            "real_switches": {n: rb.switches(at_lo[:, i], at_hi[:, i]) for i, n in enumerate(self.names)},
+            "virtual_saturated": virt_sat,
+            "virtual_switches": virt_sw,
+        }
+
+
+def closed_loop(device, profile, reference, gain: float = 1.0, extra_delay: int = 0, noise=None) -> dict:
+    """One run of GRC (the profile's control section) on `device` along `reference` (in
+    the profile's x1 units), the command's deviation × `gain`, `extra_delay` samples late,
+    `noise` (per state, its units) added to the measured states."""
+    loop = _Loop(profile, reference, gain, extra_delay, noise)
+    cycles = int(round((reference.duration + DWELL_S) * profile.control.rate_hz))
+    device.trial(loop.command, cycles, loop.stop)
+    return loop.metrics()
+
+
+# --- candidates -----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Trial:
+    scales: dict
+    ok: bool
+    score: float  # worst RMS over the runs (signal unit), inf when it failed
+    nominal_rms: float
+    runs: int
+    survived: int  # runs passed before the first failing one
+    #: the largest verdict score over its runs (robustness.verdict: > 1 fails): the failing
+    #: run's when it failed
+    margin: float
+    reasons: list[str]
+    rms: dict  # run name → RMS (signal unit)
+    #: the sensor noise its gains carry to the commands (advise.carried_noise, the largest):
+    #: lower is softer
+    noise_gain: float = math.nan
+
+    def as_json(self) -> dict:
+        return {
+            "scales": self.scales,
+            "ok": self.ok,
+            "worst_rms": self.score,
+            "nominal_rms": self.nominal_rms,
+            "runs": self.runs,
+            "verdict_score": self.margin,
+            "carried_noise": self.noise_gain,
+            "reasons": self.reasons,
+            "rms": self.rms,
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class Probe:
+    name: str
+    gain: float = 1.0  # the command's deviation from its neutral × this
+    delay: int = 0  # extra samples of delay
+    noise: float = 1.0  # the sensor noise the step tests saw at rest × this (in total)
+
+
+def probes() -> list[Probe]:
+    """The margin probes, most revealing first."""
+    hi, lo = max(GAIN_PROBES), min(GAIN_PROBES)
+    return [
+        Probe(f"+{DELAY_PROBE} sample delay", delay=DELAY_PROBE),
+        Probe(f"gain ×{hi:g}", gain=hi),
+        Probe(f"sensor noise ×{NOISE_PROBE:g}", noise=NOISE_PROBE),
+        Probe(f"gain ×{lo:g}", gain=lo),
+    ]
+
+
+class _Search:
+    def __init__(self, profile, device, advice, layers, max_runs: int):
+        self.profile, self.device, self.advice, self.layers = profile, device, advice, layers
+        self.max_runs = max_runs
+        self.runs = 0
+        self.trials: list[Trial] = []
+        self.ref, self.description = test_trajectory(profile)
+        self.cache: dict = {}
+
+    def candidate(self, scales: dict):
+        a = adv.with_scales(self.profile, self.advice, self.layers, scales)
+        from grc_hil.config.profile import parse_profile
+
+        raw = adv.advised_profile(self.profile, a)
+        return a, parse_profile(raw, self.profile.source, self.profile.text)
+
+    def evaluate(self, scales: dict, beat: float = math.inf) -> Trial | None:
+        key = tuple(sorted(scales.items()))
+        if key in self.cache:
+            return self.cache[key]
+        if self.runs >= self.max_runs:
+            return None
+        _, prof = self.candidate(scales)
+        spec = prof.control
+        s_err = abs(spec.states[spec.error_state].scale)
+        f = spec.states[0].scale / self.profile.control.states[0].scale
+        ref = _Scaled(self.ref, f)
+        rms: dict = {}
+        nominal = closed_loop(self.device, prof, ref)
+        self.runs += 1
+        v = rb.verdict(nominal, nominal)
+        nom_rms = nominal.get("rms_error", math.inf) / s_err
+        rms["nominal"] = nom_rms
+        if not v["ok"]:
+            t = Trial(
+                scales,
+                False,
+                math.inf,
+                nom_rms,
+                1,
+                0,
+                v["score"],
+                [f"nominal: {r}" for r in v["reasons"]],
+                rms,
+            )
+            return self._keep(key, t)
+        if nom_rms > beat:  # its score is at least nom_rms: it cannot win
+            t = Trial(
+                scales,
+                False,
+                math.nan,
+                nom_rms,
+                1,
+                1,
+                v["score"],
+                ["not probed: its own run cannot beat the current one"],
+                rms,
+            )
+            self.trials.append(t)
+            return t
+        worst, margin = nom_rms, v["score"]
+        for i, pr in enumerate(probes()):
+            name = pr.name
+            if self.runs >= self.max_runs:
+                t = Trial(scales, False, math.inf, nom_rms, 1 + i, 1 + i, math.inf, ["run budget spent"], rms)
+                self.trials.append(t)
+                return t
+            noise = None
+            if pr.noise != 1.0:  # added to what is there: total std × pr.noise
+                extra = math.sqrt(max(pr.noise**2 - 1.0, 0.0))
+                noise = [extra * ly.noise * abs(st.scale) for ly, st in zip(self.layers, spec.states)]
+            m = closed_loop(self.device, prof, ref, gain=pr.gain, extra_delay=pr.delay, noise=noise)
+            self.runs += 1
+            pv = rb.verdict(m, nominal)
+            rms[name] = m.get("rms_error", math.inf) / s_err
+            worst, margin = max(worst, rms[name]), max(margin, pv["score"])
+            if not pv["ok"]:
+                t = Trial(
+                    scales,
+                    False,
+                    math.inf,
+                    nom_rms,
+                    2 + i,
+                    1 + i,
+                    pv["score"],
+                    [f"{name}: {r}" for r in pv["reasons"]],
+                    rms,
+                )
+                return self._keep(key, t)
+        return self._keep(
+            key, Trial(scales, True, worst, nom_rms, 1 + len(probes()), 1 + len(probes()), margin, [], rms)
+        )
+
+    def _keep(self, key, t: Trial) -> Trial:
+        spec = self.profile.control
+        sc = {j: t.scales[f"x{j + 1}"] for j in range(spec.n)}
+        t.noise_gain = max(adv.carried_noise(spec, sc, [ly.noise for ly in self.layers]), default=0.0)
+        self.cache[key] = t
+        self.trials.append(t)
+        return t
+
+
+def _better(a: Trial, b: Trial) -> bool:
+    """Whether a replaces b (module docstring, "Choice")."""
+    if a.ok != b.ok:
+        return a.ok
+    if a.ok:
+        if a.score * IMPROVE <= b.score:
+            return True
+        return b.score / TIE <= a.score <= b.score * TIE and a.noise_gain < b.noise_gain
+    return (a.survived, -a.margin) > (b.survived, -b.margin)
+
+
+def _step(profile, scales: dict, group: tuple[int, ...], up: bool) -> dict | None:
+    spec = profile.control
+    out = dict(scales)
+    if group == (0, 1):
+        s_prof = spec.states[0].scale
+        if getattr(spec.states[0], "auto", False) or getattr(spec.states[1], "auto", False):
+            s_prof = 1.0
+        f = scales["x1"] / s_prof
+        ladder = adv.LADDER_125
+        i = min(range(len(ladder)), key=lambda i: abs(math.log(ladder[i] / f)))
+        i += 1 if up else -1
+        if not 0 <= i < len(ladder):
+            return None
+        s = adv._round_sig(s_prof * ladder[i], 6)
+        out["x1"] = out["x2"] = s
+    else:
+        name = f"x{group[0] + 1}"
+        out[name] = adv._round_sig(scales[name] * (2.0 if up else 0.5))
+    return out
+
+
+def refine(profile, device, advice, layers, max_runs: int = MAX_RUNS):
+    """The advice verified in closed loop and refined (module docstring): a new Advice
+    with `refinement` filled in; refused (rate_ok false) when no candidate passes."""
+    if not advice.rate_ok:
+        return advice
+    if advice.rate_hz != profile.control.rate_hz:
+        device.set_rate(advice.rate_hz)
+        spec = dataclasses.replace(profile.control, rate_hz=advice.rate_hz)
+        profile = dataclasses.replace(profile, control=spec)
+    try:
+        search = _Search(profile, device, advice, layers, max_runs)
+    except ValueError as exc:
+        return dataclasses.replace(advice, refinement={"skipped": str(exc)})
+    spec = profile.control
+    groups: list[tuple[int, ...]] = [] if profile.reference_section.get("kind") == "file" else [(0, 1)]
+    groups += [(j,) for j in range(2, spec.n)]
+    start = dict(advice.scales)
+    cur = search.evaluate(start)
+    assert cur is not None
+    first = cur
+    for _ in range(MAX_PASSES):
+        moved = False
+        for g in groups:
+            for up in (True, False):
+                went = False
+                for _ in range(MAX_STEPS):
+                    nxt = _step(profile, cur.scales, g, up)
+                    if nxt is None:
+                        break
+                    t = search.evaluate(nxt, beat=cur.score * TIE if cur.ok else math.inf)
+                    if t is None or not _better(t, cur):
+                        break
+                    cur, went, moved = t, True, True
+                if went:
+                    break
+        if not moved or search.runs >= max_runs:
+            break
+    info = {
+        "test_trajectory": search.description,
+        "probes": [p.name for p in probes()],
+        "criteria": "robustness.verdict against the candidate's own run",
+        "improve": IMPROVE,
+        "runs": search.runs,
+        "max_runs": max_runs,
+        "open_loop": first.as_json(),
+        "chosen": cur.as_json(),
+        "trials": [t.as_json() for t in search.trials],
+        "changed": cur.scales != start,
+    }
+    if not cur.ok:
+        reason = (
+            "no candidate passes the closed-loop probes on the test trajectory "
+            f"({search.runs} runs; closest: {_fmt(cur.scales)}: {'; '.join(cur.reasons)})"
+        )
+        return dataclasses.replace(advice, rate_ok=False, reason=reason, refinement=info)
+    out = adv.with_scales(profile, advice, layers, cur.scales)
+    return dataclasses.replace(out, refinement=info)
+
+
+def _fmt(scales: dict) -> str:
+    return ", ".join(f"{k} {v:.3g}" for k, v in scales.items())
