@@ -118,3 +118,19 @@ def test_a_bad_run_budget_is_one_line_and_exit_2(capsys, bad):
     assert main(["advise", "hda_cylinder", "--refine-runs", bad]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--refine-runs must be ≥ 1" in err[0] and bad in err[0]
+
+
+@pytest.mark.slow
+def test_an_open_loop_advice_that_passes_and_is_not_beaten_is_kept():
+    """Experiment 2's wheel: the step tests give back its own scales; the closed-loop check
+    passes them, and the finer position unit that would track better makes the valve
+    limit-cycle under sensor noise ×3 (the probe the harness's noise variation matches),
+    so the advice stays the profile's own."""
+    p = load_profile("hda_wheel_motor")
+    a = adv.advise(p, EmulatedDevice(p, seed=0), refine=True)
+    r = a.refinement
+    assert r["open_loop"]["ok"] and not r["changed"]
+    assert a.scales == {f"x{j + 1}": s.scale for j, s in enumerate(p.control.states)}
+    finer = [t for t in r["trials"] if t["scales"]["x1"] > a.scales["x1"] and t["runs"] > 1]
+    assert finer and all(not t["ok"] for t in finer)
+    assert any("sensor noise ×3" in x and "limit-cycles" in x for t in finer for x in t["reasons"])

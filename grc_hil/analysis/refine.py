@@ -36,7 +36,7 @@ over the runs, in the error state's signal unit.
 **Choice.** A passing candidate replaces a failing one; between passing candidates one
 must score at least `IMPROVE`× lower to replace the current one (the test trajectory is not
 the reference: small differences do not carry over), or score within `TIE`× of it (either
-way) and be softer: its gains carry less of the measured sensor noise to the commands
+way, its worst and its own run's RMS) and be softer: its gains carry less of the measured sensor noise to the commands
 (`advise.carried_noise`). Of two gains that track alike, the lower is the one with more
 room for what no probe reproduces (a larger actuator's other natural frequency). Between failing ones, the one that
 survives more runs, then the one closer to passing. A candidate whose unperturbed run
@@ -64,8 +64,8 @@ GAIN_PROBES = (0.5, 2.0)
 DELAY_PROBE = 1
 NOISE_PROBE = 3.0
 MAX_STEPS = 3
-MAX_PASSES = 2
-MAX_RUNS = 60
+MAX_PASSES = 3
+MAX_RUNS = 80
 IMPROVE = 1.25
 TIE = 1.05
 DWELL_S = 0.3
@@ -439,7 +439,8 @@ def _better(a: Trial, b: Trial) -> bool:
     if a.ok:
         if a.score * IMPROVE <= b.score:
             return True
-        return b.score / TIE <= a.score <= b.score * TIE and a.noise_gain < b.noise_gain
+        alike = all(y / TIE <= x <= y * TIE for x, y in ((a.score, b.score), (a.nominal_rms, b.nominal_rms)))
+        return alike and a.noise_gain < b.noise_gain
     return (a.survived, -a.margin) > (b.survived, -b.margin)
 
 

@@ -1,4 +1,4 @@
-"""grc-hil advise PROFILE: state scales for GRC from bounded step tests (no plant model)."""
+"""grc-hil advise PROFILE: state scales for GRC from bounded step tests and closed-loop checks (no plant model)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ from grc_hil.config.profile import load_profile
 NAME = "advise"
 HELP = (
     "measure each layer's input-to-rate gain and delay by bounded step tests (the emulator, "
-    "or a device with --bus) and choose state scales that space the GRC layers"
+    "or a device with --bus), choose state scales that space the GRC layers, and check and "
+    "refine them in closed loop with margin probes on the same device"
 )
 
 
@@ -32,7 +33,7 @@ def add_arguments(p):
         "--refine-runs",
         type=int,
         default=None,
-        help="budget of the closed-loop check: at most this many runs (default 60)",
+        help="budget of the closed-loop check: at most this many runs (default 80)",
     )
 
 
