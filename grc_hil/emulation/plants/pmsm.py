@@ -137,8 +137,25 @@ class PMSM(PhysicalPlant):
         self._dL = self.Ldt - self.Lqt
         self._a11 = -self.Rt / self.Ldt
         self._a22 = -self.Rt / self.Lqt
-        self._h: float | None = None  # the sub-step the coefficients below are for
-        self._hh = self._m11 = self._m22 = self._m11m22 = self._hkeq = 0.0
+        self._consts = (
+            self.Ldt,
+            self.Lqt,
+            self.psit,
+            npp,
+            r,
+            self.M,
+            self.B,
+            self._eta_r,
+            self._keq,
+            self._Fc,
+            self._vs,
+            self._kt,
+            self._dL,
+            self._a11,
+            self._a22,
+        )
+        self._h: float | None = None  # the sub-step `_per_h` is for
+        self._per_h = (0.0, 0.0, 0.0, 0.0, 0.0)  # h/2, m11, m22, m11·m22, h·k_eq
 
     def fastest_rate(self):
         # electromechanical mode (CN handles the electrical self/rotation terms):
@@ -197,23 +214,15 @@ class PMSM(PhysicalPlant):
         self.ud, self.uq = ud / sf if sf else ud, uq / sf if sf else uq
 
     def _advance_v(self, n, h, sf):
-        Ld, Lq, psi, npp = self.Ldt, self.Lqt, self.psit, self._npp
-        r, M, B = self.r, self.M, self.B
-        eta_r = self._eta_r
-        keq, Fc, vs = self._keq, self._Fc, self._vs
+        Ld, Lq, psi, npp, r, M, B, eta_r, keq, Fc, vs, kt, dL, a11, a22 = self._consts
         ud, uq = self.ud * sf, self.uq * sf  # duty cycles against a fluctuating DC link
-        kt = self._kt
-        dL = self._dL
         if h != self._h:  # the sub-step's coefficients, once per sub-step length
+            hh = 0.5 * h
+            m11 = 1.0 - hh * a11
+            m22 = 1.0 - hh * a22
             self._h = h
-            self._hh = 0.5 * h
-            self._m11 = 1.0 - self._hh * self._a11
-            self._m22 = 1.0 - self._hh * self._a22
-            self._m11m22 = self._m11 * self._m22
-            self._hkeq = h * keq
-        hh, m11, m22, m11m22, hkeq = self._hh, self._m11, self._m22, self._m11m22, self._hkeq
-        nhh = -hh
-        a11, a22 = self._a11, self._a22
+            self._per_h = (hh, m11, m22, m11 * m22, h * keq)
+        hh, m11, m22, m11m22, hkeq = self._per_h
         i_d, i_q, x, v = self.i_d, self.i_q, self.x, self.v
         ffl = self._feq * self.load_now
         tanh = math.tanh
@@ -221,15 +230,16 @@ class PMSM(PhysicalPlant):
         for _ in range(n):
             we = npp * v / r  # electrical speed n_p ω
             a12 = we * Lq / Ld
-            a21 = -we * Ld / Lq
-            # eq. 3, Crank–Nicolson: (I − h/2 A) i⁺ = (I + h/2 A) i + h c
+            w21 = we * Ld / Lq  # a21 = −w21
+            # eq. 3, Crank–Nicolson: (I − h/2 A) i⁺ = (I + h/2 A) i + h c, with
+            # m12 = −p, m21 = q (IEEE negation is exact, so these are the same numbers)
             r1 = i_d + hh * (a11 * i_d + a12 * i_q) + c1
-            r2 = i_q + hh * (a21 * i_d + a22 * i_q) + h * (uq - we * psi) / Lq
-            m12 = nhh * a12
-            m21 = nhh * a21
-            det = m11m22 - m12 * m21
-            i_d = (r1 * m22 - m12 * r2) / det
-            i_q = (m11 * r2 - m21 * r1) / det
+            r2 = i_q + hh * (a22 * i_q - w21 * i_d) + h * (uq - we * psi) / Lq
+            p = hh * a12
+            q = hh * w21
+            det = m11m22 + p * q
+            i_d = (r1 * m22 + p * r2) / det
+            i_q = (m11 * r2 - q * r1) / det
             tau = kt * i_q * (psi + dL * i_d)  # eq. 4
             # eq. 6 / 6': implicit in damping, spring and smoothed Coulomb friction
             s = tanh(v / vs)
