@@ -135,11 +135,11 @@ class PhysicalPlant(Plant):
             if dt == 0:
                 return
             raise ValueError(f"step dt must be a finite positive number, got {dt!r}")
-        get = commands.get
-        for name in self.inputs:
-            v = get(name)
-            if v is not None and (v.__class__ is not float or v - v != 0.0):
-                commands = self._clean(commands)  # rare: ints, strings, NaN, inf
+        for v in commands.values():
+            if v.__class__ is not float or v - v != 0.0:
+                # rare: ints, strings, NaN, inf (_clean keeps the finite inputs only, so a
+                # bad value of a name that is no input changes nothing)
+                commands = self._clean(commands)
                 break
         self._set_inputs(commands)
         if dt == self._dt_last:
