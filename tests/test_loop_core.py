@@ -364,6 +364,23 @@ def test_inproc_bus_closed_loop():
     assert dev.read_commands(clock.now())["voltage"].value == 0.0  # safe command last
 
 
+def test_inproc_passes_only_the_selected_signals():
+    """After `select_signals` (the union over calls) the device side's other sensor values
+    no longer reach the controller side, as a frame driver decodes only what is selected;
+    the values passed are the ones written, stamped with the write's time."""
+    bus, dev = pair()
+    dev.write_sensors({"position": 1.0, "velocity": 2.0, "torque": 3.0}, 0.5)
+    assert set(bus.read(0.5)) == {"position", "velocity", "torque"}
+    bus.select_signals(["velocity"])
+    assert set(bus.read(0.5)) == {"velocity"}  # the others dropped at once
+    bus.select_signals(["position", "absent"])
+    dev.write_sensors({"position": 4.0, "velocity": 5, "torque": 6.0, "i_a": 7.0}, 0.75)
+    got = bus.read(0.75)
+    assert set(got) == {"position", "velocity"}
+    assert (got["position"].value, got["position"].stamp) == (4.0, 0.75)
+    assert got["velocity"].value == 5.0 and got["velocity"].value.__class__ is float
+
+
 def test_axis_ports_validation_errors_name_the_key():
     with pytest.raises(ConfigError, match=r"safe\.voltage.*not within"):
         make_axis(safe=99.0)

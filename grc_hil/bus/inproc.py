@@ -3,6 +3,8 @@
 No frames, no codec: the reference the real drivers are compared against, and the bus
 `grc-hil sim --bus inproc` uses when frames are not the point. Each side reads the link's
 dict itself (the same mapping every call), its Samples updated in place by the other side.
+After `select_signals` the device side passes only the selected sensor signals, as a
+frame driver decodes only those.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ class _Link:
     def __init__(self):
         self.commands: dict[str, Sample] = {}
         self.sensors: dict[str, Sample] = {}
+        #: the sensor signals the controller side reads (`select_signals`, sorted); None: all
+        self.selected: tuple[str, ...] | None = None
 
 
 class InprocBus(Bus):
@@ -29,6 +33,14 @@ class InprocBus(Bus):
         self.health.frames_out += 1
         _put(self._link.commands, commands, now)
 
+    def select_signals(self, names):
+        """From now on the device side passes only these sensor signals (the union over
+        calls), as a frame driver decodes only them; the others are dropped here."""
+        link = self._link
+        sel = link.selected = tuple(sorted({*(link.selected or ()), *names}))
+        for name in [n for n in link.sensors if n not in sel]:
+            del link.sensors[name]
+
 
 class InprocDevice(DeviceBus):
     def __init__(self, link: _Link):
@@ -41,7 +53,25 @@ class InprocDevice(DeviceBus):
 
     def write_sensors(self, values, now):
         self.health.frames_out += 1
-        _put(self._link.sensors, values, now)
+        link = self._link
+        if link.selected is None:
+            _put(link.sensors, values, now)
+            return
+        samples = link.sensors
+        for k in link.selected:  # as _put, for the selected names that `values` has
+            try:
+                v = values[k]
+            except KeyError:
+                continue
+            if v.__class__ is not float:
+                v = float(v)
+            try:
+                s = samples[k]
+            except KeyError:
+                samples[k] = Sample(v, now)
+                continue
+            s.value = v
+            s.stamp = now
 
 
 def _put(samples: dict[str, Sample], values, now: float) -> None:
