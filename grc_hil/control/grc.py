@@ -42,6 +42,7 @@ array dispatch (see `grc-hil bench`).
 from __future__ import annotations
 
 import math
+from operator import itemgetter
 
 from grc_hil.control.base import Controller
 
@@ -114,15 +115,25 @@ class GRC(Controller):
             g = 0.5 * c.eps * c.gamma * ((1.0 - d) / a if a > 0.0 else self.dt)
             self._int[j] = (layer.scale * self.dt, 0.5 * c.k, 0.5 * c.eps, c.u_min, c.u_max, d, g)
             self._int_names.append((j, layer.key))
-        # per subsystem: (½k, ½ε, u_min, u_max, decay, gain); for j ≥ 3 after (j, the
-        # control whose Sat is x_jd or None, a constant x_jd) and before its integral layer's
-        # constants (or None), so `update` unpacks one tuple
+        #: the real inputs' u_sat values (two or more: one itemgetter call)
+        self._pick = itemgetter(*self._real) if len(self._real) > 1 else None
+        # per subsystem: (½k, ½ε, u_min, u_max, decay, gain); for j ≥ 3 after (j, d, x_jd)
+        # with d the control whose Sat is x_jd, _CONSTANT (x_jd as given) or _ACC_REF
+        # (x_jd = ẍ_d in x3 units), and before its integral layer's constants (or None), so
+        # `update` unpacks one tuple per subsystem
         self._laws = tuple(zip(self._half_k, self._half_eps, self._lo, self._hi, self._decay, self._gain))
-        self._rows = tuple(
-            (j, d if type(d) is int else None, d if type(d) is not int else 0.0, *self._laws[j], self._int[j])
-            for j, d in enumerate(self._desired)
-            if j >= 2
-        )
+        rows = []
+        for j, d in enumerate(self._desired):
+            if j < 2:
+                continue
+            if j == 2 and self._acc_ref:
+                kind, xjd = _ACC_REF, 0.0
+            elif type(d) is int:
+                kind, xjd = d, 0.0
+            else:
+                kind, xjd = _CONSTANT, d
+            rows.append((j, kind, xjd, *self._laws[j], self._int[j]))
+        self._rows = tuple(rows)
         self.chi_hat = [c.chi_hat0 for c in laws]
         self.z = [0.0] * n
         self.u = [0.0] * n
@@ -177,11 +188,10 @@ class GRC(Controller):
         u[1] = u1
         us[1] = hi if u1 > hi else lo if u1 < lo else u1
         # subsystems 3, 4
-        acc_ref = self._acc_ref
         for j, d, xjd, hk, he, lo, hi, decay, gain, layer in self._rows:
-            if d is not None:
+            if d >= 0:
                 xjd = us[d]
-            if j == 2 and acc_ref:
+            elif d == _ACC_REF:
                 xjd = ref[2] * self._acc_factor
             if layer is not None:
                 # the 1-2 pair form (module docstring): z_I outside, x_j inside
@@ -215,7 +225,8 @@ class GRC(Controller):
             chi[j] = c * decay + gain * zj * zj
             u[j] = uj
             us[j] = hi if uj > hi else lo if uj < lo else uj
-        return [us[v] for v in self._real]
+        pick = self._pick
+        return list(pick(us)) if pick is not None else [us[v] for v in self._real]
 
     def snapshot(self):
         return (tuple(self.z), tuple(self.chi_hat), tuple(self.u), tuple(self.u_sat))
@@ -242,5 +253,8 @@ class GRC(Controller):
             }
         return d
 
+
+#: x_jd kinds of `GRC._rows` besides a control's index
+_CONSTANT, _ACC_REF = -1, -2
 
 CONTROLLER = GRC
