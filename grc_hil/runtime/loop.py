@@ -366,20 +366,20 @@ class Loop:
                 u[:] = a.safe
                 a.clipped = 0
             cmd = a.cmd
-            for name, value in zip(a.names, u):
-                cmd[name] = value
+            cmd.update(zip(a.names, u))
             try:
                 a.bus.write(cmd, t2)
             except Exception as exc:
                 a.write_errors += 1
                 sup.fault(i, Fault("bus_write", f"write failed: {type(exc).__name__}: {exc}", t2))
             i += 1
-        t3 = clock.now()
-        # publish
+        # publish (t3, t4: the stage times, read only where they are measurements)
+        timed = self._timed
+        t3 = clock.now() if timed else t2
         if self.sinks:
             self._publish(k, wake)
         tm = self.timing
-        if self._timed:
+        if timed:
             t4 = clock.now()
             d_read, d_update, d_write, d_pub, d_total = t1 - wake, t2 - t1, t3 - t2, t4 - t3, t4 - wake
             tm.read.add(d_read)
@@ -405,19 +405,20 @@ class Loop:
             sup.request_reset(None)
         bus = a.bus
         # read
+        err = None
         try:
             samples = bus.read(wake)
-            a.read_error = None
         except Exception as exc:
             samples = {}
-            a.read_error = f"{type(exc).__name__}: {exc}"
+            err = f"{type(exc).__name__}: {exc}"
         a.samples = samples
+        a.read_error = err
         t1 = clock.now()
         # update: health verdict, transitions, control
         s = a.safety
         v: Fault | None
-        if a.read_error is not None:
-            v = Fault("bus_read", f"read failed: {a.read_error}", t1)
+        if err is not None:
+            v = Fault("bus_read", f"read failed: {err}", t1)
         else:
             try:
                 v = s.check_bus(bus.health, t1)
@@ -472,19 +473,19 @@ class Loop:
             u[:] = a.safe
             a.clipped = 0
         cmd = a.cmd
-        for name, value in zip(a.names, u):
-            cmd[name] = value
+        cmd.update(zip(a.names, u))
         try:
             bus.write(cmd, t2)
         except Exception as exc:
             a.write_errors += 1
             sup.fault(0, Fault("bus_write", f"write failed: {type(exc).__name__}: {exc}", t2))
-        t3 = clock.now()
-        # publish
+        # publish (t3, t4: the stage times, read only where they are measurements)
+        timed = self._timed
+        t3 = clock.now() if timed else t2
         if self.sinks:
             self._publish(k, wake)
         tm = self.timing
-        if self._timed:
+        if timed:
             t4 = clock.now()
             d_read, d_update, d_write, d_pub, d_total = t1 - wake, t2 - t1, t3 - t2, t4 - t3, t4 - wake
             tm.read.add(d_read)

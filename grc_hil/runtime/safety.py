@@ -226,17 +226,16 @@ class AxisSafety:
             try:
                 s = samples[sig]
             except KeyError:
-                s = None
+                return Fault("no_data", f"{sig} never received", now)
             if s is None:
                 return Fault("no_data", f"{sig} never received", now)
-            age = now - s.stamp
-            if age > max_age:
+            if now - s.stamp > max_age:
+                age = now - s.stamp
                 return Fault("stale", f"{sig} is {age * 1e3:.1f} ms old (max {max_age * 1e3:.1f} ms)", now)
             v = s.value
-            if v.__class__ is float:  # the common case, without the generic checks
-                if v - v == 0.0:  # finite (NaN and ±inf give NaN)
-                    continue
-            elif isinstance(v, (int, float)) and math.isfinite(v):
+            if v.__class__ is float and v - v == 0.0:  # the common case: a finite float
+                continue
+            if v.__class__ is not float and isinstance(v, (int, float)) and math.isfinite(v):
                 continue
             return Fault("nonfinite_sensor", f"{sig} = {v!r}", now)
         return None
