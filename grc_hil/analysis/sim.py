@@ -184,16 +184,11 @@ class _Lockstep:
         self.axis: Any = None
         self.controller: Any = None
         self.grc: GRC | None = None
-        # the rows, one flat list of floats per column (x, ref, u_raw, u, the chained
-        # desired values, chi_hat; NaN where not built, χ̂ 0 where the law has none) and
-        # whether the axis was RUNNING: no object per row, nothing for the GC to track
-        self.x: list[float] = []
-        self.ref: list[float] = []
-        self.u_raw: list[float] = []
-        self.u: list[float] = []
-        self.desired: list[float] = []
-        self.chi_hat: list[float] = []
-        self.running: list[bool] = []
+        # the rows, one flat list of floats: per row x, ref, u_raw, u, the chained desired
+        # values, chi_hat (NaN where not built, χ̂ 0 where the law has none) and whether the
+        # axis was RUNNING; no object per row, nothing for the GC to track
+        self.width = 2 * spec.n + 3 + 2 * len(spec.commands) + len(self.chained) + 1
+        self.data: list[float] = []
         self.rows = 0
         self.state = "INIT"  # the axis' state after the last cycle (before the loop's stop)
         self.faults: list[dict] = []
@@ -234,11 +229,11 @@ class _Lockstep:
             self.state = "RUNNING"
         # the row: copies, as the loop refills its command lists in place
         x, r, ur = a.x, a.ref, a.u_raw
-        self.x.extend(x if x is not None else self.nan_x)
-        self.ref.extend(r if r is not None else _NAN3)
-        self.u_raw.extend(ur if ur is not None else self.nan_u)
-        self.u.extend(a.u)
-        self.running.append(running)
+        data = self.data
+        data += x if x is not None else self.nan_x
+        data += r if r is not None else _NAN3
+        data += ur if ur is not None else self.nan_u
+        data += a.u
         diag = None
         if not running:
             us = ch = None
@@ -248,11 +243,12 @@ class _Lockstep:
             diag = self.controller.diagnostics()
             us, ch = diag.get("u_sat"), diag.get("chi_hat")
         if us is None:
-            self.desired.extend(self.nan_chained)
+            data += self.nan_chained
         else:
             for d in self.chained:
-                self.desired.append(us[d])
-        self.chi_hat.extend(ch if ch is not None else self.zero_chi)
+                data.append(us[d])
+        data += ch if ch is not None else self.zero_chi
+        data.append(running)
         row = self.rows
         if running and self.observers:
             if diag is None:
@@ -360,11 +356,24 @@ def run(
     n = ls.rows
     st = spec.states[spec.error_state]
     n_u = len(spec.commands)
-    X = np.array(ls.x, dtype=float).reshape(n, spec.n)
-    R = np.array(ls.ref, dtype=float).reshape(n, 3)
+    rows = np.array(ls.data, dtype=float).reshape(n, ls.width)
+    col = 0
+
+    def take(width):  # the next `width` columns of the rows, contiguous
+        nonlocal col
+        out = rows[:, col : col + width].copy()
+        col += width
+        return out
+
+    X = take(spec.n)
+    R = take(3)
+    UR = take(n_u)
+    U = take(n_u)
+    chained = take(len(ls.chained))
+    CH = take(spec.n)
+    running = take(1)[:, 0] != 0.0
     D = np.empty_like(X)
     D[:, 0], D[:, 1] = R[:, 0], R[:, 1]
-    chained = np.array(ls.desired, dtype=float).reshape(n, len(ls.chained))
     c = 0
     for j in range(2, spec.n):
         d = spec.states[j].desired
@@ -373,9 +382,6 @@ def run(
             c += 1
         else:
             D[:, j] = d
-    CH = np.array(ls.chi_hat, dtype=float).reshape(n, spec.n)
-    U = np.array(ls.u, dtype=float).reshape(n, n_u)
-    UR = np.array(ls.u_raw, dtype=float).reshape(n, n_u)
     return SimResult(
         profile=profile.name,
         controller=controller,
@@ -398,7 +404,7 @@ def run(
         state_units=tuple(s.unit for s in spec.states),
         command_names=spec.commands,
         command_limits=spec.command_limits,
-        running=np.array(ls.running, dtype=bool),
+        running=running,
         final_state=ls.state,
         faults=tuple(ls.faults),
         loop=loop.summary(),
