@@ -126,6 +126,33 @@ def test_limit_clips_and_replaces_nonfinite():
     assert (nclip, nbad) == (2, 2)
 
 
+def test_limit_of_any_command_values_is_the_clip_rule():
+    """Random commands (inside, on and beyond the limits, NaN, ±inf, ints, numpy floats,
+    text, None, -0.0): every value written is a float, clipped or the safe one as the rule
+    says, with the counts."""
+    import numpy as np
+
+    rng = random.Random(1)
+    odd = [0.0, -0.0, 5.0, -5.0, 5.000001, math.nan, math.inf, -math.inf, 3, np.float64(2.0), "x", None]
+    for _ in range(5000):
+        n = rng.choice([1, 2, 3])
+        u = [rng.choice(odd) if rng.random() < 0.4 else rng.uniform(-7, 7) for _ in range(n)]
+        want, clipped, bad = [], 0, 0
+        for v in u:
+            try:
+                v = float(v)  # type: ignore[arg-type]
+            except (TypeError, ValueError):
+                v = math.nan
+            if not math.isfinite(v):
+                bad, v = bad + 1, 0.5
+            elif not -5.0 <= v <= 5.0:
+                clipped, v = clipped + 1, min(max(v, -5.0), 5.0)
+            want.append(v)
+        out, nclip, nbad = limit(u, [-5.0] * n, [5.0] * n, [0.5] * n)
+        assert [type(v) for v in out] == [float] * n
+        assert [v.hex() for v in out] == [v.hex() for v in want] and (nclip, nbad) == (clipped, bad), u
+
+
 def test_commands_clipped_before_write_regardless_of_controller():
     bus = FakeBus()
     ctl = FakeController()
@@ -379,6 +406,24 @@ def test_inproc_passes_only_the_selected_signals():
     assert set(got) == {"position", "velocity"}
     assert (got["position"].value, got["position"].stamp) == (4.0, 0.75)
     assert got["velocity"].value == 5.0 and got["velocity"].value.__class__ is float
+    # every selected signal present: the writes after the first reuse its Samples
+    bus, dev = pair()
+    bus.select_signals(["position", "velocity"])
+    for t, values in enumerate(
+        [{"position": 1.0, "velocity": 2.0}, {"position": 3.0, "velocity": 4.0, "x": 0.0}, {"position": 5}]
+    ):
+        samples = dict(bus.read(t))
+        dev.write_sensors(values, float(t))
+        got = bus.read(t)
+        assert set(got) == {"position", "velocity"}
+        for name in got:
+            want = (
+                (float(values[name]), float(t))
+                if name in values
+                else (samples[name].value, samples[name].stamp)
+            )
+            assert (got[name].value, got[name].stamp) == want and got[name].value.__class__ is float
+            assert t == 0 or got[name] is samples[name]  # updated in place
 
 
 def test_axis_ports_validation_errors_name_the_key():

@@ -339,3 +339,55 @@ def test_sigterm_in_process_stops_with_safe_command():
     assert d.loop.axis_state("a") is AxisState.STOPPING
     assert d.sink.closed
     assert any("SIGTERM" in e["text"] for e in d.sink.of("event"))
+
+
+def _verdict_signal_by_signal(samples, max_age, now):
+    """check_samples' rule for the signals' presence, age and finiteness, written out."""
+    for sig, age_max in max_age.items():
+        s = samples.get(sig)
+        if s is None:
+            return ("no_data", f"{sig} never received")
+        age = now - s.stamp
+        if age > age_max:
+            return ("stale", f"{sig} is {age * 1e3:.1f} ms old (max {age_max * 1e3:.1f} ms)")
+        v = s.value
+        if not (isinstance(v, (int, float)) and math.isfinite(v)):
+            return ("nonfinite_sensor", f"{sig} = {v!r}")
+    return None
+
+
+@pytest.mark.parametrize("ages", [(0.005, 0.005, 0.005), (0.005, 0.002, 0.01)])
+def test_check_samples_names_the_first_bad_signal_of_any_sample_set(ages):
+    """Random sample sets (missing, None, stale, NaN, ±inf, int, bool, numpy, text values):
+    the verdict is the signal-by-signal rule's, whether the max ages are equal or not."""
+    import random
+
+    import numpy as np
+
+    from grc_hil.bus.base import Sample
+    from grc_hil.runtime.safety import AxisSafety
+
+    names = ("position", "velocity", "i_a")
+    max_age = dict(zip(names, ages))
+    safety = AxisSafety("a", max_age)
+    rng = random.Random(5)
+    odd = [math.nan, math.inf, -math.inf, 3, True, np.float64(1.5), np.float64(math.nan), "x"]
+    now = 10.0
+    seen = set()
+    for _ in range(4000):
+        samples = {}
+        for n in names:
+            r = rng.random()
+            if r < 0.04:
+                continue  # missing
+            if r < 0.06:
+                samples[n] = None
+                continue
+            v = rng.choice(odd) if rng.random() < 0.15 else rng.uniform(-1, 1)
+            stamp = now - rng.choice([0.0, 0.001, 0.0049, 0.005, 0.0051, 0.02, math.inf])
+            samples[n] = Sample(v, stamp)
+        got = safety.check_samples(samples, now)
+        want = _verdict_signal_by_signal(samples, max_age, now)
+        assert (None if got is None else (got.code, got.text)) == want, samples
+        seen.add(None if want is None else want[0])
+    assert seen == {None, "no_data", "stale", "nonfinite_sensor"}
