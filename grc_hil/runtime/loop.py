@@ -366,7 +366,8 @@ class Loop:
                 u[:] = a.safe
                 a.clipped = 0
             cmd = a.cmd
-            cmd.update(zip(a.names, u))
+            for name, value in zip(a.names, u):
+                cmd[name] = value
             try:
                 a.bus.write(cmd, t2)
             except Exception as exc:
@@ -473,7 +474,8 @@ class Loop:
             u[:] = a.safe
             a.clipped = 0
         cmd = a.cmd
-        cmd.update(zip(a.names, u))
+        for name, value in zip(a.names, u):
+            cmd[name] = value
         try:
             bus.write(cmd, t2)
         except Exception as exc:

@@ -52,29 +52,26 @@ class Sensors:
             self.spec.append(
                 (name, vals.get("noise_std", 0.0), vals.get("quantum", 0.0), vals.get("bias", 0.0))
             )
-        # the noisy signals in spec order (they draw the noise in that order), then the rest
-        self._noisy = tuple(e for e in self.spec if e[1])
-        self._plain = tuple((name, q, bias) for name, std, q, bias in self.spec if not std)
         self._rng = rng
         self._buf: list[float] = []
         self._i = 0
 
     def apply(self, values: dict[str, float]) -> dict[str, float]:
         floor = math.floor
-        m = len(self._noisy)
         buf, i = self._buf, self._i
-        if i + m > len(buf):  # the rest of the block, then the next one: the same sequence
-            buf = self._buf = buf[i:] + self._rng.standard_normal(4096).tolist()
-            i = 0
-        for (name, std, q, bias), e in zip(self._noisy, buf[i : i + m]):
-            v = values[name] + bias + std * e
-            if q:
-                v = q * floor(v / q + 0.5)
-            values[name] = v
-        self._i = i + m
-        for name, q, bias in self._plain:
-            v = values[name] + bias
-            if q:
-                v = q * floor(v / q + 0.5)
-            values[name] = v
+        n = len(buf)
+        try:
+            for name, std, q, bias in self.spec:
+                v = values[name] + bias
+                if std:
+                    if i >= n:
+                        buf = self._buf = self._rng.standard_normal(4096).tolist()
+                        n, i = len(buf), 0
+                    v += std * buf[i]
+                    i += 1
+                if q:
+                    v = q * floor(v / q + 0.5)
+                values[name] = v
+        finally:
+            self._i = i
         return values
