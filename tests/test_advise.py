@@ -90,13 +90,13 @@ def test_a_rate_where_the_layers_cannot_fit_is_refused_with_the_reason(capsys):
 
 def test_advice_for_another_rate_writes_that_rate(tmp_path):
     """Scales chosen for --rate belong to that rate: the written profile runs at it."""
-    p = load_profile("pmsm_rotary_eda")
+    p = load_profile("universal_motor_eda")
     rate = 2.0 * p.control.rate_hz
-    out = tmp_path / "rotary_faster.yaml"
-    assert main(["advise", "pmsm_rotary_eda", "--rate", f"{rate:g}", "--out", str(out)]) == 0
+    out = tmp_path / "motor_faster.yaml"
+    assert main(["advise", "universal_motor_eda", "--rate", f"{rate:g}", "--out", str(out)]) == 0
     assert load_profile(str(out)).control.rate_hz == rate
-    same = tmp_path / "rotary_same.yaml"
-    assert main(["advise", "pmsm_rotary_eda", "--out", str(same)]) == 0
+    same = tmp_path / "motor_same.yaml"
+    assert main(["advise", "universal_motor_eda", "--out", str(same)]) == 0
     assert load_profile(str(same)).control.rate_hz == p.control.rate_hz
 
 

@@ -280,7 +280,7 @@ def test_daemon_master_with_dc_brings_two_axes_to_op_with_the_right_wkc(tmp_path
 
 
 def slow_pmsm(tmp_path, rate=RATE, max_age_periods=MAX_AGE_PERIODS):
-    """The rotary PMSM profile at the wheel's rate (its own is 4 kHz), max ages as the wheel's."""
+    """The rotary PMSM profile at the wheel's rate (its own is 1 kHz), max ages as the wheel's."""
     return slow_profile(tmp_path, rate, max_age_periods, name="pmsm_rotary_eda", out="pmsm.yaml")
 
 

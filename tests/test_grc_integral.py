@@ -235,3 +235,54 @@ def test_the_harness_counts_an_integral_layer_as_a_virtual_control():
     )
     m = rb.run_metrics(dataclasses.replace(p, control=tight), "grc", {}, None, duration=1.0)
     assert m["virtual_saturated"]["ui4"] > 0.5  # a layer held at a tiny limit is seen there
+
+
+#: the adversarial plant `rb.harness(load_profile('pmsm_rotary_eda'), 'grc', n=32, search=True)`
+#: finds (every factor at a bound of the box, the load at 1.5×)
+ROTARY_ADVERSARIAL = {
+    "R_s": 1.3,
+    "L_d": 0.7,
+    "L_q": 1.3,
+    "psi": 0.7,
+    "J_m": 1.3,
+    "b_m": 1.3,
+    "J_load": 1.3,
+    "b_load": 1.3,
+    "F_c": 1.3,
+    "load": 1.5,
+}
+
+
+def _without_integral(profile, j):
+    """The profile with x_j's integral layer removed (its proportional layer of eq. 21)."""
+    spec = profile.control
+    states = tuple(
+        dataclasses.replace(s, integral=None) if i == j - 1 else s for i, s in enumerate(spec.states)
+    )
+    return dataclasses.replace(profile, control=dataclasses.replace(spec, states=states))
+
+
+def test_the_rotary_pmsm_at_1khz_needs_both_integral_layers_on_the_adversarial_plant():
+    """pmsm_rotary_eda at the paper's 1 kHz on its salient motor: with its integral layers
+    on i_q and i_d the harness's adversarial plant passes (within the harness's bounds of
+    the nominal run, no control at a limit) and tracks to a few mrad; without either one
+    (the proportional layer of eq. 21 for that current) the same plant fails against that
+    profile's own nominal run, and without both (the proportional layers that failed at
+    1 kHz before) it fails by an order of magnitude."""
+    p = load_profile("pmsm_rotary_eda")
+    assert p.control.rate_hz == 1000.0 and "params" not in p.plant  # the preset's own motor
+    assert [s.integral is not None for s in p.control.states] == [False, False, True, True]
+    to_mrad = 1e3 / p.control.states[0].scale
+
+    def adversarial(q):
+        nominal = rb.run_metrics(q, "grc", {}, None)
+        m = rb.run_metrics(q, "grc", {}, ROTARY_ADVERSARIAL)
+        return rb.verdict(m, nominal), m["rms_error"] * to_mrad
+
+    v, rms = adversarial(p)
+    assert v["ok"] and rms < 5.0, (v, rms)
+    for j in (3, 4):
+        v, _ = adversarial(_without_integral(p, j))
+        assert not v["ok"] and v["score"] > 1.5, (j, v)  # the verdict fails above 1
+    v, _ = adversarial(_without_integral(_without_integral(p, 3), 4))
+    assert not v["ok"] and v["score"] > 10.0, v
