@@ -21,7 +21,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: main before the lockstep fast paths
 REFERENCE = "0fb42ab"
-PROFILES = ("pmsm_linear_eda_cst", "hda_wheel_motor")
+PROFILES = ("pmsm_linear_eda_cst", "hda_wheel_motor", "pmsm_linear_eda")
 BUSES = ("inproc", "virtual")
 ARRAYS = ("t", "x", "ref", "desired", "u", "u_raw", "chi_hat", "running")
 
