@@ -25,9 +25,11 @@ per group and direction, at most `MAX_PASSES` passes over the groups.
 ControlSpec, the candidate's scales and limits) on the test trajectory, and the margin
 probes a careful engineer runs on a rig: the command's deviation from its neutral
 multiplied by `GAIN_PROBES` (0.5 and 2: the device's gain halved or doubled, the margin the linear check asks), and one
-more sample of delay (`DELAY_PROBE`), and the measured states with added noise so that
+more sample of delay (`DELAY_PROBE`), the measured states with added noise so that
 its total is `NOISE_PROBE`× what the step tests saw at rest (the harness's noise ×3; its
-16-bit quantisation is not probed). Each run is judged with the robustness harness's
+16-bit quantisation is not probed), and the halved gain with the extra sample together (the
+harness's plants move several factors at once; a doubled gain with the extra sample is
+beyond what the shipped electric drives' units, which pass the whole harness, hold). Each run is judged with the robustness harness's
 criteria (`robustness.verdict`, against the candidate's own unperturbed run: finite, RMS ≤ 3×
 and max ≤ 5× its own, no command or virtual control at a limit more than 25 % of cycles, no
 limit-cycling). A candidate passes when every run does; its score is its worst RMS error
@@ -327,6 +329,8 @@ def probes() -> list[Probe]:
         Probe(f"gain ×{hi:g}", gain=hi),
         Probe(f"sensor noise ×{NOISE_PROBE:g}", noise=NOISE_PROBE),
         Probe(f"gain ×{lo:g}", gain=lo),
+        # two at once, as the harness's plants move several factors together
+        Probe(f"gain ×{lo:g} and +{DELAY_PROBE} sample delay", gain=lo, delay=DELAY_PROBE),
     ]
 
 
