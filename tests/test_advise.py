@@ -109,6 +109,7 @@ def test_advise_on_a_new_actuator_size_writes_a_profile_that_tracks(tmp_path, ca
     assert main(["advise", str(heavy), "--out", str(out)]) == 0
     text = out.read_text(encoding="utf-8")
     assert "measured layer gains" in text and "margins" in text
+    assert "closed-loop check" in text and "chosen:" in text  # verified in closed loop too
     q = load_profile(str(out))
     assert not any(s.auto for s in q.control.states)
     res = sim.run(q, bus="inproc")

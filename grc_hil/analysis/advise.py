@@ -1047,7 +1047,8 @@ def _trial_line(t: dict) -> str:
     sc = ", ".join(f"{k} {v:.3g}" for k, v in t["scales"].items())
     if t["ok"]:
         return f"{sc}: passes every run, worst RMS {t['worst_rms']:.3g}"
-    return f"{sc}: " + "; ".join(t["reasons"])
+    more = len(t["reasons"]) - 2
+    return f"{sc}: " + "; ".join(t["reasons"][:2]) + (f" (+{more} more)" if more > 0 else "")
 
 
 def _refinement_lines(r: dict) -> list[str]:
@@ -1056,13 +1057,18 @@ def _refinement_lines(r: dict) -> list[str]:
     if "skipped" in r:
         return [f"# closed-loop check skipped: {r['skipped']}"]
     L = [
-        f"# closed-loop check (grc_hil/analysis/refine.py), GRC with this control section on a test "
-        f"trajectory: {r['test_trajectory']};",
-        f"#   each candidate also with {', '.join(r['probes'])}; {r['criteria']}; "
-        f"{r['runs']} runs (at most {r['max_runs']})",
+        "# closed-loop check (grc_hil/analysis/refine.py): GRC with this control section on a test",
+        f"#   trajectory, {r['test_trajectory']};",
+        f"#   each candidate also with {', '.join(r['probes'])};",
+        f"#   {r['criteria']}; {r['runs']} runs (at most {r['max_runs']})",
         f"#   open-loop advice: {_trial_line(r['open_loop'])}",
     ]
-    tried = [t for t in r["trials"] if t["scales"] not in (r["open_loop"]["scales"], r["chosen"]["scales"])]
+    seen = [r["open_loop"]["scales"], r["chosen"]["scales"]]
+    tried = []
+    for t in r["trials"]:
+        if t["scales"] not in seen:
+            seen.append(t["scales"])
+            tried.append(t)
     for t in tried:
         L.append(f"#   tried {_trial_line(t)}")
     if r["changed"]:

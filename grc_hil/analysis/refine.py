@@ -35,6 +35,11 @@ and max ≤ 5× its own, no command or virtual control at a limit more than 25 %
 limit-cycling). A candidate passes when every run does; its score is its worst RMS error
 over the runs, in the error state's signal unit.
 
+A candidate whose chained layers are out of order by the step tests' gains (an inner
+layer slower than the one it serves, where both fits are reliable) is not run: GRC drops
+the derivative of each virtual control, and the probes on the nominal device do not show
+what a plant with other parameters then does (the harness's adversarial plants do).
+
 **Choice.** A passing candidate replaces a failing one; between passing candidates one
 must score at least `IMPROVE`× lower to replace the current one (the test trajectory is not
 the reference: small differences do not carry over), or score within `TIE`× of it (either
@@ -356,7 +361,11 @@ class _Search:
             return self.cache[key]
         if self.runs >= self.max_runs:
             return None
-        _, prof = self.candidate(scales)
+        a, prof = self.candidate(scales)
+        disorder = self.out_of_order(a)
+        if disorder:
+            t = Trial(scales, False, math.inf, math.nan, 0, 0, math.inf, [disorder], {})
+            return self._keep(key, t)
         spec = prof.control
         s_err = abs(spec.states[spec.error_state].scale)
         f = spec.states[0].scale / self.profile.control.states[0].scale
@@ -426,6 +435,25 @@ class _Search:
         return self._keep(
             key, Trial(scales, True, worst, nom_rms, 1 + len(probes()), 1 + len(probes()), margin, [], rms)
         )
+
+    def out_of_order(self, a) -> str:
+        """Why a candidate's chained layers are out of order, or "": an inner layer slower
+        than the one it serves (½k·α in the candidate's units, from the step tests) where
+        both layers' fits are reliable (R² ≥ advise.FIT_R2_MIN): GRC drops the derivative
+        of each virtual control, so an inner layer must be the faster one. Layers the fits
+        do not explain (the PDA's) are left to the runs."""
+        ch = adv.chain(self.profile.control)
+        for i in range(len(ch) - 1):
+            outer, inner = self.layers[ch[i]], self.layers[ch[i + 1]]
+            if not all(ly.j == 0 or ly.fit_r2 >= adv.FIT_R2_MIN for ly in (outer, inner)):
+                continue
+            g_out, g_in = a.bandwidths[ch[i]], a.bandwidths[ch[i + 1]]
+            if g_in < g_out:
+                return (
+                    f"not run: x{ch[i + 1] + 1}'s layer ({g_in:.3g} 1/s) is slower than the "
+                    f"x{ch[i] + 1} layer it serves ({g_out:.3g} 1/s)"
+                )
+        return ""
 
     def _keep(self, key, t: Trial) -> Trial:
         spec = self.profile.control
