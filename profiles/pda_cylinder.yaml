@@ -47,20 +47,20 @@
 # warning: x3 (xddot_L): the first-order fit explains its step response poorly (R² 0.61 < 0.8); its gain and the scale built on it are unreliable
 # warning: x3 (xddot_L): its step response leaves its noise 16 samples after the step, beyond the 5 samples of delay the margins model; at 16 samples its sampling limit is g·dt 0.0952, the advised g·dt is 0.0136
 # closed-loop check (grc_hil/analysis/refine.py): GRC with this control section on a test
-#   trajectory, quintic moves 0 → 60 % → 1 (the reference's far end) → 30 % of the stroke (x1 units) at 0.8, 0.6, 1 × the reference's peak speed 0.9375, 0.3 s dwells;
+#   trajectory, quintic moves 0 → 60 % → 2 (the reference's far end) → 30 % of the stroke (x1 units) at 0.8, 0.6, 1 × the reference's peak speed 1.875, 0.3 s dwells;
 #   each candidate also with +1 sample delay, gain ×2, sensor noise ×3, gain ×0.5, gain ×0.5 and +1 sample delay;
 #   robustness.verdict against the candidate's own run; 46 runs (at most 80)
 #   open-loop advice: x1 2, x2 2, x3 0.2: +1 sample delay: valve limit-cycles (575 limit-to-limit switches)
-#   tried x1 5, x2 5, x3 0.2: +1 sample delay: valve limit-cycles (393 limit-to-limit switches)
+#   tried x1 4, x2 4, x3 0.2: +1 sample delay: valve limit-cycles (423 limit-to-limit switches)
 #   tried x1 10, x2 10, x3 0.2: nominal: valve limit-cycles (139 limit-to-limit switches)
-#   tried x1 5, x2 5, x3 0.4: nominal: valve limit-cycles (887 limit-to-limit switches)
-#   tried x1 5, x2 5, x3 0.1: passes every run, worst RMS 0.00415
-#   tried x1 5, x2 5, x3 0.05: passes every run, worst RMS 0.00413
-#   tried x1 5, x2 5, x3 0.025: passes every run, worst RMS 0.00413
+#   tried x1 4, x2 4, x3 0.4: nominal: valve limit-cycles (899 limit-to-limit switches)
+#   tried x1 4, x2 4, x3 0.1: passes every run, worst RMS 0.00511
+#   tried x1 4, x2 4, x3 0.05: passes every run, worst RMS 0.00508
+#   tried x1 4, x2 4, x3 0.025: passes every run, worst RMS 0.00508
 #   tried x1 10, x2 10, x3 0.025: passes every run, worst RMS 0.00214
-#   tried x1 50, x2 50, x3 0.025: +1 sample delay: RMS 3.39× nominal; +1 sample delay: valve at a limit 50 % of cycles (+3 more)
+#   tried x1 40, x2 40, x3 0.025: +1 sample delay: valve at a limit 32 % of cycles; +1 sample delay: valve limit-cycles (364 limit-to-limit switches) (+1 more)
 #   tried x1 20, x2 20, x3 0.05: passes every run, worst RMS 0.0011
-#   tried x1 20, x2 20, x3 0.013: +1 sample delay: virtual u1 limit-cycles (146 limit-to-limit switches)
+#   tried x1 20, x2 20, x3 0.013: +1 sample delay: valve limit-cycles (56 limit-to-limit switches); +1 sample delay: virtual u1 limit-cycles (12 limit-to-limit switches)
 #   chosen: x1 20, x2 20, x3 0.025: passes every run, worst RMS 0.00129
 # rate_ok: True
 name: pda_cylinder

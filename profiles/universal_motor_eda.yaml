@@ -13,9 +13,9 @@
 # 0.0034 rad nominal (0.023 rad with the 25 rad units it shipped with before;
 # `tools/advise_audit.py` compares the two on the harness's plants).
 # advise's closed-loop check (block below) then halves the position unit, 12.5 → 6.25 rad:
-# the velocity layer 1.7× below the current layer, every probe passes (x1 in 2.5 rad makes
-# u1 limit-cycle with one more sample of delay), and the whole harness passes (32 plants
-# and the search; adversarial RMS 1.6× nominal): nominal RMS 0.0058 rad, worst 0.0094 rad,
+# the velocity layer 1.7× below the current layer, every probe passes (x1 in 3.125 rad
+# would put the velocity layer above the current layer serving it), and the whole harness
+# passes (32 plants and the search; adversarial RMS 1.6× nominal): nominal RMS 0.0058 rad, worst 0.0094 rad,
 # against 0.0117 / 0.0188 rad in the 12.5 rad units (`python tools/advise_audit.py
 # universal_motor_eda --plants 32 --search` before this change).
 # Scales chosen by `grc-hil advise universal_motor_eda --out profiles/universal_motor_eda.yaml` from step tests and closed-loop trials (no plant model):
@@ -30,13 +30,13 @@
 #   the spacing allows the position layer's k0 up to 323 (½k0 ≤ x2's bandwidth / 3)
 #   g2 / (g0 + α/g1) = 45.7 (> 1 needed)
 # closed-loop check (grc_hil/analysis/refine.py): GRC with this control section on a test
-#   trajectory, quintic moves 0 → 60 % → 0.12 (the reference's far end) → 30 % of the stroke (x1 units) at 0.8, 0.6, 1 × the reference's peak speed 0.1125, 0.3 s dwells;
+#   trajectory, quintic moves 0 → 60 % → 0.24 (the reference's far end) → 30 % of the stroke (x1 units) at 0.8, 0.6, 1 × the reference's peak speed 0.225, 0.3 s dwells;
 #   each candidate also with +1 sample delay, gain ×2, sensor noise ×3, gain ×0.5, gain ×0.5 and +1 sample delay;
-#   robustness.verdict against the candidate's own run; 21 runs (at most 80)
+#   robustness.verdict against the candidate's own run; 14 runs (at most 80)
 #   open-loop advice: x1 0.08, x2 0.08, x3 0.0035: passes every run, worst RMS 0.0142
-#   tried x1 0.4, x2 0.4, x3 0.0035: +1 sample delay: virtual u1 at a limit 67 % of cycles; +1 sample delay: virtual u1 limit-cycles (1139 limit-to-limit switches)
+#   tried x1 0.32, x2 0.32, x3 0.0035: not run: x3's layer (802 1/s) is slower than the x2 layer it serves (969 1/s)
 #   tried x1 0.16, x2 0.16, x3 0.007: not probed: its own run cannot beat the current one
-#   tried x1 0.16, x2 0.16, x3 0.0018: gain ×0.5: RMS 147× nominal; gain ×0.5: max 182× nominal (+1 more)
+#   tried x1 0.16, x2 0.16, x3 0.0018: not run: x3's layer (412 1/s) is slower than the x2 layer it serves (942 1/s)
 #   chosen: x1 0.16, x2 0.16, x3 0.0035: passes every run, worst RMS 0.00709
 # rate_ok: True
 name: universal_motor_eda

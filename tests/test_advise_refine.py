@@ -134,3 +134,31 @@ def test_an_open_loop_advice_that_passes_and_is_not_beaten_is_kept():
     finer = [t for t in r["trials"] if t["scales"]["x1"] > a.scales["x1"] and t["runs"] > 1]
     assert finer and all(not t["ok"] for t in finer)
     assert any("sensor noise ×3" in x and "limit-cycles" in x for t in finer for x in t["reasons"])
+
+
+def test_a_candidate_with_its_layers_out_of_order_is_not_run_where_the_fits_are_reliable():
+    """hda_cylinder's pressure layer halved under a doubled velocity layer: by the step
+    tests' gains the velocity layer would then run faster than the pressure layer serving
+    it, which GRC (no derivative of the virtual controls) cannot follow; such a candidate
+    is refused without a run. The PDA's fits do not explain its layers (R² < 0.8), so
+    there the runs decide."""
+    p = load_profile("hda_cylinder")
+    dev = EmulatedDevice(p)
+    layers = adv.identify(p, adv.measure(p, dev))
+    a0 = adv.choose(p, layers)
+    s = rf._Search(p, dev, a0, layers, 10)
+    assert s.out_of_order(a0) == ""
+    bad = adv.with_scales(p, a0, layers, {"x1": 40.0, "x2": 40.0, "x3": 6e-7})
+    assert bad.bandwidths[2] < bad.bandwidths[1]
+    why = s.out_of_order(bad)
+    assert why.startswith("not run: x3's layer") and "x2 layer it serves" in why
+    t = s.evaluate({"x1": 40.0, "x2": 40.0, "x3": 6e-7})
+    assert t is not None and not t.ok and t.runs == 0 and s.runs == 0 and t.reasons == [why]
+    q = load_profile("pda_cylinder")
+    qdev = EmulatedDevice(q)
+    ql = adv.identify(q, adv.measure(q, qdev))
+    qa = adv.with_scales(
+        q, adv.choose(q, ql), ql, {f"x{j + 1}": st.scale for j, st in enumerate(q.control.states)}
+    )
+    assert qa.bandwidths[2] < qa.bandwidths[1]  # out of order by the (unreliable) fits …
+    assert rf._Search(q, qdev, qa, ql, 10).out_of_order(qa) == ""  # … which are not trusted

@@ -104,6 +104,8 @@ def _check_cell(r: dict) -> str:
         return f"skipped: {r['skipped']}"
     ol = r["open_loop"]
     first = "open-loop advice passes" if ol["ok"] else f"open-loop advice fails ({ol['reasons'][0]})"
+    if not r["chosen"]["ok"]:
+        return f"{first}; no candidate passes ({r['runs']} runs)"
     if not r["changed"]:
         return f"{first}; kept ({r['runs']} runs)"
     sc = ", ".join(f"{k} {v:.3g}" for k, v in ol["scales"].items() if v != r["chosen"]["scales"][k])

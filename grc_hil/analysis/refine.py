@@ -49,7 +49,7 @@ room for what no probe reproduces (a larger actuator's other natural frequency).
 survives more runs, then the one closer to passing. A candidate whose unperturbed run
 cannot beat the current one is not probed further (its score is at least that run's RMS).
 **Budget:** at most `MAX_RUNS` closed-loop runs (each the trajectory's length, 5–6 s of
-device time; about 15–30 s of wall time on a 1 kHz emulated profile here). When no
+device time; 2–14 s of wall time for the shipped 1 kHz emulated profiles here). When no
 candidate passes, the advice is refused with the reasons of the best one.
 """
 
@@ -549,7 +549,7 @@ def refine(profile, device, advice, layers, max_runs: int = MAX_RUNS):
     if not cur.ok:
         reason = (
             "no candidate passes the closed-loop probes on the test trajectory "
-            f"({search.runs} runs; closest: {_fmt(cur.scales)}: {'; '.join(cur.reasons)})"
+            f"({search.runs} runs; closest: {_fmt(cur.scales)}: {'; '.join(cur.reasons[:3])})"
         )
         return dataclasses.replace(advice, rate_ok=False, reason=reason, refinement=info)
     out = adv.with_scales(profile, advice, layers, cur.scales)
