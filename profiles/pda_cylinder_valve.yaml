@@ -7,7 +7,7 @@
 # This is not one of the paper's experiments: the rate, the units and γ0 are this
 # profile's own; eqs. 20-22 and the paper's k, ε are used as written.
 #
-# Scaling. x1, x2, x3 keep pda_cylinder's units (dm, dm/s, 100 m/s²: the acceleration
+# Scaling. x1, x2, x3 keep the units pda_cylinder had (dm, dm/s, 100 m/s²: the acceleration
 # layer is a weak damping term and the valve command is in effect proportional to the
 # velocity and position errors; `grc-hil advise` fits x2 and x3 poorly, R² 0.77 and 0.55,
 # because below the ≈ 10 Hz pneumatic natural frequency the valve sets the velocity).
@@ -50,6 +50,10 @@
 # noise ×3 1.0×.
 # The valve is a 0–10 V proportional valve with its spool centred at 5 V: `neutral: 5.0`
 # centres GRC's u on it (the command written is 5 V + u).
+# `grc-hil advise`'s closed-loop check (README "Scaling advisor") sees the step tests' x1..x3
+# limit-cycle the valve and comes back to these units (x3 0.011 against 0.01), which track as
+# these do on the whole harness (`python tools/advise_audit.py pda_cylinder_valve --plants 32
+# --search`).
 name: pda_cylinder_valve
 description: pneumatic cylinder, proportional valve with spool dynamics
 kind: pda_valve
