@@ -163,11 +163,16 @@ def test_advised_limits_keep_a_virtual_control_able_to_drive_the_next_one(tmp_pa
     assert copied * h1 < u1["u_max"]  # unit for unit it would not reach u1's limit
     assert u0["u_max"] * h1 >= u1["u_max"] and u0["u_min"] * h1 <= u1["u_min"]
     assert u0["u_max"] <= 1.1 * u1["u_max"] / h1  # widened to what is needed, no more
+    # and the advice says so, in the signal's unit (±0.3 → ±0.75 m/s)
+    widened = [w for w in a.warnings if "limits widen to" in w]
+    assert len(widened) == 1 and widened[0].startswith("u0:") and "0.75" in widened[0] and "0.3" in widened[0]
     # the universal motor's ±150 A current limit is below what its voltage layer could ask
     # (0.525 · h2 < 60 V): a bound of its own, left as the profile has it
     um = load_profile("universal_motor_eda")
-    raw = adv.advised_profile(um, adv.advise(um))
+    a_um = adv.advise(um)
+    raw = adv.advised_profile(um, a_um)
     assert raw["controls"]["u1"]["u_max"] == um.control.controls[1].u_max
+    assert not [w for w in a_um.warnings if "limits widen to" in w]
 
 
 def test_advise_reproduces_the_advised_profiles():

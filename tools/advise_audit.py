@@ -69,6 +69,7 @@ def _short_warnings(a) -> list[str]:
         if ly.delay_seen > ly.delay:
             over = any(w.startswith(f"{name} ") and "expect a limit-cycle" in w for w in a.warnings)
             out.append(f"{name} delay {ly.delay_seen} samples" + (" (over its limit)" if over else ""))
+    out += [w.split(":", 1)[0] + " limits widened" for w in a.warnings if "limits widen to" in w]
     return out
 
 

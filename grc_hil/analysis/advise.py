@@ -653,7 +653,8 @@ def choose(
             for ly in layers
             if ly.j > 0 and not ly.fit_r2 >= FIT_R2_MIN
         ]
-        + _delay_warnings(layers, bw, dt),
+        + _delay_warnings(layers, bw, dt)
+        + widening_warnings(profile, {f"x{j + 1}": sc[j] for j in range(n)}),
     )
 
 
@@ -710,7 +711,7 @@ def with_scales(profile, advice: Advice, layers: list[Layer], scales: dict[str, 
         bandwidths=bw,
         margins=margins,
         position_factor=sc[0] / profile.control.states[0].scale,
-        warnings=fit_warnings + _delay_warnings(layers, bw, dt),
+        warnings=fit_warnings + _delay_warnings(layers, bw, dt) + widening_warnings(profile, scales),
     )
 
 
@@ -917,6 +918,54 @@ def advise(
 _REF_POSITION_KEYS = ("q0", "q1", "v0", "v1", "a0", "a1", "v_max", "a_max")
 
 
+def _virtual_limits(spec, new: list[float], old: list[float]) -> dict[int, tuple[float, float]]:
+    """Each virtual control's limits in the new units (u_v is in the unit of x_{v+1}):
+    converted, then, inner to outer, widened where the profile's limit let u_v drive the
+    next control to its limit (module docstring, "Write")."""
+    lims = {v: (c.u_min, c.u_max) for v, c in enumerate(spec.controls)}  # centred on a neutral
+    for v in range(spec.n):
+        if v in spec.real_inputs:
+            continue
+        f = new[v + 1] / old[v + 1]
+        c = spec.controls[v]
+        lims[v] = (_round_sig(float(c.u_min) * f, 4), _round_sig(float(c.u_max) * f, 4))
+    for v in sorted((v for v in range(spec.n - 1) if v not in spec.real_inputs), reverse=True):
+        if not _chained(spec, v):
+            continue
+        h = 0.5 * spec.controls[v + 1].k
+        c_old, c_next = spec.controls[v], spec.controls[v + 1]
+        lo, hi = lims[v]
+        nlo, nhi = lims[v + 1]
+        if c_old.u_max * h >= c_next.u_max and hi * h < nhi:
+            hi = _round_up(nhi / h)
+        if c_old.u_min * h <= c_next.u_min and lo * h > nlo:
+            lo = -_round_up(-nlo / h)
+        lims[v] = (lo, hi)
+    return {v: lims[v] for v in range(spec.n) if v not in spec.real_inputs}
+
+
+def widening_warnings(profile, scales: dict[str, float]) -> list[str]:
+    """A virtual limit the new units widen beyond the profile's, in the signal's own unit
+    (to keep it able to drive the next control to its limit): a physical bound there (a
+    current, a pressure) is the profile's to keep."""
+    spec = profile.control
+    new = [scales[f"x{j + 1}"] for j in range(spec.n)]
+    old = [st.scale for st in spec.states]
+    units = _physical_units(profile)
+    out = []
+    for v, (lo, hi) in _virtual_limits(spec, new, old).items():
+        c = spec.controls[v]
+        was = (c.u_min / old[v + 1], c.u_max / old[v + 1])
+        now = (lo / new[v + 1], hi / new[v + 1])
+        if now[1] > was[1] * 1.01 or now[0] < was[0] * 1.01:
+            out.append(
+                f"u{v}: its limits widen to [{now[0]:.3g}, {now[1]:.3g}] {units[v + 1]} from the "
+                f"profile's [{was[0]:.3g}, {was[1]:.3g}] (to keep u{v} able to drive u{v + 1} to its "
+                "limit); keep the profile's where that is a physical bound"
+            )
+    return out
+
+
 def advised_profile(profile, adv: Advice) -> dict:
     """The profile's YAML mapping with the chosen scales, limits and reference in those units,
     at the rate they were chosen for (`--rate`)."""
@@ -932,33 +981,10 @@ def advised_profile(profile, adv: Advice) -> dict:
         st = raw["states"][f"x{j + 1}"]
         st["scale"] = new[j]
         st["unit"] = adv.units[f"x{j + 1}"]
-    # virtual control v is in the unit of state v+1 (u0: x2, u1: x3, …)
-    lims = {v: (c.u_min, c.u_max) for v, c in enumerate(spec.controls)}  # centred on a neutral
-    for v in range(spec.n):
-        if v in spec.real_inputs:
-            continue
-        f = new[v + 1] / old[v + 1]
+    for v, (lo, hi) in _virtual_limits(spec, new, old).items():
         c = raw["controls"][f"u{v}"]
-        c["u_min"] = _round_sig(float(c["u_min"]) * f, 4)
-        c["u_max"] = _round_sig(float(c["u_max"]) * f, 4)
-        c["unit"] = adv.units[f"x{v + 2}"]
-        lims[v] = (float(c["u_min"]), float(c["u_max"]))
-    # inner to outer: keep each virtual limit able to drive the next control to its limit
-    # where the profile's could (module docstring, "Write")
-    for v in sorted((v for v in range(spec.n - 1) if v not in spec.real_inputs), reverse=True):
-        if not _chained(spec, v):
-            continue
-        h = 0.5 * spec.controls[v + 1].k
-        c_old, c_next = spec.controls[v], spec.controls[v + 1]
-        c = raw["controls"][f"u{v}"]
-        lo, hi = lims[v]
-        nlo, nhi = lims[v + 1]
-        if c_old.u_max * h >= c_next.u_max and hi * h < nhi:
-            hi = _round_up(nhi / h)
-        if c_old.u_min * h <= c_next.u_min and lo * h > nlo:
-            lo = -_round_up(-nlo / h)
         c["u_min"], c["u_max"] = lo, hi
-        lims[v] = (lo, hi)
+        c["unit"] = adv.units[f"x{v + 2}"]
     f = new[0] / old[0]
     ref = raw["reference"]
     if f != 1.0 and ref.get("kind") != "file":
