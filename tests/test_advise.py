@@ -89,15 +89,32 @@ def test_a_rate_where_the_layers_cannot_fit_is_refused_with_the_reason(capsys):
 
 
 def test_advice_for_another_rate_writes_that_rate(tmp_path):
-    """Scales chosen for --rate belong to that rate: the written profile runs at it."""
+    """Scales chosen for --rate belong to that rate: the written profile runs at it (the
+    step tests' advice; the closed-loop check at another rate has its own test)."""
     p = load_profile("universal_motor_eda")
     rate = 2.0 * p.control.rate_hz
     out = tmp_path / "motor_faster.yaml"
-    assert main(["advise", "universal_motor_eda", "--rate", f"{rate:g}", "--out", str(out)]) == 0
+    assert (
+        main(["advise", "universal_motor_eda", "--no-refine", "--rate", f"{rate:g}", "--out", str(out)]) == 0
+    )
     assert load_profile(str(out)).control.rate_hz == rate
     same = tmp_path / "motor_same.yaml"
-    assert main(["advise", "universal_motor_eda", "--out", str(same)]) == 0
+    assert main(["advise", "universal_motor_eda", "--no-refine", "--out", str(same)]) == 0
     assert load_profile(str(same)).control.rate_hz == p.control.rate_hz
+
+
+@pytest.mark.slow
+def test_the_closed_loop_check_at_another_rate_runs_and_writes_that_rate(tmp_path, capsys):
+    """With the closed-loop check (the default), --rate switches the device to that rate
+    before the runs: the check ran, and the written profile runs at the rate asked."""
+    p = load_profile("universal_motor_eda")
+    rate = 2.0 * p.control.rate_hz
+    out = tmp_path / "motor_faster.yaml"
+    argv = ["advise", "universal_motor_eda", "--rate", f"{rate:g}", "--out", str(out), "--json"]
+    assert main(argv) == 0
+    j = json.loads(capsys.readouterr().out)
+    assert j["refinement"]["runs"] >= 1 and j["refinement"]["chosen"]["ok"]
+    assert load_profile(str(out)).control.rate_hz == rate
 
 
 @pytest.mark.slow
@@ -243,11 +260,13 @@ def test_a_delay_beyond_the_modelled_one_is_flagged_with_the_limit_it_implies(tm
     assert not [w for w in b.warnings if "margins model" in w]
 
 
-def test_the_advise_audit_row_is_consistent_with_the_advice_and_the_harness(tmp_path):
+@pytest.mark.parametrize("refine", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_the_advise_audit_row_is_consistent_with_the_advice_and_the_harness(tmp_path, refine):
     """tools/advise_audit.py on one cheap profile and one plant: the scale ratios are the
     advisor's over the profile's, the error figures are in the error state's signal unit on
-    both sides (the advice doubles this profile's x1 scale), and the verdict
-    follows from the figures by the stated rules."""
+    both sides (the step tests' advice halves this profile's x1 scale), and the verdict
+    follows from the figures by the stated rules; with the closed-loop check (what
+    `grc-hil advise` runs, the slow case) and without it (`--no-refine`)."""
     import sys
     from pathlib import Path
 
@@ -257,8 +276,9 @@ def test_the_advise_audit_row_is_consistent_with_the_advice_and_the_harness(tmp_
     import advise_audit as aa
 
     p = load_profile("universal_motor_eda")
-    row = aa.compare(p.source, plants=1, search=False, jobs=1)
-    a = adv.advise(p, EmulatedDevice(p, seed=0), refine=True)  # what `grc-hil advise` runs
+    row = aa.compare(p.source, plants=1, search=False, jobs=1, refine=refine)
+    a = adv.advise(p, EmulatedDevice(p, seed=0), refine=refine)  # what the audit's advise runs
+    assert (row["check"] == "not run") == (not refine)
     assert row["profile"] == p.name and row["rate_hz"] == p.control.rate_hz
     assert row["warnings"] == a.warnings and row["refinement"] == a.refinement
     for j, st in enumerate(p.control.states):
