@@ -162,13 +162,39 @@ def test_fault_periods_are_shaded_in_every_plot(faulted_report):
 
 
 def test_no_shading_without_faults(tmp_path, capsys):
+    """A sim log's report: no FAULT shading, the run as `sim` logged it, and its plots' axes
+    in SI (the profile keeps x_L in cm and i_q in units of 33.3 A)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     prof = load_profile("pmsm_linear_eda")
     path = tmp_path / "sim.mcap"
     assert main(["sim", "pmsm_linear_eda", "--duration", "0.3", "--seed", "7", "--mcap", str(path)]) == 0
     capsys.readouterr()
     out = tmp_path / "rep"
-    assert main(["report", str(path), "--out", str(out), "--json"]) == 0
+    seen: list[str] = []
+    real_save = plt.Figure.savefig
+
+    def spy(fig, *a, **k):
+        seen.extend(ax.get_ylabel() for ax in fig.axes)
+        return real_save(fig, *a, **k)
+
+    plt.Figure.savefig = spy
+    try:
+        assert main(["report", str(path), "--out", str(out), "--json"]) == 0
+    finally:
+        plt.Figure.savefig = real_save
     summ = json.loads(capsys.readouterr().out)
+    for label in (
+        "x_L: position [m]",
+        "i_q: q of i_a, i_b [A]",
+        "e x_L: position [m]",
+        "e i_d: d of i_a, i_b [A]",
+    ):
+        assert label in seen, (label, seen)
+    assert not any("cm" in y or "33.3" in y for y in seen), seen
     for name in ("pmsm_linear_eda_states.png", "pmsm_linear_eda_commands.png"):
         assert _fault_tint(out / name) < 20, name
     # what sim wrote into the log, as the report shows it
@@ -341,12 +367,8 @@ def _sim_log(tmp_path, name="pmsm_linear_eda", duration=1.0, seed=3):
 
 def test_report_of_a_sim_log_is_in_si_and_equals_the_signals(tmp_path):
     """The profile keeps x_L in cm and i_q in units of 33.3 A; the report shows metres and
-    amperes, and its numbers are the emulator's: position and i_q as the plant has them."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    amperes, and its numbers are the emulator's: position and i_q as the plant has them (the
+    plots' axes of a sim log: test_no_shading_without_faults)."""
     from grc_hil.analysis import report
 
     prof, res, paths = _sim_log(tmp_path)
@@ -373,27 +395,6 @@ def test_report_of_a_sim_log_is_in_si_and_equals_the_signals(tmp_path):
     assert st["unit"] == "m" and st["controller_unit"] == "cm"
     assert st["rms_error_controller_units"] == pytest.approx(res.metrics()["rms_error"], rel=1e-9)
     assert st["rms_error"] == pytest.approx(res.metrics()["rms_error"] / 100.0, rel=1e-9)
-    # and the plots' axes
-    seen = []
-    real_save = plt.Figure.savefig
-
-    def spy(fig, *a, **k):
-        seen.extend(ax.get_ylabel() for ax in fig.axes)
-        return real_save(fig, *a, **k)
-
-    plt.Figure.savefig = spy
-    try:
-        report.plot(d, tmp_path)
-    finally:
-        plt.Figure.savefig = real_save
-    for label in (
-        "x_L: position [m]",
-        "i_q: q of i_a, i_b [A]",
-        "e x_L: position [m]",
-        "e i_d: d of i_a, i_b [A]",
-    ):
-        assert label in seen, (label, seen)
-    assert not any("cm" in y or "33.3" in y for y in seen), seen
 
 
 def test_states_si_of_every_shipped_profile_and_non_si_signals():
