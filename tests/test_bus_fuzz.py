@@ -1,6 +1,7 @@
 """Every decoder under Hypothesis: arbitrary bytes never crash, never yield a value outside
 the limits of the DBC / process image."""
 
+import functools
 import math
 import os
 import socket
@@ -37,6 +38,12 @@ class _QueueBus(can.BusABC):
         return (self.q.pop(0) if self.q else None), False
 
 
+@functools.cache
+def _dbc(name):
+    """A shipped DBC, parsed once per run (the codecs only read it)."""
+    return load_dbc(os.path.join(drivers_dir(), name))
+
+
 def _ranges(db):
     return {s.name: (s.minimum, s.maximum) for m in db.messages for s in m.signals}
 
@@ -64,7 +71,7 @@ MULTITURN = {"position"}  # GrcMultiTurn in every device DBC
 )
 @pytest.mark.slow
 def test_can_decoders_take_only_values_inside_the_dbc_range(dbc, cls, batch, near):
-    db = load_dbc(os.path.join(drivers_dir(), dbc))
+    db = _dbc(dbc)
     ranges = _ranges(db)
     ids = [m.frame_id for m in db.messages]
     q = _QueueBus()
@@ -127,7 +134,7 @@ def test_can_decoders_take_only_values_inside_the_dbc_range(dbc, cls, batch, nea
     )
 )
 def test_can_device_encodes_anything_and_the_controller_reads_it_back_in_range(values):
-    db = load_dbc(os.path.join(drivers_dir(), "electric_drive.dbc"))
+    db = _dbc("electric_drive.dbc")
     ranges = _ranges(db)
     q = _QueueBus()
     dev = CanDevice(q, db)
