@@ -32,6 +32,10 @@ class Controller(ABC):
     def reset(self) -> None:
         """Forget all internal state (integrators, adaptive gains, filters)."""
 
+    #: the law's integral layers (README "Readings of the paper"), each (name, u_min, u_max),
+    #: in the order of `snapshot()`'s fifth item; none (and a four-item snapshot) by default
+    integral_layers: tuple[tuple[str, float, float], ...] = ()
+
     def diagnostics(self) -> dict:
         """Internal signals for telemetry (e.g. z, chi_hat, u before clipping)."""
         return {}
@@ -39,6 +43,8 @@ class Controller(ABC):
     def snapshot(self) -> tuple:
         """The internals as immutable tuples, in the order of SNAPSHOT (z, chi_hat, u,
         u_sat; empty where the law has none): what the loop's record of a cycle keeps.
+        A law with `layers` appends a fifth item, (z_I, chi_hat_I, u_I, Sat(u_I)), each a
+        tuple in the order of `integral_layers`.
         Cheap, since it runs in the cycle; this default goes through `diagnostics()`."""
         d = self.diagnostics()
         return tuple(_tuple(d.get(k)) for k in SNAPSHOT)

@@ -115,6 +115,11 @@ class GRC(Controller):
             g = 0.5 * c.eps * c.gamma * ((1.0 - d) / a if a > 0.0 else self.dt)
             self._int[j] = (layer.scale * self.dt, 0.5 * c.k, 0.5 * c.eps, c.u_min, c.u_max, d, g)
             self._int_names.append((j, layer.key))
+        #: (name, u_min, u_max) of each integral layer, in the order of snapshot()'s fifth item
+        self.integral_layers = tuple((key, self._int[j][3], self._int[j][4]) for j, key in self._int_names)  # type: ignore[index]
+        idx = [j for j, _ in self._int_names]
+        #: the integral layers' entries of a per-state list as a tuple (one itemgetter call)
+        self._pick_int = itemgetter(*idx) if len(idx) > 1 else (lambda v, j=idx[0]: (v[j],)) if idx else None
         #: the real inputs' u_sat values (two or more: one itemgetter call)
         self._pick = itemgetter(*self._real) if len(self._real) > 1 else None
         # per subsystem: (½k, ½ε, u_min, u_max, decay, gain); for j ≥ 3 after (j, d, x_jd)
@@ -229,7 +234,16 @@ class GRC(Controller):
         return list(pick(us)) if pick is not None else [us[v] for v in self._real]
 
     def snapshot(self):
-        return (tuple(self.z), tuple(self.chi_hat), tuple(self.u), tuple(self.u_sat))
+        pi = self._pick_int
+        if pi is None:
+            return (tuple(self.z), tuple(self.chi_hat), tuple(self.u), tuple(self.u_sat))
+        return (
+            tuple(self.z),
+            tuple(self.chi_hat),
+            tuple(self.u),
+            tuple(self.u_sat),
+            (pi(self.z_I), pi(self.chi_I), pi(self.u_I), pi(self.u_I_sat)),
+        )
 
     def diagnostics(self):
         d: dict = {

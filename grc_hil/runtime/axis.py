@@ -46,6 +46,8 @@ class AxisPorts:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     diagnostics: bool = True  # include controller.snapshot() in cycle records
     spec: Any = None  # the ControlSpec, when known: names the numbers of the records
+    #: the controller's integral layers (Controller.integral_layers), which its snapshot() appends
+    integral_layers: tuple[tuple[str, float, float], ...] = ()
     source: str = ""  # where it came from, for error messages
     #: the profile's plausibility (grc_hil.config.profile.Plausibility and the signals'
     #: bounds), or None: nothing checked beyond max age and finiteness
@@ -106,12 +108,13 @@ def axis_from_profile(
 
     spec = profile.control
     smap = StateMap(spec)
-    ctl: ControllerLike = make_controller(
+    law = make_controller(
         controller,
         spec,
         tuning if tuning is not None else dict(profile.tuning.get(controller, {})),
         source=profile.source,
     )
+    ctl: ControllerLike = law
     if any(spec.command_neutral):  # limits below are physical: neutral + centred u
         from grc_hil.control.mapping import Neutral
 
@@ -149,6 +152,7 @@ def axis_from_profile(
         safety=safety or SafetyConfig(),
         diagnostics=diagnostics,
         spec=spec,
+        integral_layers=law.integral_layers,
         source=profile.source,
         plausibility=profile.plausibility,
         signals=profile.signals,

@@ -533,7 +533,10 @@ class Loop:
 
     def _publish_start(self, start: float) -> None:
         """The START record: node, rate, log-time offset and what names each axis' numbers."""
-        infos = tuple(AxisInfo.of(a.p.name, a.p.commands, a.p.u_min, a.p.u_max, a.p.spec) for a in self._axes)
+        infos = tuple(
+            AxisInfo.of(a.p.name, a.p.commands, a.p.u_min, a.p.u_max, a.p.spec, a.p.integral_layers)
+            for a in self._axes
+        )
         self._offer((START, self.config.node, self.config.rate_hz, self.clock.wall_offset(), start, infos))
 
     def _publish_loop(self, k: int) -> None:

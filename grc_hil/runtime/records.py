@@ -19,7 +19,9 @@ Layouts (times in s on the loop's clock unless said otherwise):
         RUNNING (control time t = (k - k_run)/rate_hz while RUNNING); `state`: AxisState;
         `fault`: the latched Fault or None; x, ref, u_raw, u: tuples (or None when not
         computed this cycle); `diag`: the controller's `snapshot()`, a tuple of tuples in the
-        order of `DIAG` (empty when the axis is not RUNNING or has no diagnostics).
+        order of `DIAG` (empty when the axis is not RUNNING or has no diagnostics), and a
+        fifth, (z_I, chi_hat_I, u_I, Sat(u_I)), for a law with integral layers (each a tuple
+        in the order of `AxisInfo.layer_names`).
     (LOOP, k, stamp, wake_latency, read, update, write, publish, total, overruns, missed,
      late, sink_drops)
         every cycle, after the cycle (outside its timed stages), so it carries that cycle's
@@ -54,7 +56,9 @@ class AxisInfo:
     `state_names`/`units`/`desired` describe x (desired: "ref", a control index whose
     Sat(u) is the desired value, or a constant; see grc_hil.control.spec.Kind);
     `u_names`/`u_lo`/`u_hi` the controls u_v of the law (virtual and real inputs);
-    `error_state` the state whose error the metrics report."""
+    `error_state` the state whose error the metrics report; `layer_names`/`layer_lo`/
+    `layer_hi` the law's integral layers (named after their law, e.g. `ui4`; none for most
+    profiles), in the order of the fifth item of an AXIS record's `diag`."""
 
     name: str
     commands: tuple[str, ...]
@@ -69,10 +73,14 @@ class AxisInfo:
     limits: dict[str, tuple[float, float]] = field(default_factory=dict)
     #: name of the state whose error the metrics report (the profile's `error_state`)
     error_state: str = ""
+    layer_names: tuple[str, ...] = ()
+    layer_lo: tuple[float, ...] = ()
+    layer_hi: tuple[float, ...] = ()
 
     @classmethod
-    def of(cls, name: str, commands, u_min, u_max, spec=None) -> AxisInfo:
-        """From an axis' commands and limits and, when known, its ControlSpec."""
+    def of(cls, name: str, commands, u_min, u_max, spec=None, layers=()) -> AxisInfo:
+        """From an axis' commands and limits and, when known, its ControlSpec and its
+        controller's integral layers (`Controller.integral_layers`: (name, u_min, u_max) each)."""
         commands, u_min, u_max = tuple(commands), tuple(u_min), tuple(u_max)
         limits = {c: (lo, hi) for c, lo, hi in zip(commands, u_min, u_max)}
         if spec is None:
@@ -90,6 +98,9 @@ class AxisInfo:
             u_hi=tuple(c.u_max for c in spec.controls),
             limits=limits,
             error_state=spec.states[spec.error_state].name,
+            layer_names=tuple(n for n, _, _ in layers),
+            layer_lo=tuple(lo for _, lo, _ in layers),
+            layer_hi=tuple(hi for _, _, hi in layers),
         )
 
 
@@ -104,7 +115,8 @@ def as_dicts(records: Iterable[tuple]) -> list[dict]:
     cycle: {"kind": "cycle", "k", "t" (k/rate), "stamp", "wake_latency", "timing": {"read",
     "update", "write", "publish", "total"}, "overruns", "missed", "late", "axes": {name:
     {"state", "t_ctrl", "x", "ref", "u_raw", "u": {command: value}, "clipped", "fault",
-    "diagnostics": {z, chi_hat, u, u_sat}}}}."""
+    "diagnostics": {z, chi_hat, u, u_sat[, "integral": {layer: {z, chi_hat, u, u_sat}}]}}}}
+    (`integral` only for a law with integral layers, as in its `diagnostics()`)."""
     out: list[dict] = []
     infos: Sequence[AxisInfo] = ()
     period = math.nan
@@ -133,6 +145,11 @@ def as_dicts(records: Iterable[tuple]) -> list[dict]:
                 "fault": fault.as_dict() if fault is not None else None,
                 "diagnostics": {n: list(v) for n, v in zip(DIAG, diag)},
             }
+            if len(diag) > len(DIAG) and info is not None:
+                layers = zip(info.layer_names, *diag[len(DIAG)])
+                cur["axes"][name]["diagnostics"]["integral"] = {
+                    n: dict(zip(DIAG, vals)) for n, *vals in layers
+                }
         elif tag == LOOP:
             _, k, stamp, wl, rd, up, wr, pb, tot, ovr, miss, late, drops = r
             if cur is None or cur["k"] != k:
@@ -191,9 +208,10 @@ def axis_record(
     ref: Sequence[float] | None = None,
     u_raw: Sequence[float] | None = None,
     u: Sequence[float] = (),
-    diag: Sequence[Sequence[float]] = (),
+    diag: Sequence[Sequence[Any]] = (),
 ) -> tuple:
-    """An AXIS record; `state` defaults to RUNNING, `diag` is (z, chi_hat, u, u_sat)."""
+    """An AXIS record; `state` defaults to RUNNING, `diag` is (z, chi_hat, u, u_sat) and,
+    for integral layers, (z_I, chi_hat_I, u_I, Sat(u_I))."""
     if state is None:
         from grc_hil.runtime.safety import AxisState
 
@@ -211,7 +229,8 @@ def axis_record(
         None if ref is None else tuple(ref),
         None if u_raw is None else tuple(u_raw),
         tuple(u),
-        tuple(tuple(d) for d in diag),
+        tuple(tuple(d) for d in diag[: len(DIAG)])
+        + tuple(tuple(tuple(v) for v in d) for d in diag[len(DIAG) :]),
     )
 
 

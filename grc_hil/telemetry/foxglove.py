@@ -85,7 +85,11 @@ class FoxgloveLive(MessageSink):
         ch = self._channels.get(topic)
         if ch is None:
             p = msg.payload if msg is not None else {}
-            names = (tuple(p.get("state_names") or ()), tuple(p.get("u_names") or ()))
+            names = (
+                tuple(p.get("state_names") or ()),
+                tuple(p.get("u_names") or ()),
+                tuple(p.get("integral_names") or ()),
+            )
             name, schema = channel_schema(_kind_of(topic), *names)
             ch = self._fg.Channel(
                 topic,

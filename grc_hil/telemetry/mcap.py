@@ -292,13 +292,21 @@ class McapLogger(MessageSink):
         if cid is not None:
             return cid
         p = msg.payload
-        names = (
-            (tuple(p.get("state_names") or ()), tuple(p.get("u_names") or ()))
+        names: tuple[tuple[str, ...], ...] = (
+            (
+                tuple(p.get("state_names") or ()),
+                tuple(p.get("u_names") or ()),
+                tuple(p.get("integral_names") or ()),
+            )
             if msg.kind == "state"
-            else ((), ())
+            else ((), (), ())
         )
         sname, schema = channel_schema(msg.kind, *names)
-        skey = f"{sname}|{'|'.join(names[0])}|{'|'.join(names[1])}"
+        skey = (
+            sname
+            + "".join(f"|{'|'.join(n)}" for n in names[:2])
+            + (f"|{'|'.join(names[2])}" if names[2] else "")
+        )
         sid = seg.schemas.get(skey)
         if sid is None:
             sid = seg.writer.register_schema(sname, "jsonschema", json.dumps(schema).encode())

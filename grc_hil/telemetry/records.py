@@ -100,6 +100,10 @@ class _Plan:
         inf = (-math.inf, math.inf)
         self.cmd_limits = [info.limits.get(c, inf) for c in self.cmds]
         self.limits = {c: list(lim) for c, lim in info.limits.items()}
+        #: integral layers: names (keys beside u_names in z, chi_hat, u, u_sat, saturated)
+        self.layers = info.layer_names
+        self.layers_list = list(info.layer_names)
+        self.layer_lim = list(zip(info.layer_lo, info.layer_hi))
 
 
 class Decoder:
@@ -162,7 +166,8 @@ class Decoder:
     def _axis(self, r: tuple, out: list[Message]) -> None:
         _, k, wake, i, k_run, st, fault, clipped, x, ref, u_raw, u, diag = r
         x = x or ()
-        z, chi, uv, us = diag if len(diag) == 4 else _NO_DIAG
+        n_diag = len(diag)
+        z, chi, uv, us = diag if n_diag == 4 else diag[:4] if n_diag == 5 else _NO_DIAG
         p = self._plan(i, len(x), max(len(chi), len(uv), len(us)), len(u))
         wall = wake + self.offset
         t = k * self.period
@@ -184,37 +189,32 @@ class Decoder:
         lo, hi = p.lo, p.hi
         sat = {n: not (lo[v] < uv[v] < hi[v]) for v, n in enumerate(u_names)} if len(uv) == len(lo) else {}
         node, axis = self.node, p.axis
-        out.append(
-            Message(
-                "state",
-                axis,
-                wall,
-                {
-                    "schema": STATE,
-                    "node": node,
-                    "axis": axis,
-                    "t": t,
-                    "cycle": k,
-                    "wall": wall,
-                    "mode": mode,
-                    "fault": fault.code if fault is not None else None,
-                    "t_ctrl": (k - k_run) * self.period if running else None,
-                    "x": dict(zip(names, x)),
-                    "x_d": dict(zip(names, x_d)),
-                    "e": dict(zip(names, e)),
-                    "z": dict(zip(names, z)),
-                    "chi_hat": dict(zip(u_names, chi)),
-                    "u": dict(zip(u_names, uv)),
-                    "u_sat": dict(zip(u_names, us)),
-                    "saturated": sat,
-                    "state_names": p.names_list,
-                    "units": p.units,
-                    "u_names": p.u_names_list,
-                    "error_state": p.error_state,
-                },
-                p.info,
-            )
-        )
+        state = {
+            "schema": STATE,
+            "node": node,
+            "axis": axis,
+            "t": t,
+            "cycle": k,
+            "wall": wall,
+            "mode": mode,
+            "fault": fault.code if fault is not None else None,
+            "t_ctrl": (k - k_run) * self.period if running else None,
+            "x": dict(zip(names, x)),
+            "x_d": dict(zip(names, x_d)),
+            "e": dict(zip(names, e)),
+            "z": dict(zip(names, z)),
+            "chi_hat": dict(zip(u_names, chi)),
+            "u": dict(zip(u_names, uv)),
+            "u_sat": dict(zip(u_names, us)),
+            "saturated": sat,
+            "state_names": p.names_list,
+            "units": p.units,
+            "u_names": p.u_names_list,
+            "error_state": p.error_state,
+        }
+        if p.layers:
+            self._layers(p, state, diag[4] if n_diag == 5 else None)
+        out.append(Message("state", axis, wall, state, p.info))
         cmds, cl = p.cmds, p.cmd_limits
         out.append(
             Message(
@@ -237,6 +237,23 @@ class Decoder:
                 p.info,
             )
         )
+
+    @staticmethod
+    def _layers(p: _Plan, state: dict, values: tuple | None) -> None:
+        """The integral layers' z_I, χ̂_I, u_I, Sat(u_I) (and whether u_I is outside its
+        limits) added to z, chi_hat, u, u_sat (and saturated) under each layer's name;
+        `integral_names` gives their order. Absent values (not RUNNING) are left out, as
+        the controls' are."""
+        state["integral_names"] = p.layers_list
+        if values is None or len(values) != 4 or any(len(v) != len(p.layers) for v in values):
+            return
+        names = p.layers
+        zi, chi, ui, usi = values
+        state["z"].update(zip(names, zi))
+        state["chi_hat"].update(zip(names, chi))
+        state["u"].update(zip(names, ui))
+        state["u_sat"].update(zip(names, usi))
+        state["saturated"].update((n, not (lo < v < hi)) for n, v, (lo, hi) in zip(names, ui, p.layer_lim))
 
     def _loop(self, r: tuple, out: list[Message]) -> None:
         _, k, stamp, wl, rd, up, wr, pb, tot, ovr, miss, late, drops = r

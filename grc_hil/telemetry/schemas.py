@@ -5,7 +5,10 @@ Payloads (`grc/<node>/...` on Zenoh, `/grc/...` in MCAP and the live view):
     grc/<node>/<axis>/state    "grc_hil.state/2"  per cycle: x, x_d, e, z keyed by state
                                name; chi_hat, u, u_sat, saturated keyed by control (u0, u1, ..);
                                state_names, units, u_names give the order;
-                               error_state names the state the metrics report
+                               error_state names the state the metrics report;
+                               a law with integral layers adds each layer's z_I,
+                               chi_hat_I, u_I, Sat(u_I) to z, chi_hat, u, u_sat, saturated
+                               under its law's name (ui3, ui4), in integral_names' order
     grc/<node>/<axis>/command  "grc_hil.command/1" per cycle: commands written, limits,
                                saturated, u_raw (before the final limit), clipped
     grc/<node>/loop            "grc_hil.runtime.loop/1" per cycle: stage times (µs), wake
@@ -71,9 +74,12 @@ def _schema(title: str, props: dict, required: list[str], desc: str) -> dict:
     }
 
 
-def state_schema(state_names: tuple[str, ...] = (), u_names: tuple[str, ...] = ()) -> dict:
-    """The state payload's schema; with names, each axis' keys are listed as properties."""
-    s, u = tuple(state_names), tuple(u_names)
+def state_schema(
+    state_names: tuple[str, ...] = (), u_names: tuple[str, ...] = (), integral_names: tuple[str, ...] = ()
+) -> dict:
+    """The state payload's schema; with names, each axis' keys are listed as properties
+    (an integral layer's name in z, chi_hat, u, u_sat and saturated)."""
+    s, u, i = tuple(state_names), tuple(u_names), tuple(integral_names)
     return _schema(
         STATE,
         {
@@ -84,14 +90,23 @@ def state_schema(state_names: tuple[str, ...] = (), u_names: tuple[str, ...] = (
             "x": _keyed("measured state x_j (units in the same order)", s),
             "x_d": _keyed("desired state x_jd (reference chain)", s),
             "e": _keyed("tracking error e_j = x_j - x_jd (eq. 20)", s),
-            "z": _keyed("GRC error variables z_j (eq. 20)", s),
-            "chi_hat": _keyed("adaptive gains chi_hat_v (eq. 22)", u),
-            "u": _keyed("virtual and real inputs u_v before saturation", u),
-            "u_sat": _keyed("inputs after the clip Sat(u_v) (eq. 19)", u),
-            "saturated": _keyed("u_v outside its limits", u, {"type": "boolean"}),
+            "z": _keyed("GRC error variables z_j (eq. 20), and z_I of each integral layer", s + i),
+            "chi_hat": _keyed(
+                "adaptive gains chi_hat_v (eq. 22), and chi_hat_I of each integral layer", u + i
+            ),
+            "u": _keyed(
+                "virtual and real inputs u_v before saturation, and u_I of each integral layer", u + i
+            ),
+            "u_sat": _keyed("inputs after the clip Sat(u_v) (eq. 19), and Sat(u_I)", u + i),
+            "saturated": _keyed("u_v (or u_I) outside its limits", u + i, {"type": "boolean"}),
             "state_names": _STRS,
             "units": _STRS,
             "u_names": _STRS,
+            "integral_names": {
+                **_STRS,
+                "description": "the law's integral layers (README 'Readings of the paper'), "
+                "keys of z, chi_hat, u, u_sat, saturated; absent when it has none",
+            },
             "error_state": {
                 "type": ["string", "null"],
                 "description": "the state whose error the metrics report (the profile's error_state)",
@@ -223,11 +238,14 @@ LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 
 
 def channel_schema(
-    kind: str, state_names: tuple[str, ...] = (), u_names: tuple[str, ...] = ()
+    kind: str,
+    state_names: tuple[str, ...] = (),
+    u_names: tuple[str, ...] = (),
+    integral_names: tuple[str, ...] = (),
 ) -> tuple[str, dict]:
     """(schema name, JSON Schema) of a channel: state, command, loop or events (foxglove.Log)."""
     if kind == "event":
         return LOG_SCHEMA_NAME, FOXGLOVE_LOG_SCHEMA
     if kind == "state":
-        return STATE, state_schema(state_names, u_names)
+        return STATE, state_schema(state_names, u_names, integral_names)
     return SCHEMA_OF_KIND[kind], SCHEMAS[SCHEMA_OF_KIND[kind]]
