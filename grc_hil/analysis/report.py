@@ -6,7 +6,8 @@ SHA-256 of the profile text, controller and bus). Times are seconds since the lo
 (the `t` of the records; events are placed on it through their wall time).
 
 Per axis: reference vs measured per state (x vs x_d), tracking errors e, commands with their
-limits, adaptive gains chi_hat; for the loop: the cycle time over the run and its histogram.
+limits, adaptive gains chi_hat (and chi_hat_I of each integral layer, by its name); for
+the loop: the cycle time over the run and its histogram.
 FAULT periods are shaded in every plot over time, and every axis names its unit: states
 in SI, each its signal's value (x / scale + offset, the run metadata's `states_si`; the
 tables keep the controller-unit figures too), commands in theirs (V, A). The error
@@ -195,11 +196,13 @@ class RunData:
                 known = d.meta.get(parts[2], {})  # a message before the axis is set up names none
                 xn = m.get("state_names") or known.get("state_names") or ()
                 un = m.get("u_names") or known.get("u_names") or ()
+                # an integral layer's chi_hat_I is a column of chi_hat after the controls'
+                ln = m.get("integral_names") or known.get("integral_names") or ()
                 for k, names in (
                     ("x", xn),
                     ("x_d", xn),
                     ("e", xn),
-                    ("chi_hat", un),
+                    ("chi_hat", [*un, *ln] if ln else un),
                     ("u", un),
                     ("u_sat", un),
                 ):
@@ -211,6 +214,8 @@ class RunData:
                     d.meta[parts[2]]["units"] = m.get("units", [])
                 if m.get("u_names"):
                     d.meta.setdefault(parts[2], {})["u_names"] = m["u_names"]
+                if m.get("integral_names"):
+                    d.meta.setdefault(parts[2], {})["integral_names"] = m["integral_names"]
             elif len(parts) == 4 and parts[3] == "command":
                 c = d.command[parts[2]]
                 c["t"].append(m.get("t", ns * 1e-9))
@@ -346,6 +351,9 @@ def summarise(d: RunData) -> dict[str, Any]:
         rows = np.flatnonzero(np.isfinite(chi).any(axis=1)) if chi.size else np.zeros(0, int)
         if len(rows):  # the last cycle that had them (not the safe STOPPING ones)
             ax["chi_hat_final"] = [None if not math.isfinite(v) else float(v) for v in chi[rows[-1]]]
+            layers = d.meta.get(axis, {}).get("integral_names")
+            if layers:  # which column is which, when integral layers follow the controls
+                ax["chi_hat_names"] = [*d.meta[axis].get("u_names", []), *layers]
         c = d.command.get(axis)
         if c:
             cu = d.command_units(axis)
@@ -484,8 +492,11 @@ def plot(d: RunData, out: Path) -> list[Path]:
             chi = _arr(s["chi_hat"])
             if chi.size:
                 fig, a = plt.subplots(figsize=(9, 3))
+                layers = list(d.meta.get(axis, {}).get("integral_names") or ())
+                first = chi.shape[1] - len(layers)  # the integral layers' columns follow the controls'
                 for j in range(chi.shape[1]):
-                    a.plot(t, chi[:, j], label=f"chi_hat_{j}", lw=1)
+                    label = f"chi_hat_{layers[j - first]}" if j >= first else f"chi_hat_{j}"
+                    a.plot(t, chi[:, j], label=label, lw=1)
                 shade_faults(a, faults)
                 a.set_xlabel("t [s]")
                 a.set_ylabel("χ̂ [1] (dimensionless)")
@@ -667,7 +678,11 @@ def write_report(paths: list[str | os.PathLike], out: str | os.PathLike) -> dict
             for fp in ax["fault_periods"]:
                 lines.append(f"| {fp['start_s']:.3f} | {fp['end_s']:.3f} | {fp['duration_s']:.3f} |")
         if "chi_hat_final" in ax:
-            lines += ["", "Final chi_hat: " + ", ".join(_fmt(v) for v in ax["chi_hat_final"])]
+            if "chi_hat_names" in ax:
+                named = zip(ax["chi_hat_names"], ax["chi_hat_final"])
+                lines += ["", "Final chi_hat: " + ", ".join(f"{n} {_fmt(v)}" for n, v in named)]
+            else:
+                lines += ["", "Final chi_hat: " + ", ".join(_fmt(v) for v in ax["chi_hat_final"])]
         lines.append("")
         for f in files:
             if f.name.startswith(f"{axis}_"):
