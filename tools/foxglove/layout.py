@@ -5,7 +5,8 @@
 
 Message paths follow the payloads (grc_hil.state/2: vectors keyed by state name, χ̂ by
 control name u0, u1, …). Per axis: measured vs desired of the first two states, the tracking errors e, the commands
-(the profile's names) and the adaptive gains chi_hat; for the node: the loop's cycle and
+(the profile's names) and the adaptive gains chi_hat (with each integral layer's, e.g.
+`chi_hat.ui4`, and a plot of the layers' z_I and Sat(u_I)); for the node: the loop's cycle and
 wake-up times and the overrun and missed counters, the raw loop record, and the events
 (`/grc/events`, foxglove.Log) in a Log panel. The same layout opens a recorded MCAP file
 and the live view (`telemetry.foxglove`), whose topics are the same. Import it in Foxglove
@@ -46,6 +47,15 @@ def _split(items: list, direction: str):
         "direction": direction,
         "splitPercentage": 100.0 * mid / len(items),
     }
+
+
+def _layers(prof) -> list[str]:
+    """The names of the integral layers GRC runs for a profile (its `integral_layers`; none in the
+    literal form), as the state channel names them."""
+    from grc_hil.control import make_controller
+
+    ctl = make_controller("grc", prof.control, dict(prof.tuning.get("grc", {})), source=prof.source)
+    return [n for n, _, _ in ctl.integral_layers]
 
 
 def layout(axes: list[tuple[str, object]]) -> dict:
@@ -90,13 +100,27 @@ def layout(axes: list[tuple[str, object]]) -> dict:
                 [(f"/grc/{name}/command.commands.{c}", f"{c} [{u}]") for c, u in units.items()],
             ),
         )
+        layers = _layers(prof)
         add(
             "Plot",
             _plot(
                 f"{name}: chi_hat (eq. 22)",
-                [(f"{topic}.chi_hat.u{c.v}", f"chi_hat_{c.v}") for c in spec.controls],
+                [(f"{topic}.chi_hat.u{c.v}", f"chi_hat_{c.v}") for c in spec.controls]
+                + [(f"{topic}.chi_hat.{n}", f"chi_hat_{n}") for n in layers],
             ),
         )
+        if layers:
+            add(
+                "Plot",
+                _plot(
+                    f"{name}: integral layers z_I, Sat(u_I)",
+                    [
+                        p
+                        for n in layers
+                        for p in ((f"{topic}.z.{n}", f"z_{n}"), (f"{topic}.u_sat.{n}", f"Sat({n})"))
+                    ],
+                ),
+            )
         columns.append(_split(ids, "column"))
     node = []
     config["Plot!loop"] = _plot(
