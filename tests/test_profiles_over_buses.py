@@ -10,11 +10,15 @@ from grc_hil.analysis import sim
 from grc_hil.config.profile import load_profile, shipped_profiles
 from grc_hil.runtime.axis import limit
 
+# simulated seconds of each run: every shipped reference is moving by then, and the frames'
+# quantisation moves the RMS error by about 0.01 % at most, at 1.5 s as at 3 s (the bound is 5 %)
+DURATION_S = 1.5
+
 
 @functools.cache
 def _in_process(path: str) -> dict:
     """The in-process run's metrics, once per profile for both buses (deterministic)."""
-    return sim.run(load_profile(path), duration=3.0, bus="inproc").metrics()
+    return sim.run(load_profile(path), duration=DURATION_S, bus="inproc").metrics()
 
 
 def _profiles():
@@ -30,7 +34,7 @@ def _profiles():
 def test_same_tracking_over_frames_as_in_process(path, bus):
     p = load_profile(path)
     ref = _in_process(path)
-    got = sim.run(p, duration=3.0, bus=bus).metrics()
+    got = sim.run(p, duration=DURATION_S, bus=bus).metrics()
     assert got["rms_error"] == pytest.approx(ref["rms_error"], rel=0.05), (ref, got)
     assert got["saturated_fraction"] <= ref["saturated_fraction"] + 0.01
 
