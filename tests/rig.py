@@ -31,6 +31,21 @@ def free_port(kind=socket.SOCK_STREAM):
         return s.getsockname()[1]
 
 
+def zenoh_matched(session, key: str, timeout: float = 10.0) -> bool:
+    """True once a publisher on `key` in this Zenoh session would reach a subscriber: a
+    subscription declared in another session has arrived (instead of a fixed sleep)."""
+    pub = session.declare_publisher(key)
+    try:
+        end = time.monotonic() + timeout
+        while not pub.matching_status.matching:
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.005)
+        return True
+    finally:
+        pub.undeclare()
+
+
 #: This shared 2-core machine stalls a process for up to ~100 ms now and then (measured in
 #: 3-minute daemon runs). These tests are about the reference inputs, so the sensor max age
 #: (40 periods = 200 ms), the lost-cycle streak and the emulated drive's fieldbus watchdog

@@ -10,7 +10,7 @@ import time
 
 import pytest
 from mcap.reader import make_reader
-from rig import free_port
+from rig import free_port, zenoh_matched
 
 from grc_hil.bus.base import Health, Sample
 from grc_hil.cli import main
@@ -121,7 +121,7 @@ def test_overruns_missed_and_late_reach_the_loop_channel(tmp_path, policy, check
     zen = ZenohTelemetry("ov", zenoh_config_text("peer", listen=[ep])).start(thread=False)
     sub = zenoh.open(zenoh.Config.from_json5(zenoh_config_text("peer", listen=[], connect=[ep])))
     s = sub.declare_subscriber("grc/ov/loop", lambda smp: got.append(json.loads(smp.payload.to_bytes())))
-    time.sleep(0.5)  # the subscription reaches the publisher
+    assert zenoh_matched(zen._session, "grc/ov/loop")  # the subscription reaches the publisher
     try:
         clock = FakeClock(0.0)
         # three slow updates: 3.5, 1.2 and 7.3 periods

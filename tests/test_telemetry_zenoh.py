@@ -7,7 +7,7 @@ import time
 
 import pytest
 import zenoh
-from rig import free_port
+from rig import free_port, zenoh_matched
 
 from grc_hil.cli import main
 from grc_hil.inputs.remote import RemoteReference, RemoteReferenceConfig
@@ -94,7 +94,7 @@ def test_publications_status_and_liveliness(pair):
     assert wait_for(
         lambda: [str(r.ok.key_expr) for r in sub.liveliness().get("grc/*/alive") if r.ok] == ["grc/n1/alive"]
     )
-    time.sleep(0.3)  # let the subscription reach the publisher
+    assert zenoh_matched(tel._session, "grc/n1/a/state")  # the subscription reaches the publisher
     assert tel.offer(start())
     for i in range(50):
         assert tel.offer(state(i))
@@ -125,7 +125,7 @@ def test_publications_status_and_liveliness(pair):
 
 def test_remote_reference_only_where_enabled(pair):
     _tel, sub, ref, off, _ep = pair
-    time.sleep(0.3)
+    assert zenoh_matched(sub, "grc/n1/a/reference")  # axis a's subscription has arrived
     sub.put("grc/n1/a/reference", b"0.5")
     sub.put("grc/n1/a/reference", b"garbage")
     sub.put("grc/n1/a/reference", b'{"schema": "grc_hil.reference/1", "value": 7}')  # huge: 3 spans out
