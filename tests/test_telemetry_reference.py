@@ -165,6 +165,8 @@ def test_ring_spsc_threads_lose_nothing():
     while i < n:
         if r.put(i):
             i += 1
+        else:  # full: let the consumer run (else this spins out the interpreter's switch interval)
+            time.sleep(0)
     th.join(60)
     assert got == list(range(n))
 
