@@ -4,10 +4,20 @@ rig.py (daemon and emulator processes), wsclient.py (a WebSocket client)."""
 from __future__ import annotations
 
 import json
+import sys
 from collections import Counter
 
 import pytest
 from rig import Proc
+
+
+@pytest.fixture(autouse=True)
+def _switch_interval():
+    """The daemon sets the interpreter's switch interval for its whole process; a test that
+    runs it in-process gives the next test the interval it found."""
+    before = sys.getswitchinterval()
+    yield
+    sys.setswitchinterval(before)
 
 
 def _no_constant(c: str):
