@@ -246,20 +246,15 @@ class _Loop:
         us = np.array([r[3] for r in self.rows])
         lo, hi = np.array(self.lo), np.array(self.hi)
         at_lo, at_hi = u_raw <= lo, u_raw >= hi
-        virt_sat, virt_sw = {}, {}
-        for v, c in enumerate(spec.controls):
-            if v in spec.real_inputs:
-                continue
-            a_lo = (u[:, v] <= c.u_min) & (us[:, v] == c.u_min)
-            a_hi = (u[:, v] >= c.u_max) & (us[:, v] == c.u_max)
-            virt_sat[f"u{v}"] = float(np.mean(a_lo | a_hi))
-            virt_sw[f"u{v}"] = rb.switches(a_lo, a_hi)
-        for key, ((lo_i, hi_i), vals) in self.integral.items():
-            ui = np.array(vals, dtype=float).reshape(-1, 2)
-            a_lo = (ui[:, 0] <= lo_i) & (ui[:, 1] == lo_i)
-            a_hi = (ui[:, 0] >= hi_i) & (ui[:, 1] == hi_i)
-            virt_sat[key] = float(np.mean(a_lo | a_hi))
-            virt_sw[key] = rb.switches(a_lo, a_hi)
+        virt_sat, virt_sw = rb.virtual_use(
+            spec,
+            u,
+            us,
+            {
+                k: (lim, np.array(vals, dtype=float).reshape(-1, 2))
+                for k, (lim, vals) in self.integral.items()
+            },
+        )
         return {
             "finite": True,
             "faults": [],

@@ -166,6 +166,27 @@ def switches(at_lo: np.ndarray, at_hi: np.ndarray) -> int:
     return int(np.sum(nz[1:] != nz[:-1])) if len(nz) > 1 else 0
 
 
+def _at_limits(raw: np.ndarray, sat: np.ndarray, lo: float, hi: float) -> tuple[float, int]:
+    a_lo = (raw <= lo) & (sat == lo)
+    a_hi = (raw >= hi) & (sat == hi)
+    return float(np.mean(a_lo | a_hi)), switches(a_lo, a_hi)
+
+
+def virtual_use(spec, u: np.ndarray | None, us: np.ndarray | None, integral: dict) -> tuple[dict, dict]:
+    """Per virtual control (u_v before and after Sat, one row per cycle) and per integral
+    layer (`integral`: name → ((u_min, u_max), rows of (u_I, Sat(u_I)))): the fraction of
+    cycles at a limit and the limit-to-limit switches."""
+    sat: dict[str, float] = {}
+    sw: dict[str, int] = {}
+    if u is not None and us is not None:
+        for v, c in enumerate(spec.controls):
+            if v not in spec.real_inputs:
+                sat[f"u{v}"], sw[f"u{v}"] = _at_limits(u[:, v], us[:, v], c.u_min, c.u_max)
+    for key, ((lo_i, hi_i), ui) in integral.items():
+        sat[key], sw[key] = _at_limits(ui[:, 0], ui[:, 1], lo_i, hi_i)
+    return sat, sw
+
+
 def run_metrics(profile, controller, tuning, scale=None, duration=None, seed=0, keep_x=False) -> dict:
     from grc_hil.analysis import sim
 
@@ -193,25 +214,13 @@ def run_metrics(profile, controller, tuning, scale=None, duration=None, seed=0, 
     at_lo, at_hi = res.u_raw <= lo, res.u_raw >= hi
     real_sat = [float(np.mean(at_lo[:, i] | at_hi[:, i])) for i in range(len(lo))]
     real_sw = [switches(at_lo[:, i], at_hi[:, i]) for i in range(len(lo))]
-    spec = profile.control
-    virt_sat, virt_sw = {}, {}
-    if rec.u:
-        u = np.array(rec.u, dtype=float)
-        us = np.array(rec.u_sat, dtype=float)
-        for v, c in enumerate(spec.controls):
-            if v in spec.real_inputs:
-                continue
-            a_lo = (u[:, v] <= c.u_min) & (us[:, v] == c.u_min)
-            a_hi = (u[:, v] >= c.u_max) & (us[:, v] == c.u_max)
-            virt_sat[f"u{v}"] = float(np.mean(a_lo | a_hi))
-            virt_sw[f"u{v}"] = switches(a_lo, a_hi)
-    for key, rows in rec.integral.items():  # an integral layer's u_I is a virtual control too
-        ui = np.array(rows, dtype=float)
-        lo_i, hi_i = rec.integral_limits[key]
-        a_lo = (ui[:, 0] <= lo_i) & (ui[:, 1] == lo_i)
-        a_hi = (ui[:, 0] >= hi_i) & (ui[:, 1] == hi_i)
-        virt_sat[key] = float(np.mean(a_lo | a_hi))
-        virt_sw[key] = switches(a_lo, a_hi)
+    virt_sat, virt_sw = virtual_use(
+        profile.control,
+        np.array(rec.u, dtype=float) if rec.u else None,
+        np.array(rec.u_sat, dtype=float) if rec.u else None,
+        # an integral layer's u_I is a virtual control too
+        {k: (rec.integral_limits[k], np.array(rows, dtype=float)) for k, rows in rec.integral.items()},
+    )
     out = {
         "finite": finite,
         "faults": faults,
