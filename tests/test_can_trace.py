@@ -49,6 +49,23 @@ def test_sim_trace_reads_back_and_decodes_with_the_dbc(tmp_path, capsys, suffix)
     assert sum(by_name.values()) == sent + received
 
 
+@pytest.mark.parametrize("suffix", [".mf4", ".blf", ".asc"])
+def test_a_trace_after_hundreds_of_sims_in_one_process(tmp_path, capsys, monkeypatch, suffix):
+    """Each lockstep pair gets a private virtual channel; its name must not read as a
+    channel number (MF4 keeps it in a byte), however many pairs the process opened."""
+    import itertools
+
+    import grc_hil.bus
+
+    monkeypatch.setattr(grc_hil.bus, "_SEQ", itertools.count(300))
+    path = tmp_path / f"t{suffix}"
+    code, out = _sim(tmp_path, capsys, "--can-log", str(path))
+    assert code == 0, out.err
+    assert "ended in" not in out.out
+    channels = {msg.channel for msg in can.LogReader(str(path)) if not msg.is_error_frame}
+    assert len(channels) == 1 and channels != {300}, channels
+
+
 def test_blf_trace_keeps_directions(tmp_path, capsys):
     path = tmp_path / "t.blf"
     assert _sim(tmp_path, capsys, "--can-log", str(path))[0] == 0

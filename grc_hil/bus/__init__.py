@@ -169,7 +169,9 @@ def open_lockstep_pair(profile, bus_spec, device_kind_or_map=None):
         return open_bus(ln_spec, None, "controller"), open_bus(ln_spec, None, "device"), None
     if spec.kind == "can":
         if o.get("interface") == "virtual" and "channel" not in o:
-            o["channel"] = f"grc-lockstep-{os.getpid()}-{next(_SEQ)}"
+            # no trailing digits: trace writers read them as the channel number (MF4 keeps
+            # it in a byte), and the count of pairs a process opened is no channel
+            o["channel"] = f"grc-lockstep-{os.getpid()}-{next(_SEQ)}-private"
         s = BusSpec("can", o, spec.text)
         dev = open_bus(s, kind, "device")
         try:
