@@ -152,6 +152,16 @@ def test_a_faulted_sim_json_is_valid_json(monkeypatch, capsys):
     assert s["final_state"] == "FAULT" and s["rms_error"] is None and s["running_fraction"] == 0.0
 
 
+def test_a_sim_that_faults_before_running_prints_what_it_has(monkeypatch, capsys):
+    """No RUNNING cycle, so no error figures: the summary says n/a and why the axis ended."""
+    _broken_sensor(monkeypatch, "i_a", 0.0, math.inf)
+    rc = main(["sim", "pmsm_linear_eda", "--duration", "0.2", "--bus", "inproc"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "error: RMS n/a" in out and "saturated n/a % of cycles" in out
+    assert "the axis ended in FAULT: " in out and "i_a" in out.split("ended in FAULT: ")[1]
+
+
 def test_loop_sinks_get_the_daemons_records(pmsm):
     sink = ListSink()
     res = sim.run(pmsm, duration=0.2, bus="inproc", sinks=[sink])

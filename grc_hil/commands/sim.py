@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 from grc_hil.config.profile import load_profile
@@ -55,17 +56,27 @@ def add_arguments(p):
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def _fmt(v, spec: str) -> str:
+    """A figure, or "n/a" where the run has none (no RUNNING cycle: the summary holds None)."""
+    return "n/a" if v is None or not math.isfinite(v) else format(v, spec)
+
+
 def human(s: dict, res) -> str:
+    unit = s["error_unit"]
+    sat = s["saturated_fraction"]
     lines = [
         f"{s['profile']} with {s['controller']}: {s['duration_s']:g} s simulated "
         f"({s['cycles']} cycles) in {s['wall_s']:.2f} s wall, "
         f"{s['realtime_factor']:.0f}× real time",
-        f"  {s['error_state']} error: RMS {s['rms_error']:.4g} {s['error_unit']}, "
-        f"max {s['max_error']:.4g} {s['error_unit']}, last third RMS "
-        f"{s['steady_state_error']:.4g} {s['error_unit']}",
-        f"  saturated {100 * s['saturated_fraction']:.1f} % of cycles; commands "
+        f"  {s['error_state']} error: RMS {_fmt(s['rms_error'], '.4g')} {unit}, "
+        f"max {_fmt(s['max_error'], '.4g')} {unit}, last third RMS "
+        f"{_fmt(s['steady_state_error'], '.4g')} {unit}",
+        f"  saturated {_fmt(None if sat is None else 100 * sat, '.1f')} % of cycles; commands "
         + ", ".join(f"{n} in [{lo:g}, {hi:g}]" for n, (lo, hi) in zip(res.command_names, res.command_limits)),
     ]
+    if res.final_state != "RUNNING":
+        why = "; ".join(str(f.get("text", f)) if isinstance(f, dict) else str(f) for f in res.faults)
+        lines.append(f"  the axis ended in {res.final_state}" + (f": {why}" if why else ""))
     if res.bus_health:
         h = res.bus_health
         lines.append(
