@@ -4,6 +4,7 @@ rig.py (daemon and emulator processes), wsclient.py (a WebSocket client)."""
 from __future__ import annotations
 
 import json
+import os
 import sys
 from collections import Counter
 
@@ -12,12 +13,19 @@ from rig import Proc
 
 
 @pytest.fixture(autouse=True)
-def _switch_interval():
-    """The daemon sets the interpreter's switch interval for its whole process; a test that
-    runs it in-process gives the next test the interval it found."""
-    before = sys.getswitchinterval()
+def _process_settings():
+    """The daemon sets process-wide settings (the interpreter's switch interval, the
+    scheduling policy, the CPUs); a test that runs it in-process gives the next test, and
+    the processes it starts, which inherit them, the settings it found."""
+    switch = sys.getswitchinterval()
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    cpus = os.sched_getaffinity(0)
     yield
-    sys.setswitchinterval(before)
+    sys.setswitchinterval(switch)
+    if os.sched_getaffinity(0) != cpus:
+        os.sched_setaffinity(0, cpus)
+    if (os.sched_getscheduler(0), os.sched_getparam(0)) != (policy, param):
+        os.sched_setscheduler(0, policy, param)
 
 
 def _no_constant(c: str):
