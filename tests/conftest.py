@@ -32,10 +32,30 @@ def _no_constant(c: str):
     pytest.fail(f"{c} in a logged message (not JSON)")
 
 
-def _check_mcap_schemas(*paths) -> Counter:
+#: a state message's fields keyed by name (grc_hil.state/2), and the list naming their keys
+_KEYED = {
+    "x": "state_names",
+    "x_d": "state_names",
+    "e": "state_names",
+    "z": "state_names",
+    "chi_hat": "u_names",
+    "u": "u_names",
+    "u_sat": "u_names",
+    "saturated": "u_names",
+}
+
+
+def _declared(schema: dict, field: str) -> set:
+    return set(schema.get("properties", {}).get(field, {}).get("properties", {}))
+
+
+def _check_mcap_schemas(*paths, names: bool = True) -> Counter:
     """Validate every message of MCAP file(s) against the JSON Schema its channel declares
     (draft-07); returns the message count per topic. Fails on the first invalid message,
-    naming topic, index and the validator's reason."""
+    naming topic, index and the validator's reason. With `names`, a state channel's schema
+    must also name every key its messages carry (x.x_L, chi_hat.u0, chi_hat.ui4, ...: the
+    paths a plot tool offers from the schema), from its first message on, and its names
+    lists (state_names, u_names, integral_names)."""
     import jsonschema
     from mcap.reader import make_reader
 
@@ -58,13 +78,24 @@ def _check_mcap_schemas(*paths) -> Counter:
                     f"{path}: {channel.topic} message {counts[channel.topic]} fails {schema.name}: "
                     f"{err.message} at {list(err.absolute_path)}"
                 )
+                if names and schema.name == "grc_hil.state/2":
+                    where = f"{path}: {channel.topic} message {counts[channel.topic]}"
+                    for field, order in _KEYED.items():
+                        have = _declared(v.schema, field)
+                        missing = set(body.get(field) or ()) - have
+                        assert not missing, f"{where}: {field}.{sorted(missing)} not named by its schema"
+                        listed = set(body.get(order) or ())
+                        if field not in ("x", "x_d", "e"):  # z and the controls' fields
+                            listed |= set(body.get("integral_names") or ())
+                        assert listed <= have, f"{where}: {field} lacks {sorted(listed - have)}"
                 counts[channel.topic] += 1
     return counts
 
 
 @pytest.fixture
 def check_mcap_schemas():
-    """`check_mcap_schemas(path, ...)`: every message validates against its channel's schema."""
+    """`check_mcap_schemas(path, ..., names=True)`: every message validates against its
+    channel's schema, and a state channel's schema names every key of its messages."""
     return _check_mcap_schemas
 
 

@@ -121,9 +121,11 @@ def test_a_profile_without_integral_layers_logs_the_fields_it_did(tmp_path, chec
             for field in ("chi_hat", "u", "u_sat", "saturated"):
                 assert list(m[field]) == m["u_names"], field
     props = _channel_schema(p, topic)["properties"]
-    # (the channel is declared from its first message, before RUNNING names the controls)
-    assert set(props["chi_hat"].get("properties", {})) <= set(msgs[-1]["u_names"])
-    assert set(props["z"]["properties"]) == set(msgs[-1]["state_names"])
+    # declared at the first message (READY, no controls' values yet), from the ControlSpec
+    assert msgs[0]["mode"] != "RUNNING" and msgs[0]["u_names"] == []
+    for field in ("chi_hat", "u", "u_sat", "saturated"):
+        assert list(props[field]["properties"]) == msgs[-1]["u_names"] == ["u0", "u1", "u2"], field
+    assert list(props["z"]["properties"]) == msgs[-1]["state_names"]
 
 
 def test_the_literal_form_runs_no_integral_layer_and_logs_none():

@@ -137,7 +137,9 @@ def test_overruns_missed_and_late_reach_the_loop_channel(tmp_path, policy, check
         loop.run(duration_s=0.2)
         t = loop.summary()["timing"]
         assert t["overruns"] >= 3 and (t["missed"] > 0 if policy == "skip" else t["late"] > 0)
-        check_mcap_schemas(p)
+        # (an axis without a ControlSpec names its controls u0.. only from its first RUNNING
+        # cycle's diagnostics, after its channel was declared: the names check needs a spec)
+        check_mcap_schemas(p, names=False)
         last = messages(p, "/grc/loop")[-1][1]
         assert (last["overruns"], last["missed"], last["late"]) == (t["overruns"], t["missed"], t["late"])
         end = time.monotonic() + 10
@@ -168,7 +170,7 @@ def test_nonfinite_values_are_logged_as_null_and_validate(tmp_path, check_mcap_s
     tee = open_telemetry([McapLogger(p, node="n", start=False)], "n", mode="inline")
     loop = Loop([_axis(bus, ctl, state)], LoopConfig(rate_hz=1000.0, spin_s=0.0), clock=clock, sinks=[tee])
     loop.run(max_cycles=50)
-    counts = check_mcap_schemas(p)
+    counts = check_mcap_schemas(p, names=False)  # an axis without a ControlSpec, as above
     assert kinds(counts) == KINDS
     st = [m for _, m in messages(p, "/grc/a/state")]
     assert any(m["x"]["x1"] is None for m in st)  # the NaN sample, as JSON null

@@ -84,12 +84,7 @@ class FoxgloveLive(MessageSink):
     def _channel(self, topic: str, msg: Message | None = None):
         ch = self._channels.get(topic)
         if ch is None:
-            p = msg.payload if msg is not None else {}
-            names = (
-                tuple(p.get("state_names") or ()),
-                tuple(p.get("u_names") or ()),
-                tuple(p.get("integral_names") or ()),
-            )
+            names = msg.schema_names() if msg is not None else ((), (), ())
             name, schema = channel_schema(_kind_of(topic), *names)
             ch = self._fg.Channel(
                 topic,

@@ -7,7 +7,8 @@
 Layout (Foxglove opens it as is): one channel per Zenoh key, topics `/grc/<axis>/state`,
 `/grc/<axis>/command`, `/grc/loop` and `/grc/events`; `jsonschema` schemas (the same JSON
 Schemas as the Zenoh payloads, grc_hil.telemetry.schemas; a state channel's schema lists its
-axis' state names) and `json` messages, events as `foxglove.Log` (`name` = node[/axis],
+axis' states, controls and integral layers from the START record, whatever the first
+message carries) and `json` messages, events as `foxglove.Log` (`name` = node[/axis],
 `file` = event code, `line` = 0). Log time is the loop's own time base (the messages'
 `wall`): Unix time in the daemon, simulated time in a simulation. The profile and the daemon config are
 attachments (`profile.yaml`, `config.yaml`), and a `grc_hil` metadata record names the node,
@@ -288,19 +289,14 @@ class McapLogger(MessageSink):
         return True
 
     def _channel(self, seg: _Segment, topic: str, msg: Message) -> int:
+        """The topic's channel in this segment, declared at its first message (in the
+        writer's thread); a state channel's schema names the axis' states, controls and
+        integral layers from its AxisInfo (`Message.schema_names`), whatever that message
+        carries."""
         cid = seg.channels.get(topic)
         if cid is not None:
             return cid
-        p = msg.payload
-        names: tuple[tuple[str, ...], ...] = (
-            (
-                tuple(p.get("state_names") or ()),
-                tuple(p.get("u_names") or ()),
-                tuple(p.get("integral_names") or ()),
-            )
-            if msg.kind == "state"
-            else ((), (), ())
-        )
+        names = msg.schema_names()
         sname, schema = channel_schema(msg.kind, *names)
         skey = (
             sname

@@ -62,6 +62,29 @@ class Message:
     def __repr__(self) -> str:
         return f"Message({self.kind!r}, {self.axis!r}, {self.wall!r})"
 
+    def schema_names(self) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+        """(state names, control names, integral layers) a state channel's schema declares
+        (grc_hil.telemetry.schemas.state_schema): the axis' own, from its ControlSpec and
+        controller as the START record gave them (known before the first cycle), then any
+        others this message carries (generic x1.., u0.. of an axis without a ControlSpec).
+        So a channel declared from a message before RUNNING, which has no controls' values
+        yet, still names every key a later message has. Empty for the other kinds."""
+        if self.kind != "state":
+            return (), (), ()
+        p, info = self.payload, self.info
+        s, u, i = (info.state_names, info.u_names, info.layer_names) if info is not None else ((), (), ())
+        return (
+            _union(s, p.get("state_names") or ()),
+            _union(u, p.get("u_names") or ()),
+            _union(i, p.get("integral_names") or ()),
+        )
+
+
+def _union(first: Sequence[str], more: Iterable[str]) -> tuple[str, ...]:
+    """`first`, then the names of `more` it lacks, in order."""
+    out = tuple(first)
+    return out + tuple(n for n in dict.fromkeys(more) if n not in out)
+
 
 def _names(prefix: str, n: int, first: int = 0) -> tuple[str, ...]:
     return tuple(f"{prefix}{j}" for j in range(first, first + n))
