@@ -253,3 +253,87 @@ def test_an_old_message_without_error_state_shows_x1():
     d = Dashboard()
     _feed(d, n=5)
     assert any(x.strip().startswith("e position") for x in d.render(120).splitlines())
+
+
+def _capture():
+    """A telemetry output that keeps the messages it is given (their `data`: the bytes Zenoh
+    publishes) in its `messages`."""
+    from grc_hil.telemetry.records import MessageSink
+
+    class Capture(MessageSink):
+        messages: list
+
+        def write(self, messages):
+            self.messages.extend(messages)
+
+    c = Capture("sim", ring_size=1024, mode="inline")
+    c.messages = []
+    return c
+
+
+def _sim_messages(name: str, duration: float):
+    """A sim's telemetry messages and, per RUNNING cycle, the controller's integral
+    diagnostics (grc_hil.control.grc: diagnostics()["integral"])."""
+    from grc_hil.analysis import sim
+    from grc_hil.config.profile import load_profile
+    from grc_hil.telemetry.records import open_telemetry
+
+    prof = load_profile(name)
+    dt = 1.0 / prof.control.rate_hz
+    seen: dict[int, dict] = {}
+
+    def observe(row, t, x, r, u, cmd, diag):
+        seen[round(t / dt)] = {k: dict(v) for k, v in (diag.get("integral") or {}).items()}
+
+    cap = _capture()
+    tee = open_telemetry([cap], "sim", mode="inline")
+    try:
+        sim.run(prof, duration=duration, sinks=[tee, observe])
+    finally:
+        tee.close()
+    return cap.messages, seen, dt
+
+
+def test_integral_layers_are_shown_with_their_values():
+    """pmsm_linear_eda's integral layers ui3 (on i_q) and ui4 (on i_d): top shows each one's
+    z_I, chi_hat_I, u_I and Sat(u_I) of the last RUNNING message, equal to the controller's
+    diagnostics of that cycle, with SAT when u_I is outside its limits."""
+    from grc_hil.analysis.top import _f
+
+    msgs, seen, dt = _sim_messages("pmsm_linear_eda", 0.2)
+    running = [i for i, m in enumerate(msgs) if m.kind == "state" and m.payload["mode"] == "RUNNING"]
+    assert len(running) > 150
+    d = Dashboard()
+    for m in msgs[: running[-1] + 2]:  # up to the last RUNNING state and its command
+        if m.kind in ("state", "command", "loop"):
+            d.ingest(f"grc/sim/{m.axis}/{m.kind}" if m.axis else f"grc/sim/{m.kind}", m.data)
+    last = msgs[running[-1]].payload
+    want = seen[round(last["t_ctrl"] / dt)]
+    assert sorted(want) == ["ui3", "ui4"]
+    out = d.render(160).splitlines()
+    head = next(i for i, x in enumerate(out) if x.split()[:1] == ["integral"])
+    assert out[head].split() == ["integral", "z_I", "chi_hat_I", "u_I", "Sat(u_I)"]
+    assert out[head - 1].strip().startswith("chi_hat") and len(out[head - 1].split()) == 1 + 4  # u0..u3
+    for row, (name, state) in zip(out[head + 1 : head + 3], (("ui3", "i_q"), ("ui4", "i_d"))):
+        w = want[name]
+        cells = row.split()
+        assert cells[:2] == [name, state], row
+        assert cells[2:6] == [_f(w[k]).strip() for k in ("z", "chi_hat", "u", "u_sat")], row
+        assert (cells[6:] == ["SAT"]) == (not (w["u_min"] < w["u"] < w["u_max"])), row
+    assert all(w["z"] != 0.0 for w in want.values())  # values that moved, not initial ones
+    # before RUNNING the layers have no values: no rows (as the controls' chi_hat)
+    d2 = Dashboard()
+    first = next(m for m in msgs if m.kind == "state")
+    assert first.payload["mode"] != "RUNNING" and first.payload["integral_names"] == ["ui3", "ui4"]
+    d2.ingest(f"grc/sim/{first.axis}/state", first.data)
+    assert not any(x.split()[:1] == ["integral"] for x in d2.render(160).splitlines())
+
+
+def test_a_law_without_integral_layers_shows_no_integral_rows():
+    msgs, _, _ = _sim_messages("pda_cylinder", 0.1)
+    d = Dashboard()
+    for m in msgs:
+        if m.kind == "state" and m.payload["mode"] == "RUNNING":
+            d.ingest(f"grc/sim/{m.axis}/state", m.data)
+    out = d.render(160)
+    assert "chi_hat" in out and "integral" not in out and "z_I" not in out

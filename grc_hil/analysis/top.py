@@ -10,7 +10,8 @@ shows, per node: its state (colour by state), whether it is alive or gone (its l
 token ended: a killed daemon), the loop's timing with overruns and missed cycles and a
 sparkline of the cycle time; per axis: its mode, the fault reason and how long ago it
 latched, each state with measured, desired and tracking error, commands against their
-limits with a bar and SAT, chi_hat, and sparklines of the tracking error of the profile's
+limits with a bar and SAT, chi_hat, each integral layer's z_I, chi_hat_I, u_I and Sat(u_I)
+with SAT (a law with integral layers, e.g. pmsm_linear_eda), and sparklines of the tracking error of the profile's
 `error_state` (position x1, or the wheel's ground speed x2) and the first command; the last
 events. Every line is cut to the terminal's width, never wrapped.
 
@@ -169,14 +170,39 @@ def _vectors(msg: dict) -> dict:
     return msg
 
 
+def integral_layers(msg: dict) -> list[tuple]:
+    """The integral layers of a state message (grc_hil.state/2 of a law with them, e.g.
+    pmsm_linear_eda): (name, z_I, chi_hat_I, u_I, Sat(u_I), saturated) per layer in the
+    order of `integral_names`, read from the keyed fields (`chi_hat.ui4`); a layer's values
+    are None when the message has none (not RUNNING)."""
+    out = []
+    for n in msg.get("integral_names") or ():
+        row = [n]
+        for k in ("z", "chi_hat", "u", "u_sat", "saturated"):
+            v = msg.get(k)
+            row.append(v.get(n) if isinstance(v, dict) else None)
+        out.append(tuple(row))
+    return out
+
+
+def layer_label(name: str, state_names: list) -> str:
+    """`ui4 i_d`: an integral layer's law `ui<j>` with the state x_j it holds, when the
+    message names that state."""
+    j = name[2:] if name.startswith("ui") else ""
+    if j.isdigit() and 1 <= int(j) <= len(state_names):
+        return f"{name} {state_names[int(j) - 1]}"
+    return name
+
+
 class _Axis:
     def __init__(self) -> None:
         self.state: dict = {}
         self.command: dict = {}
+        self.layers: list[tuple] = []  # integral_layers() of the last state message
         self.err: deque = deque(maxlen=HISTORY)
         self.cmd: deque = deque(maxlen=HISTORY)
         self.fault_seen: float | None = None  # wall time top first saw it in FAULT
-        self.names: dict[str, list] = {}  # state_names, units, u_names last seen
+        self.names: dict[str, list] = {}  # state_names, units, u_names, integral_names last seen
 
 
 class _Node:
@@ -242,11 +268,12 @@ class Dashboard:
                 ax = node.axes.setdefault(parts[2], _Axis())
                 if parts[3] == "state":
                     # INIT/STOPPING may name none
-                    for k in ("state_names", "units", "u_names", "error_state"):
+                    for k in ("state_names", "units", "u_names", "integral_names", "error_state"):
                         if msg.get(k):
                             ax.names[k] = msg[k]
                         elif k in ax.names:
                             msg[k] = ax.names[k]
+                    ax.layers = integral_layers(msg)  # before the controls' fields become lists
                     ax.state = msg = _vectors(msg)
                     e = vector(msg, "e", "state_names")
                     j = error_index(msg)
@@ -435,6 +462,16 @@ class Dashboard:
                     chi = vector(s, "chi_hat", "u_names")
                     if chi:
                         line("     chi_hat " + " ".join(_f(v, 9) for v in chi))
+                    layers = [r for r in a.layers if any(v is not None for v in r[1:5])]
+                    if layers:
+                        hdr = f"     {'integral':<12}{'z_I':>11}{'chi_hat_I':>11}{'u_I':>11}{'Sat(u_I)':>11}"
+                        line((hdr, "dim"))
+                    for nm, zi, ci, ui, usi, sat in layers:
+                        line(
+                            f"     {layer_label(nm, names):<12}{_f(zi, 11)}{_f(ci, 11)}{_f(ui, 11)}"
+                            f"{_f(usi, 11)}",
+                            ("  SAT" if sat else "", "bold red"),
+                        )
                     c = a.command
                     for cn, v in (c.get("commands") or {}).items():
                         lim = (c.get("limits") or {}).get(cn) or [None, None]
