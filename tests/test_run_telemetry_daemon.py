@@ -45,7 +45,7 @@ def zen_telemetry(port):
 
 def foxglove_first_state(port, topic="/grc/wheel/state", max_frames=5000):
     """Connect, check the advertised channels, subscribe to `topic`, return (advertised
-    topics, the first message's JSON payload)."""
+    channels by topic, the first message's JSON payload)."""
     s = ws_connect(port)
     try:
         advertised = {}
@@ -71,7 +71,7 @@ def foxglove_first_state(port, topic="/grc/wheel/state", max_frames=5000):
             elif opcode == 2 and data[0] == 0x01:  # MessageData: op, subscription id, log time, payload
                 sub_id = struct.unpack("<I", data[1:5])[0]
                 assert sub_id == 7
-                return set(advertised), json.loads(data[13:])
+                return advertised, json.loads(data[13:])
     finally:
         s.close()
 
@@ -122,10 +122,17 @@ def test_daemon_watched_in_top_and_foxglove_then_reported(tmp_path, procs, check
     finally:
         s.close()
     # Foxglove: channels advertised, a state message arrives
-    topics, msg = foxglove_first_state(fport)
-    assert {"/grc/wheel/state", "/grc/wheel/command", "/grc/loop", "/grc/events"} <= topics
+    channels, msg = foxglove_first_state(fport)
+    assert {"/grc/wheel/state", "/grc/wheel/command", "/grc/loop", "/grc/events"} <= set(channels)
     assert msg["schema"] == "grc_hil.state/2" and msg["axis"] == "wheel" and len(msg["x"]) == 4
     assert set(msg["x"]) == set(msg["state_names"])  # keyed by state name
+    # the live state channel's schema names the axis' states and controls, as the log's
+    from grc_hil.config.profile import load_profile
+
+    spec = load_profile(prof).control
+    props = json.loads(channels["/grc/wheel/state"]["schema"])["properties"]
+    assert list(props["x"]["properties"]) == [st.name for st in spec.states] == msg["state_names"]
+    assert list(props["chi_hat"]["properties"]) == [f"u{c.v}" for c in spec.controls]
     d.stop()
     summary = summary_of(d)
     assert summary["states"]["wheel"] == "STOPPING"

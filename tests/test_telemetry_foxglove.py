@@ -59,3 +59,59 @@ def test_records_are_forwarded_and_new_axes_appear():
         assert "/grc/b/state" in live._channels
     finally:
         live.close()
+
+
+def _advertised(port, topic, deadline_s=10.0):
+    """The channel a client connecting now is advertised for `topic`."""
+    s = ws_connect(port)
+    try:
+        deadline = time.monotonic() + deadline_s
+        advertised: dict = {}
+        for opcode, data in ws_frames(s):
+            if opcode == 1:
+                msg = json.loads(data)
+                if msg["op"] == "advertise":
+                    advertised.update({ch["topic"]: ch for ch in msg["channels"]})
+                elif msg["op"] == "unadvertise":
+                    advertised = {t: c for t, c in advertised.items() if c["id"] not in msg["channelIds"]}
+            if topic in advertised:
+                return advertised[topic]
+            assert time.monotonic() < deadline
+    finally:
+        s.close()
+
+
+def test_the_state_channel_names_the_axis_from_its_start_record():
+    """Pre-declared before the loop starts, the state channel knows no names; the START
+    record (pmsm_linear_eda's ControlSpec and GRC's integral layers) names its states,
+    controls and layers, before any cycle: a live plot offers chi_hat.u0 and chi_hat.ui4."""
+    from grc_hil.config.profile import load_profile
+    from grc_hil.control import make_controller
+
+    spec = load_profile("pmsm_linear_eda").control
+    ctl = make_controller("grc", spec)
+    info = AxisInfo.of("eda", spec.commands, *zip(*spec.command_limits), spec, ctl.integral_layers)
+    live = FoxgloveLive("n1", port=0, axes=["eda"])
+    try:
+        before = json.loads(_advertised(live.port, "/grc/eda/state")["schema"])["properties"]
+        assert "properties" not in before["chi_hat"]  # nothing known yet
+        live.offer(start_record([info], node="n1"))
+        for _ in range(200):
+            if live._named:
+                break
+            time.sleep(0.01)
+        ch = _advertised(live.port, "/grc/eda/state")
+        props = json.loads(ch["schema"])["properties"]
+        assert list(props["x"]["properties"]) == ["x_L", "xdot_L", "i_q", "i_d"]
+        for field in ("chi_hat", "u", "u_sat", "saturated"):
+            assert list(props[field]["properties"]) == ["u0", "u1", "u2", "u3", "ui3", "ui4"], field
+        assert list(props["z"]["properties"]) == ["x_L", "xdot_L", "i_q", "i_d", "ui3", "ui4"]
+        # a state message (READY: no controls' values) goes out on that channel
+        live.offer(axis_record(0, 0.0, x=[0.0] * 4, ref=[0.0, 0.0, 0.0], u=[0.0, 0.0]))
+        for _ in range(200):
+            if live.counters["forwarded"] == 2:
+                break
+            time.sleep(0.01)
+        assert live.counters["forwarded"] == 2 and live.counters["errors"] == 0
+    finally:
+        live.close()

@@ -44,7 +44,11 @@ class FoxgloveLive(MessageSink):
     """A sink that forwards records to a Foxglove WebSocket server from its own thread.
 
     `axes` pre-declares the per-axis channels so clients see them before the first message;
-    channels of other axes appear when their first record arrives.
+    channels of other axes appear when their first record arrives. When the loop's START
+    record arrives (before its first cycle), each axis' state channel is declared again,
+    once, with a schema that names its states, controls and integral layers (from its
+    ControlSpec and controller), as the MCAP log's: a plot tool offers `chi_hat.u0` and
+    `chi_hat.ui4` live too. This runs in the sink's thread, never in the loop's.
     """
 
     sink_name = "foxglove"
@@ -65,6 +69,8 @@ class FoxgloveLive(MessageSink):
         self.node = node
         self._ctx = fg.Context()
         self._channels: dict[str, Any] = {}
+        self._names: dict[str, tuple] = {}  # topic → the names its schema declares
+        self._named: Any = None  # the START infos the state channels were named from
         self.forwarded = 0
         try:
             self.server = fg.start_server(name=f"grc-hil {node}", host=host, port=port, context=self._ctx)
@@ -81,10 +87,12 @@ class FoxgloveLive(MessageSink):
     def port(self) -> int:
         return int(self.server.port)
 
-    def _channel(self, topic: str, msg: Message | None = None):
+    def _channel(self, topic: str, msg: Message | None = None, names: tuple | None = None):
         ch = self._channels.get(topic)
         if ch is None:
-            names = msg.schema_names() if msg is not None else ((), (), ())
+            if names is None:
+                names = msg.schema_names() if msg is not None else ((), (), ())
+            self._names[topic] = names
             name, schema = channel_schema(_kind_of(topic), *names)
             ch = self._fg.Channel(
                 topic,
@@ -95,7 +103,31 @@ class FoxgloveLive(MessageSink):
             self._channels[topic] = ch
         return ch
 
+    def _name_state_channels(self, infos) -> None:
+        """Each axis' state channel with a schema naming the axis' states, controls and
+        integral layers (a START record's AxisInfo); a channel declared without them (at
+        construction) is closed and declared again, so clients get its new schema."""
+        for info in infos:
+            names = (info.state_names, info.u_names, info.layer_names)
+            if not any(names):
+                continue
+            topic = topic_of("state", info.name)
+            assert topic is not None
+            if self._names.get(topic) == names:
+                continue
+            old = self._channels.pop(topic, None)
+            if old is not None:
+                try:
+                    old.close()
+                except Exception as exc:
+                    log.warning("closing the Foxglove channel %s failed: %s", topic, exc)
+            self._channel(topic, names=names)
+
     def write(self, messages: list[Message]) -> None:
+        infos = self.decoder.infos
+        if infos is not self._named:  # a START record was decoded
+            self._named = infos
+            self._name_state_channels(infos)
         for m in messages:
             topic = topic_of(m.kind, m.axis)
             if topic is None:
