@@ -11,6 +11,7 @@ import argparse
 import importlib
 import pkgutil
 import sys
+from typing import NoReturn
 
 from grc_hil import __version__, commands
 from grc_hil.errors import GrcHilError
@@ -23,8 +24,16 @@ def _subcommands():
         yield importlib.import_module(f"{commands.__name__}.{info.name}")
 
 
+class _Parser(argparse.ArgumentParser):
+    """A parser whose errors are one line, as every other error a user can fix: what is
+    wrong and where the usage is (argparse's default prints the whole usage first)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (usage: {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="grc-hil", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="grc-hil", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"grc-hil {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for mod in _subcommands():

@@ -119,3 +119,78 @@ def test_invalid_profile_file_in_a_config_names_both_files(tmp_path, capsys):
     assert main(["run", path, "--duration", "0.1"]) == 2
     err = _one_line(capsys)
     assert f"{path}: axes[0].profile: " in err and str(bad) in err
+
+
+def _exit_code(argv) -> int:
+    """main's return value, or the code a parser error exits with."""
+    try:
+        return main(argv)
+    except SystemExit as e:
+        return int(e.code or 0)
+
+
+@pytest.mark.parametrize(
+    "argv,expect",
+    [
+        (["sim", "pmsm_linear_eda", "--controller", "foo"], "invalid choice: 'foo'"),
+        (["sim", "pmsm_linear_eda", "--duration", "abc"], "--duration"),
+        (["tune", "pmsm_linear_eda", "--controller", "grc"], "invalid choice: 'grc'"),
+        (["sim"], "profile"),
+        (["reproduce", "--only", "exp3"], "invalid choice: 'exp3'"),
+    ],
+)
+def test_a_bad_argument_is_one_line_and_exit_2(argv, expect, capsys):
+    assert _exit_code(argv) == 2
+    err = _one_line(capsys)
+    assert err.startswith(f"grc-hil {argv[0]}: error: ") and expect in err
+    assert f"grc-hil {argv[0]} --help" in err  # where the usage is
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["sim", "universal_motor_eda", "--duration", "0.01", "--seed", "-1"],
+        ["tune", "universal_motor_eda", "--controller", "pid", "--budget", "1", "--seed", "-1"],
+        ["advise", "universal_motor_eda", "--no-refine", "--seed", "-3"],
+        ["emulate", "universal_motor_eda", "--bus", "inproc", "--duration", "0.01", "--seed", "-1"],
+        ["sim", "universal_motor_eda", "--seed", "1.5"],
+    ],
+)
+def test_a_negative_or_fractional_seed_is_refused(argv, capsys):
+    assert _exit_code(argv) == 2
+    err = _one_line(capsys)
+    assert "--seed" in err and "non-negative integer" in err
+
+
+@pytest.mark.parametrize(
+    "argv,expect",
+    [
+        (["advise", "universal_motor_eda", "--no-refine", "--rate", "inf"], "--rate"),
+        (["advise", "universal_motor_eda", "--no-refine", "--rate", "1e6"], "--rate"),
+        (
+            ["emulate", "universal_motor_eda", "--bus", "inproc", "--duration", "0.01", "--rate", "0"],
+            "--rate",
+        ),
+        (
+            ["emulate", "universal_motor_eda", "--bus", "inproc", "--duration", "0.01", "--rate", "inf"],
+            "--rate",
+        ),
+        (
+            [
+                "emulate",
+                "universal_motor_eda",
+                "--bus",
+                "inproc",
+                "--duration",
+                "0.01",
+                "--watchdog-ms",
+                "nan",
+            ],
+            "--watchdog-ms",
+        ),
+    ],
+)
+def test_a_rate_or_watchdog_out_of_bounds_is_refused(argv, expect, capsys):
+    assert _exit_code(argv) == 2
+    err = _one_line(capsys)
+    assert err.startswith(f"grc-hil {argv[0]}: error: {expect}")

@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
-from grc_hil.config.profile import load_profile
+from grc_hil.commands._args import seed
+from grc_hil.config.profile import MAX_RATE_HZ, load_profile
 
 NAME = "advise"
 HELP = (
@@ -23,7 +24,9 @@ def add_arguments(p):
         "--bus", help="step-test a real device through its driver (bus spec) instead of the emulator"
     )
     p.add_argument("--rate", type=float, help="advise for this loop rate [Hz] instead of the profile's")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed of the emulated trials (default 0)")
+    p.add_argument(
+        "--seed", type=seed, default=0, help="sensor-noise seed of the emulated trials (default 0)"
+    )
     p.add_argument(
         "--no-refine",
         action="store_true",
@@ -43,8 +46,10 @@ def run(args):
     from grc_hil.errors import InputError
 
     profile = load_profile(args.profile)
-    if args.rate is not None and not args.rate > 0:
-        raise InputError(f"--rate must be > 0, got {args.rate:g}")
+    if args.rate is not None and not 0 < args.rate <= MAX_RATE_HZ:
+        raise InputError(
+            f"--rate must be within (0, {MAX_RATE_HZ:g}] Hz (a profile's rate_hz), got {args.rate:g}"
+        )
     if args.refine_runs is not None and args.refine_runs < 1:
         raise InputError(f"--refine-runs must be ≥ 1, got {args.refine_runs}")
     device: adv.BusDevice | EmulatedDevice

@@ -7,7 +7,8 @@ import json
 import signal
 import sys
 
-from grc_hil.config.profile import load_profile
+from grc_hil.commands._args import seed
+from grc_hil.config.profile import MAX_RATE_HZ, load_profile
 from grc_hil.errors import InputError
 
 NAME = "emulate"
@@ -26,7 +27,7 @@ def add_arguments(p):
         help="device-side bus spec, e.g. socketcan:channel=vcan0 or ecat-udp:host=127.0.0.1,port=34980",
     )
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument(
         "--rate", type=float, default=None, help="device cycle rate in Hz (default: the profile's loop rate)"
     )
@@ -55,13 +56,13 @@ def run(args):
     logsetup.setup("grc-hil emulate")
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
-    if args.watchdog_ms <= 0:
+    if not args.watchdog_ms > 0:
         raise InputError(f"--watchdog-ms must be > 0, got {args.watchdog_ms:g}")
+    if args.rate is not None and not 0 < args.rate <= MAX_RATE_HZ:
+        raise InputError(f"--rate must be within (0, {MAX_RATE_HZ:g}] Hz, got {args.rate:g}")
     profiles = [load_profile(p) for p in args.profile]
     profile = profiles[0]
-    rate = args.rate or profile.control.rate_hz
-    if not rate > 0:
-        raise InputError(f"--rate must be > 0, got {rate:g}")
+    rate = profile.control.rate_hz if args.rate is None else args.rate
     if args.slaves < 1:
         raise InputError(f"--slaves must be >= 1, got {args.slaves}")
     spec = parse_spec(args.bus, "--bus")

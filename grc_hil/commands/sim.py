@@ -6,6 +6,7 @@ import json
 import math
 import sys
 
+from grc_hil.commands._args import seed
 from grc_hil.config.profile import load_profile
 from grc_hil.control import CONTROLLER_NAMES
 from grc_hil.errors import InputError
@@ -27,7 +28,7 @@ def add_arguments(p):
         help="simulated seconds (default: the reference's length + 1 s)",
     )
     p.add_argument("--controller", default="grc", choices=CONTROLLER_NAMES)
-    p.add_argument("--seed", type=int, default=0, help="noise and disturbance seed")
+    p.add_argument("--seed", type=seed, default=0, help="noise and disturbance seed")
     p.add_argument(
         "--bus",
         default=None,

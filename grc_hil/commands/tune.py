@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 
+from grc_hil.commands._args import seed
 from grc_hil.config.profile import load_profile
 from grc_hil.errors import InputError
 
@@ -27,7 +28,7 @@ def add_arguments(p):
         "--budget", type=int, default=60, help="number of simulations the search may run (default 60)"
     )
     p.add_argument(
-        "--seed", type=int, default=0, help="seed of the search and of the sensor noise (default 0)"
+        "--seed", type=seed, default=0, help="seed of the search and of the sensor noise (default 0)"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
