@@ -212,3 +212,39 @@ def test_missing_commands_hold_the_last_value():
     p.step({"u_q": 10.0, "u_d": 1.0}, 1e-3)
     p.step({"u_q": 12.0}, 1e-3)
     assert (p.ud, p.uq) == (1.0, 12.0)
+
+
+def test_sensor_models_follow_the_formula_and_the_seeded_stream_across_noise_blocks():
+    """y = quantum·round((x + bias + noise_std·n) / quantum) per signal, n the seeded
+    generator's normals in spec order, one per noisy signal and call, the same over the
+    calls that draw a new block of noise (every 4096 draws)."""
+    import math
+
+    import numpy as np
+
+    from grc_hil.emulation.plants.sensors import Sensors
+
+    raw = {
+        "a": {"noise_std": 0.5, "quantum": 0.1, "bias": 0.25},  # every stage
+        "b": {"quantum": 0.01},  # quantised only
+        "c": {"noise_std": 2.0},  # noisy only
+        "d": {"bias": -1.5},  # offset only
+        "e": {},  # passed through
+        "f": {"noise_std": 1e-3, "quantum": 1e-3},
+    }
+    outputs = ("a", "b", "c", "d", "e", "f", "g")
+    sens = Sensors(raw, outputs, "test", np.random.default_rng(7))
+    normals = np.random.default_rng(7).standard_normal(3 * 4096).tolist()  # one stream
+    k = 0
+    for call in range(3000):  # 3 draws per call: blocks end inside calls 1365 and 2730
+        x = {name: math.sin(0.37 * call + j) * 3.0 for j, name in enumerate(outputs)}
+        y = sens.apply(dict(x))
+        na, nc, nf = normals[k : k + 3]
+        k += 3
+        assert y["a"] == 0.1 * math.floor((x["a"] + 0.25 + 0.5 * na) / 0.1 + 0.5)
+        assert y["b"] == 0.01 * math.floor(x["b"] / 0.01 + 0.5)
+        assert y["c"] == x["c"] + 2.0 * nc
+        assert y["d"] == x["d"] - 1.5
+        assert y["e"] == x["e"]
+        assert y["f"] == 1e-3 * math.floor((x["f"] + 1e-3 * nf) / 1e-3 + 0.5)
+        assert y["g"] == x["g"]  # no sensor model: the plant's value

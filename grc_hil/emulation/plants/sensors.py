@@ -55,8 +55,47 @@ class Sensors:
         self._rng = rng
         self._buf: list[float] = []
         self._i = 0
+        # apply's plan, by kind, each noisy signal with its draw's offset in the cycle (the
+        # draws stay in spec order, so a seed gives the same values whatever the grouping)
+        nq: list[tuple[str, float, float, float, int]] = []
+        no: list[tuple[str, float, float, float, int]] = []
+        qo: list[tuple[str, float, float]] = []
+        bo: list[tuple[str, float]] = []
+        o = 0
+        for name, std, q, bias in self.spec:
+            if std:
+                (nq if q else no).append((name, std, q, bias, o))
+                o += 1
+            elif q:
+                qo.append((name, q, bias))
+            else:  # bias only, or nothing (still the + bias: -0.0 and ints as before)
+                bo.append((name, bias))
+        self._draws = o
+        self._plan = (tuple(nq), tuple(no), tuple(qo), tuple(bo))
 
     def apply(self, values: dict[str, float]) -> dict[str, float]:
+        buf, i = self._buf, self._i
+        if i + self._draws > len(buf):
+            return self._apply_refilling(values)
+        floor = math.floor
+        nq, no, qo, bo = self._plan
+        for name, std, q, bias, o in nq:
+            v = values[name] + bias
+            v += std * buf[i + o]
+            values[name] = q * floor(v / q + 0.5)
+        for name, std, _q, bias, o in no:
+            v = values[name] + bias
+            values[name] = v + std * buf[i + o]
+        for name, q, bias in qo:
+            v = values[name] + bias
+            values[name] = q * floor(v / q + 0.5)
+        for name, bias in bo:
+            values[name] = values[name] + bias
+        self._i = i + self._draws
+        return values
+
+    def _apply_refilling(self, values: dict[str, float]) -> dict[str, float]:
+        """`apply` for the call that runs past the noise block: draws a new one on the way."""
         floor = math.floor
         buf, i = self._buf, self._i
         n = len(buf)
