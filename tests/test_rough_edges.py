@@ -194,3 +194,28 @@ def test_a_rate_or_watchdog_out_of_bounds_is_refused(argv, expect, capsys):
     assert _exit_code(argv) == 2
     err = _one_line(capsys)
     assert err.startswith(f"grc-hil {argv[0]}: error: {expect}")
+
+
+@pytest.mark.parametrize(
+    "loop,realtime,key",
+    [
+        ({"rate_hz": -1}, None, "loop.rate_hz"),
+        ({"rate_hz": 100, "overun": "skip"}, None, "loop.overun"),
+        ({"rate_hz": 100, "spin_s": 0.5}, None, "loop.spin_s"),
+        ({"rate_hz": 100, "overrun": "later"}, None, "loop.overrun"),
+        ({"rate_hz": 100}, {"policy": "fast"}, "realtime.policy"),
+        ({"rate_hz": 100}, {"gcc": "idle"}, "realtime.gcc"),
+    ],
+)
+def test_check_refuses_the_loop_and_realtime_settings_run_refuses(tmp_path, capsys, loop, realtime, key):
+    """`check CONFIG` says OK only to a config `run` takes: the same loop and realtime
+    validation, and both name the config file and the key."""
+    path = _config(tmp_path, loop=loop)
+    if realtime is not None:
+        raw = yaml.safe_load(open(path))
+        raw["realtime"] = realtime
+        open(path, "w").write(yaml.safe_dump(raw))
+    for cmd in (["check", path], ["run", path, "--duration", "0.1"]):
+        assert main(cmd) == 2, cmd
+        err = _one_line(capsys)
+        assert err.startswith(f"grc-hil {cmd[0]}: error: {path}: {key}: "), err

@@ -212,12 +212,34 @@ def _axis_reference(cfg, a, references: dict):
     return None, None
 
 
+def settings(cfg) -> tuple[Any, LoopConfig]:
+    """The config's `realtime` and `loop` sections as the daemon runs them (RTConfig,
+    LoopConfig), validated: what `build` uses and `grc-hil check` checks. An error names
+    the config file and the key (`run.yaml: loop.rate_hz: must be > 0, got -1`)."""
+    from grc_hil.runtime.rt import RTConfig
+
+    rt = RTConfig.from_dict(cfg.realtime, cfg.source)
+    if rt.switch_interval_s is None:
+        rt.switch_interval_s = SWITCH_INTERVAL_S
+    known = {f.name for f in dataclasses.fields(LoopConfig)} - {"node"}  # node: the config's own key
+    for k in cfg.loop:
+        if k not in known:
+            raise ConfigError(cfg.source, f"loop.{k}", unknown_key(k, known))
+    try:
+        lcfg = LoopConfig(**cfg.loop, node=cfg.node)
+    except ConfigError as exc:  # LoopConfig names its section, not the file it came from
+        if exc.source != "loop":
+            raise
+        raise ConfigError(cfg.source, f"loop.{exc.path}", exc.message) from None
+    return rt, lcfg
+
+
 def build(cfg, outputs: DaemonOutputs | None = None) -> Daemon:
     """The daemon of a DaemonConfig (see the module docstring); `outputs` None: no
     telemetry, no logs. On an error nothing stays open (buses, inputs, `outputs`)."""
     from grc_hil.bus import open_bus
     from grc_hil.runtime.axis import axis_from_profile
-    from grc_hil.runtime.rt import GCControl, RTConfig
+    from grc_hil.runtime.rt import GCControl
     from grc_hil.runtime.safety import SafetyConfig
     from grc_hil.runtime.sdnotify import Notifier
 
@@ -225,14 +247,7 @@ def build(cfg, outputs: DaemonOutputs | None = None) -> Daemon:
     closers: list = []
     inputs: dict = {}
     try:
-        rt = RTConfig.from_dict(cfg.realtime, cfg.source)
-        if rt.switch_interval_s is None:
-            rt.switch_interval_s = SWITCH_INTERVAL_S
-        known = {f.name for f in dataclasses.fields(LoopConfig)} - {"node"}  # node: the config's own key
-        for k in cfg.loop:
-            if k not in known:
-                raise ConfigError(cfg.source, f"loop.{k}", unknown_key(k, known))
-        lcfg = LoopConfig(**cfg.loop, node=cfg.node)
+        rt, lcfg = settings(cfg)
         trace = outputs.trace if outputs is not None else None
         references: dict = {}  # axis → RemoteReference (the remote reference topic feeds it)
         ports = []
