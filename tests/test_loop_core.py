@@ -182,10 +182,10 @@ def test_state_sequence_and_controller_reset_on_running():
     assert ev[:2] == [("a", "ready"), ("a", "running")] and ev[-1] == ("a", "stopping")
 
 
-def _one_axis_through_every_failure(general: bool):
+def _one_axis_through_every_failure():
     """One axis driven through a fault of every stage (read, health, samples, state mapping,
     state, controller, command, write), each healed and reset, plus clipping and a reset
-    request with nothing to reset; `general`: through the many-axes cycle."""
+    request with nothing to reset."""
     bus, ctl = FakeBus(), FakeController()
     flags = {"state": None}
 
@@ -198,8 +198,6 @@ def _one_axis_through_every_failure(general: bool):
     port = make_axis(bus=bus, controller=ctl)
     port.state = state
     d = Driver([port])
-    if general:
-        d.loop._single = False
 
     def reset():
         d.loop.request_reset("a")
@@ -243,12 +241,13 @@ def _one_axis_through_every_failure(general: bool):
     return d.sink.records, bus.writes, ctl.calls, ctl.resets, d.loop.summary()
 
 
-def test_one_axis_cycle_is_the_many_axes_cycle():
-    """A loop of one axis runs `_cycle_one`: the same records (states, faults, events,
-    commands, timing), writes and controller calls as the general cycle gives it."""
-    one = _one_axis_through_every_failure(general=False)
-    many = _one_axis_through_every_failure(general=True)
-    faults = {r[6].code for r in one[0] if r[0] == AXIS and r[6] is not None}
+def test_one_axis_through_a_fault_of_every_stage_writes_only_limited_or_safe_commands():
+    """Every stage's fault faults the axis in the cycle it happens; from then until a reset
+    brings it back to RUNNING every write is the safe command, the controller is not called,
+    and a RUNNING cycle writes the controller's output clipped to the limits."""
+    records, writes, calls, resets, summary = _one_axis_through_every_failure()
+    axis = [r for r in records if r[0] == AXIS]
+    faults = {r[6].code for r in axis if r[6] is not None}
     assert faults >= {
         "nonfinite_command",
         "controller_error",
@@ -260,7 +259,25 @@ def test_one_axis_cycle_is_the_many_axes_cycle():
         "nonfinite_state",
         "bus_errors",
     }
-    assert one == many
+    written = dict(writes[:-1])  # wake time → the command written in that cycle
+    assert writes[-1][1] == {"voltage": 0.5}  # the safe command on stop
+    assert len(written) == len(axis) - 1  # every cycle but the one whose write raised
+    lo, hi = -10.0, 10.0
+    for r in axis:
+        wake, state, fault, u_raw, u = r[2], r[5], r[6], r[10], r[11]
+        cmd = written.get(wake)
+        if cmd is None:
+            assert fault is not None and fault.code == "bus_write", r
+            continue
+        if state is not AxisState.RUNNING or u_raw is None or fault is not None:
+            assert cmd == {"voltage": 0.5}, r  # the safe command
+        else:
+            assert cmd == {"voltage": min(hi, max(lo, u_raw[0]))}, r
+        assert list(cmd.values()) == list(u)
+    # the controller is called only in RUNNING: the cycles with an output (u_raw), and
+    # the two whose call raised or returned 2 values
+    assert len(calls) == sum(r[10] is not None for r in axis) + 2
+    assert resets >= 6 and summary["faults"]["a"] >= 9
 
 
 def test_record_contents():

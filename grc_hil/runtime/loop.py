@@ -186,8 +186,6 @@ class Loop:
         self._timed = lockstep is None
         self.log = logger or log
         self._axes = [AxisRuntime(p) for p in axes]
-        #: a loop of one axis runs `_cycle_one`, two or more `_cycle`
-        self._single = len(self._axes) == 1
         self._period = cfg.period
         self._verdicts: list[Fault | None] = [None] * len(self._axes)
         self.supervisor = Supervisor(
@@ -393,113 +391,6 @@ class Loop:
             self._last = (wake, wake - t_nom - self._start, 0.0, 0.0, 0.0, 0.0, 0.0)
         tm.cycles += 1
 
-    def _cycle_one(self, k: int, t_nom: float, wake: float) -> None:
-        """`_cycle` for a loop of one axis: the same stages, checks, transitions, limiter
-        and timing in the same order, without the per-axis passes (tests/test_loop_core.py
-        holds both to the same records)."""
-        clock = self.clock
-        a = self._axes[0]
-        sup = self.supervisor
-        self._now_event = wake
-        if self._sig_reset:
-            self._sig_reset = False
-            sup.request_reset(None)
-        bus = a.bus
-        # read
-        err = None
-        try:
-            samples = bus.read(wake)
-        except Exception as exc:
-            samples = {}
-            err = f"{type(exc).__name__}: {exc}"
-        a.samples = samples
-        a.read_error = err
-        t1 = clock.now()
-        # update: health verdict, transitions, control
-        s = a.safety
-        v: Fault | None
-        if err is not None:
-            v = Fault("bus_read", f"read failed: {err}", t1)
-        else:
-            try:
-                v = s.check_bus(bus.health, t1)
-            except Exception as exc:
-                v = Fault("bus_read", f"health unavailable: {exc}", t1)
-        if v is None:
-            v = s.check_samples(samples, t1)
-        x = None
-        if v is None:
-            try:
-                x = a.state_of(samples)
-                v = s.check_state(x, t1)
-            except Exception as exc:
-                v = Fault("state_error", f"state mapping failed: {type(exc).__name__}: {exc}", t1)
-        a.x = x
-        a.verdict = v
-        verdicts = self._verdicts
-        verdicts[0] = v
-        sup.take_requests()
-        sup.transition(verdicts, t1)
-        a.ref = None
-        u_raw = None
-        if s.state is RUNNING:
-            try:
-                ref = a.reference((k - a.k_run) * self._period)
-                a.ref = ref
-                u = a.controller.update(x, ref)  # type: ignore[arg-type]  # RUNNING: x is set
-                if len(u) != a.n_commands:
-                    raise ValueError(f"returned {len(u)} values for {a.n_commands} commands")
-                u_raw = u
-            except Exception as exc:
-                sup.fault(0, Fault("controller_error", f"{type(exc).__name__}: {exc}", t1))
-        a.u_raw = u_raw
-        t2 = clock.now()
-        # write: limits enforced here, whatever the controller did
-        u = a.u
-        if u_raw is not None and s.state is RUNNING:
-            nclip, nbad = limit_into(u_raw, a.u_min, a.u_max, a.safe, u)
-            a.clipped = nclip
-            if nbad:
-                a.nonfinite += nbad
-                sup.fault(
-                    0,
-                    Fault(
-                        "nonfinite_command",
-                        f"controller returned {list(u_raw)!r}; safe command written",
-                        t2,
-                    ),
-                )
-                u[:] = a.safe
-        else:
-            u[:] = a.safe
-            a.clipped = 0
-        cmd = a.cmd
-        for name, value in zip(a.names, u):
-            cmd[name] = value
-        try:
-            bus.write(cmd, t2)
-        except Exception as exc:
-            a.write_errors += 1
-            sup.fault(0, Fault("bus_write", f"write failed: {type(exc).__name__}: {exc}", t2))
-        # publish (t3, t4: the stage times, read only where they are measurements)
-        timed = self._timed
-        t3 = clock.now() if timed else t2
-        if self.sinks:
-            self._publish(k, wake)
-        tm = self.timing
-        if timed:
-            t4 = clock.now()
-            d_read, d_update, d_write, d_pub, d_total = t1 - wake, t2 - t1, t3 - t2, t4 - t3, t4 - wake
-            tm.read.add(d_read)
-            tm.update.add(d_update)
-            tm.write.add(d_write)
-            tm.publish.add(d_pub)
-            tm.total.add(d_total)
-            self._last = (wake, wake - t_nom - self._start, d_read, d_update, d_write, d_pub, d_total)
-        else:  # simulated time: no durations to report (see _timed)
-            self._last = (wake, wake - t_nom - self._start, 0.0, 0.0, 0.0, 0.0, 0.0)
-        tm.cycles += 1
-
     def _publish(self, k: int, wake: float) -> None:
         """The publish stage: one flat tuple per axis (records.AXIS), snapshots only."""
         offer = self._offer
@@ -678,7 +569,7 @@ class Loop:
         now_fn, sleep, spin_until = clock.now, clock.sleep, clock.spin_until
         spin_s = cfg.spin_s
         self._period = period
-        cycle = self._cycle_one if self._single else self._cycle
+        cycle = self._cycle
         step = lockstep.step if lockstep is not None else None
         wake_add = tm.wake.add
         settled = False  # quiet, ready and the first status out: nothing left for _after_cycle
