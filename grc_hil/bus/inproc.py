@@ -20,18 +20,22 @@ class _Link:
         self.selected: tuple[str, ...] | None = None
 
 
-class InprocBus(Bus):
+class _Side:
+    """What both sides share: the link, their own health counters."""
+
     def __init__(self, link: _Link):
         self._link = link
         self.health = Health()
 
+
+class InprocBus(_Side, Bus):
     def read(self, now):
         self.health.frames_in += 1
         return self._link.sensors
 
     def write(self, commands, now):
         self.health.frames_out += 1
-        _put(self._link.commands, commands, now)
+        _put(self._link.commands, commands, commands, now)
 
     def select_signals(self, names):
         """From now on the device side passes only these sensor signals (the union over
@@ -42,11 +46,7 @@ class InprocBus(Bus):
             del link.sensors[name]
 
 
-class InprocDevice(DeviceBus):
-    def __init__(self, link: _Link):
-        self._link = link
-        self.health = Health()
-
+class InprocDevice(_Side, DeviceBus):
     def read_commands(self, now):
         self.health.frames_in += 1
         return self._link.commands
@@ -54,29 +54,18 @@ class InprocDevice(DeviceBus):
     def write_sensors(self, values, now):
         self.health.frames_out += 1
         link = self._link
-        if link.selected is None:
-            _put(link.sensors, values, now)
-            return
-        samples = link.sensors
-        for k in link.selected:  # as _put, for the selected names that `values` has
-            try:
-                v = values[k]
-            except KeyError:
-                continue
-            if v.__class__ is not float:
-                v = float(v)
-            try:
-                s = samples[k]
-            except KeyError:
-                samples[k] = Sample(v, now)
-                continue
-            s.value = v
-            s.stamp = now
+        sel = link.selected
+        _put(link.sensors, values, values if sel is None else sel, now)
 
 
-def _put(samples: dict[str, Sample], values, now: float) -> None:
-    """Values into the link's Samples, in place (a Sample per name, created once)."""
-    for k, v in values.items():
+def _put(samples: dict[str, Sample], values, names, now: float) -> None:
+    """`values` of `names` (those it has) into the link's Samples, in place (a Sample per
+    name, created once)."""
+    for k in names:
+        try:
+            v = values[k]
+        except KeyError:
+            continue
         if v.__class__ is not float:
             v = float(v)
         try:
