@@ -51,9 +51,10 @@
 # The valve is a 0–10 V proportional valve with its spool centred at 5 V: `neutral: 5.0`
 # centres GRC's u on it (the command written is 5 V + u).
 # `grc-hil advise`'s closed-loop check (README "Scaling advisor") sees the step tests' x1..x3
-# limit-cycle the valve and comes back to these units (x3 0.011 against 0.01), which track as
-# these do on the whole harness (`python tools/advise_audit.py pda_cylinder_valve --plants 32
-# --search`).
+# limit-cycle the valve and comes to x1, x2 in 5 cm and x3 0.05, which pass the whole harness
+# with half this profile's error (`python tools/advise_audit.py pda_cylinder_valve --plants
+# 32 --search`: nominal / worst RMS 1.25 / 2.46 mm against 2.48 / 4.92 mm); the profile
+# keeps these units, in which its figures, the README's and results.md's are given.
 name: pda_cylinder_valve
 description: pneumatic cylinder, proportional valve with spool dynamics
 kind: pda_valve

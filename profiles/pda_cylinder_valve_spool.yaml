@@ -35,9 +35,8 @@
 # (32 plants, search, variations): every case passes; worst plant RMS 1.75× nominal,
 # adversarial 2.2×, bore ×2 2.4× (the valve never at a limit), noise ×3 1.0×, 500 Hz 1.0×.
 # `grc-hil advise`'s closed-loop check (README "Scaling advisor") sees the step tests' x3
-# limit-cycle the valve and comes to x3 0.025, which passes the whole harness and tracks as
-# the 0.02 here does (nominal RMS 2.81 against 2.82 mm; `python tools/advise_audit.py
-# pda_cylinder_valve_spool --plants 32 --search`).
+# limit-cycle the valve and comes back to the 0.02 here (`python tools/advise_audit.py
+# pda_cylinder_valve_spool --plants 32 --search`: reproduced).
 # Scales chosen by `grc-hil advise pda_cylinder_valve_spool` from step tests (no plant model):
 # measured layer gains (physical units, ± step trials around the neutral):
 #   x1 x_L: α = 1 m/s per m/s from x2 (by construction), decay 0 1/s, delay 0 samples, fit R² 1.000

@@ -55,9 +55,10 @@
 # Margin the harness does not probe: one more sample of delay (1 ms), the probe of `grc-hil
 # advise`'s closed-loop check (grc_hil/analysis/refine.py), gives RMS 9.1× nominal (12.9
 # mrad) on its test trajectory, u1 at its limit 80 % and limit-cycling, u_d limit-cycling;
-# the step tests' own x1 0.2, x4 0.032 fail it on u_d, and `grc-hil advise pmsm_rotary_eda`
-# refines them to x1 0.4 and i_d in 62.5 A (x4 0.016), which pass every probe and the
-# harness's 6 plants at RMS 7.4 mrad (`python tools/advise_audit.py pmsm_rotary_eda`). The velocity layer above the q layer and the d
+# the step tests' own x1 0.2, x4 0.032 fail it on u_d. The harness varies no delay and the
+# step tests see no latency of the drive's own, so in `grc-hil advise pmsm_rotary_eda` it is
+# a margin probe: the advice gives back these scales with a warning that they do not hold
+# it (`python tools/advise_audit.py pmsm_rotary_eda --plants 32 --search`: reproduced). The velocity layer above the q layer and the d
 # layer at g·dt 1.2 make this design accurate, and the delay breaks them; the 4 kHz
 # proportional profile failed the same probe at two more samples (0.5 ms). The setting
 # that holds it at 1 kHz is x1, x2 in 2 rad (s_1 = 0.5) and i_d in 50 A (s_4 = 0.02, g·dt

@@ -86,7 +86,8 @@ def test_the_check_repairs_an_open_loop_advice_that_limit_cycles_the_valve(tmp_p
     assert r["chosen"]["ok"] and r["changed"] and j["scales"] == r["chosen"]["scales"]
     assert j["scales"]["x1"] == j["scales"]["x2"]
     assert r["runs"] <= r["max_runs"] == rf.MAX_RUNS
-    assert len(r["chosen"]["rms"]) == 1 + len(rf.probes())  # its own run and every probe
+    assert set(r["chosen"]["rms"]) == {"nominal", *r["probes"]}  # its own run and every probe
+    assert len(r["probes"]) == len(rf.probes(r["latency_samples"], (2,)))  # x3 read ×0.5 among them
     assert r["open_loop"]["scales"] == adv.advise(load_profile("pda_cylinder_valve_spool")).scales
     text = out.read_text(encoding="utf-8")
     assert "closed-loop check" in text and "open-loop advice:" in text and "chosen:" in text
@@ -162,3 +163,152 @@ def test_a_candidate_with_its_layers_out_of_order_is_not_run_where_the_fits_are_
     )
     assert qa.bandwidths[2] < qa.bandwidths[1]  # out of order by the (unreliable) fits …
     assert rf._Search(q, qdev, qa, ql, 10).out_of_order(qa) == ""  # … which are not trusted
+
+
+def test_the_probes_that_decide_come_first_and_the_delay_decides_only_with_a_latency_of_its_own():
+    """One more sample of delay is stricter than the harness's verdict (which varies no
+    delay) on a device without latency of its own: there it is a margin probe; where the
+    step tests saw a valve's lag (≥ LATENCY_SAMPLES), ±30 % of it is a sample or more, and
+    it decides."""
+    plain = rf.probes(0, (2,))
+    assert [p.name for p in plain if not p.margin] == [
+        "gain ×2",
+        "x3 read ×0.5",
+        "sensor noise ×3",
+        "gain ×0.5",
+    ]
+    assert [p.name for p in plain if p.margin] == ["+1 sample delay", "gain ×0.5 and +1 sample delay"]
+    assert plain.index(next(p for p in plain if p.margin)) == 4  # after every probe that decides
+    lagged = rf.probes(rf.LATENCY_SAMPLES, (2,))
+    assert not any(p.margin for p in lagged) and len(lagged) == len(plain)
+    assert not any(p.margin for p in rf.probes(rf.LATENCY_SAMPLES + 10))
+    assert [p.margin for p in rf.probes(rf.LATENCY_SAMPLES - 1) if p.delay] == [True, True]
+    # what the step tests see: the spool-loop valve's lag, and none on the electric drive
+    for name, lag in (("pda_cylinder_valve_spool", True), ("pmsm_linear_eda", False)):
+        p = load_profile(name)
+        dev = EmulatedDevice(p, seed=0)
+        layers = adv.identify(p, adv.measure(p, dev))
+        s = rf._Search(p, dev, adv.choose(p, layers), layers, 10)
+        assert (s.latency >= rf.LATENCY_SAMPLES) is lag
+        assert any(pr.delay and not pr.margin for pr in s.probes) is lag
+        assert [pr.sensor for pr in s.probes if pr.sensor] == [
+            ((2, rf.SENSOR_PROBE),)
+        ]  # x3 chained; i_d is not
+
+
+def test_the_sensor_probe_reads_the_state_times_its_factor():
+    p = load_profile("hda_cylinder")
+    ref, _ = rf.test_trajectory(p)
+    seen: dict[str, list] = {"plain": [], "read": []}
+    for key, sensor in (("plain", None), ("read", {2: 0.5})):
+        loop = rf._Loop(p, ref, sensor=sensor)
+        update = loop.ctl.update
+
+        def spy(x, r, update=update, key=key):
+            seen[key].append(list(x))
+            return update(x, r)
+
+        loop.ctl.update = spy
+        EmulatedDevice(p, seed=0).trial(loop.command, 50, loop.stop)
+    a, b = np.array(seen["plain"]), np.array(seen["read"])
+    assert np.abs(a[:, 2]).max() > 0
+    assert b[0, 2] == pytest.approx(0.5 * a[0, 2], rel=1e-12)  # the same device state at k = 0
+    assert b[0, :2] == pytest.approx(a[0, :2], rel=1e-12)  # the other states as measured
+
+
+def test_a_scale_steps_along_the_1_2_5_multiples_of_the_profiles_own_and_can_come_back_to_it():
+    p = load_profile("pmsm_rotary_eda")  # x4 0.03 in the profile
+    sc = {"x1": 2.0, "x2": 2.0, "x3": 0.05, "x4": 0.032}
+    assert rf._step(p, sc, (3,), up=False)["x4"] == pytest.approx(0.03)  # back to its own
+    assert rf._step(p, sc, (3,), up=True)["x4"] == pytest.approx(0.06)
+    assert rf._step(p, {**sc, "x4": 0.03}, (3,), up=False)["x4"] == pytest.approx(0.015)
+    q = load_profile("pda_cylinder_valve_spool")  # x3 0.02; the step tests give 0.21
+    s = {"x1": 5.0, "x2": 5.0, "x3": 0.21}
+    assert rf._step(q, s, (2,), up=False)["x3"] == pytest.approx(0.1)  # not a 5 % step to 0.2
+    assert rf._step(q, s, (2,), up=True)["x3"] == pytest.approx(0.4)
+
+
+def _trial(scales, score, nominal, **kw):
+    t = rf.Trial(scales, True, score, nominal, 6, 6, 0.5, [], {})
+    for k, v in kw.items():
+        setattr(t, k, v)
+    return t
+
+
+def test_between_candidates_that_track_alike_the_margins_then_the_softer_then_the_profiles_own_win():
+    a = _trial({"x1": 1.0}, 1.0, 1.0, noise_gain=1.0, margins_run=True, margin_failures=[], own=0)
+    b = _trial(
+        {"x1": 2.0},
+        1.02,
+        1.01,
+        noise_gain=0.5,
+        margins_run=True,
+        margin_failures=["+1 sample delay: x"],
+        own=4,
+    )
+    assert rf._better(a, b) and not rf._better(b, a)  # holds the delay margin
+    c = _trial({"x1": 3.0}, 1.02, 1.01, noise_gain=0.5, margins_run=True, margin_failures=[], own=0)
+    assert rf._better(c, a)  # softer
+    d = _trial({"x1": 4.0}, 1.01, 1.0, noise_gain=0.502, margins_run=True, margin_failures=[], own=3)
+    assert rf._better(d, c) and not rf._better(c, d)  # as soft: the profile's own units
+    far = _trial(
+        {"x1": 5.0}, 0.7, 0.7, noise_gain=9.0, margins_run=True, margin_failures=["+1 sample delay: x"]
+    )
+    assert rf._better(far, a)  # 1.25× better: a margin probe does not stand in its way
+
+
+def test_the_order_check_leaves_a_layer_carried_by_an_integral_layer_to_the_runs():
+    """pmsm_rotary_eda's velocity layer runs above its q layer by the step tests' gains,
+    which its q integral layer carries (the profile passes the harness); the check, which
+    does not model integral layers, does not refuse it without a run."""
+    p = load_profile("pmsm_rotary_eda")
+    dev = EmulatedDevice(p, seed=0)
+    layers = adv.identify(p, adv.measure(p, dev))
+    a0 = adv.choose(p, layers)
+    own = {f"x{j + 1}": st.scale for j, st in enumerate(p.control.states)}
+    a = adv.with_scales(p, a0, layers, own)
+    assert a.bandwidths[2] < a.bandwidths[1]  # out of order by the step tests' gains …
+    assert p.control.states[2].integral is not None
+    assert rf._Search(p, dev, a0, layers, 10).out_of_order(a) == ""  # … left to the runs
+
+
+@pytest.mark.slow
+def test_scales_that_fail_only_the_delay_margin_are_advised_with_a_warning_not_refused(tmp_path, capsys):
+    """Experiment 1 at 1 kHz: its current layers run at their sampling limit, so one more
+    sample of delay breaks every candidate, the profile's own scales too, which pass the
+    whole robustness harness (it varies no delay). The advice gives them back, passing
+    every probe that decides, with the failed margin as a warning in the JSON and in the
+    written profile's comment block."""
+    out = tmp_path / "advised.yaml"
+    assert main(["advise", "pmsm_linear_eda", "--out", str(out), "--json"]) == 0
+    j = json.loads(capsys.readouterr().out)
+    p = load_profile("pmsm_linear_eda")
+    assert j["rate_ok"] is True
+    assert j["scales"] == {f"x{i + 1}": s.scale for i, s in enumerate(p.control.states)}
+    r = j["refinement"]
+    assert r["chosen"]["ok"] and r["margin_probes"] == ["+1 sample delay", "gain ×0.5 and +1 sample delay"]
+    assert r["chosen"]["margins_run"] and any(
+        x.startswith("+1 sample delay: ") for x in r["chosen"]["margin_failures"]
+    )
+    assert set(r["chosen"]["rms"]) == {"nominal", *r["probes"]}  # every probe ran, the margins too
+    warn = [w for w in j["warnings"] if w.startswith("closed-loop margin:")]
+    assert len(warn) == 1 and "+1 sample delay" in warn[0]
+    text = out.read_text(encoding="utf-8")
+    assert "# warning: closed-loop margin:" in text and "margin probes (reported" in text
+    assert "rate_ok: True" in text
+
+
+@pytest.mark.slow
+def test_the_rotary_drives_advice_gives_back_its_scales_and_the_sensor_probe_refuses_a_coarser_q_unit():
+    """pmsm_rotary_eda at 1 kHz: the advice comes back to the profile's scales (before, the
+    delay probe steered it to units 5× less accurate); halving its i_q unit tracks 2× better
+    on the test trajectory but makes its velocity layer's i_q demand limit-cycle with x3 read
+    ×0.5, as the harness's adversarial plant does (virtual u1 at a limit 66 % of cycles)."""
+    p = load_profile("pmsm_rotary_eda")
+    a = adv.advise(p, EmulatedDevice(p, seed=0), refine=True)
+    own = {f"x{j + 1}": st.scale for j, st in enumerate(p.control.states)}
+    assert a.rate_ok and a.scales == own
+    coarse = [t for t in a.refinement["trials"] if t["scales"] == {**own, "x3": 0.025}]
+    assert coarse and not coarse[0]["ok"]
+    assert coarse[0]["rms"]["nominal"] < 0.6 * a.refinement["chosen"]["nominal_rms"]
+    assert any(x.startswith("x3 read ×0.5: virtual u1") for x in coarse[0]["reasons"])

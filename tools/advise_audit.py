@@ -107,10 +107,12 @@ def _check_cell(r: dict) -> str:
     first = "open-loop advice passes" if ol["ok"] else f"open-loop advice fails ({ol['reasons'][0]})"
     if not r["chosen"]["ok"]:
         return f"{first}; no candidate passes ({r['runs']} runs)"
+    fails = list(dict.fromkeys(x.split(":", 1)[0] for x in r["chosen"].get("margin_failures", [])))
+    margin = f"; margin probes not held: {', '.join(fails)}" if fails else ""
     if not r["changed"]:
-        return f"{first}; kept ({r['runs']} runs)"
+        return f"{first}; kept ({r['runs']} runs){margin}"
     sc = ", ".join(f"{k} {v:.3g}" for k, v in ol["scales"].items() if v != r["chosen"]["scales"][k])
-    return f"{first}; refined from {sc} ({r['runs']} runs)"
+    return f"{first}; refined from {sc} ({r['runs']} runs){margin}"
 
 
 def compare(path: str, plants: int = 6, search: bool = False, jobs: int = 2, refine: bool = True) -> dict:

@@ -1072,6 +1072,12 @@ def comment_block(adv: Advice, command: str) -> str:
 def _trial_line(t: dict) -> str:
     sc = ", ".join(f"{k} {v:.3g}" for k, v in t["scales"].items())
     if t["ok"]:
+        fails = list(dict.fromkeys(r.split(":", 1)[0] for r in t.get("margin_failures", [])))
+        if fails:
+            return (
+                f"{sc}: passes every run that decides, worst RMS {t['worst_rms']:.3g}; "
+                f"does not hold the margin probe {', '.join(fails)}"
+            )
         return f"{sc}: passes every run, worst RMS {t['worst_rms']:.3g}"
     more = len(t["reasons"]) - 2
     return f"{sc}: " + "; ".join(t["reasons"][:2]) + (f" (+{more} more)" if more > 0 else "")
@@ -1086,6 +1092,15 @@ def _refinement_lines(r: dict) -> list[str]:
         "# closed-loop check (grc_hil/analysis/refine.py): GRC with this control section on a test",
         f"#   trajectory, {r['test_trajectory']};",
         f"#   each candidate also with {', '.join(r['probes'])};",
+        *(
+            [
+                f"#   margin probes (reported and a tie-breaker, they do not decide): {', '.join(r['margin_probes'])}"
+                f" (the step tests saw {r['latency_samples']} samples of latency, under the "
+                f"{r['latency_threshold']} from which one more sample is within the harness's ±30 %);"
+            ]
+            if r.get("margin_probes")
+            else []
+        ),
         f"#   {r['criteria']}; {r['runs']} runs (at most {r['max_runs']})",
         f"#   open-loop advice: {_trial_line(r['open_loop'])}",
     ]

@@ -17,40 +17,60 @@ ramps at the reference's peak acceleration (`speed_test`).
 
 **Candidates.** From the open-loop advice, a coordinate search over the scale groups
 (x1 and x2 always on one scale; then each other state): one step up or down a ladder
-(x1/x2 along the 1-2-5 multiples of the profile's own scale, the others × 2 or ÷ 2 at two
-significant digits), repeated in the direction that improves, at most `MAX_STEPS` steps
-per group and direction, at most `MAX_PASSES` passes over the groups.
+(x1/x2 along the 1-2-5 multiples of the profile's own scale; each other state along the
+1-2-5 multiples of its own, at least `MIN_STEP`× away or onto the profile's own, so the
+search can come back to the unit the profile's limits are in; × 2 or ÷ 2 for a state left
+to `auto`), repeated in the direction that improves, at most `MAX_STEPS` steps per group
+and direction, at most `MAX_PASSES` passes over the groups.
 
 **Runs per candidate.** GRC with the profile's own control section (built from its
-ControlSpec, the candidate's scales and limits) on the test trajectory, and the margin
-probes a careful engineer runs on a rig: the command's deviation from its neutral
-multiplied by `GAIN_PROBES` (0.5 and 2: the device's gain halved or doubled, the margin the linear check asks), and one
-more sample of delay (`DELAY_PROBE`), the measured states with added noise so that
-its total is `NOISE_PROBE`× what the step tests saw at rest (the harness's noise ×3; its
-16-bit quantisation is not probed), and the halved gain with the extra sample together (the
-harness's plants move several factors at once; a doubled gain with the extra sample is
-beyond what the shipped electric drives' units, which pass the whole harness, hold). Each run is judged with the robustness harness's
-criteria (`robustness.verdict`, against the candidate's own unperturbed run: finite, RMS ≤ 3×
-and max ≤ 5× its own, no command or virtual control at a limit more than 25 % of cycles, no
-limit-cycling). A candidate passes when every run does; its score is its worst RMS error
-over the runs, in the error state's signal unit.
+ControlSpec, the candidate's scales and limits) on the test trajectory, and probes a
+careful engineer runs on a rig, each a model-free counterpart of a harness variation
+(`robustness`): the command's deviation from its neutral multiplied by `GAIN_PROBES` (0.5
+and 2: the device's gain halved or doubled, as the harness's ±30 % parameters move it
+several at a time); each chained inner state (x3, x4 where Sat(u_{j−1}) drives them) read
+× `SENSOR_PROBE` (a sensor's gain off: that layer's gain × 0.5 and the gain of the layer
+it serves × 2, the two moving against each other as a larger bore, displacement or a
+perturbed plant moves them); the measured states with added noise so that its total is
+`NOISE_PROBE`× what the step tests saw at rest (the harness's noise ×3; its 16-bit
+quantisation is not probed); and one more sample of delay (`DELAY_PROBE`), alone and with
+the halved gain. Each run is judged with the robustness harness's criteria
+(`robustness.verdict`, against the candidate's own unperturbed run: finite, RMS ≤ 3× and
+max ≤ 5× its own, no command or virtual control at a limit more than 25 % of cycles, no
+limit-cycling).
+
+**Which probes decide.** The harness varies no delay. Where the step tests saw a real-input
+layer respond `LATENCY_SAMPLES` or more samples late (a valve's spool lag), ±30 % of that
+latency, the harness's range for a lag, is a sample or more, and the two delay probes
+decide like the others. Elsewhere (the electric drives: no latency of their own) they are
+**margin probes**: run after the others on a candidate that passes those, reported (the
+candidate's `margin_failures`, a warning on the chosen one, a line in the comment block)
+and a tie-breaker, but they do not fail it: Experiment 1's current layers run at their
+sampling limit, so one more sample breaks every candidate, the profile's own scales too,
+which pass the whole harness. A candidate passes when every run that decides does; its
+score is its worst RMS error over those runs, in the error state's signal unit.
 
 A candidate whose chained layers are out of order by the step tests' gains (an inner
 layer slower than the one it serves, where both fits are reliable) is not run: GRC drops
 the derivative of each virtual control, and the probes on the nominal device do not show
-what a plant with other parameters then does (the harness's adversarial plants do).
+what a plant with other parameters then does (the harness's adversarial plants do). An
+inner layer that carries an integral layer (`integral: C`) is left to the runs: its ½k·α
+is not its bandwidth, and the advisor does not model the integral layers.
 
 **Choice.** A passing candidate replaces a failing one; between passing candidates one
 must score at least `IMPROVE`× lower to replace the current one (the test trajectory is not
 the reference: small differences do not carry over), or score within `TIE`× of it (either
-way, its worst and its own run's RMS) and be softer: its gains carry less of the measured sensor noise to the commands
-(`advise.carried_noise`). Of two gains that track alike, the lower is the one with more
-room for what no probe reproduces (a larger actuator's other natural frequency). Between failing ones, the one that
-survives more runs, then the one closer to passing. A candidate whose unperturbed run
+way, its worst and its own run's RMS) and then win on, in order: holding the margin probes
+where the other does not; being softer, its gains carrying less of the measured sensor
+noise to the commands (`advise.carried_noise`; of two gains that track alike, the lower is
+the one with more room for what no probe reproduces); more of its scales being the
+profile's own (its limits and tunings are in those units). Between failing ones, the one
+that survives more runs, then the one closer to passing. A candidate whose unperturbed run
 cannot beat the current one is not probed further (its score is at least that run's RMS).
 **Budget:** at most `MAX_RUNS` closed-loop runs (each the trajectory's length, 5–6 s of
-device time; 2–14 s of wall time for the shipped 1 kHz emulated profiles here). When no
-candidate passes, the advice is refused with the reasons of the best one.
+device time; 2–20 s of wall time for the shipped 1 kHz emulated profiles here). When no
+candidate passes the probes that decide, the advice is refused with the reasons of the
+best one.
 """
 
 from __future__ import annotations
@@ -70,7 +90,16 @@ log = logging.getLogger(__name__)
 GAIN_PROBES = (0.5, 2.0)
 DELAY_PROBE = 1
 NOISE_PROBE = 3.0
+#: a chained inner state's measurement read × this: its layer's gain × this, the gain of
+#: the layer it serves ÷ this
+SENSOR_PROBE = 0.5
+#: a real-input layer whose step response left its noise this many samples late or later
+#: has a latency of its own (a valve's spool lag): ±30 % of it, the range the harness gives
+#: a lag parameter, is at least a sample, so there the delay probes decide
+LATENCY_SAMPLES = 4
 MAX_STEPS = 3
+#: the smallest step of a scale other than x1/x2's along the 1-2-5 multiples of the profile's own
+MIN_STEP = 1.25
 MAX_PASSES = 3
 MAX_RUNS = 80
 IMPROVE = 1.25
@@ -172,7 +201,14 @@ class _Loop:
     write; the command limited just before it is written)."""
 
     def __init__(
-        self, profile, reference, gain: float = 1.0, extra_delay: int = 0, noise=None, seed: int = 0
+        self,
+        profile,
+        reference,
+        gain: float = 1.0,
+        extra_delay: int = 0,
+        noise=None,
+        seed: int = 0,
+        sensor=None,
     ):
         from grc_hil.control.grc import GRC
         from grc_hil.control.mapping import StateMap
@@ -184,6 +220,8 @@ class _Loop:
         self.ref = reference
         self.dt = 1.0 / spec.rate_hz
         self.gain, self.delay = gain, extra_delay
+        #: per state index, the factor its measurement is read with (a sensor's gain off)
+        self.sensor = dict(sensor or {})
         #: per state, the std of the noise added to the measured state (its units), or None
         self.noise = list(noise) if noise is not None and any(noise) else None
         self.rng = np.random.default_rng([seed, 0x52])
@@ -209,6 +247,8 @@ class _Loop:
         except KeyError:
             self.queue.append(dict(self.safe))
             return False
+        if self.sensor:
+            x = [xi * self.sensor.get(j, 1.0) for j, xi in enumerate(x)]
         if self.noise is not None:
             x = [xi + sd * float(self.rng.standard_normal()) for xi, sd in zip(x, self.noise)]
         r = self.ref.sample(self.k * self.dt)
@@ -269,11 +309,13 @@ class _Loop:
         }
 
 
-def closed_loop(device, profile, reference, gain: float = 1.0, extra_delay: int = 0, noise=None) -> dict:
+def closed_loop(
+    device, profile, reference, gain: float = 1.0, extra_delay: int = 0, noise=None, sensor=None
+) -> dict:
     """One run of GRC (the profile's control section) on `device` along `reference` (in
-    the profile's x1 units), the command's deviation × `gain`, `extra_delay` samples late,
-    `noise` (per state, its units) added to the measured states."""
-    loop = _Loop(profile, reference, gain, extra_delay, noise)
+    the profile's x1 units), the command's deviation × `gain`, `extra_delay` samples late, `noise` (per state, its units) added to the measured states,
+    `sensor` (state index → factor) multiplying them."""
+    loop = _Loop(profile, reference, gain, extra_delay, noise, sensor=sensor)
     cycles = int(round((reference.duration + DWELL_S) * profile.control.rate_hz))
     device.trial(loop.command, cycles, loop.stop)
     return loop.metrics()
@@ -298,6 +340,13 @@ class Trial:
     #: the sensor noise its gains carry to the commands (advise.carried_noise, the largest):
     #: lower is softer
     noise_gain: float = math.nan
+    #: the margin probes it fails (`Probe.margin`), with the reasons: reported, not a failure
+    margin_failures: list[str] = dataclasses.field(default_factory=list)
+    #: whether every margin probe ran (False: the run budget ended first, or it failed
+    #: a probe that decides)
+    margins_run: bool = False
+    #: how many of its scales are the profile's own
+    own: int = 0
 
     def as_json(self) -> dict:
         return {
@@ -310,7 +359,13 @@ class Trial:
             "carried_noise": self.noise_gain,
             "reasons": self.reasons,
             "rms": self.rms,
+            "margin_failures": self.margin_failures,
+            "margins_run": self.margins_run,
         }
+
+    @property
+    def holds_margins(self) -> bool:
+        return self.margins_run and not self.margin_failures
 
 
 @dataclasses.dataclass(frozen=True)
@@ -319,19 +374,37 @@ class Probe:
     gain: float = 1.0  # the command's deviation from its neutral × this
     delay: int = 0  # extra samples of delay
     noise: float = 1.0  # the sensor noise the step tests saw at rest × this (in total)
+    #: (state index, factor): that state's measurement read × factor (a sensor's gain off)
+    sensor: tuple[tuple[int, float], ...] = ()
+    #: a margin probe: stricter than the harness's verdict (which varies no delay); its
+    #: failure is reported and breaks ties, it does not fail the candidate
+    margin: bool = False
 
 
-def probes() -> list[Probe]:
-    """The margin probes, most revealing first."""
+def latency_of(layers) -> int:
+    """The largest delay the step tests saw on a real-input layer (samples, uncapped)."""
+    return max((ly.delay_seen for ly in layers if ly.driver.startswith("u")), default=0)
+
+
+def probes(latency: int = 0, inner: tuple[int, ...] = ()) -> list[Probe]:
+    """Every probe: first those that decide (the harness's model-free variations: the
+    device's gain; each chained inner state `inner` (indices) read × SENSOR_PROBE, which
+    moves its layer's gain and that of the layer it serves against each other, as the
+    harness's size and parameter variations do; the sensor noise; and one more sample of
+    delay where the device has a latency of its own, `latency` ≥ LATENCY_SAMPLES), then
+    the margin probes (one more sample of delay elsewhere)."""
+    margin = latency < LATENCY_SAMPLES
     hi, lo = max(GAIN_PROBES), min(GAIN_PROBES)
-    return [
-        Probe(f"+{DELAY_PROBE} sample delay", delay=DELAY_PROBE),
+    every = [
         Probe(f"gain ×{hi:g}", gain=hi),
+        *(Probe(f"x{j + 1} read ×{SENSOR_PROBE:g}", sensor=((j, SENSOR_PROBE),)) for j in inner),
         Probe(f"sensor noise ×{NOISE_PROBE:g}", noise=NOISE_PROBE),
         Probe(f"gain ×{lo:g}", gain=lo),
+        Probe(f"+{DELAY_PROBE} sample delay", delay=DELAY_PROBE, margin=margin),
         # two at once, as the harness's plants move several factors together
-        Probe(f"gain ×{lo:g} and +{DELAY_PROBE} sample delay", gain=lo, delay=DELAY_PROBE),
+        Probe(f"gain ×{lo:g} and +{DELAY_PROBE} sample delay", gain=lo, delay=DELAY_PROBE, margin=margin),
     ]
+    return [p for p in every if not p.margin] + [p for p in every if p.margin]
 
 
 class _Search:
@@ -342,6 +415,10 @@ class _Search:
         self.trials: list[Trial] = []
         self.ref, self.description = test_trajectory(profile)
         self.cache: dict = {}
+        self.latency = latency_of(layers)
+        spec = profile.control
+        inner = tuple(j for j in range(2, spec.n) if type(spec.states[j].desired) is int)  # Sat(u_{j−1})
+        self.probes = probes(self.latency, inner)
 
     def candidate(self, scales: dict):
         a = adv.with_scales(self.profile, self.advice, self.layers, scales)
@@ -399,9 +476,13 @@ class _Search:
             self.trials.append(t)
             return t
         worst, margin = nom_rms, v["score"]
-        for i, pr in enumerate(probes()):
+        margin_failures: list[str] = []
+        decisive = [p for p in self.probes if not p.margin]
+        for i, pr in enumerate(self.probes):
             name = pr.name
             if self.runs >= self.max_runs:
+                if pr.margin:  # it passed every probe that decides: it passes, margins unknown
+                    break
                 t = Trial(scales, False, math.inf, nom_rms, 1 + i, 1 + i, math.inf, ["run budget spent"], rms)
                 self.trials.append(t)
                 return t
@@ -409,10 +490,22 @@ class _Search:
             if pr.noise != 1.0:  # added to what is there: total std × pr.noise
                 extra = math.sqrt(max(pr.noise**2 - 1.0, 0.0))
                 noise = [extra * ly.noise * abs(st.scale) for ly, st in zip(self.layers, spec.states)]
-            m = closed_loop(self.device, prof, ref, gain=pr.gain, extra_delay=pr.delay, noise=noise)
+            m = closed_loop(
+                self.device,
+                prof,
+                ref,
+                gain=pr.gain,
+                extra_delay=pr.delay,
+                noise=noise,
+                sensor=dict(pr.sensor),
+            )
             self.runs += 1
             pv = rb.verdict(m, nominal)
             rms[name] = m.get("rms_error", math.inf) / s_err
+            if pr.margin:
+                if not pv["ok"]:
+                    margin_failures += [f"{name}: {r}" for r in pv["reasons"]]
+                continue
             worst, margin = max(worst, rms[name]), max(margin, pv["score"])
             if not pv["ok"]:
                 t = Trial(
@@ -427,9 +520,10 @@ class _Search:
                     rms,
                 )
                 return self._keep(key, t)
-        return self._keep(
-            key, Trial(scales, True, worst, nom_rms, 1 + len(probes()), 1 + len(probes()), margin, [], rms)
-        )
+        t = Trial(scales, True, worst, nom_rms, len(rms), 1 + len(decisive), margin, [], rms)
+        t.margin_failures = margin_failures
+        t.margins_run = len(rms) == 1 + len(self.probes)
+        return self._keep(key, t)
 
     def out_of_order(self, a) -> str:
         """Why a candidate's chained layers are out of order, or "": an inner layer slower
@@ -442,6 +536,8 @@ class _Search:
             outer, inner = self.layers[ch[i]], self.layers[ch[i + 1]]
             if not all(ly.j == 0 or ly.fit_r2 >= adv.FIT_R2_MIN for ly in (outer, inner)):
                 continue
+            if self.profile.control.states[ch[i + 1]].integral is not None:
+                continue  # its integral layer carries it (½k·α is not its bandwidth): the runs decide
             g_out, g_in = a.bandwidths[ch[i]], a.bandwidths[ch[i + 1]]
             if g_in < g_out:
                 return (
@@ -454,6 +550,10 @@ class _Search:
         spec = self.profile.control
         sc = {j: t.scales[f"x{j + 1}"] for j in range(spec.n)}
         t.noise_gain = max(adv.carried_noise(spec, sc, [ly.noise for ly in self.layers]), default=0.0)
+        t.own = sum(
+            not getattr(st, "auto", False) and math.isclose(sc[j], st.scale, rel_tol=1e-9)
+            for j, st in enumerate(spec.states)
+        )
         self.cache[key] = t
         self.trials.append(t)
         return t
@@ -467,7 +567,13 @@ def _better(a: Trial, b: Trial) -> bool:
         if a.score * IMPROVE <= b.score:
             return True
         alike = all(y / TIE <= x <= y * TIE for x, y in ((a.score, b.score), (a.nominal_rms, b.nominal_rms)))
-        return alike and a.noise_gain < b.noise_gain
+        if not alike:
+            return False
+        if a.holds_margins != b.holds_margins:
+            return a.holds_margins
+        if not math.isclose(a.noise_gain, b.noise_gain, rel_tol=0.01):
+            return a.noise_gain < b.noise_gain
+        return a.own > b.own  # alike: the profile's own units (its limits and tunings are in them)
     return (a.survived, -a.margin) > (b.survived, -b.margin)
 
 
@@ -488,7 +594,23 @@ def _step(profile, scales: dict, group: tuple[int, ...], up: bool) -> dict | Non
         out["x1"] = out["x2"] = s
     else:
         name = f"x{group[0] + 1}"
-        out[name] = adv._round_sig(scales[name] * (2.0 if up else 0.5))
+        st = spec.states[group[0]]
+        if getattr(st, "auto", False):  # no unit of the profile's to come back to
+            out[name] = adv._round_sig(scales[name] * (2.0 if up else 0.5))
+            return out
+        # the next 1-2-5 multiple of the profile's own scale above or below, at least
+        # MIN_STEP× away or the profile's own (its limits are in that unit: the search
+        # can come back to it)
+        f = scales[name] / st.scale
+
+        def far(m: float) -> bool:
+            r = m / f if up else f / m
+            return r >= MIN_STEP or (m == 1.0 and r > 1.01)
+
+        nxt = [m for m in adv.LADDER_125 if (m > f if up else m < f) and far(m)]
+        if not nxt:
+            return None
+        out[name] = adv._round_sig(st.scale * (min(nxt) if up else max(nxt)), 6)
     return out
 
 
@@ -531,7 +653,10 @@ def refine(profile, device, advice, layers, max_runs: int = MAX_RUNS):
             break
     info = {
         "test_trajectory": search.description,
-        "probes": [p.name for p in probes()],
+        "probes": [p.name for p in search.probes],
+        "margin_probes": [p.name for p in search.probes if p.margin],
+        "latency_samples": search.latency,
+        "latency_threshold": LATENCY_SAMPLES,
         "criteria": "robustness.verdict against the candidate's own run",
         "improve": IMPROVE,
         "runs": search.runs,
@@ -548,7 +673,21 @@ def refine(profile, device, advice, layers, max_runs: int = MAX_RUNS):
         )
         return dataclasses.replace(advice, rate_ok=False, reason=reason, refinement=info)
     out = adv.with_scales(profile, advice, layers, cur.scales)
-    return dataclasses.replace(out, refinement=info)
+    return dataclasses.replace(out, refinement=info, warnings=out.warnings + margin_warnings(cur))
+
+
+def margin_warnings(t: Trial) -> list[str]:
+    """The chosen candidate's failed margin probes, as warnings: it passes every probe that
+    decides (the harness's variations), not these."""
+    if not t.margin_failures:
+        return []
+    names = list(dict.fromkeys(r.split(":", 1)[0] for r in t.margin_failures))
+    return [
+        f"closed-loop margin: these scales do not hold {' nor '.join(names)} "
+        f"({'; '.join(t.margin_failures[:3])}); the robustness harness varies no delay, and "
+        "they pass every probe that mirrors it: a device with more latency than this one "
+        "needs another rate or coarser units"
+    ]
 
 
 def _fmt(scales: dict) -> str:
