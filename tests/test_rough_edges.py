@@ -219,3 +219,14 @@ def test_check_refuses_the_loop_and_realtime_settings_run_refuses(tmp_path, caps
         assert main(cmd) == 2, cmd
         err = _one_line(capsys)
         assert err.startswith(f"grc-hil {cmd[0]}: error: {path}: {key}: "), err
+
+
+@pytest.mark.parametrize("name", ["x/**", "a b", "w*", "q?", "$x", "#1"])
+def test_an_axis_name_that_is_no_plain_key_is_refused(tmp_path, capsys, name):
+    """An axis name is a segment of its Zenoh keys and MCAP topics (grc/<node>/<axis>/state):
+    `x/**` would publish on a wildcard that other axes' subscribers match."""
+    path = _config(tmp_path, axis={"name": name})
+    for cmd in (["check", path], ["run", path, "--duration", "0.1"]):
+        assert main(cmd) == 2
+        err = _one_line(capsys)
+        assert f"{path}: axes[0].name: expected a plain name" in err and repr(name) in err

@@ -71,6 +71,12 @@ _SAFETY = {"error_burst", "error_window", "lost_streak"}
 _LOGGING = {"mcap", "rotate_mb", "rotate_s", "fsync", "chunk_kb", "max_total_mb", "max_age_days"}
 
 
+def _plain(name: object) -> bool:
+    """A name that is one segment of a Zenoh key: no separator, no wildcard or special
+    character, no space."""
+    return isinstance(name, str) and bool(name) and not any(c in name for c in "/*?$# ")
+
+
 def load_config(path: str) -> DaemonConfig:
     text, raw = read_yaml(path)
     if not isinstance(raw, dict):
@@ -82,7 +88,7 @@ def load_config(path: str) -> DaemonConfig:
         if k not in raw:
             raise ConfigError(path, k, "missing required key")
     node = raw["node"]
-    if not isinstance(node, str) or not node or any(c in node for c in "/*?$# "):
+    if not _plain(node):
         raise ConfigError(path, "node", f"expected a plain name (no / * ? $ # or spaces), got {node!r}")
     axes_raw = raw["axes"]
     if not isinstance(axes_raw, list) or not axes_raw:
@@ -101,6 +107,10 @@ def load_config(path: str) -> DaemonConfig:
                 raise ConfigError(path, f"{p}.{k}", "missing required key")
             if not isinstance(a[k], str) or not a[k]:
                 raise ConfigError(path, f"{p}.{k}", f"expected a non-empty string, got {a[k]!r}")
+        if not _plain(a["name"]):  # a segment of grc/<node>/<axis>/... and of the MCAP topics
+            raise ConfigError(
+                path, f"{p}.name", f"expected a plain name (no / * ? $ # or spaces), got {a['name']!r}"
+            )
         if a["name"] in names:
             raise ConfigError(path, f"{p}.name", f"axis name {a['name']!r} used twice")
         names.add(a["name"])
