@@ -230,3 +230,26 @@ def test_an_axis_name_that_is_no_plain_key_is_refused(tmp_path, capsys, name):
         assert main(cmd) == 2
         err = _one_line(capsys)
         assert f"{path}: axes[0].name: expected a plain name" in err and repr(name) in err
+
+
+@pytest.mark.slow  # a child process
+def test_output_into_a_closed_pipe_ends_quietly():
+    """`grc-hil check PROFILE | head -1`: the reader goes away; no traceback on stderr."""
+    import os
+    import subprocess
+    import sys
+
+    r, w = os.pipe()
+    os.close(r)  # every write to stdout fails with EPIPE
+    try:
+        p = subprocess.run(
+            [sys.executable, "-m", "grc_hil.cli", "check", "pmsm_linear_eda"],
+            stdout=w,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        os.close(w)
+    assert "Traceback" not in p.stderr and "BrokenPipeError" not in p.stderr, p.stderr
+    assert p.stderr == "" and p.returncode == 1
