@@ -12,6 +12,11 @@ class Clock(Protocol):
     def now(self) -> float: ...
     def sleep(self, dt: float) -> None: ...
     def spin_until(self, t: float) -> None: ...
+    def wait_until(self, deadline: float, spin_s: float) -> float:
+        """Sleep until `spin_s` before `deadline` (if that is still ahead), spin to it, and
+        return the time of waking: the loop's pacing in one call."""
+        ...
+
     def wall_offset(self) -> float:
         """Log time minus `now()`: Unix time of the monotonic clock, 0 for simulated time."""
         ...
@@ -32,6 +37,16 @@ class MonotonicClock:
         now = time.monotonic
         while now() < t:
             pass
+
+    @staticmethod
+    def wait_until(deadline: float, spin_s: float) -> float:
+        now = time.monotonic
+        t = now()
+        if deadline - t > spin_s:
+            time.sleep(deadline - t - spin_s)
+        while now() < deadline:
+            pass
+        return now()
 
     @staticmethod
     def wall_offset() -> float:
@@ -60,6 +75,14 @@ class FakeClock:
     def spin_until(self, t: float) -> None:
         if t > self.t:
             self.t = t
+
+    def wait_until(self, deadline: float, spin_s: float) -> float:
+        t = self.t
+        if deadline - t > spin_s:
+            self.sleep(deadline - t - spin_s)
+        if deadline > self.t:
+            self.t = deadline
+        return self.t
 
     def advance(self, dt: float) -> None:
         self.t += dt

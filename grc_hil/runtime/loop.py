@@ -566,7 +566,7 @@ class Loop:
             and self.gc.mode != "idle"
         )
         # the per-cycle names, looked up once
-        now_fn, sleep, spin_until = clock.now, clock.sleep, clock.spin_until
+        now_fn, wait_until = clock.now, clock.wait_until
         spin_s = cfg.spin_s
         self._period = period
         cycle = self._cycle
@@ -583,11 +583,7 @@ class Loop:
                 if duration_s is not None and k * period >= duration_s:
                     break
                 deadline = start + k * period
-                now = now_fn()
-                if deadline - now > spin_s:
-                    sleep(deadline - now - spin_s)
-                spin_until(deadline)
-                wake = now_fn()
+                wake = wait_until(deadline, spin_s)
                 if timed:
                     wake_add(wake - deadline)
                 if wake - deadline >= period:
