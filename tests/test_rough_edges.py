@@ -253,3 +253,30 @@ def test_output_into_a_closed_pipe_ends_quietly():
         os.close(w)
     assert "Traceback" not in p.stderr and "BrokenPipeError" not in p.stderr, p.stderr
     assert p.stderr == "" and p.returncode == 1
+
+
+def test_a_config_with_an_unadvised_profile_says_to_run_advise(tmp_path, capsys):
+    """`scale: auto` in a config's profile: `check` and `run` say which axis and states have
+    no scale and the `advise` line that chooses them (as `check PROFILE` does)."""
+    from grc_hil.config.profile import resolve
+
+    raw = yaml.safe_load(open(resolve("universal_motor_eda")).read())
+    for st in raw["states"].values():
+        st["scale"] = "auto"
+    prof = tmp_path / "um_auto.yaml"
+    prof.write_text(yaml.safe_dump(raw))
+    path = _config(tmp_path, loop={"rate_hz": 1000}, axis={"profile": str(prof)})
+    assert main(["check", path]) == 0
+    err = capsys.readouterr().err
+    line = next(ln for ln in err.splitlines() if "advise" in ln)
+    assert line.startswith(f"grc-hil check: warning: {path}: axes[0].profile: ")
+    assert "x1, x2, x3 have no scale (scale: auto)" in line and f"grc-hil advise {prof}" in line
+    assert main(["check", path, "--json"]) == 0
+    import json
+
+    doc = json.loads(capsys.readouterr().out)
+    assert any("scale: auto" in w for w in doc["warnings"])
+    # `run` says it too, before the loop starts (inproc: no device, the axis waits in INIT)
+    assert main(["run", path, "--duration", "0.05"]) == 0
+    err = capsys.readouterr().err
+    assert any("scale: auto" in ln and "axes[0].profile" in ln and "WARNING" in ln for ln in err.splitlines())

@@ -4,9 +4,12 @@ is grc_hil.runtime.daemon, its outputs grc_hil.telemetry.outputs."""
 from __future__ import annotations
 
 import json
+import logging
 import sys
 
 from grc_hil.errors import InputError
+
+log = logging.getLogger(__name__)
 
 NAME = "run"
 HELP = "run the loop daemon: one or more axes, read → update → write → publish"
@@ -36,13 +39,16 @@ def build(cfg, mcap=None, can_log=None):
 
 
 def run(args):
-    from grc_hil.config.daemon import load_config
+    from grc_hil.config.daemon import load_config, unadvised
     from grc_hil.runtime import logsetup
 
     logsetup.setup("grc-hil run", args.log_level)
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
-    d = build(load_config(args.config), args.mcap, args.can_log)
+    cfg = load_config(args.config)
+    for line in unadvised(cfg):
+        log.warning("%s", line)
+    d = build(cfg, args.mcap, args.can_log)
 
     def report(line):
         prio = 4 if line.startswith("warning") else 6

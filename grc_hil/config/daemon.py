@@ -211,6 +211,22 @@ def load_config(path: str) -> DaemonConfig:
     )
 
 
+def unadvised(cfg: DaemonConfig) -> list[str]:
+    """One line per axis whose profile leaves state scales to `grc-hil advise` (`scale:
+    auto`, or no `scale`): those states run in their signal's own unit until advised."""
+    out = []
+    for a in cfg.axes:
+        auto = [f"x{j}" for j, s in enumerate(a.profile.control.states, 1) if s.auto]
+        if auto:
+            src = a.profile.source
+            out.append(
+                f"{cfg.source}: {a.keypath}.profile: {src}: {', '.join(auto)} have no scale "
+                f"(scale: auto), so axis {a.name} runs them in the signal's own unit; run "
+                f"`grc-hil advise {src} --out FILE` to choose them"
+            )
+    return out
+
+
 def _axis_reference(ref, prof, path: str, p: str):
     """(JoystickConfig or None, RemoteReferenceConfig or None) of one axis.
 
