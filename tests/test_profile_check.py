@@ -1,6 +1,7 @@
 """`grc-hil check`: every kind of bad profile gets one clear line and exit code 2."""
 
 import copy
+import math
 
 import pytest
 import yaml
@@ -206,3 +207,52 @@ def test_every_table1_row_has_a_profile():
         "pda",
         "pda_valve",
     }
+
+
+def _um_with(tmp_path, edit):
+    from grc_hil.config.profile import resolve
+
+    raw = yaml.safe_load(open(resolve("universal_motor_eda")).read())
+    edit(raw)
+    path = tmp_path / "um.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return str(path)
+
+
+def test_two_states_of_one_name_are_refused(tmp_path, capsys):
+    """State names key the state channel's vectors (x.theta): two states of one name would
+    log one value for both."""
+    path = _um_with(tmp_path, lambda r: r["states"]["x2"].update(name="theta"))
+    assert main(["check", path]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert f"{path}: states.x2.name: 'theta' is the name of x1 too" in err
+
+
+@pytest.mark.parametrize(
+    "edit,ok",
+    [
+        (lambda r: r["states"]["x2"].update(scale=0.32), False),  # x2 twice x1's unit
+        (lambda r: r["states"]["x1"].update(scale="auto"), False),  # 1 against 0.16
+        # the same unit in other signal units: position in deg, x1 scaled to match x2's rad/s
+        (
+            lambda r: (
+                r["signals"]["position"].update(unit="deg"),
+                r["states"]["x1"].update(scale=0.16 * math.pi / 180.0),
+            ),
+            True,
+        ),
+        (lambda r: [s.update(scale="auto") for s in r["states"].values()], True),  # both unadvised
+    ],
+)
+def test_x1_and_x2_share_one_unit(tmp_path, capsys, edit, ok):
+    """z2 = x2 − ẋ_d − Sat(u0) takes ẋ_d in x1's unit per second (README, the control law):
+    x2 must be in that unit, whatever units the two signals come in."""
+    path = _um_with(tmp_path, edit)
+    code = main(["check", path])
+    err = capsys.readouterr().err.strip()
+    if ok:
+        assert code == 0, err
+    else:
+        assert code == 2 and len(err.splitlines()) == 1
+        assert f"{path}: states.x2.scale: " in err and "x1's unit per second" in err

@@ -26,6 +26,7 @@ from grc_hil.errors import ConfigError, did_you_mean
 from grc_hil.files import Loader, load_yaml  # noqa: F401 (re-exported)
 from grc_hil.files import read_yaml as _read_yaml
 from grc_hil.inputs.trajectory import Reference, build_reference
+from grc_hil.units import to_si
 
 MAX_RATE_HZ = 10_000.0  # a cycle of 100 µs: the most the loop (Python, one thread) can meaningfully run
 MAX_MAGNITUDE = 1e9  # any other number in a profile (limits, gains, offsets)
@@ -276,6 +277,8 @@ def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
             )
         )
 
+    _check_states(v, states, signals)
+
     # controls u0..u_{n-1}
     ct_raw = raw["controls"]
     wantu = [f"u{i}" for i in range(kind.n)]
@@ -453,6 +456,37 @@ def resolve(path_or_name: str) -> str:
 def read_yaml(path: str):
     """(text, parsed) of a YAML file (grc_hil.files: regular file, size, UTF-8, depth, numbers)."""
     return _read_yaml(path)
+
+
+def _check_states(v, states, signals) -> None:
+    """State names key the logged vectors (`x.theta`), so they are unique; x2 is in x1's
+    unit per second, as z2 = x2 − ẋ_d − Sat(u0) takes ẋ_d in it (README, the control law),
+    checked where both come from one signal each in units the SI table knows."""
+    first: dict[str, int] = {}
+    for j, st in enumerate(states, 1):
+        if st.name in first:
+            v.err(
+                f"states.x{j}.name",
+                f"{st.name!r} is the name of x{first[st.name]} too (a state's name keys its "
+                "values in the logs and telemetry)",
+            )
+        first[st.name] = j
+    x1, x2 = states[0], states[1]
+    if x1.signal.kind != "direct" or x2.signal.kind != "direct":
+        return
+    (u1, f1, k1), (u2, f2, k2) = (to_si(signals[st.signal.sources[0]].unit) for st in (x1, x2))
+    if not (k1 and k2 and u2 == f"{u1}/s"):
+        return
+    want = x1.scale * f2 / f1
+    if not math.isclose(x2.scale, want, rel_tol=1e-6):
+        auto = " (scale: auto is 1; run `grc-hil advise`)" if x1.auto or x2.auto else ""
+        v.err(
+            "states.x2.scale",
+            f"x2 must be in x1's unit per second (z2 = x2 − ẋ_d − Sat(u0) takes ẋ_d in it): "
+            f"with x1 = {x1.scale:g} · {x1.signal.sources[0]} [{signals[x1.signal.sources[0]].unit}], "
+            f"x2 = {want:g} · {x2.signal.sources[0]} [{signals[x2.signal.sources[0]].unit}], "
+            f"got {x2.scale:g}{auto}",
+        )
 
 
 def load_profile(path_or_name: str) -> Profile:
