@@ -31,7 +31,7 @@ realtime:
   required: false             # true: refuse to start when a setting cannot be applied
 
 axes:
-  - name: x                   # a plain name (no / * ? $ # or spaces): grc/<node>/<axis>/... keys
+  - name: x                   # letters, digits, _ - . (as node): grc/<node>/<axis>/... keys
     profile: pmsm_linear_eda  # a shipped profile name or a path, e.g. /etc/grc-hil/profiles/x.yaml
     # CAN FD, 1 Mbit/s arbitration and 5 Mbit/s data phase: `grc-hil service install` writes
     # /etc/systemd/network/80-grc-hil-can0.network, which brings can0 up at these rates

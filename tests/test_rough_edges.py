@@ -221,7 +221,7 @@ def test_check_refuses_the_loop_and_realtime_settings_run_refuses(tmp_path, caps
         assert err.startswith(f"grc-hil {cmd[0]}: error: {path}: {key}: "), err
 
 
-@pytest.mark.parametrize("name", ["x/**", "a b", "w*", "q?", "$x", "#1"])
+@pytest.mark.parametrize("name", ["x/**", "a b", "w*", "q?", "$x", "#1", "x:1", "a+b", "ä"])
 def test_an_axis_name_that_is_no_plain_key_is_refused(tmp_path, capsys, name):
     """An axis name is a segment of its Zenoh keys and MCAP topics (grc/<node>/<axis>/state):
     `x/**` would publish on a wildcard that other axes' subscribers match."""
@@ -280,3 +280,17 @@ def test_a_config_with_an_unadvised_profile_says_to_run_advise(tmp_path, capsys)
     assert main(["run", path, "--duration", "0.05"]) == 0
     err = capsys.readouterr().err
     assert any("scale: auto" in ln and "axes[0].profile" in ln and "WARNING" in ln for ln in err.splitlines())
+
+
+@pytest.mark.parametrize("node", ["rig+1", "rig:1", "-rig"])
+def test_check_refuses_a_node_name_the_zenoh_publisher_refuses(tmp_path, capsys, node):
+    """One rule for node names, the Zenoh publisher's: `check` said OK to `rig+1`, which
+    `run` then refused without naming the config file."""
+    path = _config(tmp_path)
+    raw = yaml.safe_load(open(path))
+    raw["node"] = node
+    open(path, "w").write(yaml.safe_dump(raw))
+    for cmd in (["check", path], ["run", path, "--duration", "0.1"]):
+        assert main(cmd) == 2
+        err = _one_line(capsys)
+        assert f"{path}: node: expected a plain name" in err and repr(node) in err

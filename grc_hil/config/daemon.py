@@ -27,6 +27,7 @@ without it, a profile whose `reference.remote.enabled` is true is driven from
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -71,10 +72,14 @@ _SAFETY = {"error_burst", "error_window", "lost_streak"}
 _LOGGING = {"mcap", "rotate_mb", "rotate_s", "fsync", "chunk_kb", "max_total_mb", "max_age_days"}
 
 
+#: node and axis names: one segment of a Zenoh key and of an MCAP topic (grc/<node>/<axis>/...),
+#: the rule the Zenoh publisher holds them to (grc_hil.telemetry.zenoh.check_name)
+NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+PLAIN_NAME = "a plain name (letters, digits, '_', '-' or '.'; a segment of grc/<node>/<axis>/...)"
+
+
 def _plain(name: object) -> bool:
-    """A name that is one segment of a Zenoh key: no separator, no wildcard or special
-    character, no space."""
-    return isinstance(name, str) and bool(name) and not any(c in name for c in "/*?$# ")
+    return isinstance(name, str) and NAME_RE.match(name) is not None
 
 
 def load_config(path: str) -> DaemonConfig:
@@ -89,7 +94,7 @@ def load_config(path: str) -> DaemonConfig:
             raise ConfigError(path, k, "missing required key")
     node = raw["node"]
     if not _plain(node):
-        raise ConfigError(path, "node", f"expected a plain name (no / * ? $ # or spaces), got {node!r}")
+        raise ConfigError(path, "node", f"expected {PLAIN_NAME}, got {node!r}")
     axes_raw = raw["axes"]
     if not isinstance(axes_raw, list) or not axes_raw:
         raise ConfigError(path, "axes", "expected a non-empty list of axes")
@@ -108,9 +113,7 @@ def load_config(path: str) -> DaemonConfig:
             if not isinstance(a[k], str) or not a[k]:
                 raise ConfigError(path, f"{p}.{k}", f"expected a non-empty string, got {a[k]!r}")
         if not _plain(a["name"]):  # a segment of grc/<node>/<axis>/... and of the MCAP topics
-            raise ConfigError(
-                path, f"{p}.name", f"expected a plain name (no / * ? $ # or spaces), got {a['name']!r}"
-            )
+            raise ConfigError(path, f"{p}.name", f"expected {PLAIN_NAME}, got {a['name']!r}")
         if a["name"] in names:
             raise ConfigError(path, f"{p}.name", f"axis name {a['name']!r} used twice")
         names.add(a["name"])

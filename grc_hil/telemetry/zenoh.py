@@ -28,12 +28,12 @@ from __future__ import annotations
 import json
 import logging
 import platform
-import re
 import threading
 from collections.abc import Callable, Mapping
 from typing import Any
 
 from grc_hil import __version__
+from grc_hil.config.daemon import NAME_RE
 from grc_hil.errors import ConfigError
 from grc_hil.files import read_text
 from grc_hil.inputs.remote import RemoteReference
@@ -43,7 +43,7 @@ from grc_hil.telemetry.schemas import RESET, STATUS
 
 log = logging.getLogger(__name__)
 
-_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+_NAME = NAME_RE  # the daemon config's rule for node and axis names
 
 
 def check_name(value: Any, what: str, source: str = "telemetry", keypath: str = "") -> str:
