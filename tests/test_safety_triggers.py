@@ -391,3 +391,25 @@ def test_check_samples_names_the_first_bad_signal_of_any_sample_set(ages):
         assert (None if got is None else (got.code, got.text)) == want, samples
         seen.add(None if want is None else want[0])
     assert seen == {None, "no_data", "stale", "nonfinite_sensor"}
+
+
+@pytest.mark.parametrize(
+    "x, culprit",
+    [
+        ([0.1, -2.0, 3.5], None),
+        ([1, 2.0], None),  # any finite number
+        ([1e308, 1e308, -5.0], None),  # finite, though their sum overflows
+        ([0.0, math.nan, 1.0], "x2 = nan"),
+        ([math.inf, 0.0], "x1 = inf"),
+        ([1.0, math.inf, -math.inf], "x2 = inf"),  # whose sum is NaN
+        ([2.0, 3.0, -math.inf], "x3 = -inf"),
+    ],
+)
+def test_a_state_faults_exactly_when_some_x_j_is_not_finite_and_names_the_first(x, culprit):
+    from grc_hil.runtime.safety import AxisSafety
+
+    f = AxisSafety.check_state(x, 7.0)
+    if culprit is None:
+        assert f is None
+    else:
+        assert f is not None and f.code == "nonfinite_state" and f.text == culprit and f.t == 7.0

@@ -298,10 +298,11 @@ class AxisSafety:
 
     @staticmethod
     def check_state(x, now: float) -> Fault | None:
-        for v in x:
-            if v.__class__ is not float or v - v != 0.0:  # not a finite float: the full check
-                break
-        else:
+        try:
+            total = sum(x)
+        except TypeError:
+            total = math.nan
+        if total - total == 0.0:  # finite only when every x_j is (an overflow: the full check)
             return None
         isfinite = math.isfinite
         for j, v in enumerate(x):
