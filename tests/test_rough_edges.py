@@ -294,3 +294,24 @@ def test_check_refuses_a_node_name_the_zenoh_publisher_refuses(tmp_path, capsys,
         assert main(cmd) == 2
         err = _one_line(capsys)
         assert f"{path}: node: expected a plain name" in err and repr(node) in err
+
+
+def test_a_loop_rate_other_than_the_profiles_is_warned_by_check_and_run(tmp_path, capsys):
+    """The control laws advance by the profile's period each cycle: a loop at another rate
+    runs them as if retuned. `check` and `run` say so per axis, with both rates; at the
+    profile's own rate they say nothing of it."""
+    path = _config(tmp_path, loop={"rate_hz": 250}, axis={"profile": "hda_wheel_motor"})
+    assert main(["check", path]) == 0
+    err = capsys.readouterr().err
+    line = next(ln for ln in err.splitlines() if "Hz" in ln)
+    assert line.startswith(f"grc-hil check: warning: {path}: axes[0].profile: ")
+    assert (
+        "set for 1000 Hz, the loop runs at 250 Hz" in line
+        and "axis a's laws advance by 1 ms per 4 ms" in line
+    )
+    assert main(["run", path, "--duration", "0.05"]) == 0
+    err = capsys.readouterr().err
+    assert any("the loop runs at 250 Hz" in ln and "WARNING" in ln for ln in err.splitlines()), err
+    same = _config(tmp_path, loop={"rate_hz": 1000}, axis={"profile": "hda_wheel_motor"})
+    assert main(["check", same]) == 0
+    assert "the loop runs at" not in capsys.readouterr().err

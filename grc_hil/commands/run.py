@@ -39,14 +39,16 @@ def build(cfg, mcap=None, can_log=None):
 
 
 def run(args):
-    from grc_hil.config.daemon import load_config, unadvised
+    from grc_hil.config.daemon import load_config, other_rates, unadvised
     from grc_hil.runtime import logsetup
+    from grc_hil.runtime.daemon import settings
 
     logsetup.setup("grc-hil run", args.log_level)
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
     cfg = load_config(args.config)
-    for line in unadvised(cfg):
+    _, lcfg = settings(cfg)
+    for line in unadvised(cfg) + other_rates(cfg, lcfg.rate_hz):
         log.warning("%s", line)
     d = build(cfg, args.mcap, args.can_log)
 

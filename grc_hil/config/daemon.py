@@ -230,6 +230,23 @@ def unadvised(cfg: DaemonConfig) -> list[str]:
     return out
 
 
+def other_rates(cfg: DaemonConfig, rate_hz: float) -> list[str]:
+    """One line per axis whose profile's control law is set for another rate than the
+    loop's `rate_hz`: its laws advance by the profile's period every cycle (GRC's adaptive
+    and integral layers, PID's integral and derivative), so the gains act as if retuned."""
+    out = []
+    for a in cfg.axes:
+        own = a.profile.control.rate_hz
+        if own != rate_hz:
+            out.append(
+                f"{cfg.source}: {a.keypath}.profile: {a.profile.source}: its control law is set "
+                f"for {own:g} Hz, the loop runs at {rate_hz:g} Hz: axis {a.name}'s laws advance "
+                f"by {1e3 / own:g} ms per {1e3 / rate_hz:g} ms cycle; set loop.rate_hz to "
+                f"{own:g} or the profile's rate_hz to {rate_hz:g} (and re-tune)"
+            )
+    return out
+
+
 def _axis_reference(ref, prof, path: str, p: str):
     """(JoystickConfig or None, RemoteReferenceConfig or None) of one axis.
 
