@@ -196,7 +196,7 @@ def _config(tmp_path, **extra) -> Path:
 
 def test_stats_window_10_pow_12(tmp_path):
     cfg = _config(tmp_path, loop={"stats_window": 10**12})
-    assert "loop: stats_window: must be ≤ 1e+06" in one_line_exit_2("run", cfg, "--duration", "1")
+    assert f"{cfg}: loop.stats_window: must be ≤ 1e+06" in one_line_exit_2("run", cfg, "--duration", "1")
 
 
 def test_error_window_10_pow_12(tmp_path):
@@ -209,12 +209,12 @@ def test_error_window_10_pow_12(tmp_path):
 
 def test_loop_rate_hz_1e9(tmp_path):
     cfg = _config(tmp_path, loop={"rate_hz": 1e9, "spin_s": 0.0})
-    assert "loop: rate_hz: must be ≤ 10000" in one_line_exit_2("run", cfg, "--duration", "1")
+    assert f"{cfg}: loop.rate_hz: must be ≤ 10000" in one_line_exit_2("run", cfg, "--duration", "1")
 
 
 def test_loop_number_of_wrong_type(tmp_path):
     cfg = _config(tmp_path, loop={"spin_s": "fast"})
-    assert "loop: spin_s: expected a number" in one_line_exit_2("run", cfg, "--duration", "1")
+    assert f"{cfg}: loop.spin_s: expected a number" in one_line_exit_2("run", cfg, "--duration", "1")
 
 
 def test_run_log_dir_under_dev_full(tmp_path):
