@@ -315,3 +315,20 @@ def test_a_loop_rate_other_than_the_profiles_is_warned_by_check_and_run(tmp_path
     same = _config(tmp_path, loop={"rate_hz": 1000}, axis={"profile": "hda_wheel_motor"})
     assert main(["check", same]) == 0
     assert "the loop runs at" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("bus", ["inproc", "virtual:channel=rig0"])
+def test_a_daemon_axis_on_an_in_process_bus_is_warned(tmp_path, capsys, bus):
+    """An in-process bus reaches no device or emulator in another process: `check` and `run`
+    say so for the axis (a socketcan or ecat bus says nothing of it)."""
+    path = _config(tmp_path, loop={"rate_hz": 1000}, axis={"bus": bus})
+    assert main(["check", path]) == 0
+    err = capsys.readouterr().err
+    kind = bus.split(":")[0]
+    line = next(ln for ln in err.splitlines() if "reaches only this process" in ln)
+    assert line.startswith(f"grc-hil check: warning: {path}: axes[0].bus: {kind} reaches only")
+    assert main(["run", path, "--duration", "0.05"]) == 0
+    assert "reaches only this process" in capsys.readouterr().err
+    other = _config(tmp_path, loop={"rate_hz": 1000}, axis={"bus": "ecat-udp:host=127.0.0.1,port=34980"})
+    assert main(["check", other]) == 0
+    assert "reaches only this process" not in capsys.readouterr().err

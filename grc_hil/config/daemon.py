@@ -247,6 +247,28 @@ def other_rates(cfg: DaemonConfig, rate_hz: float) -> list[str]:
     return out
 
 
+def in_process_buses(cfg: DaemonConfig) -> list[str]:
+    """One line per axis on a bus that reaches no other process: unless something in the
+    daemon's own process serves the device side, nothing answers and the axis waits in INIT."""
+    from grc_hil.bus.spec import parse_spec
+
+    out = []
+    for a in cfg.axes:
+        try:
+            spec = parse_spec(a.bus)
+        except ConfigError:
+            continue  # refused where the bus is opened, with the reason
+        # the in-process seam, python-can's virtual bus: the other side lives in this process
+        kind = "inproc" if spec.kind == "inproc" else spec.options.get("interface")
+        if kind in ("inproc", "virtual"):
+            out.append(
+                f"{cfg.source}: {a.keypath}.bus: {kind} reaches only this process: a device or "
+                f"`grc-hil emulate` in another process cannot answer axis {a.name} (it waits in "
+                "INIT); use socketcan, ecat-udp or ecat-eth"
+            )
+    return out
+
+
 def _axis_reference(ref, prof, path: str, p: str):
     """(JoystickConfig or None, RemoteReferenceConfig or None) of one axis.
 
