@@ -312,3 +312,45 @@ def test_the_rotary_drives_advice_gives_back_its_scales_and_the_sensor_probe_ref
     assert coarse and not coarse[0]["ok"]
     assert coarse[0]["rms"]["nominal"] < 0.6 * a.refinement["chosen"]["nominal_rms"]
     assert any(x.startswith("x3 read ×0.5: virtual u1") for x in coarse[0]["reasons"])
+
+
+def _pda_of_twice_the_bore(tmp_path):
+    """`pda_cylinder` as a larger actuator: bore and payload ×2 (the plant section only;
+    the controller's scales, limits and reference are the shipped profile's)."""
+    import yaml
+
+    from grc_hil.config.profile import PROFILE_DIR
+    from grc_hil.emulation.plants import load_preset
+
+    raw = yaml.safe_load(open(f"{PROFILE_DIR}/pda_cylinder.yaml", encoding="utf-8"))
+    params = dict(load_preset(raw["plant"]["preset"])["params"])
+    params.update(raw["plant"].get("params") or {})
+    params["bore"] *= 2.0
+    params["m"] *= 2.0
+    raw["plant"]["params"] = params
+    raw["name"] = "pda_cylinder_bore2"
+    path = tmp_path / "pda_cylinder_bore2.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False, allow_unicode=True), encoding="utf-8")
+    return path
+
+
+@pytest.mark.slow
+def test_advise_on_a_pneumatic_cylinder_of_twice_the_bore_gives_scales_that_track(tmp_path, capsys):
+    """The step tests' units limit-cycle the valve; the search, inner layer first and walking
+    on through failing candidates, reaches units that pass the harness and track within
+    2.5× of the shipped units on this cylinder (measured 3.4 against 1.7 mm; the shipped
+    units fail the harness's bore ×2 here, and the search from the position layer first
+    stopped at 4× coarser units, 8.4 mm)."""
+    big = _pda_of_twice_the_bore(tmp_path)
+    out = tmp_path / "advised.yaml"
+    assert main(["advise", str(big), "--out", str(out), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)["refinement"]
+    assert not r["open_loop"]["ok"] and r["chosen"]["ok"]
+    own = load_profile(str(big))
+    q = load_profile(str(out))
+    s_own, s_q = own.control.states[0].scale, q.control.states[0].scale
+    m_own, m_q = rb.run_metrics(own, "grc", {}), rb.run_metrics(q, "grc", {})
+    assert rb.verdict(m_q, m_q)["ok"]
+    assert m_q["rms_error"] / s_q <= 2.5 * m_own["rms_error"] / s_own
+    res = rb.harness(q, "grc", n=8, search=False, jobs=1)
+    assert res["ok"], rb.summary_row(res)["worst_reasons"]

@@ -21,7 +21,16 @@ ramps at the reference's peak acceleration (`speed_test`).
 1-2-5 multiples of its own, at least `MIN_STEP`× away or onto the profile's own, so the
 search can come back to the unit the profile's limits are in; × 2 or ÷ 2 for a state left
 to `auto`), repeated in the direction that improves, at most `MAX_STEPS` steps per group
-and direction, at most `MAX_PASSES` passes over the groups.
+and direction, at most `MAX_PASSES` passes over the groups. Where the open-loop advice fails
+its own runs, the step tests' picture of the device is refuted (their linear margins said
+it holds every chained gain ×0.5…2), and the search then (a) takes the groups innermost
+first, x1/x2 last: the outer layers' accuracy rests on the inner ones being stable, and a
+limit-cycling command is an inner layer too stiff (a larger pneumatic cylinder: the step
+tests' acceleration unit is 10–30× too stiff, and stepping the position unit first took it
+10× coarser before the acceleration unit was reached); (b) while the current candidate fails,
+walks a direction on through candidates that fail no closer to passing, up to `FAIL_STEPS`
+of them (a failing nominal run costs one run); (c) prunes no candidate by the step tests'
+gains (`_Search.out_of_order`) and (d) lets the delay probes decide (below).
 
 **Runs per candidate.** GRC with the profile's own control section (built from its
 ControlSpec, the candidate's scales and limits) on the test trajectory, and probes a
@@ -47,11 +56,16 @@ decide like the others. Elsewhere (the electric drives: no latency of their own)
 candidate's `margin_failures`, a warning on the chosen one, a line in the comment block)
 and a tie-breaker, but they do not fail it: Experiment 1's current layers run at their
 sampling limit, so one more sample breaks every candidate, the profile's own scales too,
-which pass the whole harness. A candidate passes when every run that decides does; its
+which pass the whole harness. Where the open-loop advice failed its runs, the latency the
+step tests saw is no more trusted than their gains, and the delay probes decide there too
+(a pneumatic cylinder with 4× the valve and dead volumes responds with no latency the step
+tests see, and the units that pass every other probe limit-cycle its valve on the
+harness's bore ×2). A candidate passes when every run that decides does; its
 score is its worst RMS error over those runs, in the error state's signal unit.
 
 A candidate whose chained layers are out of order by the step tests' gains (an inner
-layer slower than the one it serves, where both fits are reliable) is not run: GRC drops
+layer slower than the one it serves, where both fits are reliable, and while the open-loop
+advice built on them holds) is not run: GRC drops
 the derivative of each virtual control, and the probes on the nominal device do not show
 what a plant with other parameters then does (the harness's adversarial plants do). An
 inner layer that carries an integral layer (`integral: C`) is left to the runs: its ½k·α
@@ -98,6 +112,8 @@ SENSOR_PROBE = 0.5
 #: a lag parameter, is at least a sample, so there the delay probes decide
 LATENCY_SAMPLES = 4
 MAX_STEPS = 3
+#: while the current candidate fails, how many candidates that fail too a direction walks through
+FAIL_STEPS = 5
 #: the smallest step of a scale other than x1/x2's along the 1-2-5 multiples of the profile's own
 MIN_STEP = 1.25
 MAX_PASSES = 3
@@ -419,6 +435,10 @@ class _Search:
         spec = profile.control
         inner = tuple(j for j in range(2, spec.n) if type(spec.states[j].desired) is int)  # Sat(u_{j−1})
         self.probes = probes(self.latency, inner)
+        #: whether the step tests' gains may prune candidates (`out_of_order`): not once the
+        #: advice built on them failed its own closed-loop check (their linear margins said
+        #: it holds ×0.5…2 of every chained gain: the device is not what the fits describe)
+        self.fits_hold = True
 
     def candidate(self, scales: dict):
         a = adv.with_scales(self.profile, self.advice, self.layers, scales)
@@ -531,6 +551,8 @@ class _Search:
         both layers' fits are reliable (R² ≥ advise.FIT_R2_MIN): GRC drops the derivative
         of each virtual control, so an inner layer must be the faster one. Layers the fits
         do not explain (the PDA's) are left to the runs."""
+        if not self.fits_hold:
+            return ""
         ch = adv.chain(self.profile.control)
         for i in range(len(ch) - 1):
             outer, inner = self.layers[ch[i]], self.layers[ch[i + 1]]
@@ -634,19 +656,35 @@ def refine(profile, device, advice, layers, max_runs: int = MAX_RUNS):
     cur = search.evaluate(start)
     assert cur is not None
     first = cur
+    if not first.ok:
+        search.fits_hold = False
+        # the step tests' picture of the device, its latency too, is refuted: the delay
+        # probes decide (module docstring, "Which probes decide")
+        search.probes = [dataclasses.replace(pr, margin=False) for pr in search.probes]
+        # the inner layers first, innermost outward: the outer layers' accuracy rests on
+        # the inner ones being stable (module docstring, "Candidates")
+        groups = groups[1:][::-1] + groups[:1] if groups[:1] == [(0, 1)] else groups[::-1]
     for _ in range(MAX_PASSES):
         moved = False
         for g in groups:
             for up in (True, False):
                 went = False
-                for _ in range(MAX_STEPS):
-                    nxt = _step(profile, cur.scales, g, up)
+                at = cur.scales
+                # while the current candidate fails, a direction is walked on through
+                # candidates that fail no closer to passing (each costs the runs up to its
+                # first failure), up to FAIL_STEPS of them
+                for _ in range(MAX_STEPS if cur.ok else FAIL_STEPS):
+                    nxt = _step(profile, at, g, up)
                     if nxt is None:
                         break
                     t = search.evaluate(nxt, beat=cur.score * TIE if cur.ok else math.inf)
-                    if t is None or not _better(t, cur):
+                    if t is None:
                         break
-                    cur, went, moved = t, True, True
+                    if _better(t, cur):
+                        cur, went, moved = t, True, True
+                    elif cur.ok or t.ok:
+                        break
+                    at = t.scales
                 if went:
                     break
         if not moved or search.runs >= max_runs:
