@@ -23,6 +23,9 @@ Verdicts:
   its worst RMS over the harness's cases are at most 1 % above the shipped profile's;
 * `advised worse`: it fails where the shipped profile passes (the harness's reasons are
   given), or it passes but tracks worse (nominal or worst RMS more than 1 % above);
+* `advised passes, shipped fails`: the shipped scales fail the harness and the advised ones
+  pass it, whatever their RMS (on a plant nobody tuned the shipped scales for, e.g. a
+  `tools/scaled_copy.py` copy);
 * `neither passes`: the shipped profile fails the harness too, and the advised one does not
   track worse;
 * `refused`: the advisor gave no profile (the reason is given).
@@ -157,6 +160,11 @@ def compare(path: str, plants: int = 6, search: bool = False, jobs: int = 2, ref
         verdict, why = "advised worse", f"fails the harness ({fails})"
         if not worse_tracking:
             why += ", although its nominal and worst RMS are no worse"
+    elif ad["ok"] and not sh["ok"]:
+        verdict = "advised passes, shipped fails"
+        why = f"the shipped profile fails ({sh['worst_case']}: {'; '.join(sh['worst_reasons'])})"
+        if worse_tracking:
+            why += "; the advised one tracks coarser: " + ", ".join(worse_tracking)
     elif worse_tracking:
         verdict, why = "advised worse", "tracks worse: " + ", ".join(worse_tracking)
         if not ad["ok"]:
