@@ -301,11 +301,53 @@ def test_the_advise_audit_row_is_consistent_with_the_advice_and_the_harness(tmp_
         assert row["verdict"] == "reproduced"
     elif ad["ok"] and no_worse:
         assert row["verdict"] == "advised better or equal"
+    elif ad["ok"] and not sh["ok"]:  # and tracks coarser
+        assert row["verdict"] == "advised passes, shipped fails"
     elif (sh["ok"] and not ad["ok"]) or not no_worse:
         assert row["verdict"] == "advised worse" and row["why"]
     else:
         assert row["verdict"] == "neither passes"
     assert f"`{p.name}`" in aa.markdown([row]) and row["verdict"] in aa.markdown([row])
+
+
+@pytest.mark.parametrize(
+    "shipped_ok, advised_ok, advised_rms, verdict",
+    [
+        (False, True, 2.0, "advised passes, shipped fails"),  # coarser, but it passes
+        (False, True, 0.5, "advised better or equal"),
+        (True, True, 2.0, "advised worse"),
+        (True, False, 0.5, "advised worse"),
+        (False, False, 1.0, "neither passes"),
+        (False, False, 2.0, "advised worse"),
+    ],
+)
+def test_the_advise_audit_verdict_follows_the_harness_on_both_sides(
+    monkeypatch, shipped_ok, advised_ok, advised_rms, verdict
+):
+    """The verdict from the two harness summaries (shipped first, then advised), by the
+    rules of the tool's docstring; RMS relative to the shipped profile's 1.0."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import advise_audit as aa
+
+    def summary(ok, rms):
+        return {
+            "ok": ok,
+            "nominal_rms": rms,
+            "worst_rms": 2 * rms,
+            "worst_case": "bore ×2",
+            "worst_reasons": ["x"],
+        }
+
+    sides = iter([summary(shipped_ok, 1.0), summary(advised_ok, advised_rms)])
+    monkeypatch.setattr(aa, "judge", lambda *a, **k: next(sides))
+    monkeypatch.setattr(aa, "TOL", 0.01)
+    row = aa.compare("universal_motor_eda", plants=1, jobs=1, refine=False)
+    # the step tests alone halve this profile's x1 scale: a comparison, not `reproduced`
+    assert not row["reproduced"], row["scales"]
+    assert row["verdict"] == verdict, row["why"]
 
 
 def test_the_advise_audit_reports_a_refused_rate_as_a_row(tmp_path):

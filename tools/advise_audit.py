@@ -24,7 +24,7 @@ Verdicts:
 * `advised worse`: it fails where the shipped profile passes (the harness's reasons are
   given), or it passes but tracks worse (nominal or worst RMS more than 1 % above);
 * `advised passes, shipped fails`: the shipped scales fail the harness and the advised ones
-  pass it, whatever their RMS (on a plant nobody tuned the shipped scales for, e.g. a
+  pass it but track coarser (on a plant nobody tuned the shipped scales for, e.g. a
   `tools/scaled_copy.py` copy);
 * `neither passes`: the shipped profile fails the harness too, and the advised one does not
   track worse;
@@ -160,11 +160,10 @@ def compare(path: str, plants: int = 6, search: bool = False, jobs: int = 2, ref
         verdict, why = "advised worse", f"fails the harness ({fails})"
         if not worse_tracking:
             why += ", although its nominal and worst RMS are no worse"
-    elif ad["ok"] and not sh["ok"]:
+    elif ad["ok"] and not sh["ok"] and worse_tracking:
         verdict = "advised passes, shipped fails"
         why = f"the shipped profile fails ({sh['worst_case']}: {'; '.join(sh['worst_reasons'])})"
-        if worse_tracking:
-            why += "; the advised one tracks coarser: " + ", ".join(worse_tracking)
+        why += "; the advised one tracks coarser: " + ", ".join(worse_tracking)
     elif worse_tracking:
         verdict, why = "advised worse", "tracks worse: " + ", ".join(worse_tracking)
         if not ad["ok"]:
