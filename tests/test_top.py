@@ -7,9 +7,11 @@ import time
 
 import pytest
 import zenoh
+from jsonschema import validate
 from rig import free_port
 
 from grc_hil.analysis.top import Dashboard, event_text, reset_text, sparkline
+from grc_hil.telemetry.schemas import RESET, SCHEMAS
 from grc_hil.telemetry.zenoh import ZenohTelemetry, request_reset, zenoh_config_text
 
 
@@ -173,8 +175,15 @@ def test_reset_request_round_trip_over_zenoh():
         }
         rep = request_reset(s, "n1", "b", timeout=2.0)
         assert rep["accepted"] is False and "not healthy" in rep["text"]
+        validate(rep, SCHEMAS[RESET])
         rep = request_reset(s, "n1", None, timeout=2.0)
         assert rep["axis"] is None and asked[-1] is None
+        validate(rep, SCHEMAS[RESET])
+        n = len(asked)
+        rep = request_reset(s, "n1", 123, timeout=2.0)  # type: ignore[arg-type]  # a bad request
+        assert rep["accepted"] is False and "axis must be a string" in rep["text"]
+        assert rep["axis"] is None and len(asked) == n  # not echoed, nothing reset
+        validate(rep, SCHEMAS[RESET])
         assert request_reset(s, "n2", "a", timeout=1.0) is None  # that node takes no resets
     finally:
         s.close()

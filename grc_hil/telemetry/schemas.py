@@ -191,6 +191,24 @@ SCHEMAS: dict[str, dict] = {
         },
         "required": ["schema", "node", "versions"],
     },
+    RESET: {
+        "$schema": "http://json-schema.org/draft-07/schema#",
+        "title": RESET,
+        "description": "the reply to a reset request on grc/<node>/reset",
+        "type": "object",
+        "properties": {
+            "schema": {"const": RESET},
+            "node": {"type": "string"},
+            "axis": {
+                "type": ["string", "null"],
+                "description": "the axis asked for; null: every faulted axis",
+            },
+            "accepted": {"type": "boolean"},
+            "text": {"type": "string", "description": "what happened, or why not"},
+        },
+        "required": ["schema", "node", "axis", "accepted", "text"],
+        "additionalProperties": False,
+    },
     REFERENCE: {
         "$schema": "http://json-schema.org/draft-07/schema#",
         "title": REFERENCE,

@@ -296,7 +296,7 @@ class ZenohTelemetry(MessageSink):
             try:
                 query.reply_err(dumps({"error": f"{type(exc).__name__}: {exc}"}))
             except Exception as exc:
-                log.warning("query.reply_err(dumps({'error': f'{type(exc).__... failed: %s", exc)
+                log.warning("status error reply failed: %s", exc)
 
     def _on_reset(self, query) -> None:
         """A reset request: `{"axis": name}` or nothing (every faulted axis)."""
@@ -316,7 +316,15 @@ class ZenohTelemetry(MessageSink):
         try:
             query.reply(
                 f"grc/{self.node}/reset",
-                dumps({"schema": RESET, "node": self.node, "axis": axis, "accepted": bool(ok), "text": text}),
+                dumps(
+                    {
+                        "schema": RESET,
+                        "node": self.node,
+                        "axis": axis if isinstance(axis, str) else None,  # not what a bad request sent
+                        "accepted": bool(ok),
+                        "text": text,
+                    }
+                ),
                 encoding=self._zenoh.Encoding.APPLICATION_JSON,
             )
         except Exception as exc:
