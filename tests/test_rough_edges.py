@@ -332,3 +332,19 @@ def test_a_daemon_axis_on_an_in_process_bus_is_warned(tmp_path, capsys, bus):
     other = _config(tmp_path, loop={"rate_hz": 1000}, axis={"bus": "ecat-udp:host=127.0.0.1,port=34980"})
     assert main(["check", other]) == 0
     assert "reaches only this process" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["um/**", "my cylinder", "a$b", "-x"])
+def test_a_profile_name_that_is_no_plain_name_is_refused(tmp_path, capsys, name):
+    """A sim's axis is named after its profile, and that name is a segment of its MCAP topics
+    and Zenoh keys (`/grc/<axis>/state`): the one rule for node and axis names holds for it."""
+    from grc_hil.config.profile import resolve
+
+    raw = yaml.safe_load(open(resolve("universal_motor_eda")).read())
+    raw["name"] = name
+    prof = tmp_path / "p.yaml"
+    prof.write_text(yaml.safe_dump(raw))
+    for cmd in (["check", str(prof)], ["sim", str(prof), "--duration", "0.1"]):
+        assert main(cmd) == 2
+        err = _one_line(capsys)
+        assert f"{prof}: name: expected a plain name" in err and repr(name) in err, err

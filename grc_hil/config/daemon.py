@@ -27,11 +27,10 @@ without it, a profile whose `reference.remote.enabled` is true is driven from
 from __future__ import annotations
 
 import os
-import re
 from dataclasses import dataclass, field
 from typing import Any
 
-from grc_hil.config.profile import Profile, load_profile, read_yaml
+from grc_hil.config.profile import NAME_RE, PLAIN_NAME, Profile, load_profile, read_yaml
 from grc_hil.control import CONTROLLER_NAMES
 from grc_hil.errors import ConfigError, unknown_key
 from grc_hil.files import bounded_number
@@ -70,12 +69,6 @@ _FOXGLOVE = {"enabled", "host", "port"}
 MAX_SAFETY_COUNT = 1_000_000  # error_burst, error_window, lost_streak: cycles (17 min at 1 kHz)
 _SAFETY = {"error_burst", "error_window", "lost_streak"}
 _LOGGING = {"mcap", "rotate_mb", "rotate_s", "fsync", "chunk_kb", "max_total_mb", "max_age_days"}
-
-
-#: node and axis names: one segment of a Zenoh key and of an MCAP topic (grc/<node>/<axis>/...),
-#: the rule the Zenoh publisher holds them to (grc_hil.telemetry.zenoh.check_name)
-NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
-PLAIN_NAME = "a plain name (letters, digits, '_', '-' or '.'; a segment of grc/<node>/<axis>/...)"
 
 
 def _plain(name: object) -> bool:

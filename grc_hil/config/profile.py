@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -202,10 +203,19 @@ def _signal_map(v: _V, raw, path, signals) -> SignalMap:
     return m
 
 
+#: node, axis and profile names: one segment of a Zenoh key and of an MCAP topic
+#: (grc/<node>/<axis>/...; a sim's axis is its profile), the rule the Zenoh publisher holds
+#: them to (grc_hil.telemetry.zenoh.check_name)
+NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+PLAIN_NAME = "a plain name (letters, digits, '_', '-' or '.'; a segment of grc/<node>/<axis>/...)"
+
+
 def parse_profile(raw: Any, source: str, text: str = "") -> Profile:
     v = _V(source)
     v.mapping(raw, "", required=_TOP_REQUIRED, optional=_TOP_OPTIONAL)
     name = v.text(raw, "name", "")
+    if NAME_RE.match(name) is None:
+        v.err("name", f"expected {PLAIN_NAME}, got {name!r}")
     kind_name = raw["kind"]
     if kind_name not in KINDS:
         v.err("kind", f"unknown actuator kind {kind_name!r}; expected one of {sorted(KINDS)}")
