@@ -492,10 +492,14 @@ def plot(d: RunData, out: Path) -> list[Path]:
             chi = _arr(s["chi_hat"])
             if chi.size:
                 fig, a = plt.subplots(figsize=(9, 3))
-                layers = list(d.meta.get(axis, {}).get("integral_names") or ())
+                meta = d.meta.get(axis, {})
+                layers = list(meta.get("integral_names") or ())
                 first = chi.shape[1] - len(layers)  # the integral layers' columns follow the controls'
+                # each curve by its key in the state channel (chi_hat.u0, chi_hat.ui4)
+                names = [*(meta.get("u_names") or ())][:first]
+                names += [f"u{j}" for j in range(len(names), first)] + layers
                 for j in range(chi.shape[1]):
-                    label = f"chi_hat_{layers[j - first]}" if j >= first else f"chi_hat_{j}"
+                    label = f"chi_hat_{names[j]}"
                     a.plot(t, chi[:, j], label=label, lw=1)
                 shade_faults(a, faults)
                 a.set_xlabel("t [s]")
