@@ -3,6 +3,8 @@ fake clock, shared by the loop, safety, realtime and drive-fault tests."""
 
 from __future__ import annotations
 
+import contextlib
+
 from grc_hil.bus.base import Bus, Health, Sample
 from grc_hil.runtime.axis import AxisPorts
 from grc_hil.runtime.clock import FakeClock
@@ -157,3 +159,37 @@ class Driver:
 
     def faults(self, axis):
         return [r["axes"][axis]["fault"] for r in self.sink.of("cycle")]
+
+
+@contextlib.contextmanager
+def saved_axes():
+    """The axes of every matplotlib figure saved inside the block, as they were drawn: one
+    dict per axes with its title, xlabel, ylabel, legend texts ([] without a legend) and
+    each line's y data."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    seen: list[dict] = []
+    real_save = plt.Figure.savefig
+
+    def spy(fig, *a, **k):
+        for ax in fig.axes:
+            leg = ax.get_legend()
+            seen.append(
+                {
+                    "title": ax.get_title(),
+                    "xlabel": ax.get_xlabel(),
+                    "ylabel": ax.get_ylabel(),
+                    "legend": [t.get_text() for t in leg.get_texts()] if leg else [],
+                    "lines": [ln.get_ydata() for ln in ax.get_lines()],
+                }
+            )
+        return real_save(fig, *a, **k)
+
+    plt.Figure.savefig = spy  # type: ignore[method-assign]
+    try:
+        yield seen
+    finally:
+        plt.Figure.savefig = real_save  # type: ignore[method-assign]

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from fakes import saved_axes
 from mcap.reader import make_reader
 
 from grc_hil.analysis import sim
@@ -93,25 +94,9 @@ def test_sim_cli_log_names_the_layers_and_report_lists_them(tmp_path, capsys, ch
     assert set(last["chi_hat"]) == {"u0", "u1", "u2", "u3", "ui3", "ui4"}
     assert set(last["z"]) == {"x_L", "xdot_L", "i_q", "i_d", "ui3", "ui4"}
     out = tmp_path / "rep"
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    legends = {}
-    real_save = plt.Figure.savefig
-
-    def spy(fig, *a, **k):  # each plot's legend, by its title
-        for sub in fig.axes:
-            leg = sub.get_legend()
-            legends[sub.get_title()] = [t.get_text() for t in leg.get_texts()] if leg else []
-        return real_save(fig, *a, **k)
-
-    plt.Figure.savefig = spy
-    try:
+    with saved_axes() as axes:
         assert main(["report", str(p), "--out", str(out), "--json"]) == 0
-    finally:
-        plt.Figure.savefig = real_save
+    legends = {a["title"]: a["legend"] for a in axes}
     # χ̂ curves by their keys in the state channel, the controls' as well as the layers'
     chi = legends["pmsm_linear_eda: adaptive gains chi_hat (eq. 22)"]
     assert chi[:6] == [f"chi_hat_{k}" for k in ("u0", "u1", "u2", "u3", "ui3", "ui4")], chi

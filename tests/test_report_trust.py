@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+from fakes import saved_axes
 
 from grc_hil.analysis.report import periods
 from grc_hil.cli import main
@@ -74,28 +75,13 @@ def faulted_report(tmp_path_factory):
     import contextlib
     import io
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     tmp = tmp_path_factory.mktemp("faulted")
     _, paths = write_faulted_run(tmp / "run.mcap")
     out = tmp / "rep"
-    seen: list[tuple[str, str]] = []
-    real_save = plt.Figure.savefig
-
-    def spy(fig, *a, **k):
-        seen.extend((ax.get_xlabel(), ax.get_ylabel()) for ax in fig.axes)
-        return real_save(fig, *a, **k)
-
     buf = io.StringIO()
-    plt.Figure.savefig = spy
-    try:
-        with contextlib.redirect_stdout(buf):
-            assert main(["report", *map(str, paths), "--out", str(out), "--json"]) == 0
-    finally:
-        plt.Figure.savefig = real_save
+    with saved_axes() as axes, contextlib.redirect_stdout(buf):
+        assert main(["report", *map(str, paths), "--out", str(out), "--json"]) == 0
+    seen = [(a["xlabel"], a["ylabel"]) for a in axes]
     return json.loads(buf.getvalue()), out, seen
 
 
@@ -164,28 +150,14 @@ def test_fault_periods_are_shaded_in_every_plot(faulted_report):
 def test_no_shading_without_faults(tmp_path, capsys):
     """A sim log's report: no FAULT shading, the run as `sim` logged it, and its plots' axes
     in SI (the profile keeps x_L in cm and i_q in units of 33.3 A)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     prof = load_profile("pmsm_linear_eda")
     path = tmp_path / "sim.mcap"
     assert main(["sim", "pmsm_linear_eda", "--duration", "0.3", "--seed", "7", "--mcap", str(path)]) == 0
     capsys.readouterr()
     out = tmp_path / "rep"
-    seen: list[str] = []
-    real_save = plt.Figure.savefig
-
-    def spy(fig, *a, **k):
-        seen.extend(ax.get_ylabel() for ax in fig.axes)
-        return real_save(fig, *a, **k)
-
-    plt.Figure.savefig = spy
-    try:
+    with saved_axes() as axes:
         assert main(["report", str(path), "--out", str(out), "--json"]) == 0
-    finally:
-        plt.Figure.savefig = real_save
+    seen = [a["ylabel"] for a in axes]
     summ = json.loads(capsys.readouterr().out)
     for label in (
         "x_L: position [m]",
@@ -223,29 +195,13 @@ def test_every_plot_axis_has_a_unit(faulted_report):
 
 
 def test_sim_plot_commands_in_volts_with_a_limits_legend(tmp_path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from grc_hil.analysis import plots, sim
 
     prof = load_profile("pmsm_linear_eda")
     res = sim.run(prof, duration=0.1, bus="inproc")
-    seen = {}
-    real_save = plt.Figure.savefig
-
-    def spy(fig, *a, **k):
-        for ax in fig.axes:
-            leg = ax.get_legend()
-            seen[ax.get_ylabel()] = [t.get_text() for t in leg.get_texts()] if leg else []
-        return real_save(fig, *a, **k)
-
-    plt.Figure.savefig = spy
-    try:
+    with saved_axes() as axes:
         plots.plot_sim(res, str(tmp_path / "x.png"), command_units=plots.command_units(prof.control))
-    finally:
-        plt.Figure.savefig = real_save
+    seen = {a["ylabel"]: a["legend"] for a in axes}
     assert seen["u_q [V]"] == ["u_q written", "limits [-170, 170] V"]
     assert seen["u_d [V]"] == ["u_d written", "limits [-170, 170] V"]
 
@@ -254,34 +210,22 @@ def test_sim_plot_commands_in_volts_with_a_limits_legend(tmp_path):
 def test_sim_plot_in_si(tmp_path, capsys):
     """`sim --plot`: the tracked state and its error in m (the profile's x_L is in cm), the
     plotted numbers the measured positions; commands in V."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from grc_hil.analysis import plots, sim
     from grc_hil.units import states_si
 
     prof = load_profile("pmsm_linear_eda")
     res = sim.run(prof, duration=0.2, bus="inproc", seed=1)
-    seen = {}
-    real_save = plt.Figure.savefig
-
-    def spy(fig, *a, **k):
-        for ax in fig.axes:
-            seen[ax.get_ylabel()] = [ln.get_ydata() for ln in ax.get_lines()]
-        return real_save(fig, *a, **k)
-
-    plt.Figure.savefig = spy
-    try:
+    with saved_axes() as axes:
         plots.plot_sim(
             res,
             str(tmp_path / "x.png"),
             command_units=plots.command_units(prof.control),
             states_si=states_si(prof),
         )
-    finally:
-        plt.Figure.savefig = real_save
+    seen = {a["ylabel"]: a["lines"] for a in axes}
+    import matplotlib.pyplot as plt  # Agg, as saved_axes set it
+
+    real_save = plt.Figure.savefig
     assert set(seen) == {"x_L: position [m]", "error x_L: position [m]", "u_q [V]", "u_d [V]"}
     desired, measured = seen["x_L: position [m]"]
     np.testing.assert_allclose(measured, res.x[:, 0] / 100.0)
