@@ -154,14 +154,14 @@ def bus_lines(cfg, buses) -> list[str]:
 def check_configs(paths, args):
     """(configs with their bus loads, warnings, the first overload line or None)."""
     from grc_hil.analysis.busload import MAX_LOAD, WARN_LOAD, config_bus_loads
-    from grc_hil.config.daemon import in_process_buses, load_config, other_rates, unadvised
+    from grc_hil.config.daemon import config_warnings, load_config
     from grc_hil.runtime.daemon import settings
 
     out, warnings, over = [], [], None
     for path in paths:
         cfg = load_config(path)
         _, lcfg = settings(cfg)  # the loop and realtime sections, as `run` takes them
-        warnings += unadvised(cfg) + other_rates(cfg, lcfg.rate_hz) + in_process_buses(cfg)
+        warnings += config_warnings(cfg, lcfg.rate_hz)
         buses = config_bus_loads(cfg)
         for b in buses:
             if b.load > MAX_LOAD and over is None:

@@ -39,7 +39,7 @@ def build(cfg, mcap=None, can_log=None):
 
 
 def run(args):
-    from grc_hil.config.daemon import in_process_buses, load_config, other_rates, unadvised
+    from grc_hil.config.daemon import config_warnings, load_config
     from grc_hil.runtime import logsetup
     from grc_hil.runtime.daemon import settings
 
@@ -48,7 +48,7 @@ def run(args):
         raise InputError(f"--duration must be > 0, got {args.duration:g}")
     cfg = load_config(args.config)
     _, lcfg = settings(cfg)
-    for line in unadvised(cfg) + other_rates(cfg, lcfg.rate_hz) + in_process_buses(cfg):
+    for line in config_warnings(cfg, lcfg.rate_hz):
         log.warning("%s", line)
     d = build(cfg, args.mcap, args.can_log)
 

@@ -262,6 +262,12 @@ def in_process_buses(cfg: DaemonConfig) -> list[str]:
     return out
 
 
+def config_warnings(cfg: DaemonConfig, rate_hz: float) -> list[str]:
+    """What `check CONFIG` and `run` warn of for a config whose loop runs at `rate_hz`:
+    unadvised scales, another rate than a profile's, an axis on an in-process bus."""
+    return unadvised(cfg) + other_rates(cfg, rate_hz) + in_process_buses(cfg)
+
+
 def _axis_reference(ref, prof, path: str, p: str):
     """(JoystickConfig or None, RemoteReferenceConfig or None) of one axis.
 

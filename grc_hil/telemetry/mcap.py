@@ -298,11 +298,7 @@ class McapLogger(MessageSink):
             return cid
         names = msg.schema_names()
         sname, schema = channel_schema(msg.kind, *names)
-        skey = (
-            sname
-            + "".join(f"|{'|'.join(n)}" for n in names[:2])
-            + (f"|{'|'.join(names[2])}" if names[2] else "")
-        )
+        skey = f"{sname}{names!r}"  # one schema per name and set of declared names
         sid = seg.schemas.get(skey)
         if sid is None:
             sid = seg.writer.register_schema(sname, "jsonschema", json.dumps(schema).encode())
