@@ -663,7 +663,7 @@ def _unit_names(profile, sc) -> dict[str, str]:
     names = {}
     for j, st in enumerate(profile.control.states):
         f = sc[j] / st.scale
-        if not getattr(st, "auto", False) and math.isclose(f, 1.0, rel_tol=1e-9):
+        if not st.auto and math.isclose(f, 1.0, rel_tol=1e-9):
             names[f"x{j + 1}"] = st.unit
         else:
             names[f"x{j + 1}"] = _unit_name(sc[j], units[j])

@@ -573,7 +573,7 @@ class _Search:
         sc = {j: t.scales[f"x{j + 1}"] for j in range(spec.n)}
         t.noise_gain = max(adv.carried_noise(spec, sc, [ly.noise for ly in self.layers]), default=0.0)
         t.own = sum(
-            not getattr(st, "auto", False) and math.isclose(sc[j], st.scale, rel_tol=1e-9)
+            not st.auto and math.isclose(sc[j], st.scale, rel_tol=1e-9)
             for j, st in enumerate(spec.states)
         )
         self.cache[key] = t
@@ -617,7 +617,7 @@ def _step(profile, scales: dict, group: tuple[int, ...], up: bool) -> dict | Non
     else:
         name = f"x{group[0] + 1}"
         st = spec.states[group[0]]
-        if getattr(st, "auto", False):  # no unit of the profile's to come back to
+        if st.auto:  # no unit of the profile's to come back to
             out[name] = adv._round_sig(scales[name] * (2.0 if up else 0.5))
             return out
         # the next 1-2-5 multiple of the profile's own scale above or below, at least
