@@ -72,6 +72,9 @@ def test_report_figures_and_plots(tmp_path, capsys):
     assert ax["commands"]["voltage"]["saturated_fraction"] == pytest.approx(0.25)
     assert ax["commands"]["voltage"]["limits"] == [-24.0, 24.0]
     assert ax["chi_hat_final"][0] == pytest.approx(3.99)
+    # a law without integral layers: χ̂ by the controls' keys in the state channel
+    assert ax["chi_hat_names"] == [f"u{j}" for j in range(len(ax["chi_hat_final"]))]
+    assert "Final chi_hat: u0 " in (out / "summary.md").read_text()
     lp = summ["loop"]
     assert lp["cycles"] == 400 and lp["total_us_max"] == pytest.approx(99.0) and lp["overruns"] == 1
     assert (lp["missed"], lp["late"]) == (3, 1)  # the counts of the last loop message

@@ -573,8 +573,7 @@ class _Search:
         sc = {j: t.scales[f"x{j + 1}"] for j in range(spec.n)}
         t.noise_gain = max(adv.carried_noise(spec, sc, [ly.noise for ly in self.layers]), default=0.0)
         t.own = sum(
-            not st.auto and math.isclose(sc[j], st.scale, rel_tol=1e-9)
-            for j, st in enumerate(spec.states)
+            not st.auto and math.isclose(sc[j], st.scale, rel_tol=1e-9) for j, st in enumerate(spec.states)
         )
         self.cache[key] = t
         self.trials.append(t)

@@ -351,9 +351,7 @@ def summarise(d: RunData) -> dict[str, Any]:
         rows = np.flatnonzero(np.isfinite(chi).any(axis=1)) if chi.size else np.zeros(0, int)
         if len(rows):  # the last cycle that had them (not the safe STOPPING ones)
             ax["chi_hat_final"] = [None if not math.isfinite(v) else float(v) for v in chi[rows[-1]]]
-            layers = d.meta.get(axis, {}).get("integral_names")
-            if layers:  # which column is which, when integral layers follow the controls
-                ax["chi_hat_names"] = [*d.meta[axis].get("u_names", []), *layers]
+            ax["chi_hat_names"] = chi_names(d.meta.get(axis, {}), chi.shape[1])
         c = d.command.get(axis)
         if c:
             cu = d.command_units(axis)
@@ -406,6 +404,15 @@ def summarise(d: RunData) -> dict[str, Any]:
     out["events"].sort(key=lambda e: (e["t_s"] is None, e["t_s"] or 0.0))  # order of time
     out["start_unix_s"] = d.t0_wall
     return out
+
+
+def chi_names(meta: dict, n: int) -> list[str]:
+    """The names of an axis' `n` χ̂ columns, its keys in the state channel: the controls'
+    (u0, u1, ..; `u_names`), then each integral layer's (ui4; `integral_names`)."""
+    layers = list(meta.get("integral_names") or ())
+    first = n - len(layers)  # the integral layers' columns follow the controls'
+    names = [*(meta.get("u_names") or ())][:first]
+    return names + [f"u{j}" for j in range(len(names), first)] + layers
 
 
 def _fmt(v: Any) -> str:
@@ -492,15 +499,8 @@ def plot(d: RunData, out: Path) -> list[Path]:
             chi = _arr(s["chi_hat"])
             if chi.size:
                 fig, a = plt.subplots(figsize=(9, 3))
-                meta = d.meta.get(axis, {})
-                layers = list(meta.get("integral_names") or ())
-                first = chi.shape[1] - len(layers)  # the integral layers' columns follow the controls'
-                # each curve by its key in the state channel (chi_hat.u0, chi_hat.ui4)
-                names = [*(meta.get("u_names") or ())][:first]
-                names += [f"u{j}" for j in range(len(names), first)] + layers
-                for j in range(chi.shape[1]):
-                    label = f"chi_hat_{names[j]}"
-                    a.plot(t, chi[:, j], label=label, lw=1)
+                for j, name in enumerate(chi_names(d.meta.get(axis, {}), chi.shape[1])):
+                    a.plot(t, chi[:, j], label=f"chi_hat_{name}", lw=1)
                 shade_faults(a, faults)
                 a.set_xlabel("t [s]")
                 a.set_ylabel("χ̂ [1] (dimensionless)")
@@ -682,11 +682,8 @@ def write_report(paths: list[str | os.PathLike], out: str | os.PathLike) -> dict
             for fp in ax["fault_periods"]:
                 lines.append(f"| {fp['start_s']:.3f} | {fp['end_s']:.3f} | {fp['duration_s']:.3f} |")
         if "chi_hat_final" in ax:
-            if "chi_hat_names" in ax:
-                named = zip(ax["chi_hat_names"], ax["chi_hat_final"])
-                lines += ["", "Final chi_hat: " + ", ".join(f"{n} {_fmt(v)}" for n, v in named)]
-            else:
-                lines += ["", "Final chi_hat: " + ", ".join(_fmt(v) for v in ax["chi_hat_final"])]
+            named = zip(ax["chi_hat_names"], ax["chi_hat_final"])
+            lines += ["", "Final chi_hat: " + ", ".join(f"{n} {_fmt(v)}" for n, v in named)]
         lines.append("")
         for f in files:
             if f.name.startswith(f"{axis}_"):
