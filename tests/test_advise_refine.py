@@ -86,8 +86,10 @@ def test_the_check_repairs_an_open_loop_advice_that_limit_cycles_the_valve(tmp_p
     assert r["chosen"]["ok"] and r["changed"] and j["scales"] == r["chosen"]["scales"]
     assert j["scales"]["x1"] == j["scales"]["x2"]
     assert r["runs"] <= r["max_runs"] == rf.MAX_RUNS
-    assert set(r["chosen"]["rms"]) == {"nominal", *r["probes"]}  # its own run and every probe
-    assert len(r["probes"]) == len(rf.probes(r["latency_samples"], (2,)))  # x3 read ×0.5 among them
+    # its own runs (the test trajectory's and the reference's) and every probe
+    assert set(r["chosen"]["rms"]) == {"nominal", "reference", *r["probes"]}
+    assert len(r["probes"]) == len(rf.probes(r["latency_samples"], (2,))) + 1  # x3 read ×0.5 among them
+    assert r["probes"][-1] == "every layer's gain ×2 on the reference" and r["reference_runs"] >= 2
     assert r["open_loop"]["scales"] == adv.advise(load_profile("pda_cylinder_valve_spool")).scales
     text = out.read_text(encoding="utf-8")
     assert "closed-loop check" in text and "open-loop advice:" in text and "chosen:" in text
@@ -191,9 +193,58 @@ def test_the_probes_that_decide_come_first_and_the_delay_decides_only_with_a_lat
         s = rf._Search(p, dev, adv.choose(p, layers), layers, 10)
         assert (s.latency >= rf.LATENCY_SAMPLES) is lag
         assert any(pr.delay and not pr.margin for pr in s.probes) is lag
-        assert [pr.sensor for pr in s.probes if pr.sensor] == [
+        assert [pr.sensor for pr in s.probes if pr.sensor and not pr.on_reference] == [
             ((2, rf.SENSOR_PROBE),)
         ]  # x3 chained; i_d is not
+        assert any(pr.on_reference for pr in s.probes) is lag  # every gain ×2 decides with the delay
+
+
+def test_every_layers_gain_doubled_reads_each_chained_state_at_half_the_one_it_serves():
+    """The sensor factors and the command gain that double every layer's gain as the
+    controller sees it: x3 read ×½ doubles x2's layer (per measured x3) and halves its own,
+    which the command ×4 doubles back; a fourth chained state at ¼ with the command ×8; a
+    drive's i_d (a real-input state off the chain) read × 2 / the command gain."""
+    cases = {
+        "hda_wheel_motor_spool": (((2, 0.5),), 4.0),
+        "hda_wheel_motor": (((2, 0.5), (3, 0.25)), 8.0),
+        "pda_cylinder_valve": (((2, 0.5), (3, 0.25)), 8.0),
+        "pmsm_rotary_eda": (((2, 0.5), (3, 0.5)), 4.0),
+        "pmsm_linear_eda_cst": ((), 2.0),  # the drive closes the current loop: the command alone
+    }
+    for name, want in cases.items():
+        assert rf.every_gain_doubled(load_profile(name).control) == want, name
+    pr = rf.doubled_probe(load_profile("hda_cylinder").control)
+    assert pr.on_reference and not pr.margin and (pr.sensor, pr.gain) == (((2, 0.5),), 4.0)
+    # it decides where the delay probes do (a valve's latency), and is not run elsewhere
+    assert rf.probes(rf.LATENCY_SAMPLES, (2,), pr)[-1] is pr
+    assert pr not in rf.probes(rf.LATENCY_SAMPLES - 1, (2,), pr)
+
+
+def test_the_probe_on_the_reference_runs_the_profiles_own_program_and_judges_against_its_run():
+    """The wheel motor in cascade form: x1, x2 in 1.25 cm pass every probe on the test
+    trajectory (a speed program built from the reference's range) but, with every layer's
+    gain doubled on the profile's own program, track 3.4× worse than their own run there
+    (the harness's 2× displacement and adversarial plant fail these units); the profile's
+    2.5 cm pass. The runs on the reference are the program's first robustness.DURATION_CAP
+    s, the harness's length, in the candidate's units."""
+    p = load_profile("hda_wheel_motor_spool")
+    dev = _Recording(p)
+    layers = adv.identify(p, adv.measure(p, dev.inner))
+    s = rf._Search(p, dev, adv.choose(p, layers), layers, 100)
+    assert s.latency >= rf.LATENCY_SAMPLES and s.probes[-1].on_reference
+    own = {f"x{j + 1}": st.scale for j, st in enumerate(p.control.states)}
+    base = len(dev.written)
+    t = s.evaluate(own)
+    assert t is not None and t.ok and s.reference_runs == 2
+    assert set(t.rms) == {"nominal", "reference", *(pr.name for pr in s.probes)}
+    assert t.rms["reference"] != t.rms["nominal"]
+    cycles = round(rb.duration_of(p) * p.control.rate_hz)
+    assert len(dev.written) - base == s.runs * round((s.ref.duration + rf.DWELL_S) * 1000) + 2 * cycles
+    finer = s.evaluate({**own, "x1": 2 * own["x1"], "x2": 2 * own["x2"]})
+    assert finer is not None and not finer.ok and s.reference_runs == 4
+    assert finer.reasons[0].startswith("every layer's gain ×2 on the reference: RMS")
+    assert all(finer.rms[pr.name] < 3 * finer.rms["nominal"] for pr in s.probes if not pr.on_reference)
+    assert finer.rms["nominal"] < 0.6 * t.rms["nominal"]  # it tracks better on the test trajectory
 
 
 def test_the_sensor_probe_reads_the_state_times_its_factor():

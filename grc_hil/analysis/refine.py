@@ -30,7 +30,8 @@ tests' acceleration unit is 10–30× too stiff, and stepping the position unit 
 10× coarser before the acceleration unit was reached); (b) while the current candidate fails,
 walks a direction on through candidates that fail no closer to passing, up to `FAIL_STEPS`
 of them (a failing nominal run costs one run); (c) prunes no candidate by the step tests'
-gains (`_Search.out_of_order`) and (d) lets the delay probes decide (below).
+gains (`_Search.out_of_order`) and (d) lets the delay probes, and every layer's gain ×2 on
+the profile's own reference, decide (below).
 
 **Runs per candidate.** GRC with the profile's own control section (built from its
 ControlSpec, the candidate's scales and limits) on the test trajectory, and probes a
@@ -62,6 +63,23 @@ step tests saw is no more trusted than their gains, and the delay probes decide 
 tests see, and the units that pass every other probe limit-cycle its valve on the
 harness's bore ×2). A candidate passes when every run that decides does; its
 score is its worst RMS error over those runs, in the error state's signal unit.
+
+**On the profile's own reference.** Where the delay probes decide, one more probe does:
+every layer's gain ×2 at once (`every_gain_doubled`: each chained inner state read × ½ of
+the one it serves, the command × 2 / the factor of the state it drives), run on the
+profile's own reference program (its first `robustness.DURATION_CAP` s, as the harness
+runs it) and judged against the candidate's own run there, which must pass the criteria
+too. A valve's gain is a product of several uncertain factors (its flow coefficient, the
+oil's or air's stiffness over a chamber volume) that the harness's plants move together,
+as a larger displacement doubles a motor's torque per pressure and its flow per speed at
+once; the reference is the user's, not a plant parameter. The test trajectory does not
+show it: on `hda_wheel_motor_spool` x1, x2 in 1.25 cm hold every gain ×2 there (1.5× their
+own run) but not on the profile's program (3.4×), where the harness's 2× displacement and
+adversarial plant fail them; 2.5 cm hold it (0.7×). Elsewhere it is not run: an electric
+drive's current layers run near their sampling limit and the harness moves their gain by
+one ±30 % parameter (`pmsm_rotary_eda`'s own scales, which pass the whole harness, limit-
+cycle its velocity layer's i_q demand with every gain ×2). These runs are not counted in
+`max_runs` (at most two per candidate that passes every probe on the test trajectory).
 
 A candidate whose chained layers are out of order by the step tests' gains (an inner
 layer slower than the one it serves, where both fits are reliable, and while the open-loop
@@ -193,6 +211,16 @@ def test_trajectory(profile):
         f"quintic moves {q0:.4g} → 60 % → {far:.4g} (the reference's far end) → 30 % of the "
         f"stroke (x1 units) at 0.8, 0.6, 1 × the reference's peak speed {vpk:.4g}, {DWELL_S:g} s dwells"
     )
+
+
+class _Program:
+    """The profile's own reference, cut to `duration` s."""
+
+    def __init__(self, ref, duration: float):
+        self.ref, self.duration = ref, duration
+
+    def sample(self, t):
+        return self.ref.sample(t)
 
 
 class _Scaled:
@@ -395,6 +423,10 @@ class Probe:
     #: a margin probe: stricter than the harness's verdict (which varies no delay); its
     #: failure is reported and breaks ties, it does not fail the candidate
     margin: bool = False
+    #: run on the profile's own reference program (its first `robustness.DURATION_CAP` s, as
+    #: the harness runs it), judged against the candidate's own run there, instead of on the
+    #: test trajectory
+    on_reference: bool = False
 
 
 def latency_of(layers) -> int:
@@ -402,13 +434,40 @@ def latency_of(layers) -> int:
     return max((ly.delay_seen for ly in layers if ly.driver.startswith("u")), default=0)
 
 
-def probes(latency: int = 0, inner: tuple[int, ...] = ()) -> list[Probe]:
+def every_gain_doubled(spec) -> tuple[tuple[tuple[int, float], ...], float]:
+    """(sensor factors, command gain) that double every layer's gain at once, as the
+    controller sees it: along the chain x2 → x3 → … each inner state read × ½ of the one it
+    serves (the layer it serves then sees twice its gain per measured unit), the command ×
+    2 / (the factor of the state it drives), and every other real-input state (a drive's
+    i_d) read × 2 / that command gain. Measurements and the command only: no plant
+    parameter."""
+    ch = adv.chain(spec)
+    f = {0: 1.0, 1: 1.0}
+    for a, b in zip(ch, ch[1:]):
+        if b >= 2:
+            f[b] = f[a] / 2.0
+    gain = 2.0 / f.get(ch[-1], 1.0)
+    dr = adv.drivers(spec)
+    for j in range(2, spec.n):
+        if j not in f and dr[j][0] == "input":
+            f[j] = 2.0 / gain
+    return tuple((j, v) for j, v in sorted(f.items()) if j >= 2 and v != 1.0), gain
+
+
+def doubled_probe(spec) -> Probe:
+    """Every layer's gain ×2 at once (`every_gain_doubled`), on the profile's own reference."""
+    sensor, gain = every_gain_doubled(spec)
+    return Probe("every layer's gain ×2 on the reference", gain=gain, sensor=sensor, on_reference=True)
+
+
+def probes(latency: int = 0, inner: tuple[int, ...] = (), doubled: Probe | None = None) -> list[Probe]:
     """Every probe: first those that decide (the harness's model-free variations: the
     device's gain; each chained inner state `inner` (indices) read × SENSOR_PROBE, which
     moves its layer's gain and that of the layer it serves against each other, as the
     harness's size and parameter variations do; the sensor noise; and one more sample of
-    delay where the device has a latency of its own, `latency` ≥ LATENCY_SAMPLES), then
-    the margin probes (one more sample of delay elsewhere)."""
+    delay where the device has a latency of its own, `latency` ≥ LATENCY_SAMPLES, and there
+    also `doubled`, every layer's gain ×2 at once on the profile's own reference), then the
+    margin probes (one more sample of delay elsewhere)."""
     margin = latency < LATENCY_SAMPLES
     hi, lo = max(GAIN_PROBES), min(GAIN_PROBES)
     every = [
@@ -420,6 +479,8 @@ def probes(latency: int = 0, inner: tuple[int, ...] = ()) -> list[Probe]:
         # two at once, as the harness's plants move several factors together
         Probe(f"gain ×{lo:g} and +{DELAY_PROBE} sample delay", gain=lo, delay=DELAY_PROBE, margin=margin),
     ]
+    if doubled is not None and not margin:
+        every.append(doubled)
     return [p for p in every if not p.margin] + [p for p in every if p.margin]
 
 
@@ -434,7 +495,14 @@ class _Search:
         self.latency = latency_of(layers)
         spec = profile.control
         inner = tuple(j for j in range(2, spec.n) if type(spec.states[j].desired) is int)  # Sat(u_{j−1})
-        self.probes = probes(self.latency, inner)
+        self.doubled = doubled_probe(spec)
+        self.probes = probes(self.latency, inner, self.doubled)
+        #: the profile's own reference program, as the harness runs it (its first
+        #: robustness.DURATION_CAP s): the user's, not a plant parameter
+        self.program = _Program(profile.reference, rb.duration_of(profile) - DWELL_S)
+        #: closed-loop runs on that program (not counted in `max_runs`: at most two per
+        #: candidate that passes every probe on the test trajectory)
+        self.reference_runs = 0
         #: whether the step tests' gains may prune candidates (`out_of_order`): not once the
         #: advice built on them failed its own closed-loop check (their linear margins said
         #: it holds ×0.5…2 of every chained gain: the device is not what the fits describe)
@@ -498,9 +566,31 @@ class _Search:
         worst, margin = nom_rms, v["score"]
         margin_failures: list[str] = []
         decisive = [p for p in self.probes if not p.margin]
+        on_ref = _Scaled(self.program, f)
+        #: the candidate's own run on the profile's reference, once a probe needs it
+        program: dict | None = None
         for i, pr in enumerate(self.probes):
             name = pr.name
-            if self.runs >= self.max_runs:
+            if pr.on_reference and program is None:
+                program = closed_loop(self.device, prof, on_ref)
+                self.reference_runs += 1
+                pv = rb.verdict(program, program)
+                rms["reference"] = program.get("rms_error", math.inf) / s_err
+                if not pv["ok"]:
+                    t = Trial(
+                        scales,
+                        False,
+                        math.inf,
+                        nom_rms,
+                        2 + i,
+                        1 + i,
+                        pv["score"],
+                        [f"on the reference: {r}" for r in pv["reasons"]],
+                        rms,
+                    )
+                    return self._keep(key, t)
+                worst = max(worst, rms["reference"])
+            if self.runs >= self.max_runs and not pr.on_reference:
                 if pr.margin:  # it passed every probe that decides: it passes, margins unknown
                     break
                 t = Trial(scales, False, math.inf, nom_rms, 1 + i, 1 + i, math.inf, ["run budget spent"], rms)
@@ -513,14 +603,17 @@ class _Search:
             m = closed_loop(
                 self.device,
                 prof,
-                ref,
+                on_ref if pr.on_reference else ref,
                 gain=pr.gain,
                 extra_delay=pr.delay,
                 noise=noise,
                 sensor=dict(pr.sensor),
             )
-            self.runs += 1
-            pv = rb.verdict(m, nominal)
+            if pr.on_reference:
+                self.reference_runs += 1
+            else:
+                self.runs += 1
+            pv = rb.verdict(m, program if pr.on_reference and program is not None else nominal)
             rms[name] = m.get("rms_error", math.inf) / s_err
             if pr.margin:
                 if not pv["ok"]:
@@ -540,9 +633,10 @@ class _Search:
                     rms,
                 )
                 return self._keep(key, t)
-        t = Trial(scales, True, worst, nom_rms, len(rms), 1 + len(decisive), margin, [], rms)
+        survived = 1 + len(decisive) + (program is not None)
+        t = Trial(scales, True, worst, nom_rms, len(rms), survived, margin, [], rms)
         t.margin_failures = margin_failures
-        t.margins_run = len(rms) == 1 + len(self.probes)
+        t.margins_run = len(rms) == 1 + len(self.probes) + (program is not None)
         return self._keep(key, t)
 
     def out_of_order(self, a) -> str:
@@ -660,6 +754,8 @@ def refine(profile, device, advice, layers, max_runs: int = MAX_RUNS):
         # the step tests' picture of the device, its latency too, is refuted: the delay
         # probes decide (module docstring, "Which probes decide")
         search.probes = [dataclasses.replace(pr, margin=False) for pr in search.probes]
+        if search.doubled not in search.probes:
+            search.probes.append(search.doubled)
         # the inner layers first, innermost outward: the outer layers' accuracy rests on
         # the inner ones being stable (module docstring, "Candidates")
         groups = groups[1:][::-1] + groups[:1] if groups[:1] == [(0, 1)] else groups[::-1]
@@ -698,6 +794,7 @@ def refine(profile, device, advice, layers, max_runs: int = MAX_RUNS):
         "improve": IMPROVE,
         "runs": search.runs,
         "max_runs": max_runs,
+        "reference_runs": search.reference_runs,
         "open_loop": first.as_json(),
         "chosen": cur.as_json(),
         "trials": [t.as_json() for t in search.trials],
