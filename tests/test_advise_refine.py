@@ -93,6 +93,7 @@ def test_the_check_repairs_an_open_loop_advice_that_limit_cycles_the_valve(tmp_p
     assert r["open_loop"]["scales"] == adv.advise(load_profile("pda_cylinder_valve_spool")).scales
     text = out.read_text(encoding="utf-8")
     assert "closed-loop check" in text and "open-loop advice:" in text and "chosen:" in text
+    assert f"and {r['reference_runs']} on the profile's own reference" in text
     q = load_profile(str(out))
     assert {f"x{i + 1}": s.scale for i, s in enumerate(q.control.states)} == j["scales"]
     m = rb.run_metrics(q, "grc", {})

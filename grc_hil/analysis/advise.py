@@ -1101,7 +1101,12 @@ def _refinement_lines(r: dict) -> list[str]:
             if r.get("margin_probes")
             else []
         ),
-        f"#   {r['criteria']}; {r['runs']} runs (at most {r['max_runs']})",
+        f"#   {r['criteria']}; {r['runs']} runs (at most {r['max_runs']})"
+        + (
+            f" and {r['reference_runs']} on the profile's own reference (its first {r['reference_s']:g} s)"
+            if r.get("reference_runs")
+            else ""
+        ),
         f"#   open-loop advice: {_trial_line(r['open_loop'])}",
     ]
     seen = [r["open_loop"]["scales"], r["chosen"]["scales"]]

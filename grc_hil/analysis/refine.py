@@ -795,6 +795,7 @@ def refine(profile, device, advice, layers, max_runs: int = MAX_RUNS):
         "runs": search.runs,
         "max_runs": max_runs,
         "reference_runs": search.reference_runs,
+        "reference_s": search.program.duration + DWELL_S,
         "open_loop": first.as_json(),
         "chosen": cur.as_json(),
         "trials": [t.as_json() for t in search.trials],
