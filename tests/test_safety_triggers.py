@@ -408,7 +408,7 @@ def test_check_samples_names_the_first_bad_signal_of_any_sample_set(ages):
 def test_a_state_faults_exactly_when_some_x_j_is_not_finite_and_names_the_first(x, culprit):
     from grc_hil.runtime.safety import AxisSafety
 
-    f = AxisSafety.check_state(x, 7.0)
+    f = AxisSafety("a", {}).check_state(x, 7.0)
     if culprit is None:
         assert f is None
     else:

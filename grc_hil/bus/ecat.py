@@ -992,7 +992,9 @@ class EcatUdpSlave(DeviceBus):
         self._thread.start()
 
     def serve_forever(self) -> None:
-        while not self._stop.is_set():
+        while True:  # not `while not ...`: see Loop.run (CPython 3.11 specializes this loop)
+            if self._stop.is_set():
+                break
             self.serve_once(0.01)
             self.check_watchdog(time.monotonic())
 

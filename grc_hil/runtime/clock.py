@@ -78,11 +78,15 @@ class FakeClock:
 
     def wait_until(self, deadline: float, spin_s: float) -> float:
         t = self.t
-        if deadline - t > spin_s:
-            self.sleep(deadline - t - spin_s)
-        if deadline > self.t:
-            self.t = deadline
-        return self.t
+        if deadline - t > spin_s:  # sleep(), inline: once per simulated cycle
+            self.sleeps += 1
+            t += deadline - t - spin_s
+            if self.jitter is not None:
+                t += max(0.0, self.jitter())
+        if deadline > t:
+            t = deadline
+        self.t = t
+        return t
 
     def advance(self, dt: float) -> None:
         self.t += dt

@@ -203,7 +203,9 @@ class RingSink(Sink):
     def _run_gated(self) -> None:
         ring, clock, step = self._ring, time.monotonic, self.gated_batch
         cost = 0.0  # running estimate of one step's duration: no step starts that would not fit
-        while not self._stop.is_set():
+        while True:  # not `while not ...`: see Loop.run (CPython 3.11 specializes this loop)
+            if self._stop.is_set():
+                break
             self._wake.wait(self.idle_s)
             self._wake.clear()
             until = self._until

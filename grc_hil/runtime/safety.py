@@ -296,8 +296,7 @@ class AxisSafety:
                     )
         return None
 
-    @staticmethod
-    def check_state(x, now: float) -> Fault | None:
+    def check_state(self, x, now: float) -> Fault | None:  # a method: its call specializes
         try:
             total = sum(x)
         except TypeError:

@@ -191,7 +191,9 @@ class EthSegment:
                 esc.check_watchdog(now)
 
     def serve_forever(self) -> None:
-        while not self._stop.is_set():
+        while True:  # not `while not ...`: see Loop.run (CPython 3.11 specializes this loop)
+            if self._stop.is_set():
+                break
             self.serve_once(0.002)
             self.check_watchdogs()
 
