@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 import random
+import subprocess
+import sys
 
 import pytest
 from fakes import Driver, FakeBus, FakeController, make_axis, make_loop
@@ -481,3 +483,31 @@ def test_loop_timing_summary_counts_every_cycle():
         assert s[stage]["since_start"]["n"] == 500
         assert s[stage]["window"]["n"] == 64
     assert "running 2 axes at 1000 Hz" in loop.status_line() or "stopping" in loop.status_line()
+
+
+# ---------------------------------------------------------------------------------------
+# the interpreter specializes the loop
+_SPECIALIZED = """
+import dis
+from grc_hil.analysis import sim
+from grc_hil.config.profile import load_profile
+from grc_hil.runtime.loop import Loop
+sim.run(load_profile("pmsm_linear_eda"), duration=0.1, bus="inproc")  # one call of Loop.run
+loads = [i.opname for i in dis.get_instructions(Loop.run, adaptive=True) if i.argval == "_stop"]
+print(" ".join(loads))
+"""
+
+
+@pytest.mark.skipif(
+    sys.implementation.name != "cpython" or sys.version_info < (3, 11),
+    reason="bytecode specialization is CPython 3.11+",
+)
+def test_the_loop_runs_specialized_bytecode_in_a_process_that_runs_it_once():
+    # CPython 3.11 specializes a function's code on a call (after several) or on an
+    # unconditional backward jump; Loop.run runs once per process, so a `while cond:` loop
+    # (a conditional backward jump) would run generic bytecode for the whole run
+    out = subprocess.run(
+        [sys.executable, "-c", _SPECIALIZED], capture_output=True, text=True, timeout=120, check=True
+    ).stdout.split()
+    assert out, "Loop.run no longer reads self._stop"
+    assert all(op != "LOAD_ATTR" for op in out), f"the loop's stop check stayed generic: {out}"
