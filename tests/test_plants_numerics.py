@@ -248,3 +248,53 @@ def test_sensor_models_follow_the_formula_and_the_seeded_stream_across_noise_blo
         assert y["e"] == x["e"]
         assert y["f"] == 1e-3 * math.floor((x["f"] + 1e-3 * nf) / 1e-3 + 0.5)
         assert y["g"] == x["g"]  # no sensor model: the plant's value
+
+
+def test_selected_sensors_read_as_without_a_selection_and_the_others_go_unmodelled():
+    """Sensors.select: the selected signals get exactly the values of an unselected model on
+    the same seed (every noisy signal keeps its draw, across noise blocks); the others pass
+    through as the plant gave them; select(None) models them all again."""
+    import numpy as np
+
+    from grc_hil.emulation.plants.sensors import Sensors
+
+    raw = {
+        "a": {"noise_std": 0.5, "quantum": 0.1, "bias": 0.25},
+        "b": {"noise_std": 0.2},  # not read: its draw still consumed
+        "c": {"quantum": 0.01},
+        "d": {"noise_std": 1.0, "quantum": 0.5},
+        "e": {"bias": 3.0},  # not read
+    }
+    outputs = ("a", "b", "c", "d", "e")
+    full = Sensors(raw, outputs, "test", np.random.default_rng(3))
+    part = Sensors(raw, outputs, "test", np.random.default_rng(3))
+    part.select(("a", "c", "d"))
+    for call in range(5000):  # 3 draws per call: blocks of 4096 end inside calls
+        x = {name: math.cos(0.11 * call + j) for j, name in enumerate(outputs)}
+        if call == 4000:
+            part.select(None)
+        y_full, y_part = full.apply(dict(x)), part.apply(dict(x))
+        for name in ("a", "c", "d"):
+            assert y_part[name] == y_full[name], (call, name)
+        for name in ("b", "e"):
+            assert y_part[name] == (y_full[name] if call >= 4000 else x[name]), (call, name)
+
+
+def test_the_emulator_models_only_the_sensors_the_in_process_bus_passes():
+    from grc_hil.bus.inproc import pair
+    from grc_hil.emulation.emulator import Emulator
+
+    p = build_plant(load_preset("pmsm_linear_eda"), "t", seed=1)
+    ref = build_plant(load_preset("pmsm_linear_eda"), "t", seed=1)
+    bus, dev = pair()
+    bus.select_signals(["position", "i_a"])
+    emu = Emulator(p, dev, {"u_q": 0.0, "u_d": 0.0}, 1e-3)
+    for k in range(50):
+        bus.write({"u_q": 2.0, "u_d": 0.0}, k * 1e-3)
+        emu.cycle(k * 1e-3)
+        ref.step({"u_q": 2.0, "u_d": 0.0}, 1e-3)
+        want = ref.measure()
+        got = bus.read(k * 1e-3)
+        assert sorted(got) == ["i_a", "position"]
+        assert (got["position"].value, got["i_a"].value) == (want["position"], want["i_a"])
+    assert p.measure()["i_d"] == p.truth()["i_d"]  # not passed on, so not modelled

@@ -154,6 +154,12 @@ class DeviceBus(_Endpoint):
     def write_sensors(self, values: Mapping[str, float], now: float) -> None:
         """Send the current sensor values."""
 
+    def consumed_signals(self) -> tuple[str, ...] | None:
+        """The sensor signals that reach the other side (write_sensors drops the rest);
+        None: every one it is given, or not known (a frame bus sends whatever its layout
+        holds)."""
+        return None
+
 
 def wrap(v: float, lo: float, period: float) -> float:
     """Sender side of a periodic or multi-turn value: v wrapped into [lo, lo + period)

@@ -51,6 +51,9 @@ class InprocDevice(_Side, DeviceBus):
         self.health.frames_in += 1
         return self._link.commands
 
+    def consumed_signals(self):
+        return self._link.selected
+
     def write_sensors(self, values, now):
         self.health.frames_out += 1
         link = self._link

@@ -37,6 +37,7 @@ class Emulator:
         self._fresh = dict(safe)  # refilled with the fresh commands every cycle
         self.fault_signals = tuple(device.fault_signals)
         self._armed = False
+        self._consumed: tuple[str, ...] | None = None  # what the plant was told is read
 
     def publish(self, now: float) -> None:
         """The plant's initial sensor values, before the first cycle."""
@@ -70,6 +71,10 @@ class Emulator:
             stats.in_watchdog = True
             self.applied = self.safe
         self.plant.step(self.applied, self.period * periods)
+        consumed = self.device.consumed_signals()
+        if consumed is not self._consumed:  # the plant need not model sensors nobody reads
+            self._consumed = consumed
+            self.plant.select_outputs(consumed)
         meas = self.plant.measure()
         if self.fault_signals:
             code = ERR_COMMAND_TIMEOUT if stats.in_watchdog and self._armed else 0

@@ -28,6 +28,10 @@ class Plant(ABC):
     def measure(self) -> dict[str, float]:
         """Sensor values now, with the profile's noise and quantisation applied."""
 
+    def select_outputs(self, names: tuple[str, ...] | None) -> None:  # noqa: B027 - optional
+        """From now on only `names` of measure()'s values are read (None: all of them): the
+        plant may leave the others without their sensor effects. Nothing by default."""
+
     @abstractmethod
     def truth(self) -> dict[str, float]:
         """Noise-free physical state, for tests and reports only."""

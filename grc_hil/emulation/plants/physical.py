@@ -181,6 +181,9 @@ class PhysicalPlant(Plant):
     def measure(self) -> dict[str, float]:
         return self.sensors.apply(self._values())
 
+    def select_outputs(self, names: tuple[str, ...] | None) -> None:
+        self.sensors.select(names)
+
     def truth(self) -> dict[str, float]:
         return self._values()
 

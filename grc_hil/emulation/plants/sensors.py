@@ -55,6 +55,15 @@ class Sensors:
         self._rng = rng
         self._buf: list[float] = []
         self._i = 0
+        self._draws = sum(1 for _, std, _, _ in self.spec if std)
+        self._keep: frozenset[str] | None = None
+        self.select(None)
+
+    def select(self, names: tuple[str, ...] | None) -> None:
+        """Apply the sensor effects to `names` only from now on (None: to every signal). Every
+        noisy signal keeps its draw, read or not, so a seed gives the same values whatever
+        is selected."""
+        keep = self._keep = None if names is None else frozenset(names)
         # apply's plan, by kind, each noisy signal with its draw's offset in the cycle (the
         # draws stay in spec order, so a seed gives the same values whatever the grouping)
         nq: list[tuple[str, float, float, float, int]] = []
@@ -63,14 +72,17 @@ class Sensors:
         bo: list[tuple[str, float]] = []
         o = 0
         for name, std, q, bias in self.spec:
+            kept = keep is None or name in keep
             if std:
-                (nq if q else no).append((name, std, q, bias, o))
+                if kept:
+                    (nq if q else no).append((name, std, q, bias, o))
                 o += 1
+            elif not kept:
+                continue
             elif q:
                 qo.append((name, q, bias))
             else:  # bias only, or nothing (still the + bias: -0.0 and ints as before)
                 bo.append((name, bias))
-        self._draws = o
         self._plan = (tuple(nq), tuple(no), tuple(qo), tuple(bo))
 
     def apply(self, values: dict[str, float]) -> dict[str, float]:
@@ -99,15 +111,23 @@ class Sensors:
         floor = math.floor
         buf, i = self._buf, self._i
         n = len(buf)
+        keep = self._keep
         try:
             for name, std, q, bias in self.spec:
-                v = values[name] + bias
+                kept = keep is None or name in keep
                 if std:
                     if i >= n:
                         buf = self._buf = self._rng.standard_normal(4096).tolist()
                         n, i = len(buf), 0
-                    v += std * buf[i]
                     i += 1
+                    if not kept:  # not read: its draw is used up all the same
+                        continue
+                    v = values[name] + bias
+                    v += std * buf[i - 1]
+                elif not kept:
+                    continue
+                else:
+                    v = values[name] + bias
                 if q:
                     v = q * floor(v / q + 0.5)
                 values[name] = v
