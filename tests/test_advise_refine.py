@@ -87,7 +87,12 @@ def test_the_check_repairs_an_open_loop_advice_that_limit_cycles_the_valve(tmp_p
     assert j["scales"]["x1"] == j["scales"]["x2"]
     assert r["runs"] <= r["max_runs"] == rf.MAX_RUNS
     # its own runs (the test trajectory's and the reference's) and every probe
-    assert set(r["chosen"]["rms"]) == {"nominal", "reference", *r["probes"]}
+    assert set(r["chosen"]["rms"]) == {
+        "nominal",
+        "reference",
+        *r["probes"],
+        "virtual limits ×0.5 on the reference",
+    }
     assert len(r["probes"]) == len(rf.probes(r["latency_samples"], (2,))) + 1  # x3 read ×0.5 among them
     assert r["probes"][-1] == "every layer's gain ×2 on the reference" and r["reference_runs"] >= 2
     assert r["open_loop"]["scales"] == adv.advise(load_profile("pda_cylinder_valve_spool")).scales
@@ -236,16 +241,71 @@ def test_the_probe_on_the_reference_runs_the_profiles_own_program_and_judges_aga
     own = {f"x{j + 1}": st.scale for j, st in enumerate(p.control.states)}
     base = len(dev.written)
     t = s.evaluate(own)
-    assert t is not None and t.ok and s.reference_runs == 2
-    assert set(t.rms) == {"nominal", "reference", *(pr.name for pr in s.probes)}
+    assert t is not None and t.ok and s.reference_runs == 3  # its own run, every gain ×2, the headroom run
+    assert set(t.rms) == {
+        "nominal",
+        "reference",
+        *(pr.name for pr in s.probes),
+        "virtual limits ×0.5 on the reference",
+    }
     assert t.rms["reference"] != t.rms["nominal"]
     cycles = round(rb.duration_of(p) * p.control.rate_hz)
-    assert len(dev.written) - base == s.runs * round((s.ref.duration + rf.DWELL_S) * 1000) + 2 * cycles
+    assert len(dev.written) - base == s.runs * round((s.ref.duration + rf.DWELL_S) * 1000) + 3 * cycles
     finer = s.evaluate({**own, "x1": 2 * own["x1"], "x2": 2 * own["x2"]})
-    assert finer is not None and not finer.ok and s.reference_runs == 4
+    assert finer is not None and not finer.ok and s.reference_runs == 5
     assert finer.reasons[0].startswith("every layer's gain ×2 on the reference: RMS")
     assert all(finer.rms[pr.name] < 3 * finer.rms["nominal"] for pr in s.probes if not pr.on_reference)
     assert finer.rms["nominal"] < 0.6 * t.rms["nominal"]  # it tracks better on the test trajectory
+
+
+def test_the_headroom_run_halves_the_virtual_limits_on_the_reference_and_not_the_commands(monkeypatch):
+    p = load_profile("hda_cylinder")
+    dev = EmulatedDevice(p, seed=0)
+    layers = adv.identify(p, adv.measure(p, dev))
+    s = rf._Search(p, dev, adv.choose(p, layers), layers, 10)
+    seen = []
+    real = rf.closed_loop
+
+    def spy(device, profile, reference, **kw):
+        seen.append((profile.control, reference))
+        return real(device, profile, reference, **kw)
+
+    monkeypatch.setattr(rf, "closed_loop", spy)
+    rms: dict = {}
+    score = s.headroom(p, s.program, None, rms, abs(p.control.states[0].scale))
+    assert [r for _, r in seen] == [s.program, s.program]  # its own run there, then the halved one
+    own, halved = seen[0][0], seen[1][0]
+    for v, (a, b) in enumerate(zip(own.controls, halved.controls)):
+        f = 1.0 if v in own.real_inputs else rf.HEADROOM
+        assert (b.u_min, b.u_max) == (a.u_min * f, a.u_max * f)
+    assert halved.command_limits == own.command_limits
+    assert set(rms) == {"reference", "virtual limits ×0.5 on the reference"} and s.reference_runs == 2
+    assert 0 < score < 1  # the profile's own units hold it (hda_cylinder: 0.39)
+
+
+def test_a_candidate_that_degrades_more_with_less_headroom_does_not_replace_one_that_holds_it():
+    cur = _trial({"x1": 1.0}, 1.0, 1.0, headroom=0.4)
+    finer = _trial({"x1": 2.0}, 0.5, 0.5, headroom=0.6)  # 2× better, 1.5× the degradation
+    assert not rf._better(finer, cur)
+    assert rf._better(_trial({"x1": 2.0}, 0.5, 0.5, headroom=0.5), cur)  # within IMPROVE×
+    # a current candidate that does not hold the halved limits itself: they rank nothing
+    assert rf._better(finer, _trial({"x1": 1.0}, 1.0, 1.0, headroom=1.5))
+
+
+def test_the_hydraulic_cylinders_advice_keeps_its_units_the_finer_one_losing_headroom():
+    """hda_cylinder: x1, x2 in 2.5 cm track 2× better than the profile's 5 cm on every run
+    of the test trajectory, but with the pressure demand's limit halved on the profile's
+    own reference they degrade 1.5× as much (relative to their own run) as the 5 cm do, as
+    the harness's adversarial plant (load × 1.5, area × 0.7) fails them; the advice keeps
+    the profile's own scales."""
+    p = load_profile("hda_cylinder")
+    a = adv.advise(p, EmulatedDevice(p, seed=0), refine=True)
+    own = {f"x{j + 1}": st.scale for j, st in enumerate(p.control.states)}
+    assert a.rate_ok and a.scales == own
+    chosen = a.refinement["chosen"]
+    finer = [t for t in a.refinement["trials"] if t["scales"] == {**own, "x1": 40.0, "x2": 40.0}]
+    assert finer and finer[0]["ok"] and finer[0]["worst_rms"] * rf.IMPROVE <= chosen["worst_rms"]
+    assert finer[0]["headroom"] > rf.IMPROVE * chosen["headroom"] and chosen["headroom"] <= 1.0
 
 
 def test_the_sensor_probe_reads_the_state_times_its_factor():
@@ -342,7 +402,10 @@ def test_scales_that_fail_only_the_delay_margin_are_advised_with_a_warning_not_r
     assert r["chosen"]["margins_run"] and any(
         x.startswith("+1 sample delay: ") for x in r["chosen"]["margin_failures"]
     )
-    assert set(r["chosen"]["rms"]) == {"nominal", *r["probes"]}  # every probe ran, the margins too
+    assert set(r["chosen"]["rms"]) - {"reference", "virtual limits ×0.5 on the reference"} == {
+        "nominal",
+        *r["probes"],
+    }  # every probe ran, the margins too
     warn = [w for w in j["warnings"] if w.startswith("closed-loop margin:")]
     assert len(warn) == 1 and "+1 sample delay" in warn[0]
     text = out.read_text(encoding="utf-8")

@@ -96,7 +96,20 @@ way, its worst and its own run's RMS) and then win on, in order: holding the mar
 where the other does not; being softer, its gains carrying less of the measured sensor
 noise to the commands (`advise.carried_noise`; of two gains that track alike, the lower is
 the one with more room for what no probe reproduces); more of its scales being the
-profile's own (its limits and tunings are in those units). Between failing ones, the one
+profile's own (its limits and tunings are in those units). Neither way does a candidate
+replace one that holds **less headroom** (`HEADROOM`) within the harness's error bounds and
+degrade there more than `IMPROVE`× as much: each passing candidate is also run on the
+profile's own reference with every virtual control's limits × `HEADROOM` (its real commands'
+limits as they are), and its degradation there is max(RMS / 3, max / 5) against its own
+run on the reference (the harness's error bounds, relative). With less of its demands'
+range left for the load and the device, part of the error is set by the limits, not by
+the unit, and a finer unit, whose own error is smaller, is nearer the harness's relative
+bound on a plant that takes that range (a heavier load, a smaller area): `hda_cylinder`
+in 2.5 cm tracks 2× better than its 5 cm, and degrades 0.58 against 0.39 with the
+pressure demand's limit halved; the harness's adversarial plant (the load × 1.5, the area
+× 0.7) fails it (RMS 3.55× its own nominal) and passes 5 cm (2.72×). Where the current
+candidate does not hold the halved limits either (the universal motor's: its load needs
+more than half its limits in any unit), they rank nothing. Between failing ones, the one
 that survives more runs, then the one closer to passing. A candidate whose unperturbed run
 cannot beat the current one is not probed further (its score is at least that run's RMS).
 **Budget:** at most `MAX_RUNS` closed-loop runs (each the trajectory's length, 5–6 s of
@@ -137,6 +150,8 @@ MIN_STEP = 1.25
 MAX_PASSES = 3
 MAX_RUNS = 80
 IMPROVE = 1.25
+#: the virtual controls' limits × this in the headroom run (`_Search.headroom`, "Choice")
+HEADROOM = 0.5
 TIE = 1.05
 DWELL_S = 0.3
 
@@ -391,6 +406,8 @@ class Trial:
     margins_run: bool = False
     #: how many of its scales are the profile's own
     own: int = 0
+    #: its verdict score with every virtual limit × HEADROOM on the reference (`_Search.headroom`)
+    headroom: float = math.nan
 
     def as_json(self) -> dict:
         return {
@@ -405,6 +422,7 @@ class Trial:
             "rms": self.rms,
             "margin_failures": self.margin_failures,
             "margins_run": self.margins_run,
+            "headroom": self.headroom,
         }
 
     @property
@@ -637,7 +655,34 @@ class _Search:
         t = Trial(scales, True, worst, nom_rms, len(rms), survived, margin, [], rms)
         t.margin_failures = margin_failures
         t.margins_run = len(rms) == 1 + len(self.probes) + (program is not None)
+        t.headroom = self.headroom(prof, on_ref, program, rms, s_err)
         return self._keep(key, t)
+
+    def headroom(self, prof, on_ref, program, rms: dict, s_err: float) -> float:
+        """The verdict score (robustness.verdict, against the candidate's own run on the
+        profile's reference) with every virtual control's limits × HEADROOM: how much the
+        candidate degrades, relative to its own run, when less of its demands' range is
+        left for what the load and the device take (inf when its own run there fails)."""
+        if program is None:
+            program = closed_loop(self.device, prof, on_ref)
+            self.reference_runs += 1
+            rms["reference"] = program.get("rms_error", math.inf) / s_err
+            if not rb.verdict(program, program)["ok"]:
+                return math.inf
+        spec = prof.control
+        real = set(spec.real_inputs)
+        laws = tuple(
+            law
+            if v in real
+            else dataclasses.replace(law, u_min=law.u_min * HEADROOM, u_max=law.u_max * HEADROOM)
+            for v, law in enumerate(spec.controls)
+        )
+        q = dataclasses.replace(prof, control=dataclasses.replace(spec, controls=laws))
+        m = closed_loop(self.device, q, on_ref)
+        self.reference_runs += 1
+        rms[f"virtual limits ×{HEADROOM:g} on the reference"] = m.get("rms_error", math.inf) / s_err
+        v = rb.verdict(m, program)
+        return float(max(v["rms_ratio"] / rb.RMS_FACTOR, v["max_ratio"] / rb.MAX_FACTOR))
 
     def out_of_order(self, a) -> str:
         """Why a candidate's chained layers are out of order, or "": an inner layer slower
@@ -679,6 +724,8 @@ def _better(a: Trial, b: Trial) -> bool:
     if a.ok != b.ok:
         return a.ok
     if a.ok:
+        if b.headroom <= 1.0 and not a.headroom <= b.headroom * IMPROVE:
+            return False  # with less headroom it degrades more, relative to its own run (`_better`)
         if a.score * IMPROVE <= b.score:
             return True
         alike = all(y / TIE <= x <= y * TIE for x, y in ((a.score, b.score), (a.nominal_rms, b.nominal_rms)))
