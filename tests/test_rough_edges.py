@@ -348,3 +348,10 @@ def test_a_profile_name_that_is_no_plain_name_is_refused(tmp_path, capsys, name)
         assert main(cmd) == 2
         err = _one_line(capsys)
         assert f"{prof}: name: expected a plain name" in err and repr(name) in err, err
+
+
+@pytest.mark.parametrize("bus", ["inproc", "inproc:name=x", "virtual:channel=grc9"])
+def test_emulate_on_a_bus_no_other_process_can_join_is_refused(bus, capsys):
+    assert _exit_code(["emulate", "universal_motor_eda", "--bus", bus, "--duration", "0.01"]) == 2
+    err = _one_line(capsys)
+    assert f"--bus {bus}" in err and "reaches only this process" in err and "socketcan" in err

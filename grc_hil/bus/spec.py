@@ -365,6 +365,13 @@ def socketcan_link_kind(channel: str, run=None) -> str | None:
     return None
 
 
+def process_local(spec: BusSpec) -> str | None:
+    """The kind of a bus that reaches no other process ("inproc": the in-process seam;
+    "virtual": python-can's virtual bus), or None for one another process can join."""
+    kind = "inproc" if spec.kind == "inproc" else spec.options.get("interface")
+    return kind if kind in ("inproc", "virtual") else None
+
+
 def real_bus_reason(spec, source: str | None = None, link_kind=socketcan_link_kind) -> str | None:
     """Why a bus spec may reach real hardware (a sentence), or None when it cannot: the
     in-process seam, python-can's virtual bus, ecat-udp, a SocketCAN vcan/vxcan link."""

@@ -49,6 +49,7 @@ def add_arguments(p):
 
 def run(args):
     from grc_hil.bus import open_bus, parse_spec
+    from grc_hil.bus.spec import process_local
     from grc_hil.emulation.emulator import Emulator
     from grc_hil.emulation.plants import build_plant
     from grc_hil.runtime import logsetup
@@ -66,6 +67,13 @@ def run(args):
     if args.slaves < 1:
         raise InputError(f"--slaves must be >= 1, got {args.slaves}")
     spec = parse_spec(args.bus, "--bus")
+    local = process_local(spec)
+    if local is not None:
+        raise InputError(
+            f"--bus {args.bus}: {local} reaches only this process, so no daemon can reach the "
+            "emulator; use socketcan:channel=vcan0, ecat-udp:host=127.0.0.1,port=PORT or "
+            "ecat-eth:ifname=IFACE (`grc-hil sim` runs a plant in process)"
+        )
     if len(profiles) > 1:
         if spec.kind != "ecat-eth":
             raise InputError(f"{len(profiles)} profiles: only an ecat-eth segment has several slaves")

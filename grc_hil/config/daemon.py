@@ -243,7 +243,7 @@ def other_rates(cfg: DaemonConfig, rate_hz: float) -> list[str]:
 def in_process_buses(cfg: DaemonConfig) -> list[str]:
     """One line per axis on a bus that reaches no other process: unless something in the
     daemon's own process serves the device side, nothing answers and the axis waits in INIT."""
-    from grc_hil.bus.spec import parse_spec
+    from grc_hil.bus.spec import parse_spec, process_local
 
     out = []
     for a in cfg.axes:
@@ -251,9 +251,8 @@ def in_process_buses(cfg: DaemonConfig) -> list[str]:
             spec = parse_spec(a.bus)
         except ConfigError:
             continue  # refused where the bus is opened, with the reason
-        # the in-process seam, python-can's virtual bus: the other side lives in this process
-        kind = "inproc" if spec.kind == "inproc" else spec.options.get("interface")
-        if kind in ("inproc", "virtual"):
+        kind = process_local(spec)
+        if kind is not None:
             out.append(
                 f"{cfg.source}: {a.keypath}.bus: {kind} reaches only this process: a device or "
                 f"`grc-hil emulate` in another process cannot answer axis {a.name} (it waits in "
