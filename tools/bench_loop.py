@@ -88,6 +88,9 @@ class _Rig:
 
         self.profile = load_profile(profile_name)
         p = self.profile
+        # synthetic sensor frames, not a plant that follows: the program as written, from
+        # t = 0, as the ceiling runs it (no approach from wherever the frames say x1 is)
+        p.reference.start = "program"
         plant = build_plant(dict(p.plant), p.source, seed=0)
         self.values = plant.measure()
         self.channels, self.buses, self.devs, self.axes = [], [], [], []

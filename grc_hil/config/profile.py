@@ -145,7 +145,7 @@ def _reference_file(v: _V, section: dict) -> tuple[dict, str]:
         section,
         "reference",
         required=("kind", "path"),
-        optional=("error_state", "limits", "remote", "joystick"),
+        optional=("error_state", "limits", "remote", "joystick", "start"),
     )
     path = section["path"]
     if not isinstance(path, str) or not path:
@@ -158,6 +158,8 @@ def _reference_file(v: _V, section: dict) -> tuple[dict, str]:
         raise ConfigError(
             full, "", "expected one reference mapping (quintic, via_points, trapezoid or velocity)"
         )
+    if "start" in section:  # how the axis enters it is the profile's to say
+        raw = {**raw, "start": section["start"]}
     return raw, full
 
 

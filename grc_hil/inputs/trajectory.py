@@ -28,10 +28,87 @@ MIN_POSITIVE = 1e-3  # durations, v_max, a_max: smaller ones make the quintic's 
 
 class Reference(ABC):
     duration: float = 0.0
+    #: where the program starts when its axis enters RUNNING (`Start`): "measured" (from the
+    #: axis' measured state) or "program" (x_d(0) as written, wherever the axis is)
+    start: str = "program"
 
     @abstractmethod
     def sample(self, t: float) -> tuple[float, float, float]:
         """(x_d, ẋ_d, ẍ_d) at time t (s)."""
+
+
+START_MODES = ("measured", "program")
+#: a quintic rest-to-rest over distance D and time T peaks at 15/8 D/T in velocity and at
+#: 10/√3 D/T² in acceleration
+_V_PEAK, _A_PEAK = 15.0 / 8.0, 10.0 / math.sqrt(3.0)
+
+
+class Approach(Reference):
+    """A program entered from where the axis is: a quintic from the measured (x, ẋ, 0) to
+    the program's (x_d, ẋ_d, ẍ_d)(0) over `T` s, then the program, `T` s late."""
+
+    def __init__(self, program: Reference, x0: float, v0: float, T: float):
+        self.program, self.T = program, T
+        q1, v1, a1 = program.sample(0.0)
+        self._c = quintic_coefficients(0.0, T, x0, v0, 0.0, q1, v1, a1)
+        self.duration = T + program.duration
+
+    def sample(self, t):
+        if t < self.T:
+            return _poly(self._c, t)
+        return self.program.sample(t - self.T)
+
+
+class Shifted(Reference):
+    """A velocity-tracking program moved to the axis' measured position: x_d + offset."""
+
+    def __init__(self, program: Reference, offset: float):
+        self.program, self.offset = program, offset
+        self.duration = program.duration
+
+    def sample(self, t):
+        x, v, a = self.program.sample(t)
+        return x + self.offset, v, a
+
+
+class Start:
+    """How an axis enters its program on each entry to RUNNING (`Reference.start`).
+
+    "measured": when the axis is further from x_d(0) than the program itself moves in two
+    cycles (at its peak |ẋ_d| and |ẍ_d|, sampled once here), tracking x1, an `Approach`
+    first, no faster than the program moves; tracking x2 (a velocity program, whose
+    positions are relative), the program moved to the measured x1. Nearer, and with
+    "program", the program as written."""
+
+    def __init__(self, program: Reference, error_state: int = 0, samples: int = 4000):
+        self.program, self.error_state = program, error_state
+        self.x0 = program.sample(0.0)[0]
+        span = program.duration if program.duration > 0 else 1.0
+        v_max = a_max = 0.0
+        for i in range(samples + 1):
+            _, v, a = program.sample(span * i / samples)
+            v_max, a_max = max(v_max, abs(v)), max(a_max, abs(a))
+        self.v_max, self.a_max = v_max, a_max
+
+    def enter(self, x: float, v: float, period: float) -> tuple[Reference, float]:
+        """The reference for this entry and its approach time (0: none)."""
+        prog = self.program
+        d = abs(x - self.x0)
+        if prog.start != "measured" or not math.isfinite(d + v):
+            return prog, 0.0
+        two = 2.0 * period
+        if not d > self.v_max * two + 0.5 * self.a_max * two * two:
+            return prog, 0.0  # nearer than the program moves in two cycles (or it never moves)
+        T = 0.0
+        if self.v_max > 0:
+            T = _V_PEAK * d / self.v_max
+        if self.a_max > 0:
+            T = max(T, math.sqrt(_A_PEAK * d / self.a_max))
+        if not T > 0:  # a program that never moves: nothing to pace an approach by
+            return prog, 0.0
+        if self.error_state == 1:
+            return Shifted(prog, x - self.x0), 0.0
+        return Approach(prog, x, v, T), T
 
 
 def quintic_coefficients(t0, tf, q0, v0, a0, q1, v1, a1):
@@ -182,13 +259,23 @@ _KEYS = {
     "trapezoid": {"q0", "q1", "v_max", "a_max", "t0"},
     "velocity": {"points", "x0", "repeat"},
 }
-_COMMON = {"kind", "error_state", "limits", "remote", "joystick"}
+_COMMON = {"kind", "error_state", "limits", "remote", "joystick", "start"}
 
 
 def build_reference(section: dict, source: str, where: str = "reference") -> Reference:
-    """Build the generator a profile's `reference:` section names (kind + its keys)."""
+    """Build the generator a profile's `reference:` section names (kind + its keys), and
+    how its axis enters it (`start`: "measured", the default, or "program"; see `Start`)."""
     if not isinstance(section, dict):
         raise ConfigError(source, where, "expected a mapping")
+    start = section.get("start", "measured")
+    if start not in START_MODES:
+        raise ConfigError(source, f"{where}.start", f"expected one of {list(START_MODES)}, got {start!r}")
+    ref = _build(section, source, where)
+    ref.start = start
+    return ref
+
+
+def _build(section: dict, source: str, where: str) -> Reference:
     kind = section.get("kind")
     if kind not in _KEYS:
         raise ConfigError(

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from grc_hil.errors import ConfigError
+from grc_hil.inputs.trajectory import Reference, Start
 from grc_hil.runtime.safety import Agreement, AxisSafety, Bounds, Fault, SafetyConfig
 
 
@@ -53,6 +54,9 @@ class AxisPorts:
     #: bounds), or None: nothing checked beyond max age and finiteness
     plausibility: Any = None
     signals: Mapping[str, Any] | None = None
+    #: how the axis enters a planned program on each entry to RUNNING (inputs.trajectory.Start),
+    #: or None: `reference` as it is, from t = 0
+    start: Start | None = None
 
     def __post_init__(self):
         src = self.source or f"axis {self.name}"
@@ -121,6 +125,9 @@ def axis_from_profile(
         ctl = Neutral(ctl, spec.command_neutral)
     ref = reference if reference is not None else profile.reference
     ref_fn = ref.sample if hasattr(ref, "sample") else ref
+    start = None
+    if isinstance(ref, Reference) and ref.start == "measured":
+        start = Start(ref, spec.error_state)
     max_age = {}
     for sig in spec.signals_used:
         if sig not in profile.signals:
@@ -156,6 +163,7 @@ def axis_from_profile(
         source=profile.source,
         plausibility=profile.plausibility,
         signals=profile.signals,
+        start=start,
     )
 
 

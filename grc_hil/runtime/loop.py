@@ -263,6 +263,21 @@ class Loop:
         a = self._axes[i]
         a.k_run = self._k  # reference time restarts at 0 on every entry to RUNNING
         a.p.controller.reset()  # no stale integrators / adaptive gains
+        st = a.p.start
+        if st is not None and a.x is not None and len(a.x) > 1:
+            # a planned program starts from where the axis is (an approach, if needed)
+            ref, T = st.enter(a.x[0], a.x[1], self._period)
+            a.reference = ref.sample
+            if T > 0:
+                spec = a.p.spec
+                unit = f" {spec.states[0].unit}" if spec is not None else ""
+                self._event(
+                    "info",
+                    a.p.name,
+                    "approach",
+                    f"approach: x1 = {a.x[0]:.6g}{unit} to the program's start {st.x0:.6g}{unit} "
+                    f"in {T:.3g} s, then the program",
+                )
 
     def _on_reset(self, i: int) -> bool:
         """A reset request found axis i's device faulted: ask the bus to reset it (CiA 402
