@@ -583,6 +583,12 @@ class _Search:
             return t
         worst, margin = nom_rms, v["score"]
         margin_failures: list[str] = []
+
+        def failed(i: int, pv: dict, where: str) -> Trial:
+            """The trial that failed probe i's verdict `pv` (after the nominal run)."""
+            reasons = [f"{where}: {r}" for r in pv["reasons"]]
+            return Trial(scales, False, math.inf, nom_rms, 2 + i, 1 + i, pv["score"], reasons, rms)
+
         decisive = [p for p in self.probes if not p.margin]
         on_ref = _Scaled(self.program, f)
         #: the candidate's own run on the profile's reference, once a probe needs it
@@ -595,18 +601,7 @@ class _Search:
                 pv = rb.verdict(program, program)
                 rms["reference"] = program.get("rms_error", math.inf) / s_err
                 if not pv["ok"]:
-                    t = Trial(
-                        scales,
-                        False,
-                        math.inf,
-                        nom_rms,
-                        2 + i,
-                        1 + i,
-                        pv["score"],
-                        [f"on the reference: {r}" for r in pv["reasons"]],
-                        rms,
-                    )
-                    return self._keep(key, t)
+                    return self._keep(key, failed(i, pv, "on the reference"))
                 worst = max(worst, rms["reference"])
             if self.runs >= self.max_runs and not pr.on_reference:
                 if pr.margin:  # it passed every probe that decides: it passes, margins unknown
@@ -639,18 +634,7 @@ class _Search:
                 continue
             worst, margin = max(worst, rms[name]), max(margin, pv["score"])
             if not pv["ok"]:
-                t = Trial(
-                    scales,
-                    False,
-                    math.inf,
-                    nom_rms,
-                    2 + i,
-                    1 + i,
-                    pv["score"],
-                    [f"{name}: {r}" for r in pv["reasons"]],
-                    rms,
-                )
-                return self._keep(key, t)
+                return self._keep(key, failed(i, pv, name))
         survived = 1 + len(decisive) + (program is not None)
         t = Trial(scales, True, worst, nom_rms, len(rms), survived, margin, [], rms)
         t.margin_failures = margin_failures
