@@ -554,10 +554,10 @@ class Supervisor:
 
     def _enter_running(self, i: int, why: str) -> None:
         a = self.axes[i]
-        self.on_running(i)
         a.state = AxisState.RUNNING
         a.entered_running += 1
         self.on_event("info", a.name, "running", f"READY -> RUNNING ({why})")
+        self.on_running(i)  # after the event: what it reports (an approach) follows it
 
     def stop_all(self, why: str = "stop") -> None:
         for a in self.axes:
