@@ -23,22 +23,24 @@ def _peaks(ref, t0, t1, n=4000):
     return np.max(np.abs(s[:, 1])), np.max(np.abs(s[:, 2]))
 
 
-@pytest.mark.parametrize("x, v", [(-2.0, 0.0), (6.0, 0.0), (-2.0, 0.5)])
-def test_an_approach_starts_where_the_axis_is_and_joins_the_program_no_faster_than_it_moves(x, v):
+@pytest.mark.parametrize("x", [-2.0, 6.0, 1.5])
+def test_an_approach_starts_where_the_axis_is_and_joins_the_program_no_faster_than_it_moves(x):
     prog = build_reference(_PROGRAM, "t")
     st = Start(prog)
-    ref, T = st.enter(x, v, 1e-3)
+    ref, T = st.enter(x, 1e-3)
     assert isinstance(ref, Approach) and T > 0
     x_a, v_a, a_a = ref.sample(0.0)
-    assert (x_a, v_a, a_a) == pytest.approx((x, v, 0.0), abs=1e-12)
+    assert (x_a, v_a, a_a) == pytest.approx((x, 0.0, 0.0), abs=1e-12)  # from rest
     # continuous into the program, which then runs T late
     for a, b in zip(ref.sample(T - 1e-9), prog.sample(0.0)):
         assert a == pytest.approx(b, abs=1e-6)
     for t in (T, T + 0.7, T + 2.3, T + 5.0):
         assert ref.sample(t) == prog.sample(t - T)
-    if v == 0.0:  # from rest: within the program's own peaks
-        vp, ap = _peaks(ref, 0.0, T)
-        assert vp <= st.v_max * (1 + 1e-6) and ap <= st.a_max * (1 + 1e-3)
+    vp, ap = _peaks(ref, 0.0, T)  # within the program's own peaks
+    assert vp <= st.v_max * (1 + 1e-6) and ap <= st.a_max * (1 + 1e-3)
+    # and monotone: never beyond either end (no excursion away from the program)
+    xs = [ref.sample(t)[0] for t in np.linspace(0.0, T, 500)]
+    assert min(xs) >= min(x, 1.0) - 1e-9 and max(xs) <= max(x, 1.0) + 1e-9
     assert ref.duration == pytest.approx(T + prog.duration)
 
 
@@ -47,21 +49,21 @@ def test_an_axis_nearer_than_two_cycles_of_motion_gets_the_program_as_written():
     st = Start(prog)
     near = st.v_max * 2e-3 * 0.5  # half of what the program moves in two 1 ms cycles
     for x in (1.0, 1.0 + near, 1.0 - near):
-        ref, T = st.enter(x, 0.0, 1e-3)
+        ref, T = st.enter(x, 1e-3)
         assert ref is prog and T == 0.0
 
 
 def test_start_program_and_a_never_moving_program_are_entered_as_written():
     prog = build_reference({**_PROGRAM, "start": "program"}, "t")
     assert prog.start == "program"
-    assert Start(prog).enter(-5.0, 0.0, 1e-3) == (prog, 0.0)
+    assert Start(prog).enter(-5.0, 1e-3) == (prog, 0.0)
     hold = build_reference({"kind": "quintic", "q0": 1.0, "q1": 1.0, "duration": 1.0}, "t")
-    assert Start(hold).enter(-5.0, 0.0, 1e-3) == (hold, 0.0)  # GRC's Sat(u0) bounds that move
+    assert Start(hold).enter(-5.0, 1e-3) == (hold, 0.0)  # GRC's Sat(u0) bounds that move
 
 
 def test_a_velocity_program_is_moved_to_the_measured_position():
     prog = build_reference({"kind": "velocity", "points": [[0, 0], [1, 2], [3, 2], [4, 0]]}, "t")
-    ref, T = Start(prog, error_state=1).enter(7.5, 0.0, 1e-3)
+    ref, T = Start(prog, error_state=1).enter(7.5, 1e-3)
     assert isinstance(ref, Shifted) and T == 0.0
     for t in (0.0, 0.5, 2.0, 3.9):
         x, v, a = ref.sample(t)

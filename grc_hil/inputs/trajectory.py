@@ -44,13 +44,15 @@ _V_PEAK, _A_PEAK = 15.0 / 8.0, 10.0 / math.sqrt(3.0)
 
 
 class Approach(Reference):
-    """A program entered from where the axis is: a quintic from the measured (x, ẋ, 0) to
-    the program's (x_d, ẋ_d, ẍ_d)(0) over `T` s, then the program, `T` s late."""
+    """A program entered from where the axis is: a quintic from rest at the measured x to
+    the program's (x_d, ẋ_d, ẍ_d)(0) over `T` s, then the program, `T` s late. From rest, not
+    from the measured ẋ: an axis caught moving away (a load backdriving it) would otherwise
+    get a reference that first runs on with it, for most of T."""
 
-    def __init__(self, program: Reference, x0: float, v0: float, T: float):
+    def __init__(self, program: Reference, x0: float, T: float):
         self.program, self.T = program, T
         q1, v1, a1 = program.sample(0.0)
-        self._c = quintic_coefficients(0.0, T, x0, v0, 0.0, q1, v1, a1)
+        self._c = quintic_coefficients(0.0, T, x0, 0.0, 0.0, q1, v1, a1)
         self.duration = T + program.duration
 
     def sample(self, t):
@@ -76,7 +78,7 @@ class Start:
 
     "measured": when the axis is further from x_d(0) than the program itself moves in two
     cycles (at its peak |ẋ_d| and |ẍ_d|, sampled once here), tracking x1, an `Approach`
-    first, no faster than the program moves; tracking x2 (a velocity program, whose
+    first, from rest and no faster than the program moves; tracking x2 (a velocity program, whose
     positions are relative), the program moved to the measured x1. Nearer, and with
     "program", the program as written."""
 
@@ -90,11 +92,11 @@ class Start:
             v_max, a_max = max(v_max, abs(v)), max(a_max, abs(a))
         self.v_max, self.a_max = v_max, a_max
 
-    def enter(self, x: float, v: float, period: float) -> tuple[Reference, float]:
+    def enter(self, x: float, period: float) -> tuple[Reference, float]:
         """The reference for this entry and its approach time (0: none)."""
         prog = self.program
         d = abs(x - self.x0)
-        if prog.start != "measured" or not math.isfinite(d + v):
+        if prog.start != "measured" or not math.isfinite(d):
             return prog, 0.0
         two = 2.0 * period
         if not d > self.v_max * two + 0.5 * self.a_max * two * two:
@@ -108,7 +110,7 @@ class Start:
             return prog, 0.0
         if self.error_state == 1:
             return Shifted(prog, x - self.x0), 0.0
-        return Approach(prog, x, v, T), T
+        return Approach(prog, x, T), T
 
 
 def quintic_coefficients(t0, tf, q0, v0, a0, q1, v1, a1):

@@ -264,9 +264,9 @@ class Loop:
         a.k_run = self._k  # reference time restarts at 0 on every entry to RUNNING
         a.p.controller.reset()  # no stale integrators / adaptive gains
         st = a.p.start
-        if st is not None and a.x is not None and len(a.x) > 1:
+        if st is not None and a.x is not None:
             # a planned program starts from where the axis is (an approach, if needed)
-            ref, T = st.enter(a.x[0], a.x[1], self._period)
+            ref, T = st.enter(a.x[0], self._period)
             a.reference = ref.sample
             if T > 0:
                 spec = a.p.spec
