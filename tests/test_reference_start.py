@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
 import numpy as np
 import pytest
@@ -112,3 +113,19 @@ def test_the_loop_reports_the_approach_as_an_event():
     assert "to the program's start 0" in ev[0][5] and math.isfinite(
         float(ev[0][5].split(" in ")[1].split()[0])
     )
+
+
+def test_check_says_how_the_axis_enters_its_program(tmp_path, capsys):
+    import yaml
+
+    from grc_hil.cli import main
+    from grc_hil.data import data_dir
+
+    assert main(["check", "universal_motor_eda"]) == 0
+    assert "start: measured, entered from the measured x1" in capsys.readouterr().out
+    raw = yaml.safe_load(open(os.path.join(data_dir("profiles"), "universal_motor_eda.yaml")))
+    raw["reference"]["start"] = "program"
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    assert main(["check", str(path)]) == 0
+    assert "start: program, run as written from t = 0" in capsys.readouterr().out

@@ -97,9 +97,15 @@ def explain(profile, plant) -> list[str]:
             "(until then they are taken as 1, the signal's own unit, and limits in that unit)"
         )
     err = spec.states[spec.error_state]
+    start = (
+        "entered from the measured x1 (an approach when the axis is away from its start)"
+        if profile.reference.start == "measured"
+        else "run as written from t = 0, wherever the axis is"
+    )
     lines.append(
         f"  reference: {profile.reference_section.get('kind')}, "
-        f"{getattr(profile.reference, 'duration', 0):g} s; error reported on {err.name} [{err.unit}]"
+        f"{getattr(profile.reference, 'duration', 0):g} s; error reported on {err.name} [{err.unit}]; "
+        f"start: {profile.reference.start}, {start}"
     )
     lines.append("  readings of the paper that depart from its letter:")
     lines += [f"    - {r}" for r in READINGS if profile.control.literal is False or "literal" not in r]
