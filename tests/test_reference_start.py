@@ -45,6 +45,23 @@ def test_an_approach_starts_where_the_axis_is_and_joins_the_program_no_faster_th
     assert ref.duration == pytest.approx(T + prog.duration)
 
 
+@pytest.mark.parametrize(
+    "section",
+    [
+        {"kind": "quintic", "q0": 0.0, "q1": 1.0, "duration": 1.0, "t0": 2.0},
+        {"kind": "trapezoid", "q0": 0.0, "q1": 1.0, "v_max": 1.0, "a_max": 2.0, "t0": 3.0},
+    ],
+)
+def test_a_program_that_starts_late_is_paced_by_its_motion_after_the_hold(section):
+    prog = build_reference(section, "t")
+    st = Start(prog)
+    vp, ap = _peaks(prog, 0.0, prog.t_start + prog.duration)
+    assert st.v_max == pytest.approx(vp, rel=0.01) and st.a_max == pytest.approx(ap, rel=0.05)
+    assert st.v_max > 0 and st.a_max > 0
+    ref, T = st.enter(-3.0, 1e-3)
+    assert isinstance(ref, Approach) and T > 0
+
+
 def test_an_axis_nearer_than_two_cycles_of_motion_gets_the_program_as_written():
     prog = build_reference(_PROGRAM, "t")
     st = Start(prog)

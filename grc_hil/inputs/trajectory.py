@@ -28,6 +28,8 @@ MIN_POSITIVE = 1e-3  # durations, v_max, a_max: smaller ones make the quintic's 
 
 class Reference(ABC):
     duration: float = 0.0
+    #: when the program's first segment starts (s): it holds its start state before
+    t_start: float = 0.0
     #: where the program starts when its axis enters RUNNING (`Start`): "measured" (from the
     #: axis' measured state) or "program" (x_d(0) as written, wherever the axis is)
     start: str = "program"
@@ -85,7 +87,8 @@ class Start:
     def __init__(self, program: Reference, error_state: int = 0, samples: int = 4000):
         self.program, self.error_state = program, error_state
         self.x0 = program.sample(0.0)[0]
-        span = program.duration if program.duration > 0 else 1.0
+        # to its end: a program that starts late (t0) holds still until then
+        span = program.t_start + (program.duration if program.duration > 0 else 1.0)
         v_max = a_max = 0.0
         for i in range(samples + 1):
             _, v, a = program.sample(span * i / samples)
