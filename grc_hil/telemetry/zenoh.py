@@ -33,7 +33,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from grc_hil import __version__
-from grc_hil.config.daemon import NAME_RE
+from grc_hil.config.profile import NAME_RE
 from grc_hil.errors import ConfigError
 from grc_hil.files import read_text
 from grc_hil.inputs.remote import RemoteReference
@@ -43,7 +43,7 @@ from grc_hil.telemetry.schemas import RESET, STATUS
 
 log = logging.getLogger(__name__)
 
-_NAME = NAME_RE  # the daemon config's rule for node and axis names
+_NAME = NAME_RE  # the one rule for node, axis and profile names (config.profile)
 
 
 def check_name(value: Any, what: str, source: str = "telemetry", keypath: str = "") -> str:
