@@ -45,33 +45,76 @@ def test_grc_tracks_experiment_1_at_1_khz_in_cascade_form():
     m = res.metrics()
     to_mm = 1000.0 / p.control.states[0].scale
     assert np.isfinite(res.x).all() and not res.faults
-    # 0.5 mm units (a velocity layer slow enough for the drive at speed): max 0.18 mm
-    assert m["max_error"] * to_mm < 0.2
+    # the advised 0.1 mm units: max 0.04 mm (0.18 mm in 0.5 mm units)
+    assert m["max_error"] * to_mm < 0.05
     assert m["saturated_fraction"] == 0.0
 
 
-def test_past_the_voltage_limit_a_larger_set_point_lifts_slower_on_a_salient_plant():
-    """Why the cascade profile limits its set-point to the motor's nominal 240 A: on the
-    robustness harness's adversarial plant (L_q × 1.3, L_d and ψ × 0.7, load × 1.5) the
-    drive's voltage vector reaches u_dc/√3 at speed, its PI loops lose i_d = 0 and eq. 4's
-    (L_d − L_q)·i_d cancels magnet flux: 240 A held from rest outruns 300 A and 400 A."""
+#: the robustness harness's adversarial plant for the cascade profile
+ADVERSARIAL = dict(R_s=0.7, L_d=0.7, L_q=1.3, psi=0.7, J_m=0.7, b_m=1.3, J_load=0.872, b_load=1.3)
+ADVERSARIAL.update(F_c=1.3, load=1.481)
+
+
+def _held_set_points(decoupling: bool) -> tuple[dict, dict, object]:
+    """Each set-point held for 3 s from rest on the adversarial plant: the final speed and
+    the mean i_d over the last 1.5 s, and the last plant."""
     p = load_profile("pmsm_linear_eda_cst")
-    scale = dict(R_s=0.7, L_d=0.7, L_q=1.3, psi=0.7, J_m=0.7, b_m=1.3, J_load=0.872, b_load=1.3)
-    scale.update(F_c=1.3, load=1.481)
+    section = dict(p.plant)
+    section["params"] = {**section["params"], "current_decoupling": decoupling}
     speed, i_d = {}, {}
     for sp in (240.0, 300.0, 400.0):
-        plant = build_plant(dict(p.plant), p.source, seed=0, scale=scale)
+        plant = build_plant(section, p.source, seed=0, scale=ADVERSARIAL)
         ids = []
         for k in range(3000):
             plant.step({"i_q_ref": sp}, 1e-3)
             if k >= 1500:
                 ids.append(plant.i_d)
-        assert plant.i_q == pytest.approx(sp, rel=0.02)  # the drive does deliver the current
         speed[sp], i_d[sp] = plant.v, float(np.mean(ids))
+    return speed, i_d, plant
+
+
+def test_past_the_voltage_limit_plain_pi_loops_lift_slower_with_a_larger_set_point():
+    """A drive without decoupling (`current_decoupling: false`) on the adversarial plant:
+    at speed its voltage vector reaches u_dc/√3 and is scaled down, n_p ω L_q Δi_q pushes
+    i_d aside, and eq. 4's (L_d − L_q)·i_d cancels magnet flux: 240 A held from rest
+    outruns 300 A and 400 A."""
+    speed, i_d, plant = _held_set_points(decoupling=False)
+    assert plant.i_q == pytest.approx(400.0, rel=0.02)  # it does deliver the current
     assert math.hypot(plant.ud, plant.uq) > 0.95 * plant.u_lim  # at the inverter's limit
-    peak = p.reference.sample(0.5 + 2.0)[1] / p.control.states[0].scale  # the quintic's top speed
-    assert speed[240.0] > peak > speed[300.0] > speed[400.0]
+    assert speed[240.0] > speed[300.0] > speed[400.0]
     assert 0 < i_d[240.0] < i_d[300.0] < i_d[400.0]
+
+
+def test_past_the_voltage_limit_a_decoupled_drive_holds_i_d_and_its_speed():
+    """The default drive feeds the speed voltages forward and gives u_d the voltage first:
+    at the same limit i_d stays at 0, and a larger set-point lifts no slower (the voltage
+    sets the speed, faster than the quintic's top speed; the set-point is not reached)."""
+    p = load_profile("pmsm_linear_eda_cst")
+    speed, i_d, plant = _held_set_points(decoupling=True)
+    assert math.hypot(plant.ud, plant.uq) == pytest.approx(plant.u_lim, rel=1e-6)
+    assert plant.i_q < 0.9 * 400.0
+    for sp in (240.0, 300.0, 400.0):
+        assert abs(i_d[sp]) < 0.1
+    assert speed[300.0] >= 0.999 * speed[240.0] and speed[400.0] >= 0.999 * speed[300.0]
+    peak = p.reference.sample(0.5 + 2.0)[1] / p.control.states[0].scale  # the quintic's top speed
+    assert speed[240.0] > 1.2 * peak
+
+
+@pytest.mark.parametrize("decoupling", [True, False])
+def test_the_drive_never_asks_more_than_the_inverter_gives(decoupling):
+    """Whatever the set-points and the speed, |u_dq| <= u_dc/√3; decoupled, u_d first."""
+    p = load_profile("pmsm_linear_eda_cst")
+    section = dict(p.plant)
+    section["params"] = {**section["params"], "current_decoupling": decoupling}
+    rng = np.random.default_rng(4)
+    for _ in range(40):
+        plant = build_plant(section, p.source, seed=0)
+        plant.v = float(rng.uniform(-0.15, 0.15))  # up to 3× the reference's top speed
+        plant.i_d, plant.i_q = (float(v) for v in rng.uniform(-300.0, 300.0, 2))
+        refs = {"i_q_ref": float(rng.uniform(-500, 500)), "i_d_ref": float(rng.uniform(-100, 100))}
+        for _ in range(5):
+            plant.step(refs, 1e-3)
+            assert math.hypot(plant.ud, plant.uq) <= plant.u_lim * (1 + 1e-9)
 
 
 def test_the_set_point_goes_over_can_and_ethercat_frames():

@@ -20,10 +20,19 @@ With `current_loop: true` the drive closes its own PI current loops (a CiA 402 d
 cyclic synchronous torque mode): inputs i_q_ref, i_d_ref (A) instead of u_q, u_d; a PI per
 axis, designed by the drive from its own motor data (IMC: K_p = L ω_c, K_i = R ω_c,
 ω_c = 2π·current_bandwidth_hz), updated every integration sub-step (its own rate,
-1/step_s), its integrator clamped while the voltage vector is at the inverter limit.
+1/step_s). With `current_decoupling: true`, as servo drives do, each PI's output gets
+the rotating frame's speed voltages fed forward from the measured currents and speed,
+u_d += −n_p ω L_q' i_q, u_q += n_p ω (L_d' i_d + ψ'), so that each loop sees a decoupled
+R–L load, and the voltage limit is shared d first: u_d within the limit, u_q within what
+is left (the d current that keeps the magnet flux gets the voltage first); a PI's
+integrator is held while its own axis is at the limit. With `false` (the default) the
+drive is two plain PI loops: no feed-forward, the vector scaled down, keeping its
+direction, both integrators held while it is at the limit; then, on a salient motor at
+speed, n_p ω L_q' Δi_q pushes i_d aside and (L_d' − L_q')·i_d takes flux from the torque.
 
 The inverter limits the voltage vector: |u_dq| <= u_dc/√3 (space-vector modulation,
-linear range); the vector is scaled down, keeping its direction, when longer.
+linear range); a voltage-driven motor's command vector is scaled down, keeping its
+direction, when longer.
 
 Integrator: per sub-step, Crank–Nicolson (trapezoidal, A-stable, 2nd order) on the
 2×2 linear current system with ω frozen — exact for the rotating-frame coupling
@@ -94,6 +103,13 @@ class PMSM(PhysicalPlant):
         P("u_dc", "V", "inverter DC-link voltage; |u_dq| <= u_dc/√3"),
         P("current_loop", "-", "the drive closes PI current loops (inputs i_q_ref, i_d_ref)", False, "bool"),
         P("current_bandwidth_hz", "Hz", "bandwidth of the drive's PI current loops", 800.0),
+        P(
+            "current_decoupling",
+            "-",
+            "the drive's current loops feed the speed voltages forward and limit u_d first",
+            False,
+            "bool",
+        ),
     )
     INITIAL = (
         P("position", "m or rad", "load position", 0.0, "any"),
@@ -123,6 +139,7 @@ class PMSM(PhysicalPlant):
         self.ud = self.uq = 0.0
         self.tau = 0.0
         self.cl = bool(p["current_loop"])
+        self.decouple = bool(p["current_decoupling"])
         wc = 2.0 * math.pi * p["current_bandwidth_hz"]
         self.kp_d, self.ki_d = self.Ldt * wc, self.Rt * wc
         self.kp_q, self.ki_q = self.Lqt * wc, self.Rt * wc
@@ -201,15 +218,29 @@ class PMSM(PhysicalPlant):
         eq = self.iq_ref - self.i_q
         ud = self.kp_d * ed + self.int_d
         uq = self.kp_q * eq + self.int_q
-        mag = math.hypot(ud, uq)
         lim = self.u_lim * sf
-        if mag > lim:
-            s = lim / mag
-            ud *= s
-            uq *= s
-        else:  # integrate only off the limit (anti-windup)
-            self.int_d += self.ki_d * ed * h
-            self.int_q += self.ki_q * eq * h
+        if self.decouple:
+            we = self._npp * self.v / self.r
+            ud -= we * self.Lqt * self.i_q
+            uq += we * (self.Ldt * self.i_d + self.psit)
+            if -lim <= ud <= lim:  # integrate only off the limit (anti-windup), per axis
+                self.int_d += self.ki_d * ed * h
+            else:
+                ud = math.copysign(lim, ud)
+            uq_max = math.sqrt(lim * lim - ud * ud)
+            if -uq_max <= uq <= uq_max:
+                self.int_q += self.ki_q * eq * h
+            else:
+                uq = math.copysign(uq_max, uq)
+        else:
+            mag = math.hypot(ud, uq)
+            if mag > lim:
+                s = lim / mag
+                ud *= s
+                uq *= s
+            else:  # integrate only off the limit (anti-windup)
+                self.int_d += self.ki_d * ed * h
+                self.int_q += self.ki_q * eq * h
         # _advance_v multiplies by the supply factor: the drive's duty already compensates
         self.ud, self.uq = ud / sf if sf else ud, uq / sf if sf else uq
 
