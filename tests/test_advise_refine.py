@@ -145,6 +145,23 @@ def test_an_open_loop_advice_that_passes_and_is_not_beaten_is_kept():
     assert any("sensor noise ×3" in x and "limit-cycles" in x for t in finer for x in t["reasons"])
 
 
+def test_the_cascade_drives_advice_is_its_own_units_the_finer_one_failing_the_noise_probe():
+    """Experiment 1 in cascade form: the step tests give its 0.1 mm units back, and the
+    0.05 mm units that track twice as well on the nominal motor limit-cycle the set-point
+    under the noise probe, as they do under the harness's noise ×3 with 16-bit readings."""
+    p = load_profile("pmsm_linear_eda_cst")
+    a = adv.advise(p, EmulatedDevice(p, seed=0), refine=True)
+    assert (
+        a.scales
+        == {"x1": 10000.0, "x2": 10000.0}
+        == {f"x{j + 1}": s.scale for j, s in enumerate(p.control.states)}
+    )
+    finer = [t for t in a.refinement["trials"] if t["scales"]["x1"] == 20000.0]
+    assert finer and not finer[0]["ok"]
+    assert finer[0]["rms"]["nominal"] < 0.6 * a.refinement["trials"][0]["rms"]["nominal"]
+    assert any(x.startswith("sensor noise ×3, 16-bit") and "limit-cycles" in x for x in finer[0]["reasons"])
+
+
 def test_a_candidate_with_its_layers_out_of_order_is_not_run_where_the_fits_are_reliable():
     """hda_cylinder's pressure layer halved under a doubled velocity layer: by the step
     tests' gains the velocity layer would then run faster than the pressure layer serving
@@ -182,7 +199,7 @@ def test_the_probes_that_decide_come_first_and_the_delay_decides_only_with_a_lat
     assert [p.name for p in plain if not p.margin] == [
         "gain ×2",
         "x3 read ×0.5",
-        "sensor noise ×3",
+        "sensor noise ×3, 16-bit",
         "gain ×0.5",
     ]
     assert [p.name for p in plain if p.margin] == ["+1 sample delay", "gain ×0.5 and +1 sample delay"]
@@ -326,6 +343,53 @@ def test_the_sensor_probe_reads_the_state_times_its_factor():
     assert np.abs(a[:, 2]).max() > 0
     assert b[0, 2] == pytest.approx(0.5 * a[0, 2], rel=1e-12)  # the same device state at k = 0
     assert b[0, :2] == pytest.approx(a[0, :2], rel=1e-12)  # the other states as measured
+
+
+def test_the_noise_probe_reads_each_state_on_a_16_bit_grid_over_twice_its_peak():
+    p = load_profile("pmsm_linear_eda_cst")
+    ref, _ = rf.test_trajectory(p)
+    nominal = rf.closed_loop(EmulatedDevice(p, seed=0), p, ref)
+    q = [4.0 * pk / 2.0**rf.QUANT_BITS for pk in nominal["x_peak"]]
+    assert all(v > 0 for v in q)
+    seen: list = []
+    loop = rf._Loop(p, ref, quantum=q)
+    update = loop.ctl.update
+
+    def spy(x, r):
+        seen.append(list(x))
+        return update(x, r)
+
+    loop.ctl.update = spy
+    EmulatedDevice(p, seed=0).trial(loop.command, 2000, loop.stop)
+    x = np.array(seen)
+    assert np.abs(x[:, 1]).max() > 100 * q[1]  # moving: many levels crossed
+    for j in range(2):
+        levels = x[:, j] / q[j]
+        assert np.allclose(levels, np.round(levels), atol=1e-6)
+    probe = next(pr for pr in rf.probes() if pr.noise != 1.0)
+    assert probe.bits == rf.QUANT_BITS == 16 and "16-bit" in probe.name
+
+
+def test_the_rest_noise_estimate_is_the_sensor_noise_and_ignores_a_drift():
+    """Second differences of the rest segments: a quadratic drift (a load pulling the axis)
+    changes nothing, and on white noise the estimate is its σ; the quadratic fit's residual
+    (`Layer.noise`) reads well under it on ten samples."""
+    rng = np.random.default_rng(7)
+    sigma = 2e-4
+    segs = [sigma * rng.standard_normal(10) for _ in range(400)]
+    t = np.arange(10.0)
+    drifted = [s + 3e-3 * t * t - 0.02 * t + 1.0 for s in segs]
+    est = adv.rest_noise(segs)
+    assert est == pytest.approx(sigma, rel=0.05)
+    assert adv.rest_noise(drifted) == pytest.approx(est, rel=1e-6)
+    fitted = np.concatenate([s - np.polyval(np.polyfit(t, s, 2), t) for s in segs])
+    assert np.sqrt(np.mean(fitted**2)) < 0.9 * sigma
+    assert adv.rest_noise([np.array([1.0, np.nan]), np.array([])]) == 0.0
+    # what the step tests give the probe: the cascade drive's velocity at rest, falling
+    # under its load, with the emulator's 1e-4 m/s noise
+    p = load_profile("pmsm_linear_eda_cst")
+    layers = adv.identify(p, adv.measure(p, EmulatedDevice(p, seed=0)))
+    assert 0.6e-4 < layers[1].white_noise < 1.4e-4
 
 
 def test_a_scale_steps_along_the_1_2_5_multiples_of_the_profiles_own_and_can_come_back_to_it():

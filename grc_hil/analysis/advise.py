@@ -99,6 +99,8 @@ class Layer:
     driver_unit: str
     fit_r2: float = math.nan
     noise: float = 0.0  # RMS of the state at rest (physical units), from the pre-step cycles
+    #: the white measurement noise in it (physical units): `rest_noise`, for the noise probe
+    white_noise: float = 0.0
     #: samples until the response left its noise, uncapped (`delay` is capped at MAX_DELAY)
     delay_seen: int = 0
 
@@ -431,6 +433,22 @@ def _fit(x, y, dt, k_from, delay):
     return alpha, lam, float(np.sum(res**2)), r2
 
 
+def rest_noise(segments) -> float:
+    """The RMS of a state's white measurement noise from its rest segments: second
+    differences, each segment's mean removed (a drift quadratic over the segment, a load
+    pulling the axis, leaves a constant there), √(mean(Δ²x²)/6) (Δ² of white noise has
+    variance 6σ²). `Layer.noise`, the residual of a quadratic fit to the ten rest samples,
+    keeps n − 3 of n degrees of freedom and part of the noise goes into the fit: on the
+    shipped emulated sensors it reads 0.55–0.85 of their noise, this 0.8–1.2."""
+    d2 = []
+    for part in segments:
+        part = part[np.isfinite(part)]
+        if len(part) > 3:
+            d = np.diff(part, 2)
+            d2.append(d - d.mean())
+    return float(np.sqrt(np.mean(np.concatenate(d2) ** 2) / 6.0)) if d2 else 0.0
+
+
 def identify(profile, trials) -> list[Layer]:
     spec = profile.control
     dt = 1.0 / spec.rate_hz
@@ -491,7 +509,6 @@ def identify(profile, trials) -> list[Layer]:
         seg = np.concatenate([plus[:k_step, ly.j], minus[:k_step, ly.j]])
         seg = seg[np.isfinite(seg)]
         if len(seg) > 3:
-            tt = np.arange(len(seg)) % k_step
             # detrend each trial's rest segment (a load may drift the state)
             res = []
             for part in (plus[:k_step, ly.j], minus[:k_step, ly.j]):
@@ -500,7 +517,7 @@ def identify(profile, trials) -> list[Layer]:
                     t = np.arange(len(part))
                     res.append(part - np.polyval(np.polyfit(t, part, 2), t))
             ly.noise = float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else 0.0
-            del tt
+        ly.white_noise = rest_noise([plus[:k_step, ly.j], minus[:k_step, ly.j]])
     for ly in layers:
         if not (math.isfinite(ly.alpha) and ly.alpha > 0):
             raise InputError(

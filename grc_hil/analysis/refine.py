@@ -42,8 +42,9 @@ several at a time); each chained inner state (x3, x4 where Sat(u_{j−1}) drives
 × `SENSOR_PROBE` (a sensor's gain off: that layer's gain × 0.5 and the gain of the layer
 it serves × 2, the two moving against each other as a larger bore, displacement or a
 perturbed plant moves them); the measured states with added noise so that its total is
-`NOISE_PROBE`× what the step tests saw at rest (the harness's noise ×3; its 16-bit
-quantisation is not probed); and one more sample of delay (`DELAY_PROBE`), alone and with
+`NOISE_PROBE`× what the step tests saw at rest and each read to `QUANT_BITS` bits over
+twice the largest |x_j| of the candidate's own run (the harness's noise ×3 with 16-bit
+quantisation over twice each state's nominal peak); and one more sample of delay (`DELAY_PROBE`), alone and with
 the halved gain. Each run is judged with the robustness harness's criteria
 (`robustness.verdict`, against the candidate's own unperturbed run: finite, RMS ≤ 3× and
 max ≤ 5× its own, no command or virtual control at a limit more than 25 % of cycles, no
@@ -135,6 +136,8 @@ log = logging.getLogger(__name__)
 GAIN_PROBES = (0.5, 2.0)
 DELAY_PROBE = 1
 NOISE_PROBE = 3.0
+#: the noise probe's quantisation, over twice each state's peak in the candidate's own run
+QUANT_BITS = 16
 #: a chained inner state's measurement read × this: its layer's gain × this, the gain of
 #: the layer it serves ÷ this
 SENSOR_PROBE = 0.5
@@ -268,6 +271,7 @@ class _Loop:
         noise=None,
         seed: int = 0,
         sensor=None,
+        quantum=None,
     ):
         from grc_hil.control.grc import GRC
         from grc_hil.control.mapping import StateMap
@@ -283,6 +287,9 @@ class _Loop:
         self.sensor = dict(sensor or {})
         #: per state, the std of the noise added to the measured state (its units), or None
         self.noise = list(noise) if noise is not None and any(noise) else None
+        #: per state, the resolution its measurement is read with (its units; 0: exact), or None
+        self.quantum = list(quantum) if quantum is not None and any(quantum) else None
+        self.peak = [0.0] * spec.n  # the largest |x_j| read
         self.rng = np.random.default_rng([seed, 0x52])
         self.names = spec.commands
         self.neutral = spec.command_neutral
@@ -310,6 +317,9 @@ class _Loop:
             x = [xi * self.sensor.get(j, 1.0) for j, xi in enumerate(x)]
         if self.noise is not None:
             x = [xi + sd * float(self.rng.standard_normal()) for xi, sd in zip(x, self.noise)]
+        if self.quantum is not None:
+            x = [q * math.floor(xi / q + 0.5) if q > 0 else xi for xi, q in zip(x, self.quantum)]
+        self.peak = [max(p, abs(xi)) for p, xi in zip(self.peak, x)]
         r = self.ref.sample(self.k * self.dt)
         self.k += 1
         u = [a + b for a, b in zip(self.ctl.update(x, r), self.neutral)]
@@ -365,16 +375,26 @@ class _Loop:
             "real_switches": {n: rb.switches(at_lo[:, i], at_hi[:, i]) for i, n in enumerate(self.names)},
             "virtual_saturated": virt_sat,
             "virtual_switches": virt_sw,
+            "x_peak": list(self.peak),
         }
 
 
 def closed_loop(
-    device, profile, reference, gain: float = 1.0, extra_delay: int = 0, noise=None, sensor=None
+    device,
+    profile,
+    reference,
+    gain: float = 1.0,
+    extra_delay: int = 0,
+    noise=None,
+    sensor=None,
+    quantum=None,
 ) -> dict:
     """One run of GRC (the profile's control section) on `device` along `reference` (in
-    the profile's x1 units), the command's deviation × `gain`, `extra_delay` samples late, `noise` (per state, its units) added to the measured states,
-    `sensor` (state index → factor) multiplying them."""
-    loop = _Loop(profile, reference, gain, extra_delay, noise, sensor=sensor)
+    the profile's x1 units), the command's deviation × `gain`, `extra_delay` samples late,
+    `noise` (per state, its units) added to the measured states, `sensor` (state index →
+    factor) multiplying them, then each read to its `quantum` (per state, its units).
+    Its metrics include `x_peak`, the largest |x_j| read."""
+    loop = _Loop(profile, reference, gain, extra_delay, noise, sensor=sensor, quantum=quantum)
     cycles = int(round((reference.duration + DWELL_S) * profile.control.rate_hz))
     device.trial(loop.command, cycles, loop.stop)
     return loop.metrics()
@@ -436,6 +456,8 @@ class Probe:
     gain: float = 1.0  # the command's deviation from its neutral × this
     delay: int = 0  # extra samples of delay
     noise: float = 1.0  # the sensor noise the step tests saw at rest × this (in total)
+    #: each state read to this many bits over twice its peak in the candidate's own run (0: exact)
+    bits: int = 0
     #: (state index, factor): that state's measurement read × factor (a sensor's gain off)
     sensor: tuple[tuple[int, float], ...] = ()
     #: a margin probe: stricter than the harness's verdict (which varies no delay); its
@@ -491,7 +513,7 @@ def probes(latency: int = 0, inner: tuple[int, ...] = (), doubled: Probe | None 
     every = [
         Probe(f"gain ×{hi:g}", gain=hi),
         *(Probe(f"x{j + 1} read ×{SENSOR_PROBE:g}", sensor=((j, SENSOR_PROBE),)) for j in inner),
-        Probe(f"sensor noise ×{NOISE_PROBE:g}", noise=NOISE_PROBE),
+        Probe(f"sensor noise ×{NOISE_PROBE:g}, {QUANT_BITS}-bit", noise=NOISE_PROBE, bits=QUANT_BITS),
         Probe(f"gain ×{lo:g}", gain=lo),
         Probe(f"+{DELAY_PROBE} sample delay", delay=DELAY_PROBE, margin=margin),
         # two at once, as the harness's plants move several factors together
@@ -612,7 +634,11 @@ class _Search:
             noise = None
             if pr.noise != 1.0:  # added to what is there: total std × pr.noise
                 extra = math.sqrt(max(pr.noise**2 - 1.0, 0.0))
-                noise = [extra * ly.noise * abs(st.scale) for ly, st in zip(self.layers, spec.states)]
+                noise = [extra * ly.white_noise * abs(st.scale) for ly, st in zip(self.layers, spec.states)]
+            quantum = None
+            if pr.bits:  # as the harness: 2 × twice the peak over 2^bits levels
+                own = program if pr.on_reference and program is not None else nominal
+                quantum = [4.0 * pk / 2.0**pr.bits for pk in own["x_peak"]]
             m = closed_loop(
                 self.device,
                 prof,
@@ -621,6 +647,7 @@ class _Search:
                 extra_delay=pr.delay,
                 noise=noise,
                 sensor=dict(pr.sensor),
+                quantum=quantum,
             )
             if pr.on_reference:
                 self.reference_runs += 1
