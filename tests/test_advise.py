@@ -20,8 +20,8 @@ def _heavy_auto_profile(tmp_path):
     to advise, limits and reference in SI units."""
     text = open(f"{PROFILE_DIR}/pmsm_linear_eda_cst.yaml", encoding="utf-8").read()
     text = re.sub(r"scale: [0-9.]+\}", "scale: auto}", text)
-    text = text.replace("unit: 0.5 mm/s, u_min: -160.0, u_max: 160.0", "unit: m/s, u_min: -0.08, u_max: 0.08")
-    text = text.replace("q1: 200.0", "q1: 0.1")
+    text = text.replace("unit: 0.1 mm/s, u_min: -800.0, u_max: 800.0", "unit: m/s, u_min: -0.08, u_max: 0.08")
+    text = text.replace("q1: 1000.0", "q1: 0.1")
     text = text.replace("params: {current_loop: true,", "params: {J_load: 14880.0, current_loop: true,")
     assert text.count("scale: auto") == 2 and "J_load: 14880.0" in text and "u_max: 0.08" in text
     path = tmp_path / "heavy.yaml"
