@@ -408,3 +408,59 @@ def test_pneumatic_linear_matches_its_steady_state():
     # x''' = 0 at steady speed: a2 v + b (u + Δu) = 0
     assert tr["velocity"] == pytest.approx(2000.0 * 1.0 / 4000.0, rel=1e-6)
     assert tr["acceleration"] == pytest.approx(0.0, abs=1e-3)
+
+
+def _cn_step(pl, h, ud, uq, ffl):
+    """One sub-step of eqs. 3, 4, 6 as written (Crank–Nicolson on the currents with ω
+    frozen, then the load speed implicit in damping, spring and Coulomb friction): the
+    textbook form `_advance_v` rearranges for fewer operations."""
+    Ld, Lq, R, psi, npp, r = pl.Ldt, pl.Lqt, pl.Rt, pl.psit, pl._npp, pl.r
+    we = npp * pl.v / r
+    A = [[-R / Ld, we * Lq / Ld], [-we * Ld / Lq, -R / Lq]]
+    c = [ud / Ld, (uq - we * psi) / Lq]
+    i = [pl.i_d, pl.i_q]
+    rhs = [i[k] + 0.5 * h * (A[k][0] * i[0] + A[k][1] * i[1]) + h * c[k] for k in range(2)]
+    M = [[(1.0 if k == m else 0.0) - 0.5 * h * A[k][m] for m in range(2)] for k in range(2)]
+    det = M[0][0] * M[1][1] - M[0][1] * M[1][0]
+    i_d = (rhs[0] * M[1][1] - M[0][1] * rhs[1]) / det
+    i_q = (M[0][0] * rhs[1] - M[1][0] * rhs[0]) / det
+    tau = 1.5 * npp * i_q * (psi + (Ld - Lq) * i_d)
+    v, x = pl.v, pl.x
+    s = math.tanh(v / pl._vs)
+    f = (pl._eta_r * tau - pl.B * v - pl._keq * x - ffl - pl._Fc * s) / pl.M
+    jac = (pl.B + pl._Fc * (1.0 - s * s) / pl._vs + h * pl._keq) / pl.M
+    v += h * f / (1.0 + h * jac)
+    return i_d, i_q, v, x + h * v
+
+
+def test_the_pmsm_sub_step_is_crank_nicolson_as_written():
+    """`_advance_v`'s coefficients, precomputed per sub-step length, give eqs. 3-6's
+    Crank–Nicolson step to rounding, at speed and under load, salient motor included."""
+    rng = random.Random(5)
+    for trial in range(200):
+        sec = preset("pmsm_linear_eda", params={"k_eq": 1e5 * (trial % 2)})
+        pl = build_plant(sec, seed=0)
+        pl.i_d, pl.i_q = rng.uniform(-200, 200), rng.uniform(-300, 300)
+        pl.v, pl.x = rng.uniform(-0.2, 0.2), rng.uniform(-0.05, 0.05)
+        pl.ud, pl.uq = rng.uniform(-150, 150), rng.uniform(-150, 150)
+        h = rng.choice((2.5e-4, 1e-4, 6.25e-5))
+        want = _cn_step(pl, h, pl.ud, pl.uq, pl._feq * pl.load_now)
+        pl._advance_v(1, h, 1.0)
+        got = (pl.i_d, pl.i_q, pl.v, pl.x)
+        for g, w, scale in zip(got, want, (300.0, 300.0, 0.2, 0.05)):
+            assert g == pytest.approx(w, rel=1e-12, abs=1e-12 * scale)
+
+
+def test_the_park_transform_is_the_three_phase_sum():
+    from grc_hil.control.mapping import park
+
+    rng = random.Random(3)
+    for _ in range(500):
+        i_a, i_b, th = rng.uniform(-300, 300), rng.uniform(-300, 300), rng.uniform(0, 2 * math.pi)
+        i_c = -i_a - i_b
+        shift = 2 * math.pi / 3
+        i_d = 2 / 3 * (i_a * math.cos(th) + i_b * math.cos(th - shift) + i_c * math.cos(th + shift))
+        i_q = -2 / 3 * (i_a * math.sin(th) + i_b * math.sin(th - shift) + i_c * math.sin(th + shift))
+        got = park(i_a, i_b, th)
+        assert got[0] == pytest.approx(i_d, abs=1e-11)
+        assert got[1] == pytest.approx(i_q, abs=1e-11)

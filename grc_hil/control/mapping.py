@@ -9,20 +9,18 @@ from __future__ import annotations
 
 import math
 
-_TWO_THIRDS = 2.0 / 3.0
-_SHIFT = 2.0 * math.pi / 3.0
+_INV_SQRT3 = 1.0 / math.sqrt(3.0)
 
 
 def park(i_a: float, i_b: float, theta_e: float) -> tuple[float, float]:
-    """Amplitude-invariant Park transform with i_c = −i_a − i_b: (i_d, i_q).
+    """Amplitude-invariant Park transform with i_c = −i_a − i_b: (i_d, i_q), through Clarke's
+    i_α = i_a, i_β = (i_a + 2 i_b)/√3 (the same as ⅔ Σ over the three phases, with two
+    trigonometric calls instead of six).
 
     Inverse: i_a = i_d cos θ − i_q sin θ, i_b = i_d cos(θ − 2π/3) − i_q sin(θ − 2π/3)."""
-    i_c = -i_a - i_b
-    ca, cb, cc = math.cos(theta_e), math.cos(theta_e - _SHIFT), math.cos(theta_e + _SHIFT)
-    sa, sb, sc = math.sin(theta_e), math.sin(theta_e - _SHIFT), math.sin(theta_e + _SHIFT)
-    i_d = _TWO_THIRDS * (i_a * ca + i_b * cb + i_c * cc)
-    i_q = -_TWO_THIRDS * (i_a * sa + i_b * sb + i_c * sc)
-    return i_d, i_q
+    c, s = math.cos(theta_e), math.sin(theta_e)
+    i_beta = (i_a + 2.0 * i_b) * _INV_SQRT3
+    return i_a * c + i_beta * s, i_beta * c - i_a * s
 
 
 class StateMap:

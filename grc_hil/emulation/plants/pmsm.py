@@ -172,7 +172,7 @@ class PMSM(PhysicalPlant):
             self._a22,
         )
         self._h: float | None = None  # the sub-step `_per_h` is for
-        self._per_h = (0.0, 0.0, 0.0, 0.0, 0.0)  # h/2, m11, m22, m11·m22, h·k_eq
+        self._per_h: tuple[float, ...] = ()  # _advance_v's coefficients for the sub-step `_h`
 
     def fastest_rate(self):
         # electromechanical mode (CN handles the electrical self/rotation terms):
@@ -251,32 +251,51 @@ class PMSM(PhysicalPlant):
             hh = 0.5 * h
             m11 = 1.0 - hh * a11
             m22 = 1.0 - hh * a22
+            iM = 1.0 / M
             self._h = h
-            self._per_h = (hh, m11, m22, m11 * m22, h * keq)
-        hh, m11, m22, m11m22, hkeq = self._per_h
+            self._per_h = (
+                m11,
+                m22,
+                m11 * m22,
+                1.0 + hh * a11,  # n11, n22: the explicit half of CN
+                1.0 + hh * a22,
+                hh * Lq / Ld,  # p = ω_e · this
+                hh * Ld / Lq,  # q = ω_e · this
+                h / Lq,
+                h / Ld,
+                h * psi / Lq,
+                npp / r,
+                eta_r * iM,
+                B * iM,
+                keq * iM,
+                Fc * iM,
+                1.0 / vs,
+                Fc * iM / vs,
+                (B + h * keq) * iM,
+            )
+        m11, m22, m11m22, n11, n22, pk, qk, hLq, hLd, hpsi, wk, etaM, BM, keqM, FcM, ivs, FcMvs, jac0 = (
+            self._per_h
+        )
         i_d, i_q, x, v = self.i_d, self.i_q, self.x, self.v
-        ffl = self._feq * self.load_now
+        fflM = self._feq * self.load_now * (1.0 / M)
         tanh = math.tanh
-        c1 = h * ud / Ld
+        c1 = hLd * ud
+        c2 = hLq * uq
         for _ in range(n):
-            we = npp * v / r  # electrical speed n_p ω
-            a12 = we * Lq / Ld
-            w21 = we * Ld / Lq  # a21 = −w21
-            # eq. 3, Crank–Nicolson: (I − h/2 A) i⁺ = (I + h/2 A) i + h c, with
-            # m12 = −p, m21 = q (IEEE negation is exact, so these are the same numbers)
-            r1 = i_d + hh * (a11 * i_d + a12 * i_q) + c1
-            r2 = i_q + hh * (a22 * i_q - w21 * i_d) + h * (uq - we * psi) / Lq
-            p = hh * a12
-            q = hh * w21
-            det = m11m22 + p * q
-            i_d = (r1 * m22 + p * r2) / det
-            i_q = (m11 * r2 - q * r1) / det
+            we = wk * v  # electrical speed n_p ω
+            # eq. 3, Crank–Nicolson: (I − h/2 A) i⁺ = (I + h/2 A) i + h c
+            p = pk * we
+            q = qk * we
+            r1 = n11 * i_d + p * i_q + c1
+            r2 = n22 * i_q - q * i_d + c2 - hpsi * we
+            idet = 1.0 / (m11m22 + p * q)
+            i_d = (r1 * m22 + p * r2) * idet
+            i_q = (m11 * r2 - q * r1) * idet
             tau = kt * i_q * (psi + dL * i_d)  # eq. 4
             # eq. 6 / 6': implicit in damping, spring and smoothed Coulomb friction
-            s = tanh(v / vs)
-            f = (eta_r * tau - B * v - keq * x - ffl - Fc * s) / M
-            jac = (B + Fc * (1.0 - s * s) / vs + hkeq) / M
-            v += h * f / (1.0 + h * jac)
+            s = tanh(v * ivs)
+            f = etaM * tau - BM * v - keqM * x - fflM - FcM * s
+            v += h * f / (1.0 + h * (jac0 + FcMvs * (1.0 - s * s)))
             x += h * v
         self.i_d, self.i_q, self.x, self.v = i_d, i_q, x, v
         self.tau = kt * i_q * (psi + dL * i_d)
