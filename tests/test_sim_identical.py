@@ -1,11 +1,14 @@
 """`grc-hil sim` gives bit-identical arrays to the reference revision's for a fixed seed.
 
-The reference is the revision before the lockstep fast paths (loop, supervisor, emulator,
-buses): every one of them must leave what the controller sees and commands unchanged. Both
-trees simulate the same profile files (the reference's own copies), each in its own
-process, on both seams (in process and python-can's virtual CAN bus); one run also faults
-mid-way (a non-finite sensor), so the fault path is compared too. When a later change
-alters the simulation on purpose (a plant model, a controller), move REFERENCE to it.
+The reference is the revision that rearranged the PMSM sub-step and the Park transform for
+fewer operations (a9a02fb; every figure moved in its fifth digit at most). Before it the
+reference was the revision before the lockstep fast paths (loop, supervisor, emulator,
+buses), 0fb42ab, against which they were all shown to leave what the controller sees and
+commands unchanged. Both trees simulate the same profile files (the reference's own
+copies), each in its own process, on both seams (in process and python-can's virtual CAN
+bus); one run also faults mid-way (a non-finite sensor), so the fault path is compared too.
+When a later change alters the simulation on purpose (a plant model, a controller), move
+REFERENCE to it.
 """
 
 from __future__ import annotations
@@ -19,8 +22,8 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-#: main before the lockstep fast paths
-REFERENCE = "0fb42ab"
+#: the PMSM sub-step and Park transform with fewer operations
+REFERENCE = "a9a02fb"
 PROFILES = ("pmsm_linear_eda_cst", "hda_wheel_motor", "pmsm_linear_eda")
 BUSES = ("inproc", "virtual")
 ARRAYS = ("t", "x", "ref", "desired", "u", "u_raw", "chi_hat", "running")
