@@ -5,10 +5,11 @@ For each bus (`inproc`, python-can's `virtual`) the same simulation (GRC, seed 0
 `--duration` s, one profile file for all trees: `--profile`, by default the first baseline's
 own `profiles/pmsm_linear_eda.yaml`, so every tree simulates the same plant at the same rate)
 runs in a fresh process of this tree and of each baseline (`git archive REV`), alternating,
-`--rounds` times. The default baselines are `a5fc107` (the code before `sim` ran through the
+`--rounds` times, each process timing `--repeat` runs and keeping the fastest (the machine
+only adds time to a run). The default baselines are `a5fc107` (the code before `sim` ran through the
 daemon's loop, in its flat package layout) and `7d1de26` (the last revision whose `sim` had its
 own cycle, after the package was layered); `--baseline` (repeatable) replaces them. Reported:
-the real-time factor (simulated time over the wall time of `sim.run`, imports excluded),
+the real-time factor (simulated time over the loop's wall time, `SimResult.wall_s`),
 cycles per second (the same figure whatever the profile's rate), the best CPU time per cycle
 and each ratio this/that tree. Then the quick start's first command,
 `grc-hil sim pmsm_linear_eda --plot FILE`, is timed end to end (interpreter start and imports
@@ -21,7 +22,7 @@ valgrind's callgrind around `sim.run` only (the difference of a 1.5 s and a 0.5 
 the 1000 cycles between; needs valgrind and a C compiler for callgrind's client requests):
 a deterministic measure of the work per cycle, whatever else the machine runs.
 
-    python tools/bench_sim.py [--baseline REV ...] [--rounds 5] [--duration 5] [--pin CPU]
+    python tools/bench_sim.py [--baseline REV ...] [--rounds 5] [--repeat 3] [--duration 5] [--pin CPU]
                               [--instructions] [--bus inproc|virtual] [--json]
 """
 
@@ -55,10 +56,15 @@ if {pin!r} is not None:
     os.sched_setaffinity(0, {{{pin!r}}})
 p = load_profile({profile!r})  # one file for every tree
 sim.run(p, duration=0.2, bus={bus!r})  # warm: first-use costs are not the loop's
-c0 = time.process_time()
-r = sim.run(p, duration={duration!r}, seed=0, bus={bus!r})
-cpu = (time.process_time() - c0) / r.cycles
-print(json.dumps({{"rtf": r.duration_s / r.wall_s, "cps": r.cycles / r.wall_s, "cpu": cpu, "rms": r.metrics()["rms_error"]}}))
+best, cpu = None, float("inf")
+for _ in range({repeat!r}):  # the least disturbed of `repeat` runs: the machine only adds time
+    c0 = time.process_time()
+    r = sim.run(p, duration={duration!r}, seed=0, bus={bus!r})
+    cpu = min(cpu, (time.process_time() - c0) / r.cycles)
+    if best is None or r.wall_s < best.wall_s:
+        best = r
+r, cpu_best = best, cpu
+print(json.dumps({{"rtf": r.duration_s / r.wall_s, "cps": r.cycles / r.wall_s, "cpu": cpu_best, "rms": r.metrics()["rms_error"]}}))
 """
 
 #: callgrind's client requests, for the instruction count of `sim.run` alone
@@ -134,9 +140,9 @@ def export(rev: str, into: str) -> str:
     return into
 
 
-def one(tree: str, profile: str, bus: str, duration: float, pin: int | None = None) -> dict:
+def one(tree: str, profile: str, bus: str, duration: float, pin: int | None = None, repeat: int = 1) -> dict:
     env = {**os.environ, "PYTHONPATH": tree}
-    code = _ONE.format(profile=profile, bus=bus, duration=duration, pin=pin)
+    code = _ONE.format(profile=profile, bus=bus, duration=duration, pin=pin, repeat=repeat)
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tree, capture_output=True, text=True)
     if out.returncode != 0:
         raise SystemExit(f"bench_sim: {tree}: {out.stderr.strip().splitlines()[-1]}")
@@ -163,6 +169,9 @@ def main(argv=None) -> int:
         "--instructions", action="store_true", help="also count instructions per cycle (valgrind)"
     )
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="timed runs per process; the fastest counts (default 3)"
+    )
     ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
     ap.add_argument(
         "--profile",
@@ -174,6 +183,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     buses = tuple(a.bus or BUSES)
     revs = a.baseline or list(BASELINES)
+    if a.rounds < 1 or a.repeat < 1:
+        ap.error(f"--rounds and --repeat must be >= 1 (got {a.rounds}, {a.repeat})")
     if a.pin is not None and a.pin not in os.sched_getaffinity(0):
         ap.error(f"--pin {a.pin}: no such CPU available (have {sorted(os.sched_getaffinity(0))})")
     with tempfile.TemporaryDirectory(prefix="bench-sim-") as tmp:
@@ -201,7 +212,7 @@ def main(argv=None) -> int:
         for _ in range(a.rounds):
             for bus in buses:
                 for t, tree in trees.items():
-                    r = one(tree, profile, bus, a.duration, a.pin)
+                    r = one(tree, profile, bus, a.duration, a.pin, a.repeat)
                     rtf[t][bus].append(r["rtf"])
                     cps[t][bus].append(r["cps"])
                     cpu[t][bus].append(r["cpu"])
@@ -215,6 +226,7 @@ def main(argv=None) -> int:
         "profile": a.profile or f"{revs[0]}:profiles/{PROFILE}.yaml",
         "duration_s": a.duration,
         "rounds": a.rounds,
+        "repeat": a.repeat,
         "pinned_cpu": a.pin,
     }
     for bus in buses:
@@ -245,7 +257,10 @@ def main(argv=None) -> int:
         print(json.dumps(res))
         return 0
     pinned = f", pinned to CPU {a.pin}" if a.pin is not None else ""
-    print(f"{res['profile']}, {a.duration:g} s simulated, median of {a.rounds} rounds{pinned}")
+    print(
+        f"{res['profile']}, {a.duration:g} s simulated, median of {a.rounds} rounds "
+        f"(each the fastest of {a.repeat} runs in one process){pinned}"
+    )
     head = f"{'bus':<10}{'tree':<12}{'× real time':>13}{'cycles/s':>10}{'CPU µs/cycle':>14}{'this/tree':>11}"
     if a.instructions:
         head += f"{'instr/cycle':>13}{'this/tree':>11}"
