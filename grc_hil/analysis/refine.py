@@ -42,10 +42,10 @@ several at a time); each chained inner state (x3, x4 where Sat(u_{j−1}) drives
 × `SENSOR_PROBE` (a sensor's gain off: that layer's gain × 0.5 and the gain of the layer
 it serves × 2, the two moving against each other as a larger bore, displacement or a
 perturbed plant moves them); the measured states with added noise so that its total is
-`NOISE_PROBE`× what the step tests saw at rest and each read to `QUANT_BITS` bits over
-twice the largest |x_j| of the candidate's own run (the harness's noise ×3 with 16-bit
-quantisation over twice each state's nominal peak); and one more sample of delay (`DELAY_PROBE`), alone and with
-the halved gain. Each run is judged with the robustness harness's criteria
+`NOISE_PROBE`× the white noise the step tests saw at rest (`advise.rest_noise`), then each
+read to `QUANT_BITS` bits over twice the largest |x_j| of the candidate's own run (the
+harness's noise ×3 with 16-bit quantisation over twice each state's nominal peak); and one
+more sample of delay (`DELAY_PROBE`), alone and with the halved gain. Each run is judged with the robustness harness's criteria
 (`robustness.verdict`, against the candidate's own unperturbed run: finite, RMS ≤ 3× and
 max ≤ 5× its own, no command or virtual control at a limit more than 25 % of cycles, no
 limit-cycling).
