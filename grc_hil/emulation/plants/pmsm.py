@@ -145,7 +145,7 @@ class PMSM(PhysicalPlant):
         self.kp_q, self.ki_q = self.Lqt * wc, self.Rt * wc
         self.int_d = self.int_q = 0.0
         self.id_ref = self.iq_ref = 0.0
-        # the per-step constants of _advance_v, computed once (the same expressions)
+        # the per-step constants of _advance_v, once (its sub-step's coefficients derive from them)
         npp = p["n_p"]
         self._npp = npp
         self._eta_r = p["efficiency"] / r
