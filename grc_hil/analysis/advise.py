@@ -98,7 +98,10 @@ class Layer:
     unit: str  # physical unit of the state
     driver_unit: str
     fit_r2: float = math.nan
-    noise: float = 0.0  # RMS of the state at rest (physical units), from the pre-step cycles
+    #: RMS of the state at rest (physical units): the residual of a quadratic fit to the
+    #: pre-step cycles. The open-loop choice's noise check (`NOISE_FRAC`) was set with this
+    #: figure, which reads low (0.55-0.85 of the emulated sensors' noise, see `rest_noise`)
+    noise: float = 0.0
     #: the white measurement noise in it (physical units): `rest_noise`, for the noise probe
     white_noise: float = 0.0
     #: samples until the response left its noise, uncapped (`delay` is capped at MAX_DELAY)
