@@ -509,18 +509,15 @@ def identify(profile, trials) -> list[Layer]:
             layers.append(Layer(j, s.name, f"x{src + 1}", alpha, lam, 0, units[j], units[src], r2))
     for ly in layers:
         plus, minus, amp, k_step = trials[upstream[ly.j]]
-        seg = np.concatenate([plus[:k_step, ly.j], minus[:k_step, ly.j]])
-        seg = seg[np.isfinite(seg)]
-        if len(seg) > 3:
-            # detrend each trial's rest segment (a load may drift the state)
-            res = []
-            for part in (plus[:k_step, ly.j], minus[:k_step, ly.j]):
-                part = part[np.isfinite(part)]
-                if len(part) > 3:
-                    t = np.arange(len(part))
-                    res.append(part - np.polyval(np.polyfit(t, part, 2), t))
-            ly.noise = float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else 0.0
-        ly.white_noise = rest_noise([plus[:k_step, ly.j], minus[:k_step, ly.j]])
+        rest = [plus[:k_step, ly.j], minus[:k_step, ly.j]]
+        res = []  # each trial's rest segment, detrended (a load may drift the state)
+        for part in rest:
+            part = part[np.isfinite(part)]
+            if len(part) > 3:
+                t = np.arange(len(part))
+                res.append(part - np.polyval(np.polyfit(t, part, 2), t))
+        ly.noise = float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else 0.0
+        ly.white_noise = rest_noise(rest)
     for ly in layers:
         if not (math.isfinite(ly.alpha) and ly.alpha > 0):
             raise InputError(
