@@ -107,6 +107,12 @@ def build_shim(into: str) -> str:
     return lib
 
 
+def _last_error(stderr: str) -> str:
+    """The program's own last line of stderr, not valgrind's summary (its lines start "==PID==")."""
+    own = [x for x in stderr.strip().splitlines() if not x.startswith("==")]
+    return own[-1] if own else "failed under valgrind"
+
+
 def instructions(tree: str, profile: str, bus: str, shim: str) -> float:
     """Instructions per cycle of `sim.run`: callgrind's count of a 1.5 s minus a 0.5 s run."""
     counts = []
@@ -124,7 +130,7 @@ def instructions(tree: str, profile: str, bus: str, shim: str) -> float:
         except OSError as exc:
             raise SystemExit(f"bench_sim: --instructions needs valgrind ({exc})") from None
         if out.returncode != 0:
-            raise SystemExit(f"bench_sim: {tree}: {out.stderr.strip().splitlines()[-1]}")
+            raise SystemExit(f"bench_sim: {tree}: {_last_error(out.stderr)}")
         line = next((x for x in out.stderr.splitlines() if "Collected :" in x), None)
         if line is None:
             raise SystemExit("bench_sim: callgrind reported no count")
