@@ -100,7 +100,7 @@ class Layer:
     fit_r2: float = math.nan
     #: RMS of the state at rest (physical units): the residual of a quadratic fit to the
     #: pre-step cycles. The open-loop choice's noise check (`NOISE_FRAC`) was set with this
-    #: figure, which reads low (0.55-0.85 of the emulated sensors' noise, see `rest_noise`)
+    #: figure, which reads low (0.55-0.86 of the emulated sensors' noise, see `rest_noise`)
     noise: float = 0.0
     #: the white measurement noise in it (physical units): `rest_noise`, for the noise probe
     white_noise: float = 0.0
@@ -442,7 +442,7 @@ def rest_noise(segments) -> float:
     pulling the axis, leaves a constant there), √(mean(Δ²x²)/6) (Δ² of white noise has
     variance 6σ²). `Layer.noise`, the residual of a quadratic fit to the ten rest samples,
     keeps n − 3 of n degrees of freedom and part of the noise goes into the fit: on the
-    shipped emulated sensors it reads 0.55–0.85 of their noise, this 0.8–1.2."""
+    shipped emulated sensors it reads 0.55–0.86 of their noise, this 0.76–1.22."""
     d2 = []
     for part in segments:
         part = part[np.isfinite(part)]
